@@ -1,0 +1,1 @@
+"""The `blade` command line: one entry point, one subcommand per job."""
