@@ -1,0 +1,9 @@
+# Actuator command of control step k, published by the controller.
+std_msgs/Header header
+# Control step index k of the estimate this command was computed from.
+uint64 k
+# Commanded voltage rate per actuator, in V/s (ATR: 24 = 6 stations x 4 AFCs,
+# station-major: index = 4 * station + afc).
+float64[] ua_dot
+# Resulting actuator voltage per actuator, in V, same layout as ua_dot.
+float64[] ua

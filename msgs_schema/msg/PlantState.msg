@@ -1,0 +1,12 @@
+# Optional true plant state at selected FE nodes (as in the paper's Fig. 10), step k.
+std_msgs/Header header
+# Control step index k.
+uint64 k
+# 1-based FE node numbers; the arrays below have len(nodes) rows.
+uint32[] nodes
+# Each array has layout (len(nodes), 3), row-major, components in the B frame, SI units:
+# internal force F (N), internal moment M (N*m), velocity V (m/s), angular velocity omega (rad/s).
+float64[] f
+float64[] m
+float64[] v
+float64[] omega
