@@ -1,0 +1,357 @@
+"""Write MCAP files in the layout ``ros2 bag record -s mcap`` (rosbag2 Jazzy) produces.
+
+Layout (see shared notes §2): header profile ``ros2``; one schema per ROS type, encoding
+``ros2msg``, data = the concatenated definitions (`blade_ros.msgdefs.full_definition`); one
+channel per topic with message encoding ``cdr`` and metadata ``offered_qos_profiles`` (YAML
+list, rosbag2 version-9 string enums) and ``topic_type_hash`` (``RIHS01_...``); messages with
+``log_time`` = receive time and ``publish_time`` = send time; chunked (none / zstd / lz4);
+summary with statistics and indexes; a ``rosbag2`` metadata record holding the
+``serialized_metadata`` YAML (BagMetadata v9, without the ``rosbag2_bagfile_information``
+wrapper).
+
+The file is created exclusively (an existing file is an error unless ``overwrite``); every
+I/O failure — missing directory, permission, full disk — raises `RecorderError` naming the path
+and the cause, and a failed writer refuses further writes instead of continuing silently.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import yaml
+from mcap.writer import CompressionType, Writer
+
+from blade_ros.errors import RecorderError
+from blade_ros.msgdefs import full_definition, type_hash
+
+__all__ = [
+    "COMPRESSIONS",
+    "DEFAULT_CHUNK_SIZE",
+    "INFINITE_DURATION",
+    "BagWriter",
+    "ChannelStats",
+    "qos_yaml",
+    "rosbag2_metadata_yaml",
+]
+
+#: rosbag2's default MCAP chunk size (bytes).
+DEFAULT_CHUNK_SIZE = 786_432
+#: Chunk compressions accepted by `BagWriter`.
+COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD,
+                "lz4": CompressionType.LZ4}
+#: RMW_DURATION_INFINITE as rosbag2 writes it.
+INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
+
+
+def qos_yaml(profiles: list[dict[str, Any]]) -> str:
+    """The ``offered_qos_profiles`` channel metadata: a YAML list of rosbag2 v9 profiles.
+
+    Args:
+        profiles: Each with at least history, depth, reliability, durability; missing
+            deadline/lifespan/liveliness keys get rosbag2's defaults (infinite, automatic).
+    """
+    out = []
+    for p in profiles:
+        out.append(
+            {
+                "history": p["history"],
+                "depth": int(p["depth"]),
+                "reliability": p["reliability"],
+                "durability": p["durability"],
+                "deadline": dict(p.get("deadline", INFINITE_DURATION)),
+                "lifespan": dict(p.get("lifespan", INFINITE_DURATION)),
+                "liveliness": p.get("liveliness", "automatic"),
+                "liveliness_lease_duration": dict(
+                    p.get("liveliness_lease_duration", INFINITE_DURATION)
+                ),
+                "avoid_ros_namespace_conventions": bool(
+                    p.get("avoid_ros_namespace_conventions", False)
+                ),
+            }
+        )
+    return yaml.safe_dump(out, sort_keys=False)
+
+
+@dataclass
+class ChannelStats:
+    """What was written on one channel.
+
+    Attributes:
+        topic: Resolved topic name.
+        type_name: ROS type ``pkg/msg/Type``.
+        type_hash: RIHS01 hash of the type.
+        qos_profiles: Offered QoS profiles (rosbag2 v9 dicts).
+        channel_id: MCAP channel id.
+        count: Messages written.
+        first_log_time: Earliest log time (ns), 0 before the first message.
+        last_log_time: Latest log time (ns).
+    """
+
+    topic: str
+    type_name: str
+    type_hash: str
+    qos_profiles: list[dict[str, Any]]
+    channel_id: int
+    count: int = 0
+    first_log_time: int = 0
+    last_log_time: int = 0
+
+
+def rosbag2_metadata_yaml(
+    channels: list[ChannelStats], file_name: str, compression: str, custom: dict[str, str]
+) -> str:
+    """The ``serialized_metadata`` YAML of the ``rosbag2`` metadata record (BagMetadata v9)."""
+    starts = [c.first_log_time for c in channels if c.count]
+    ends = [c.last_log_time for c in channels if c.count]
+    start = min(starts) if starts else 0
+    duration = (max(ends) - start) if ends else 0
+    total = sum(c.count for c in channels)
+    comp = "" if compression == "none" else compression
+    data: dict[str, Any] = {
+        "version": 9,
+        "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration},
+        "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": total,
+        "topics_with_message_count": [
+            {
+                "topic_metadata": {
+                    "name": c.topic,
+                    "type": c.type_name,
+                    "serialization_format": "cdr",
+                    "offered_qos_profiles": yaml.safe_load(qos_yaml(c.qos_profiles)),
+                    "type_description_hash": c.type_hash,
+                },
+                "message_count": c.count,
+            }
+            for c in channels
+        ],
+        "compression_format": comp,
+        "compression_mode": "" if not comp else "FILE",
+        "relative_file_paths": [file_name],
+        "files": [
+            {
+                "path": file_name,
+                "starting_time": {"nanoseconds_since_epoch": start},
+                "duration": {"nanoseconds": duration},
+                "message_count": total,
+            }
+        ],
+        "custom_data": dict(custom),
+        "ros_distro": "jazzy",
+    }
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+@dataclass
+class _State:
+    schemas: dict[str, int] = field(default_factory=dict)
+    channels: dict[str, ChannelStats] = field(default_factory=dict)
+    by_id: dict[int, ChannelStats] = field(default_factory=dict)
+
+
+class BagWriter:
+    """An MCAP file in rosbag2 layout, written message by message.
+
+    Args:
+        path: Output file (``.mcap``). Its directory must exist.
+        compression: ``none``, ``zstd`` or ``lz4`` (per chunk).
+        chunk_size: Uncompressed chunk size that closes a chunk (bytes).
+        overwrite: Replace an existing file instead of refusing.
+        library: Library string of the MCAP header.
+
+    Raises:
+        RecorderError: The file cannot be created or its header cannot be written.
+        ValueError: Unknown compression or non-positive chunk size.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        compression: str = "none",
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        overwrite: bool = False,
+        library: str = "blade_ros",
+    ) -> None:
+        if compression not in COMPRESSIONS:
+            msg = f"compression {compression!r} is not one of {', '.join(COMPRESSIONS)}"
+            raise ValueError(msg)
+        if chunk_size <= 0:
+            msg = f"chunk_size must be positive, got {chunk_size}"
+            raise ValueError(msg)
+        self.path = Path(path)
+        self.compression = compression
+        self._messages = 0
+        self._failed: str | None = None
+        self._closed = False
+        self._state = _State()
+        self._file = self._open(self.path, overwrite)
+        self._writer = Writer(
+            self._file,
+            chunk_size=chunk_size,
+            compression=COMPRESSIONS[compression],
+            enable_crcs=True,
+        )
+        self._io(self._writer.start, profile="ros2", library=library)
+        self._io(self._file.flush)
+
+    @staticmethod
+    def _open(path: Path, overwrite: bool) -> IO[bytes]:
+        parent = path.parent if str(path.parent) else Path()
+        if not parent.is_dir():
+            msg = f"cannot create {path}: directory {parent} does not exist"
+            raise RecorderError(msg)
+        if path.is_dir():
+            msg = f"cannot create {path}: it is a directory"
+            raise RecorderError(msg)
+        try:
+            return open(path, "wb" if overwrite else "xb")  # noqa: SIM115 (closed in close())
+        except FileExistsError:
+            msg = f"output {path} already exists (choose another name or overwrite it)"
+            raise RecorderError(msg) from None
+        except OSError as exc:
+            msg = f"cannot create {path}: {exc.strerror or exc}"
+            raise RecorderError(msg) from None
+
+    def _io(self, func: Any, *args: Any, **kwargs: Any) -> Any:
+        if self._failed is not None:
+            raise RecorderError(self._failed)
+        if self._closed:
+            msg = f"{self.path} is already closed"
+            raise RecorderError(msg)
+        try:
+            return func(*args, **kwargs)
+        except OSError as exc:
+            what = "the disk is full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+            self._failed = (
+                f"writing {self.path} failed after {self._messages} messages: {what}. "
+                "The file is incomplete (no summary); `blade record --recover "
+                f"{self.path}` salvages its completed chunks"
+            )
+            raise RecorderError(self._failed) from None
+
+    @property
+    def channels(self) -> list[ChannelStats]:
+        """Per-channel statistics, in registration order."""
+        return list(self._state.channels.values())
+
+    @property
+    def message_count(self) -> int:
+        """Messages written so far."""
+        return self._messages
+
+    def add_topic(
+        self,
+        topic: str,
+        type_name: str,
+        qos_profiles: list[dict[str, Any]],
+        *,
+        definition: str | None = None,
+        topic_type_hash: str | None = None,
+    ) -> ChannelStats:
+        """Register a topic (schema + channel); returns its stats record (with channel_id).
+
+        Args:
+            topic: Resolved topic name.
+            type_name: ROS type ``pkg/msg/Type``.
+            qos_profiles: Offered QoS profiles (rosbag2 v9 dicts).
+            definition: Schema text; default: built from the installed ``.msg`` files.
+            topic_type_hash: RIHS01 hash; default: the installed type description's.
+
+        Raises:
+            FileNotFoundError: The type's definition is not installed.
+            RecorderError: The topic is already registered, or writing failed.
+        """
+        if topic in self._state.channels:
+            msg = f"topic {topic} is registered twice"
+            raise RecorderError(msg)
+        schema_id = self._state.schemas.get(type_name)
+        if schema_id is None:
+            text = full_definition(type_name) if definition is None else definition
+            schema_id = self._io(
+                self._writer.register_schema, name=type_name, encoding="ros2msg",
+                data=text.encode(),
+            )
+            self._state.schemas[type_name] = schema_id
+        th = type_hash(type_name) if topic_type_hash is None else topic_type_hash
+        channel_id = self._io(
+            self._writer.register_channel,
+            topic=topic,
+            message_encoding="cdr",
+            schema_id=schema_id,
+            metadata={"offered_qos_profiles": qos_yaml(qos_profiles), "topic_type_hash": th},
+        )
+        stats = ChannelStats(topic, type_name, th, qos_profiles, channel_id)
+        self._state.channels[topic] = stats
+        self._state.by_id[channel_id] = stats
+        return stats
+
+    def write(self, stats: ChannelStats, data: bytes, log_time: int, publish_time: int) -> None:
+        """Append one serialized message to its channel."""
+        self._io(
+            self._writer.add_message,
+            channel_id=stats.channel_id,
+            log_time=log_time,
+            publish_time=publish_time,
+            data=data,
+            sequence=0,
+        )
+        self._messages += 1
+        if stats.count == 0 or log_time < stats.first_log_time:
+            stats.first_log_time = log_time
+        stats.last_log_time = max(log_time, stats.last_log_time)
+        stats.count += 1
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """Write a metadata record (outside chunks, so it survives a crash once written)."""
+        self._io(self._writer.add_metadata, name=name, data=data)
+        self._io(self._file.flush)
+
+    def add_attachment(self, name: str, data: bytes, media_type: str, log_time: int) -> None:
+        """Write an attachment record (e.g. the blade file)."""
+        self._io(
+            self._writer.add_attachment,
+            create_time=log_time, log_time=log_time, name=name, media_type=media_type, data=data,
+        )
+        self._io(self._file.flush)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and push it to the OS (bounds what a SIGKILL loses)."""
+        self._io(self._writer.flush)
+
+    def close(self, custom_data: dict[str, str] | None = None) -> None:
+        """Write the ``rosbag2`` metadata record and the summary, then close the file.
+
+        Args:
+            custom_data: rosbag2 ``custom_data`` entries.
+
+        Raises:
+            RecorderError: Finalizing failed (the file is then incomplete) or the writer
+                had failed before.
+        """
+        if self._closed:
+            return
+        try:
+            if self._failed is None:
+                meta = rosbag2_metadata_yaml(
+                    self.channels, self.path.name, self.compression, custom_data or {}
+                )
+                self._io(self._writer.add_metadata, name="rosbag2",
+                         data={"serialized_metadata": meta})
+                self._io(self._writer.finish)
+                self._io(self._file.flush)
+                self._io(os.fsync, self._file.fileno())
+        finally:
+            self._closed = True
+            try:
+                self._file.close()
+            except OSError as exc:
+                if self._failed is None:
+                    self._failed = f"closing {self.path} failed: {exc.strerror or exc}"
+        if self._failed is not None:
+            raise RecorderError(self._failed)

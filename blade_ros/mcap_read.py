@@ -1,0 +1,280 @@
+"""Read recordings of the loop topics (any rosbag2-layout MCAP, complete or truncated).
+
+Message definitions come from the file itself (its ``ros2msg`` schemas), so a recording made
+by another build, by ``ros2 bag record`` or by this project's recorder reads the same way, and no
+ROS installation is needed: decoding uses ``mcap_ros2``.
+
+A file whose writer was killed (SIGKILL, power loss) has no summary; `Recording` then reads it
+as a stream and stops at the first incomplete record, so every completed chunk is returned
+(`Recording.complete` is False and `Recording.truncation` says where reading stopped).
+`recover` rewrites such a file as a complete one.
+
+Example (offline analysis)::
+
+    rec = Recording("run.mcap")
+    for m, msg in rec.decoded(["/sensor_voltages"]):
+        print(m.log_time, msg.k, list(msg.us))
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from mcap.exceptions import McapError
+from mcap.reader import SeekingReader
+from mcap.records import Attachment, Channel, Metadata, Schema
+from mcap.records import Message as McapMessage
+from mcap.stream_reader import StreamReader
+
+from blade_ros.errors import McapReadError
+
+__all__ = ["RecordedMessage", "RecordedTopic", "Recording", "recover"]
+
+
+@dataclass(frozen=True)
+class RecordedTopic:
+    """A channel of a recording.
+
+    Attributes:
+        topic: Topic name.
+        type_name: ROS type (schema name), ``pkg/msg/Type``.
+        definition: The schema text (concatenated ``.msg`` definitions).
+        type_hash: ``topic_type_hash`` channel metadata ("" if absent).
+        qos_profiles: ``offered_qos_profiles`` parsed (empty if absent).
+    """
+
+    topic: str
+    type_name: str
+    definition: str
+    type_hash: str
+    qos_profiles: list[dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class RecordedMessage:
+    """One recorded message (still serialized).
+
+    Attributes:
+        topic: Topic name.
+        type_name: ROS type.
+        log_time: Receive time (ns since the epoch).
+        publish_time: Send time (ns).
+        data: Serialized CDR bytes.
+    """
+
+    topic: str
+    type_name: str
+    log_time: int
+    publish_time: int
+    data: bytes
+
+
+class Recording:
+    """A recording on disk, read lazily.
+
+    Args:
+        path: The ``.mcap`` file.
+
+    Raises:
+        McapReadError: The file does not exist, is not MCAP, or has no ``ros2`` profile.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            msg = f"recording {self.path} does not exist or is not a file"
+            raise McapReadError(msg)
+        self.truncation: str | None = None
+        with self.path.open("rb") as f:
+            try:
+                reader = SeekingReader(f)
+                header = reader.get_header()
+            except McapError as exc:
+                msg = f"{self.path} is not an MCAP file ({exc})"
+                raise McapReadError(msg) from None
+            if header.profile != "ros2":
+                msg = f"{self.path} has MCAP profile {header.profile!r}, expected 'ros2'"
+                raise McapReadError(msg)
+            try:
+                summary = reader.get_summary()
+            except (McapError, EOFError, ValueError) as exc:
+                summary = None
+                self.truncation = f"no readable summary ({type(exc).__name__}: {exc})"
+        self.complete = summary is not None
+        if summary is None and self.truncation is None:
+            self.truncation = "no summary section"
+        self._topics: dict[str, RecordedTopic] | None = None
+
+    def _records(self) -> Iterator[Any]:
+        """Every record in file order; stops quietly at a truncated tail (noted in truncation)."""
+        with self.path.open("rb") as f:
+            reader = StreamReader(f, skip_magic=False)
+            it = iter(reader.records)
+            while True:
+                try:
+                    record = next(it)
+                except StopIteration:
+                    return
+                except (McapError, EOFError, ValueError) as exc:
+                    if self.complete:
+                        msg = f"{self.path} is corrupt: {type(exc).__name__}: {exc}"
+                        raise McapReadError(msg) from None
+                    self.truncation = f"stopped at an incomplete record ({type(exc).__name__})"
+                    return
+                yield record
+
+    def _scan(self) -> Iterator[tuple[Any, dict[int, RecordedTopic]]]:
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, RecordedTopic] = {}
+        for record in self._records():
+            if isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                schema = schemas.get(record.schema_id)
+                if schema is None:
+                    msg = f"{self.path}: channel {record.topic} refers to unknown schema"
+                    raise McapReadError(msg)
+                qos_text = record.metadata.get("offered_qos_profiles", "")
+                qos = yaml.safe_load(qos_text) if qos_text else []
+                channels[record.id] = RecordedTopic(
+                    topic=record.topic,
+                    type_name=schema.name,
+                    definition=schema.data.decode(),
+                    type_hash=record.metadata.get("topic_type_hash", ""),
+                    qos_profiles=list(qos or []),
+                )
+            yield record, channels
+
+    def topics(self) -> dict[str, RecordedTopic]:
+        """The recorded topics by name."""
+        if self._topics is None:
+            found: dict[str, RecordedTopic] = {}
+            for _, channels in self._scan():
+                for t in channels.values():
+                    found.setdefault(t.topic, t)
+            self._topics = found
+        return dict(self._topics)
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+        """The messages in file (= receive) order, optionally only of ``topics``."""
+        wanted = None if topics is None else set(topics)
+        for record, channels in self._scan():
+            if not isinstance(record, McapMessage):
+                continue
+            ch = channels.get(record.channel_id)
+            if ch is None:
+                msg = f"{self.path}: message on unknown channel {record.channel_id}"
+                raise McapReadError(msg)
+            if wanted is not None and ch.topic not in wanted:
+                continue
+            yield RecordedMessage(
+                ch.topic, ch.type_name, record.log_time, record.publish_time, record.data
+            )
+
+    def decoded(
+        self, topics: Iterable[str] | None = None
+    ) -> Iterator[tuple[RecordedMessage, Any]]:
+        """Messages with their decoded value (attribute access, e.g. ``msg.us``).
+
+        Decoding uses mcap_ros2 with the definitions stored in the file.
+        """
+        from mcap_ros2._dynamic import generate_dynamic
+
+        decoders: dict[str, Any] = {}
+        topic_info = None
+        for m in self.messages(topics):
+            dec = decoders.get(m.type_name)
+            if dec is None:
+                if topic_info is None:
+                    topic_info = self.topics()
+                t = topic_info[m.topic]
+                dec = generate_dynamic(t.type_name, t.definition)[t.type_name]
+                decoders[m.type_name] = dec
+            yield m, dec(m.data)
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """Metadata records by name (a later record of the same name wins)."""
+        return {r.name: dict(r.metadata) for r, _ in self._scan() if isinstance(r, Metadata)}
+
+    def attachments(self) -> dict[str, tuple[str, bytes]]:
+        """Attachments by name: (media type, data)."""
+        return {
+            r.name: (r.media_type, r.data) for r, _ in self._scan() if isinstance(r, Attachment)
+        }
+
+    def counters(self) -> dict[str, dict[str, int]]:
+        """The recorder's per-topic counters (received, gaps, out_of_order, undecodable)."""
+        meta = self.metadata().get("blade_recorder")
+        if meta is None:
+            msg = f"{self.path} has no blade_recorder record (not finalized; try --recover)"
+            raise McapReadError(msg)
+        counters: dict[str, dict[str, int]] = json.loads(meta["counters"])
+        return counters
+
+
+def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> dict[str, int]:
+    """Rewrite a (possibly truncated) recording as a complete, finalized file.
+
+    Every readable message, metadata record and attachment of ``src`` is copied; the recorder
+    counters are recomputed from the messages (received and step gaps) and stored with a
+    ``blade_recover`` record that names the source and where reading stopped.
+
+    Args:
+        src: The damaged recording.
+        dst: The new file (must not exist unless ``overwrite``).
+        overwrite: Replace ``dst``.
+
+    Returns:
+        Messages copied per topic.
+
+    Raises:
+        McapReadError: ``src`` cannot be read.
+        RecorderError: ``dst`` cannot be written.
+    """
+    from blade_ros.bag import BagWriter
+    from blade_ros.cdr import CdrError, stamp_and_step
+    from blade_ros.recorder import TopicCounter
+
+    rec = Recording(src)
+    out = BagWriter(Path(dst), overwrite=overwrite, library="blade_ros.recover")
+    stats: dict[str, Any] = {}
+    counters: dict[str, TopicCounter] = {}
+    try:
+        for record, channels in rec._scan():
+            if isinstance(record, Metadata) and record.name not in ("rosbag2", "blade_recorder"):
+                out.add_metadata(record.name, dict(record.metadata))
+            elif isinstance(record, Attachment):
+                out.add_attachment(record.name, record.data, record.media_type, record.log_time)
+            elif isinstance(record, McapMessage):
+                ch = channels[record.channel_id]
+                st = stats.get(ch.topic)
+                if st is None:
+                    st = out.add_topic(
+                        ch.topic, ch.type_name, ch.qos_profiles or [],
+                        definition=ch.definition, topic_type_hash=ch.type_hash,
+                    )
+                    stats[ch.topic] = st
+                    counters[ch.topic] = TopicCounter()
+                counter = counters[ch.topic]
+                counter.received += 1
+                if ch.type_name.startswith("msgs_schema/msg/"):
+                    try:
+                        counter.step(stamp_and_step(record.data)[1])
+                    except CdrError:
+                        counter.undecodable += 1
+                out.write(st, record.data, record.log_time, record.publish_time)
+        summary = {t: c.as_dict() for t, c in counters.items()}
+        out.add_metadata("blade_recorder", {"counters": json.dumps(summary),
+                                            "recovered": "true"})
+        out.add_metadata("blade_recover", {
+            "source": str(rec.path), "source_complete": str(rec.complete).lower(),
+            "truncation": rec.truncation or "",
+        })
+    finally:
+        out.close()
+    return {t: c.received for t, c in counters.items()}

@@ -1,0 +1,470 @@
+"""Recorder node: raw (serialized CDR) subscriptions to the loop topics -> rosbag2-layout MCAP.
+
+Run it as ``blade record -o FILE.mcap [--topics ...]`` or ``ros2 run blade_recorder record
+--ros-args -p output:=FILE.mcap`` (every option is a ROS parameter, see `PARAMETERS`).
+
+- Every message is written as received (no decoding); log time = receive time (rmw reception
+  timestamp), publish time = send time (rmw source timestamp; the header stamp if the RMW gives
+  none).
+- Counters: per topic the messages received and, from the step index ``k`` every msgs_schema
+  message carries, the number of missing steps (gaps) and of repeated / out-of-order steps.
+  They are published on ``diagnostics`` every ``diagnostics_period`` and stored in the file's
+  ``blade_recorder`` metadata record at the end.
+- Self-describing file: a ``blade_run`` metadata record (software version, git commit, command
+  line, recorder parameters, user ``metadata`` entries, attachment hashes) and the
+  ``attachments`` (e.g. the blade file) are written at start; the parameters of the other
+  nodes in the graph are written at the end (``node_parameters`` records).
+- SIGINT / SIGTERM: the file is finalized (summary, statistics, ``rosbag2`` record) and valid.
+  SIGKILL: the chunk in progress is lost, every completed chunk (closed at ``chunk_size`` or
+  every ``flush_period`` seconds) stays readable — `blade_ros.mcap_read` reads such a file, and
+  ``blade record --recover FILE`` rewrites it as a complete file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING, Any
+
+from blade_ros import topics as topic_table
+from blade_ros.bag import DEFAULT_CHUNK_SIZE, BagWriter, ChannelStats
+from blade_ros.cdr import CdrError, stamp_and_step
+from blade_ros.errors import RecorderError
+
+if TYPE_CHECKING:
+    from rclpy.node import Node
+
+__all__ = [
+    "EXIT_ERROR",
+    "EXIT_USAGE",
+    "PARAMETERS",
+    "TopicCounter",
+    "main",
+    "run_recorder",
+    "software_info",
+]
+
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+
+#: The recorder's ROS parameters: name -> (default, description).
+PARAMETERS: dict[str, tuple[Any, str]] = {
+    "output": ("", "output file FILE.mcap (required)"),
+    "topics": ([""], "topics to record, table names (default: every topic of the table)"),
+    "compression": ("none", "chunk compression: none | zstd | lz4"),
+    "chunk_size": (DEFAULT_CHUNK_SIZE, "uncompressed bytes that close a chunk"),
+    "flush_period": (1.0, "seconds after which an open chunk is closed and flushed (SIGKILL loss)"),
+    "diagnostics_period": (1.0, "seconds between diagnostics messages"),
+    "depth": (1000, "history depth of the recorder's subscriptions"),
+    "overwrite": (False, "replace an existing output file"),
+    "metadata": ([""], "run metadata entries KEY=VALUE stored in the blade_run record"),
+    "attachments": ([""], "files attached to the recording (blade file, design file)"),
+    "node_parameters": (True, "store the parameters of the other nodes at the end"),
+}
+
+
+@dataclass
+class TopicCounter:
+    """Receive counters of one topic.
+
+    Attributes:
+        received: Messages received (and written).
+        gaps: Control steps missing between consecutive received step indices.
+        out_of_order: Messages whose step index was not larger than the previous one.
+        undecodable: Messages whose header / step index could not be read.
+        last_k: Last step index seen, -1 before the first.
+    """
+
+    received: int = 0
+    gaps: int = 0
+    out_of_order: int = 0
+    undecodable: int = 0
+    last_k: int = -1
+
+    def step(self, k: int) -> None:
+        """Account for step index ``k``."""
+        if self.last_k >= 0:
+            if k > self.last_k + 1:
+                self.gaps += k - self.last_k - 1
+            elif k <= self.last_k:
+                self.out_of_order += 1
+                return
+        self.last_k = k
+
+    def as_dict(self) -> dict[str, int]:
+        """The counters as a plain dict."""
+        return {
+            "received": self.received,
+            "gaps": self.gaps,
+            "out_of_order": self.out_of_order,
+            "undecodable": self.undecodable,
+        }
+
+
+def software_info() -> dict[str, str]:
+    """Versions of this software and of its ROS stack, and the git commit if available."""
+    info = {"python": platform.python_version(), "host": platform.node()}
+    for dist in ("active-blade-loop", "ros-jazzy-rclpy", "mcap"):
+        try:
+            info[f"version.{dist}"] = importlib_metadata.version(dist)
+        except importlib_metadata.PackageNotFoundError:
+            info[f"version.{dist}"] = "not installed"
+    repo = Path(__file__).resolve().parents[1]
+    if (repo / ".git").exists():
+        try:
+            out = subprocess.run(
+                ["git", "-C", str(repo), "rev-parse", "HEAD"],
+                capture_output=True, text=True, timeout=5, check=False,
+            )
+            dirty = subprocess.run(
+                ["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
+                capture_output=True, text=True, timeout=5, check=False,
+            )
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            info["git.commit"] = f"unknown ({exc})"
+        else:
+            info["git.commit"] = out.stdout.strip() or "unknown"
+            info["git.dirty"] = "true" if dirty.stdout.strip() else "false"
+    return info
+
+
+def _media_type(path: Path) -> str:
+    return {
+        ".yaml": "application/yaml", ".yml": "application/yaml", ".json": "application/json",
+        ".txt": "text/plain", ".csv": "text/csv",
+    }.get(path.suffix.lower(), "application/octet-stream")
+
+
+def _clean_list(values: Sequence[str]) -> list[str]:
+    return [v for v in values if v]
+
+
+class _Recorder:
+    """The recorder's state around its rclpy node (built by `run_recorder`)."""
+
+    def __init__(self, node: Node, writer_factory: Any = BagWriter) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.node = node
+        self.params = {name: node.get_parameter(name).value for name in PARAMETERS}
+        output = str(self.params["output"])
+        if not output:
+            msg = "no output file: pass -o FILE.mcap (or --ros-args -p output:=FILE.mcap)"
+            raise RecorderError(msg)
+        names = _clean_list(self.params["topics"]) or [s.name for s in topic_table.TOPICS]
+        self.specs = []
+        for name in names:
+            try:
+                self.specs.append(topic_table.by_name(name))
+            except KeyError as exc:
+                raise RecorderError(str(exc.args[0])) from None
+        meta_entries = _clean_list(self.params["metadata"])
+        self.user_meta: dict[str, str] = {}
+        for entry in meta_entries:
+            key, sep, value = entry.partition("=")
+            if not sep or not key:
+                msg = f"metadata entry {entry!r} is not KEY=VALUE"
+                raise RecorderError(msg)
+            self.user_meta[key] = value
+        self.attachments = [Path(p) for p in _clean_list(self.params["attachments"])]
+        for path in self.attachments:
+            if not path.is_file():
+                msg = f"attachment {path} is not a readable file"
+                raise RecorderError(msg)
+        self.writer = writer_factory(
+            Path(output),
+            compression=str(self.params["compression"]),
+            chunk_size=int(self.params["chunk_size"]),
+            overwrite=bool(self.params["overwrite"]),
+            library="blade_ros.recorder",
+        )
+        self.counters: dict[str, TopicCounter] = {}
+        self.channels: dict[str, ChannelStats] = {}
+        self.error: RecorderError | None = None
+        self._write_run_metadata()
+        depth = int(self.params["depth"])
+        self.subscriptions = []
+        for spec in self.specs:
+            msg_type = topic_table.message_class(spec.type_name)
+            sub = node.create_subscription(
+                msg_type, spec.name, self._callback_for(spec), topic_table.qos_profile(
+                    spec.qos, depth=depth if spec.qos is not topic_table.QosKind.CLOCK else None
+                ), raw=True,
+            )
+            self.subscriptions.append(sub)
+            self.counters[sub.topic_name] = TopicCounter()
+        self.diag_pub = node.create_publisher(
+            DiagnosticArray, topic_table.DIAGNOSTICS.name,
+            topic_table.qos_profile(topic_table.DIAGNOSTICS.qos),
+        )
+        from rclpy.clock import Clock, ClockType
+
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        node.create_timer(float(self.params["flush_period"]), self._flush, clock=steady)
+        node.create_timer(
+            float(self.params["diagnostics_period"]), self.publish_diagnostics, clock=steady
+        )
+        self.started_ns = time.time_ns()
+
+    # -- set-up ----------------------------------------------------------------------------
+    def _write_run_metadata(self) -> None:
+        now = time.time_ns()
+        run: dict[str, str] = {f"software.{k}": v for k, v in software_info().items()}
+        run["command_line"] = json.dumps(sys.argv)
+        run["recorder.node"] = self.node.get_fully_qualified_name()
+        run["recorder.parameters"] = json.dumps(self.params)
+        run["recorder.start_time_ns"] = str(now)
+        for path in self.attachments:
+            data = path.read_bytes()
+            run[f"attachment.{path.name}.sha256"] = hashlib.sha256(data).hexdigest()
+            self.writer.add_attachment(path.name, data, _media_type(path), now)
+        run.update({f"user.{k}": v for k, v in self.user_meta.items()})
+        self.writer.add_metadata("blade_run", run)
+
+    def _offered_qos(self, topic: str, spec: topic_table.TopicSpec) -> list[dict[str, Any]]:
+        from rclpy.duration import Infinite
+
+        def duration(d: Any) -> dict[str, int]:
+            ns = int(d.nanoseconds)
+            if ns >= Infinite.nanoseconds:
+                return {"sec": 9223372036, "nsec": 854775807}
+            return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+        profiles = []
+        for info in self.node.get_publishers_info_by_topic(topic):
+            q = info.qos_profile
+            profiles.append({
+                "history": q.history.name.lower(), "depth": q.depth,
+                "reliability": q.reliability.name.lower(),
+                "durability": q.durability.name.lower(),
+                "deadline": duration(q.deadline), "lifespan": duration(q.lifespan),
+                "liveliness": q.liveliness.name.lower(),
+                "liveliness_lease_duration": duration(q.liveliness_lease_duration),
+                "avoid_ros_namespace_conventions": q.avoid_ros_namespace_conventions,
+            })
+        return profiles or [topic_table.qos_settings(spec.qos)]
+
+    # -- hot path --------------------------------------------------------------------------
+    def _callback_for(self, spec: topic_table.TopicSpec) -> Any:
+        topic_holder: dict[str, Any] = {}
+        step_index = spec.has_step_index
+
+        def callback(data: bytes, info: dict[str, Any]) -> None:
+            log_time = info.get("received_timestamp") or time.time_ns()
+            stats = topic_holder.get("stats")
+            if stats is None:
+                topic = self.subscriptions[self.specs.index(spec)].topic_name
+                stats = self.writer.add_topic(topic, spec.type_name, self._offered_qos(topic, spec))
+                topic_holder["stats"] = stats
+                topic_holder["counter"] = self.counters[topic]
+            counter: TopicCounter = topic_holder["counter"]
+            publish_time = info.get("source_timestamp") or 0
+            if step_index:
+                try:
+                    stamp, k = stamp_and_step(data)
+                except CdrError:
+                    counter.undecodable += 1
+                else:
+                    counter.step(k)
+                    publish_time = publish_time or stamp
+            self.writer.write(stats, data, log_time, publish_time or log_time)
+            counter.received += 1
+
+        return callback
+
+    def _flush(self) -> None:
+        if self.error is None and self.writer.message_count:
+            self.writer.flush()
+
+    # -- diagnostics and end ---------------------------------------------------------------
+    def counter_summary(self) -> dict[str, dict[str, int]]:
+        """Counters per resolved topic."""
+        return {topic: c.as_dict() for topic, c in self.counters.items()}
+
+    def publish_diagnostics(self) -> None:
+        """Publish the counters on ``diagnostics``."""
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+        status = DiagnosticStatus()
+        status.name = f"blade_recorder: {self.node.get_fully_qualified_name()}"
+        status.hardware_id = str(self.params["output"])
+        lost = sum(c.gaps + c.out_of_order + c.undecodable for c in self.counters.values())
+        if self.error is not None:
+            status.level = DiagnosticStatus.ERROR
+            status.message = str(self.error)
+        elif lost:
+            status.level = DiagnosticStatus.WARN
+            status.message = f"{lost} step gaps / out-of-order / undecodable messages"
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = f"recording, {self.writer.message_count} messages"
+        values = [KeyValue(key="messages_written", value=str(self.writer.message_count))]
+        for topic, c in self.counters.items():
+            values += [KeyValue(key=f"{topic} {k}", value=str(v)) for k, v in c.as_dict().items()]
+        status.values = values
+        arr = DiagnosticArray()
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        arr.status = [status]
+        self.diag_pub.publish(arr)
+
+    def snapshot_node_parameters(self, timeout: float) -> dict[str, dict[str, str]]:
+        """Parameters of the other nodes in the graph (name -> value as YAML), best effort."""
+        from rcl_interfaces.srv import GetParameters, ListParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        own = self.node.get_fully_qualified_name()
+        deadline = time.monotonic() + timeout
+        result: dict[str, dict[str, str]] = {}
+        for name, ns in self.node.get_node_names_and_namespaces():
+            fqn = (ns.rstrip("/") + "/" + name) if ns != "/" else "/" + name
+            if fqn == own or name.startswith("_"):
+                continue
+            values: dict[str, str] = {}
+            list_cli = self.node.create_client(ListParameters, f"{fqn}/list_parameters")
+            get_cli = self.node.create_client(GetParameters, f"{fqn}/get_parameters")
+            try:
+                if not list_cli.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
+                    result[fqn] = {"_error": "parameter services not available"}
+                    continue
+                names = self._call(list_cli, ListParameters.Request(), deadline)
+                if names is None:
+                    result[fqn] = {"_error": "list_parameters timed out"}
+                    continue
+                req = GetParameters.Request(names=list(names.result.names))
+                got = self._call(get_cli, req, deadline)
+                if got is None:
+                    result[fqn] = {"_error": "get_parameters timed out"}
+                    continue
+                for pname, pvalue in zip(req.names, got.values, strict=True):
+                    values[pname] = json.dumps(parameter_value_to_python(pvalue), default=str)
+                result[fqn] = values
+            finally:
+                self.node.destroy_client(list_cli)
+                self.node.destroy_client(get_cli)
+        return result
+
+    def _call(self, client: Any, request: Any, deadline: float) -> Any:
+        import rclpy
+
+        future = client.call_async(request)
+        while not future.done() and time.monotonic() < deadline:
+            rclpy.spin_once(self.node, timeout_sec=0.02)
+        return future.result() if future.done() else None
+
+    def finalize(self) -> None:
+        """Store counters and node parameters, then write the summary and close the file.
+
+        Raises:
+            RecorderError: The file could not be finalized.
+        """
+        if self.error is None and bool(self.params["node_parameters"]):
+            for fqn, values in self.snapshot_node_parameters(timeout=2.0).items():
+                self.writer.add_metadata(f"node_parameters:{fqn}", values)
+        counters = {"counters": json.dumps(self.counter_summary()),
+                    "stop_time_ns": str(time.time_ns()),
+                    "messages_written": str(self.writer.message_count)}
+        if self.error is None:
+            self.writer.add_metadata("blade_recorder", counters)
+        self.writer.close(custom_data={"blade.recorder_counters": counters["counters"]})
+
+
+def _declare(node: Node) -> None:
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    for name, (default, description) in PARAMETERS.items():
+        node.declare_parameter(name, default, ParameterDescriptor(description=description))
+
+
+def run_recorder(
+    argv: Sequence[str] | None = None,
+    overrides: dict[str, Any] | None = None,
+    *,
+    duration: float | None = None,
+) -> int:
+    """Run the recorder until SIGINT/SIGTERM (or ``duration`` seconds).
+
+    Args:
+        argv: Command line including ROS arguments (``--ros-args ...``); default sys.argv.
+        overrides: Parameter values that win over the command line (from `blade record`).
+        duration: Stop after this many seconds (None: until a signal).
+
+    Returns:
+        Exit code: 0 on a finalized file, `EXIT_ERROR` when recording or finalizing failed,
+        `EXIT_USAGE` for a bad configuration.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+
+    args = list(sys.argv if argv is None else argv)
+    context = rclpy.Context()
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    stop = {"signal": 0}
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop["signal"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = 0
+    try:
+        from rclpy.node import Node
+
+        params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
+        node = Node("blade_recorder", context=context, parameter_overrides=params)
+        _declare(node)
+        try:
+            rec = _Recorder(node)
+        except (RecorderError, ValueError, ImportError, FileNotFoundError) as exc:
+            print(f"blade record: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        print(
+            f"blade record: recording {', '.join(s.topic_name for s in rec.subscriptions)} "
+            f"to {rec.writer.path}", file=sys.stderr, flush=True,
+        )
+        end = None if duration is None else time.monotonic() + duration
+        while not stop["signal"] and (end is None or time.monotonic() < end):
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except RecorderError as exc:
+                rec.error = exc
+                print(f"blade record: {exc}", file=sys.stderr)
+                code = EXIT_ERROR
+                break
+        try:
+            rec.finalize()
+        except RecorderError as exc:
+            if rec.error is None:
+                print(f"blade record: {exc}", file=sys.stderr)
+            code = EXIT_ERROR
+        else:
+            total = rec.writer.message_count
+            lost = {t: c for t, c in rec.counter_summary().items()
+                    if c["gaps"] or c["out_of_order"] or c["undecodable"]}
+            print(f"blade record: wrote {total} messages to {rec.writer.path}"
+                  + (f"; step gaps: {lost}" if lost else ""), file=sys.stderr)
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if context.ok():
+            rclpy.shutdown(context=context)
+    return code
+
+
+def main() -> int:
+    """Entry point of ``ros2 run blade_recorder record``."""
+    return run_recorder(sys.argv)

@@ -1,0 +1,286 @@
+"""The single table of the loop's topics: name, message type, QoS, units and array layout.
+
+Nodes, the recorder, replay, the offline analysis and the docs all read `TOPICS`. Names are
+*relative* (no leading ``/``) so that ``--ros-args -r __ns:=/blade`` or ``-r name:=other``
+remapping works; ``/clock`` is absolute because rclpy's time source subscribes to exactly that
+name.
+
+Time-series convention (project-wide): a topic's messages ordered by the control step index
+``k`` (0-based, one per control period ``dt``) form its time series; ``header.stamp`` is the time
+of step k (sim time in lockstep mode, wall time in real-time mode). Array fields are flat,
+row-major; `TopicSpec.layout` gives each array's shape.
+
+This module imports no ROS package at import time; `qos_profile` and `message_class` import
+rclpy / the generated message modules lazily.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from rclpy.qos import QoSProfile
+
+__all__ = [
+    "ACTUATOR_COMMAND",
+    "CLOCK",
+    "DIAGNOSTICS",
+    "DISTURBANCE",
+    "LOOP_TOPICS",
+    "MODAL_ESTIMATE",
+    "PLANT_STATE",
+    "SENSOR_VOLTAGES",
+    "TOPICS",
+    "QosKind",
+    "TopicSpec",
+    "by_name",
+    "by_resolved_name",
+    "message_class",
+    "qos_profile",
+    "qos_settings",
+    "resolve",
+]
+
+
+class QosKind(Enum):
+    """The QoS profiles the loop uses (see `qos_settings` for the exact values)."""
+
+    #: Loop data: RELIABLE, KEEP_LAST 10, VOLATILE (the rclpy default profile).
+    LOOP = "loop"
+    #: ``/clock``: BEST_EFFORT, KEEP_LAST 1, VOLATILE (what rclpy's time source subscribes with).
+    CLOCK = "clock"
+    #: ``diagnostics``: RELIABLE, KEEP_LAST 10, VOLATILE.
+    DIAGNOSTICS = "diagnostics"
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One topic of the loop.
+
+    Attributes:
+        name: Topic name, relative unless it must be absolute (``/clock``).
+        type_name: ROS type, ``pkg/msg/Type``.
+        qos: QoS profile kind.
+        publisher: The node (package) that publishes it.
+        description: What the topic carries.
+        units: Unit of each numeric field (field name -> unit).
+        layout: Shape of each array field (field name -> shape in words, row-major).
+    """
+
+    name: str
+    type_name: str
+    qos: QosKind
+    publisher: str
+    description: str
+    units: dict[str, str] = field(default_factory=dict)
+    layout: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def has_step_index(self) -> bool:
+        """True when the message starts with ``std_msgs/Header header`` + ``uint64 k``."""
+        return self.type_name.startswith("msgs_schema/msg/")
+
+
+SENSOR_VOLTAGES = TopicSpec(
+    name="sensor_voltages",
+    type_name="msgs_schema/msg/SensorVoltages",
+    qos=QosKind.LOOP,
+    publisher="blade_sim_node",
+    description="Noisy sensor output voltages us_k of control step k.",
+    units={"us": "V"},
+    layout={"us": "(n_sensors,): one entry per sensor channel"},
+)
+DISTURBANCE = TopicSpec(
+    name="disturbance",
+    type_name="msgs_schema/msg/Disturbance",
+    qos=QosKind.LOOP,
+    publisher="blade_sim_node",
+    description="External loads w_k applied during step k (paper's w, Fig. 3).",
+    units={"w": "N (f1 f2 f3), N*m (m1 m2 m3)"},
+    layout={
+        "w": "(n_elements, 6): row n = [f1 f2 f3 m1 m2 m3] of element n+1, resultant force "
+        "and moment applied uniformly along the element, b frame"
+    },
+)
+ACTUATOR_COMMAND = TopicSpec(
+    name="actuator_command",
+    type_name="msgs_schema/msg/ActuatorCommand",
+    qos=QosKind.LOOP,
+    publisher="lqr_node",
+    description="Actuator voltage rate ua_dot_k = -K x_hat_k (saturated) and voltage ua.",
+    units={"ua_dot": "V/s", "ua": "V"},
+    layout={
+        "ua_dot": "(n_actuators,): ATR 24 = 6 stations x 4 AFCs, index = 4*station + afc",
+        "ua": "(n_actuators,): same layout as ua_dot",
+    },
+)
+MODAL_ESTIMATE = TopicSpec(
+    name="modal_estimate",
+    type_name="msgs_schema/msg/ModalEstimate",
+    qos=QosKind.LOOP,
+    publisher="estimator_node",
+    description="Kalman estimate x_hat_k of the reduced design model's modal state.",
+    units={
+        "x_hat": "modal coordinates of the design model",
+        "innovation_norm": "V",
+        "covariance_trace": "(units of x_hat)^2",
+    },
+    layout={"x_hat": "(n_x,): design-model state order"},
+)
+PLANT_STATE = TopicSpec(
+    name="plant_state",
+    type_name="msgs_schema/msg/PlantState",
+    qos=QosKind.LOOP,
+    publisher="blade_sim_node",
+    description="Optional true plant state at selected FE nodes (paper's Fig. 10).",
+    units={"f": "N", "m": "N*m", "v": "m/s", "omega": "rad/s", "nodes": "1-based node number"},
+    layout={
+        "nodes": "(n_sel,)",
+        "f": "(n_sel, 3), B frame",
+        "m": "(n_sel, 3), B frame",
+        "v": "(n_sel, 3), B frame",
+        "omega": "(n_sel, 3), B frame",
+    },
+)
+DIAGNOSTICS = TopicSpec(
+    name="diagnostics",
+    type_name="diagnostic_msgs/msg/DiagnosticArray",
+    qos=QosKind.DIAGNOSTICS,
+    publisher="every node",
+    description="Health: one DiagnosticStatus per node/concern (counters as key/values).",
+)
+CLOCK = TopicSpec(
+    name="/clock",
+    type_name="rosgraph_msgs/msg/Clock",
+    qos=QosKind.CLOCK,
+    publisher="blade_sim_node (lockstep), or replay --clock",
+    description="Simulation time; nodes with use_sim_time:=true follow it.",
+    units={"clock": "s + ns"},
+)
+
+#: Every topic of the loop, in documentation order.
+TOPICS: tuple[TopicSpec, ...] = (
+    SENSOR_VOLTAGES,
+    DISTURBANCE,
+    MODAL_ESTIMATE,
+    ACTUATOR_COMMAND,
+    PLANT_STATE,
+    DIAGNOSTICS,
+    CLOCK,
+)
+#: The topics published once per control step (the recorder benchmark's topic set).
+LOOP_TOPICS: tuple[TopicSpec, ...] = (
+    SENSOR_VOLTAGES,
+    DISTURBANCE,
+    MODAL_ESTIMATE,
+    ACTUATOR_COMMAND,
+    PLANT_STATE,
+    CLOCK,
+)
+
+
+def resolve(name: str, namespace: str = "/") -> str:
+    """Fully qualified name of a topic name in a namespace (no remapping).
+
+    Args:
+        name: Relative or absolute topic name.
+        namespace: Node namespace, absolute.
+
+    Returns:
+        The absolute name, e.g. ``resolve("sensor_voltages") == "/sensor_voltages"``.
+    """
+    if name.startswith("/"):
+        return name
+    if not namespace.startswith("/"):
+        msg = f"namespace {namespace!r} must be absolute"
+        raise ValueError(msg)
+    return namespace.rstrip("/") + "/" + name
+
+
+def by_name(name: str) -> TopicSpec:
+    """The spec of a topic given its table name (``sensor_voltages``, ``/clock``).
+
+    Raises:
+        KeyError: Not a topic of the table; the message lists the known names.
+    """
+    for spec in TOPICS:
+        if name in (spec.name, resolve(spec.name)):
+            return spec
+    known = ", ".join(spec.name for spec in TOPICS)
+    msg = f"unknown topic {name!r}; the loop's topics are: {known}"
+    raise KeyError(msg)
+
+
+def by_resolved_name(name: str, namespace: str = "/") -> TopicSpec | None:
+    """The spec whose name resolves to ``name`` in ``namespace``, or None."""
+    for spec in TOPICS:
+        if resolve(spec.name, namespace) == name:
+            return spec
+    return None
+
+
+_QOS: dict[QosKind, dict[str, Any]] = {
+    QosKind.LOOP: {"history": "keep_last", "depth": 10, "reliability": "reliable",
+                   "durability": "volatile"},
+    QosKind.CLOCK: {"history": "keep_last", "depth": 1, "reliability": "best_effort",
+                    "durability": "volatile"},
+    QosKind.DIAGNOSTICS: {"history": "keep_last", "depth": 10, "reliability": "reliable",
+                          "durability": "volatile"},
+}
+
+
+def qos_settings(kind: QosKind) -> dict[str, Any]:
+    """The QoS of a profile kind as plain values (history, depth, reliability, durability)."""
+    return dict(_QOS[kind])
+
+
+def qos_profile(kind: QosKind, depth: int | None = None) -> QoSProfile:
+    """The rclpy QoSProfile of a profile kind.
+
+    Args:
+        kind: Profile kind.
+        depth: Override the history depth (the recorder subscribes deeper than publishers).
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    s = _QOS[kind]
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=s["depth"] if depth is None else depth,
+        reliability=(
+            ReliabilityPolicy.RELIABLE
+            if s["reliability"] == "reliable"
+            else ReliabilityPolicy.BEST_EFFORT
+        ),
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def message_class(type_name: str) -> Any:
+    """Import the generated Python class of a ROS type ``pkg/msg/Type``.
+
+    Raises:
+        ValueError: ``type_name`` is not of the form ``pkg/msg/Type``.
+        ImportError: The interface package is not installed (run tools/setup_ros.sh).
+    """
+    parts = type_name.split("/")
+    if len(parts) != 3 or parts[1] != "msg" or not all(parts):
+        msg = f"ROS type {type_name!r} is not of the form 'pkg/msg/Type'"
+        raise ValueError(msg)
+    pkg, _, cls = parts
+    try:
+        module = importlib.import_module(f"{pkg}.msg")
+    except ImportError as exc:
+        msg = (
+            f"cannot import the message package {pkg!r} for {type_name} ({exc}); "
+            "build the interfaces with tools/setup_ros.sh VENV"
+        )
+        raise ImportError(msg) from None
+    try:
+        return getattr(module, cls)
+    except AttributeError:
+        msg = f"package {pkg!r} has no message {cls!r}"
+        raise ImportError(msg) from None
