@@ -75,8 +75,7 @@ class Section:
     @property
     def stiffness(self) -> FloatArray:
         """(6, 6) inverse of the flexibility."""
-        out: FloatArray = np.linalg.inv(self.flexibility)
-        return out
+        return np.asarray(np.linalg.inv(self.flexibility), dtype=np.float64)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,8 +126,7 @@ class Blade:
 
 
 def _vec3(v: Any) -> FloatArray:
-    arr = np.asarray(v, dtype=float).reshape(3)
-    return arr
+    return np.asarray(v, dtype=float).reshape(3)
 
 
 def _jsonable(obj: Any) -> Any:
@@ -167,7 +165,7 @@ _Yaml12FloatLoader.add_implicit_resolver(
 
 def parse_yaml(text: str) -> Any:
     """Parse YAML text with YAML 1.2 float syntax (see :class:`_Yaml12FloatLoader`)."""
-    return yaml.load(text, Loader=_Yaml12FloatLoader)  # noqa: S506 - SafeLoader subclass
+    return yaml.load(text, Loader=_Yaml12FloatLoader)  # a SafeLoader subclass
 
 
 class _Reader:
@@ -189,7 +187,8 @@ class _Reader:
             raise self.fail(path, "missing (required)")
         return data[key]
 
-    def number(self, value: Any, key: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    def number(self, value: Any, key: str, *, positive: bool = False,
+               nonneg: bool = False) -> float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(key, f"expected a number, got {value!r}")
         x = float(value)
@@ -246,8 +245,8 @@ def _parse_flexibility(r: _Reader, sec: Mapping[str, Any]) -> FloatArray:
         return np.diag(1.0 / np.asarray(diag))
     stiff = r.array(k, "section.stiffness", (6, 6))
     stiff = r.spd(stiff, "section.stiffness", "the 6x6 stiffness matrix")
-    flex: FloatArray = np.linalg.inv(stiff)
-    return 0.5 * (flex + flex.T)
+    inv = np.asarray(np.linalg.inv(stiff), dtype=np.float64)
+    return 0.5 * (inv + inv.T)
 
 
 def _parse_inertia(r: _Reader, sec: Mapping[str, Any]) -> FloatArray:

@@ -32,6 +32,7 @@ applied uniformly along the element, B-frame measure numbers (the paper's
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -41,7 +42,7 @@ from .blade import Blade, Section
 from .so3 import tilde
 
 FloatArray = NDArray[np.float64]
-Array = NDArray[np.generic]
+Array = NDArray[Any]
 
 E1 = np.array([1.0, 0.0, 0.0])
 
@@ -204,7 +205,8 @@ def element_residual(
     st = element_state(disc, xn, ua_)
     e1g = st.gamma + E1
     cross = np.cross
-    f = np.empty((disc.n_elements, 12), dtype=np.result_type(xn, ua_))
+    dtype = np.result_type(xn, ua_, *(a for a in (xn_dot, w, ua_dot) if a is not None))
+    f = np.empty((disc.n_elements, 12), dtype=dtype)
     f[:, 0:3] = cross(st.kappa, st.F) - cross(st.Omega, st.P)
     f[:, 3:6] = (cross(st.kappa, st.M) + cross(e1g, st.F) - cross(st.Omega, st.H)
                  - cross(st.V, st.P))

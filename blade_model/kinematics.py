@@ -82,13 +82,13 @@ def tip_rotation_and_sensitivity(
     phi = -kappa * dl[:, None]
     step = expm_so3(phi)
     jl = left_jacobian(phi)
-    rot = np.empty((n + 1, 3, 3))
+    rot = np.empty((n + 1, 3, 3), dtype=step.dtype)
     rot[0] = np.eye(3)
     for k in range(n):
         rot[k + 1] = step[k] @ rot[k]
     c_tip = rot[n]
     q = vectors_b @ c_tip.T
-    dq = np.empty((n, vectors_b.shape[0], 3, 3))
+    dq = np.empty((n, vectors_b.shape[0], 3, 3), dtype=step.dtype)
     for k in range(n):
         # δ(Cᴺ q_b) = Δl · Cᴺ (Cᵏ⁺¹)ᵀ · (Cᵏ⁺¹ q_b)~ · J_l(φᵏ) δκ̄ᵏ
         left = c_tip @ rot[k + 1].T

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections import Counter
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -175,8 +176,8 @@ def compute_modes(lin: LinearModel, count: int | None = None, *,
         lu = spla.splu(sp.csc_matrix(lin.JX + sigma * lin.JXdot))
         jxd = lin.JXdot
 
-        def matvec(v: NDArray[np.generic]) -> NDArray[np.generic]:
-            out: NDArray[np.generic] = -lu.solve(np.asarray(jxd @ v))
+        def matvec(v: NDArray[Any]) -> NDArray[Any]:
+            out: NDArray[Any] = -lu.solve(np.asarray(jxd @ v))
             return out
 
         op = spla.LinearOperator((n, n), matvec=matvec, dtype=float)

@@ -6,10 +6,12 @@ a matrix result ``(..., 3, 3)``. They accept complex input (for complex-step che
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-Array = NDArray[np.generic]
+Array = NDArray[Any]
 
 _SMALL = 1e-4  # below this rotation angle the series forms are used (error < 1e-17)
 
@@ -45,7 +47,8 @@ def expm_so3(phi: Array) -> Array:
     a, b, _ = _coefficients(phi)
     k = tilde(phi)
     eye = np.broadcast_to(np.eye(3), k.shape)
-    return eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+    out: Array = eye + a[..., None, None] * k + b[..., None, None] * (k @ k)
+    return out
 
 
 def left_jacobian(phi: Array) -> Array:
@@ -54,7 +57,8 @@ def left_jacobian(phi: Array) -> Array:
     _, b, c = _coefficients(phi)
     k = tilde(phi)
     eye = np.broadcast_to(np.eye(3), k.shape)
-    return eye + b[..., None, None] * k + c[..., None, None] * (k @ k)
+    out: Array = eye + b[..., None, None] * k + c[..., None, None] * (k @ k)
+    return out
 
 
 def rotation_vector(C: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1,0 +1,59 @@
+"""Argument helpers shared by the `blade` subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def vector3(text: str) -> NDArray[np.float64]:
+    """Parse 'X,Y,Z' into a 3-vector (argparse type)."""
+    parts = text.split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        msg = f"expected three comma-separated numbers like 0,0,72, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if len(values) != 3 or not all(np.isfinite(values)):
+        msg = f"expected three finite comma-separated numbers, got {text!r}"
+        raise argparse.ArgumentTypeError(msg)
+    return np.array(values)
+
+
+def positive_int(text: str) -> int:
+    """Parse a positive integer (argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        msg = f"expected a positive integer, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if value < 1:
+        msg = f"expected a positive integer, got {value}"
+        raise argparse.ArgumentTypeError(msg)
+    return value
+
+
+def print_json(data: Any) -> None:
+    """Write ``data`` as JSON to stdout (numpy arrays and scalars converted)."""
+
+    def default(obj: Any) -> Any:
+        if isinstance(obj, np.ndarray):
+            return obj.tolist()
+        if isinstance(obj, np.generic):
+            return obj.item()
+        msg = f"not JSON serializable: {type(obj).__name__}"
+        raise TypeError(msg)
+
+    json.dump(data, sys.stdout, indent=2, default=default)
+    sys.stdout.write("\n")
+
+
+def error(message: str, code: int = 2) -> int:
+    """Print ``blade: error: message`` to stderr and return the exit code."""
+    print(f"blade: error: {message}", file=sys.stderr)
+    return code
