@@ -32,7 +32,9 @@ ComplexArray = NDArray[np.complex128]
 
 CLASS_OF_STRAIN = ("ext", "bc", "bf", "tors", "bf", "bc")  # F1 F2 F3 M1 M2 M3
 CLASS_NAMES = ("bf", "bc", "tors", "ext")
-DENSE_EIG_LIMIT = 60  # elements; above this :func:`compute_modes` uses shift-invert Arnoldi
+# Elements above which :func:`compute_modes` with a mode count uses shift-invert Arnoldi
+# (bench_core: at N = 50 the dense two-sided eig takes ~0.9 s, Arnoldi for 20 modes ~0.02 s).
+DENSE_EIG_LIMIT = 20
 
 
 @dataclasses.dataclass(frozen=True)
