@@ -466,5 +466,7 @@ def run_recorder(
 
 
 def main() -> int:
-    """Entry point of ``ros2 run blade_recorder record``."""
-    return run_recorder(sys.argv)
+    """Entry point of ``ros2 run blade_recorder record`` (options as ``blade record``)."""
+    from blade_ros.cli import record_main
+
+    return record_main(sys.argv[1:])

@@ -38,6 +38,7 @@ __all__ = [
     "TopicSpec",
     "by_name",
     "by_resolved_name",
+    "markdown_table",
     "message_class",
     "qos_profile",
     "qos_settings",
@@ -113,7 +114,7 @@ ACTUATOR_COMMAND = TopicSpec(
     description="Actuator voltage rate ua_dot_k = -K x_hat_k (saturated) and voltage ua.",
     units={"ua_dot": "V/s", "ua": "V"},
     layout={
-        "ua_dot": "(n_actuators,): ATR 24 = 6 stations x 4 AFCs, index = 4*station + afc",
+        "ua_dot": "(n_actuators,): blade_model's actuator order (ATR: 24 = 6 stations x 4 AFCs)",
         "ua": "(n_actuators,): same layout as ua_dot",
     },
 )
@@ -284,3 +285,24 @@ def message_class(type_name: str) -> Any:
     except AttributeError:
         msg = f"package {pkg!r} has no message {cls!r}"
         raise ImportError(msg) from None
+
+
+def markdown_table() -> str:
+    """The topic table as Markdown (msgs_schema/README.md embeds it; a test keeps it equal)."""
+    lines = [
+        "| topic | type | QoS | publisher | units | array layout |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in TOPICS:
+        q = _QOS[s.qos]
+        qos = f"{q['reliability']}, {q['history']} {q['depth']}, {q['durability']}"
+        units = "; ".join(f"`{k}`: {v}" for k, v in s.units.items()) or "—"
+        layout = "; ".join(f"`{k}`: {v}" for k, v in s.layout.items()) or "—"
+        lines.append(
+            f"| `{s.name}` | `{s.type_name}` | {qos} | {s.publisher} | {units} | {layout} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    print(markdown_table(), end="")

@@ -2,8 +2,8 @@
 std_msgs/Header header
 # Control step index k of the estimate this command was computed from.
 uint64 k
-# Commanded voltage rate per actuator, in V/s (ATR: 24 = 6 stations x 4 AFCs,
-# station-major: index = 4 * station + afc).
+# Commanded voltage rate per actuator, in V/s, in the blade model's actuator order
+# (the `ua` vector of blade_model; ATR: 24 = 6 stations x 4 AFCs).
 float64[] ua_dot
 # Resulting actuator voltage per actuator, in V, same layout as ua_dot.
 float64[] ua

@@ -1,0 +1,39 @@
+"""`blade record` and `blade replay`: MCAP recording and replay of the loop topics.
+
+The heavy imports (rclpy, mcap) happen inside the commands, so `blade --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from blade_ros.cli import (
+    add_record_arguments,
+    add_replay_arguments,
+    record_command,
+    replay_command,
+)
+
+__all__ = ["register"]
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``record`` and ``replay`` subcommands to the `blade` parser."""
+    rec: argparse.ArgumentParser = subparsers.add_parser(
+        "record",
+        help="record the loop topics to a rosbag2-layout MCAP file",
+        description=(
+            "Record the loop topics (raw CDR) to FILE.mcap in rosbag2 layout until SIGINT or "
+            "SIGTERM; --recover repairs a file whose recorder was killed."
+        ),
+    )
+    add_record_arguments(rec)
+    rec.set_defaults(func=record_command)
+    rep: argparse.ArgumentParser = subparsers.add_parser(
+        "replay",
+        help="publish a recording back with its original timing",
+        description="Publish FILE.mcap back with its original timing (scaled by --rate).",
+    )
+    add_replay_arguments(rep)
+    rep.set_defaults(func=replay_command)
