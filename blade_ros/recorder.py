@@ -197,9 +197,8 @@ class _Recorder:
         for spec in self.specs:
             msg_type = topic_table.message_class(spec.type_name)
             sub = node.create_subscription(
-                msg_type, spec.name, self._callback_for(spec), topic_table.qos_profile(
-                    spec.qos, depth=depth if spec.qos is not topic_table.QosKind.CLOCK else None
-                ), raw=True,
+                msg_type, spec.name, self._callback_for(spec),
+                topic_table.qos_profile(spec.qos, depth=depth), raw=True,
             )
             self.subscriptions.append(sub)
             self.counters[sub.topic_name] = TopicCounter()

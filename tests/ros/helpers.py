@@ -66,10 +66,12 @@ def plain(value: Any) -> Any:
     if hasattr(value, "get_fields_and_field_types"):
         return {f: plain(getattr(value, f)) for f in value.get_fields_and_field_types()}
     if hasattr(value, "__dataclass_fields__"):
+        # rosbags message classes: constants are upper-case class fields, not message fields.
         return {f: plain(getattr(value, f)) for f in value.__dataclass_fields__
-                if f != "__msgtype__"}
+                if f != "__msgtype__" and not f.isupper()}
     if hasattr(value, "__slots__") and not isinstance(value, (bytes, str)):
-        return {f: plain(getattr(value, f)) for f in value.__slots__ if not f.startswith("_")}
+        return {f: plain(getattr(value, f)) for f in value.__slots__
+                if not f.startswith("_") and not f.isupper()}
     if isinstance(value, (bytes, bytearray)):
         # rclpy gives a ROS `byte` field as bytes of length 1; the readers give an int.
         return value[0] if len(value) == 1 else list(value)
@@ -134,6 +136,9 @@ class Publishers:
         """Block until every publisher is matched with a subscriber."""
         wait_until(lambda: all(p.get_subscription_count() > 0 for p in self.pubs.values()),
                    timeout, "the recorder's subscriptions")
+        # Discovery is asymmetric: the reader may match this writer a little later, and
+        # volatile samples published before that are never delivered to it.
+        time.sleep(0.5)
 
     def publish(self, name: str, msg: Any) -> None:
         """Publish on the topic with table name ``name``."""
