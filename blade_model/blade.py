@@ -29,7 +29,7 @@ import re
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -37,6 +37,9 @@ from numpy.typing import NDArray
 
 from .errors import BladeFileError
 from .so3 import tilde
+
+if TYPE_CHECKING:
+    from .actuators import ActuatorLayout, SensorSpec
 
 FloatArray = NDArray[np.float64]
 
@@ -118,6 +121,8 @@ class Blade:
     motion: Motion
     source: str = "<dict>"
     data: Mapping[str, Any] = dataclasses.field(default_factory=dict, compare=False)
+    actuators: ActuatorLayout | None = None
+    sensors: SensorSpec | None = None
 
     def digest(self) -> str:
         """SHA-256 of the blade's canonical content (independent of file formatting)."""
@@ -221,6 +226,26 @@ class _Reader:
         return 0.5 * (mat + mat.T)
 
 
+def offset_stiffness(diag: FloatArray, tension_center: FloatArray,
+                     shear_center: FloatArray) -> FloatArray:
+    """6x6 stiffness about the reference line of a section whose axial and bending stiffness
+    act about the tension centre and whose shear acts at the shear centre.
+
+    ``diag`` = (EA, GA2, GA3, GJ, EI2, EI3) about those centres; ``tension_center`` = (e2, e3)
+    and ``shear_center`` = (d2, d3) are their positions in the cross-section (m). The strains
+    there are ``γ1ᶜ = γ1 + e3 κ2 − e2 κ3``, ``γ2ᶜ = γ2 − d3 κ1``, ``γ3ᶜ = γ3 + d2 κ1``
+    (κ unchanged), i.e. ``εᶜ = T ε``, so by energy ``K = Tᵀ diag T``: an offset tension centre
+    couples extension with bending, an offset shear centre couples shear with torsion.
+    """
+    t = np.eye(6)
+    t[0, 4] = tension_center[1]
+    t[0, 5] = -tension_center[0]
+    t[1, 3] = -shear_center[1]
+    t[2, 3] = shear_center[0]
+    out: FloatArray = t.T @ np.diag(diag) @ t
+    return 0.5 * (out + out.T)
+
+
 def _parse_flexibility(r: _Reader, sec: Mapping[str, Any]) -> FloatArray:
     has_k = "stiffness" in sec
     has_f = "flexibility" in sec
@@ -231,18 +256,22 @@ def _parse_flexibility(r: _Reader, sec: Mapping[str, Any]) -> FloatArray:
         return r.spd(flex, "section.flexibility", "the 6x6 flexibility [[R, S], [S^T, T]]")
     k = sec["stiffness"]
     if isinstance(k, Mapping):
-        unknown = set(k) - set(STIFFNESS_KEYS)
+        allowed = (*STIFFNESS_KEYS, "tension_center", "shear_center")
+        unknown = set(k) - set(allowed)
         if unknown:
             raise r.fail(
                 f"section.stiffness.{sorted(unknown)[0]}",
-                f"unknown key; expected some of {', '.join(STIFFNESS_KEYS)}",
+                f"unknown key; expected some of {', '.join(allowed)}",
             )
         diag = [
             r.number(r.require(k, name, f"section.stiffness.{name}"),
                      f"section.stiffness.{name}", positive=True)
             for name in STIFFNESS_KEYS
         ]
-        return np.diag(1.0 / np.asarray(diag))
+        tc = r.array(k.get("tension_center", [0.0, 0.0]), "section.stiffness.tension_center",
+                     (2,))
+        sc = r.array(k.get("shear_center", [0.0, 0.0]), "section.stiffness.shear_center", (2,))
+        return np.linalg.inv(offset_stiffness(np.asarray(diag), tc, sc))
     stiff = r.array(k, "section.stiffness", (6, 6))
     stiff = r.spd(stiff, "section.stiffness", "the 6x6 stiffness matrix")
     inv = np.asarray(np.linalg.inv(stiff), dtype=np.float64)
@@ -308,7 +337,19 @@ def blade_from_dict(data: Any, source: str = "<dict>") -> Blade:
                 (3,)),
         r.array(motion_map.get("root_velocity", [0.0, 0.0, 0.0]), "motion.root_velocity", (3,)),
     )
-    return Blade(name, span, int(elements_raw), section, motion, source, dict(top))
+    from .actuators import parse_actuators, parse_sensors
+
+    actuators = parse_actuators(r, top["actuators"]) if "actuators" in top else None
+    sensors = parse_sensors(r, top["sensors"]) if "sensors" in top else None
+    if sensors is not None and actuators is None:
+        raise r.fail("sensors", "sensors are co-located with the actuators: add 'actuators'")
+    if actuators is not None:
+        try:
+            actuators.station_of_elements(int(elements_raw))
+        except ValueError as exc:
+            raise r.fail("elements", str(exc)) from None
+    return Blade(name, span, int(elements_raw), section, motion, source, dict(top),
+                 actuators, sensors)
 
 
 def packaged_blades() -> list[str]:
