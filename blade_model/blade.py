@@ -271,7 +271,7 @@ def _parse_flexibility(r: _Reader, sec: Mapping[str, Any]) -> FloatArray:
         tc = r.array(k.get("tension_center", [0.0, 0.0]), "section.stiffness.tension_center",
                      (2,))
         sc = r.array(k.get("shear_center", [0.0, 0.0]), "section.stiffness.shear_center", (2,))
-        return np.linalg.inv(offset_stiffness(np.asarray(diag), tc, sc))
+        return np.asarray(np.linalg.inv(offset_stiffness(np.asarray(diag), tc, sc)), dtype=float)
     stiff = r.array(k, "section.stiffness", (6, 6))
     stiff = r.spd(stiff, "section.stiffness", "the 6x6 stiffness matrix")
     inv = np.asarray(np.linalg.inv(stiff), dtype=np.float64)

@@ -57,7 +57,8 @@ def main() -> None:
         print(f"\n{omega:g} rad/s ({'fitted' if omega == 0 else 'independent check'})")
         for cls, _hz, w in t3[col]:
             got = f.get(cls, float("nan"))
-            print(f"  {cls:<6} paper {w:>8.2f}  ours {got:>8.2f}  diff {100 * (got / w - 1):+6.2f} %")
+            diff = 100 * (got / w - 1)
+            print(f"  {cls:<6} paper {w:>8.2f}  ours {got:>8.2f}  diff {diff:+6.2f} %")
 
 
 if __name__ == "__main__":
