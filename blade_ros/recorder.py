@@ -222,6 +222,8 @@ class _Recorder:
         run["command_line"] = json.dumps(sys.argv)
         run["recorder.node"] = self.node.get_fully_qualified_name()
         run["recorder.parameters"] = json.dumps(self.params)
+        run["recorder.use_sim_time"] = str(
+            self.node.get_parameter("use_sim_time").value).lower()
         run["recorder.start_time_ns"] = str(now)
         for path in self.attachments:
             data = path.read_bytes()

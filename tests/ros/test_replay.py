@@ -1,0 +1,130 @@
+"""Acceptance 5: replay reproduces the recorded stream (count, order, timing); remap, /clock."""
+
+from __future__ import annotations
+
+import statistics
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from blade_ros import topics as topic_table
+from blade_ros.bag import BagWriter
+from blade_ros.errors import ReplayError
+from blade_ros.mcap_read import Recording
+from blade_ros.replay import parse_remaps, replay
+from tests.ros.helpers import BLADE, sample, start_recorder, stop
+
+pytestmark = pytest.mark.multiprocess
+
+REPLAY_SPECS = [topic_table.SENSOR_VOLTAGES, topic_table.DISTURBANCE,
+                topic_table.ACTUATOR_COMMAND]
+
+
+def write_loop_recording(path: Path, steps: int, dt_ns: int = 1_000_000) -> None:
+    """A recording of three loop topics at 1/dt, every step k at log time k * dt."""
+    from rclpy.serialization import serialize_message
+
+    w = BagWriter(path)
+    chans = {s.name: w.add_topic(topic_table.resolve(s.name), s.type_name,
+                                 [topic_table.qos_settings(s.qos)]) for s in REPLAY_SPECS}
+    t0 = 1_700_000_000_000_000_000
+    for k in range(steps):
+        for i, s in enumerate(REPLAY_SPECS):
+            t = t0 + k * dt_ns + i * 20_000
+            w.write(chans[s.name], serialize_message(sample(s.type_name, k)), t, t)
+    w.close()
+
+
+def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
+    original = tmp_path / "orig.mcap"
+    write_loop_recording(original, steps=1500)
+    copy = tmp_path / "replayed.mcap"
+    proc = start_recorder(copy, topics=[s.name for s in REPLAY_SPECS])
+    try:
+        stats = replay(original, rate=1.0, wait_subscribers=20.0, delay=0.5)
+    finally:
+        code, err = stop(proc)
+    assert code == 0, err
+    src = list(Recording(original).messages())
+    got = list(Recording(copy).messages())
+    assert len(got) == len(src) == 3 * 1500
+    # Receive order across different topics is up to DDS; the send order is the replay's.
+    by_send = sorted(got, key=lambda m: m.publish_time)
+    assert [(m.topic, m.data) for m in by_send] == [(m.topic, m.data) for m in src]
+    for topic in {m.topic for m in src}:
+        assert [m.data for m in got if m.topic == topic] == [
+            m.data for m in src if m.topic == topic]
+    send_err = [abs((g.publish_time - by_send[0].publish_time) - (s.log_time - src[0].log_time))
+                for g, s in zip(by_send, src, strict=True)]
+    recv_err = [abs((g.log_time - by_send[0].log_time) - (s.log_time - src[0].log_time))
+                for g, s in zip(by_send, src, strict=True)]
+    print(f"\nreplay timing error, send time: median {statistics.median(send_err) / 1e6:.3f} ms,"
+          f" max {max(send_err) / 1e6:.3f} ms; receive time: median "
+          f"{statistics.median(recv_err) / 1e6:.3f} ms, max {max(recv_err) / 1e6:.3f} ms; "
+          f"{stats.summary()}")
+    assert statistics.median(send_err) < 1e6
+    assert statistics.median(recv_err) < 1e6
+
+
+def test_replay_rate_scales_time(tmp_path: Path) -> None:
+    original = tmp_path / "orig.mcap"
+    write_loop_recording(original, steps=400, dt_ns=2_500_000)  # 1 s of data
+    stats = replay(original, rate=2.0, delay=0.0)
+    assert sum(stats.published.values()) == 1200
+    assert 0.45 < stats.duration_s < 0.8, stats.duration_s
+
+
+def test_replay_remap_and_clock_drive_a_subscriber(ros_context: Any, tmp_path: Path) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    original = tmp_path / "orig.mcap"
+    write_loop_recording(original, steps=200)
+    node = Node("listener", context=ros_context)
+    got: list[Any] = []
+    clocks: list[Any] = []
+    node.create_subscription(topic_table.message_class(topic_table.SENSOR_VOLTAGES.type_name),
+                             "/sv_remapped", got.append,
+                             topic_table.qos_profile(topic_table.QosKind.LOOP, depth=1000))
+    node.create_subscription(topic_table.message_class(topic_table.CLOCK.type_name), "/clock",
+                             clocks.append,
+                             topic_table.qos_profile(topic_table.QosKind.CLOCK, depth=1000))
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    proc = subprocess.Popen(
+        [BLADE, "replay", str(original), "--topics", "sensor_voltages", "--remap",
+         "sensor_voltages:=sv_remapped", "--clock", "--wait-subscribers", "20"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    end = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.01)
+    deadline = time.monotonic() + 2
+    while len(got) < 200 and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.01)
+    _, err = proc.communicate(timeout=10)
+    ex.shutdown()
+    node.destroy_node()
+    assert proc.returncode == 0, err
+    assert [m.k for m in got] == list(range(200))
+    assert len(clocks) >= 190  # best effort; on loopback essentially all arrive
+    t0 = 1_700_000_000
+    assert clocks[0].clock.sec == t0
+
+
+def test_replay_errors_are_specific(tmp_path: Path) -> None:
+    original = tmp_path / "orig.mcap"
+    write_loop_recording(original, steps=2)
+    with pytest.raises(ReplayError, match="topic 'nope' is not in"):
+        replay(original, topics=["nope"])
+    with pytest.raises(ReplayError, match="rate must be positive"):
+        replay(original, rate=0.0)
+    with pytest.raises(ReplayError, match="is not FROM:=TO"):
+        parse_remaps(["a=b"])
+    res = subprocess.run([BLADE, "replay", str(tmp_path / "missing.mcap")], capture_output=True,
+                         text=True, timeout=60, check=False)
+    assert res.returncode == 2
+    assert "does not exist" in res.stderr

@@ -1,0 +1,111 @@
+"""`ros2 run` layout: packages found by ament_index_python, executables run with ROS args."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from blade_ros.ament_layout import EXIT_NOT_IMPLEMENTED, PACKAGES
+from blade_ros.mcap_read import Recording
+
+NODE_STUBS = [p for p in PACKAGES if p.name != "blade_recorder"]
+
+
+def ros2_run_lookup(package: str, executable: str) -> Path:
+    """What `ros2 run PKG EXE` does: package prefix, then the executable files in lib/PKG."""
+    from ament_index_python.packages import get_package_prefix
+
+    lib = Path(get_package_prefix(package)) / "lib" / package
+    matches = [
+        p for p in lib.rglob("*")
+        if p.is_file() and os.access(p, os.X_OK) and p.name == executable
+    ]
+    assert len(matches) == 1, f"{package}/{executable}: {matches}"
+    return matches[0]
+
+
+@pytest.mark.parametrize("pkg", PACKAGES, ids=lambda p: p.name)
+def test_packages_are_in_the_ament_index(pkg: object) -> None:
+    from ament_index_python.packages import get_package_prefix, get_package_share_directory
+
+    name = pkg.name  # type: ignore[attr-defined]
+    assert Path(get_package_prefix(name)) == Path(sys.prefix)
+    share = Path(get_package_share_directory(name))
+    assert f"<name>{name}</name>" in (share / "package.xml").read_text()
+    for exe in pkg.executables:  # type: ignore[attr-defined]
+        path = ros2_run_lookup(name, exe.name)
+        assert path.read_text().splitlines()[0] == f"#!{sys.prefix}/bin/python"
+
+
+@pytest.mark.parametrize("pkg", NODE_STUBS, ids=lambda p: p.name)
+def test_node_stubs_say_not_implemented(pkg: object, tmp_path: Path) -> None:
+    params = tmp_path / "p.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    rate_hz: 1000.0\n")
+    for exe in pkg.executables:  # type: ignore[attr-defined]
+        path = ros2_run_lookup(pkg.name, exe.name)  # type: ignore[attr-defined]
+        module = exe.target.split(":")[0]
+        try:
+            __import__(module)
+        except ModuleNotFoundError:
+            pass
+        else:
+            pytest.skip(f"{module} exists now; the nodes' own tests cover it")
+        res = subprocess.run(
+            [str(path), "--ros-args", "-p", "x:=1", "-r", "__node:=foo", "--params-file",
+             str(params)], capture_output=True, text=True, timeout=30, check=False,
+        )
+        assert res.returncode == EXIT_NOT_IMPLEMENTED, res.stderr
+        assert "not yet implemented" in res.stderr
+
+
+@pytest.mark.multiprocess
+def test_recorder_executable_takes_ros_args_and_params_file(tmp_path: Path) -> None:
+    out = tmp_path / "r.mcap"
+    params = tmp_path / "p.yaml"
+    params.write_text(
+        "foo:\n  ros__parameters:\n    compression: zstd\n"
+        "/**:\n  ros__parameters:\n    chunk_size: 65536\n    flush_period: 0.5\n"
+    )
+    path = ros2_run_lookup("blade_recorder", "record")
+    proc = subprocess.Popen(
+        [str(path), "--no-node-parameters", "--ros-args", "-r", "__node:=foo",
+         "-p", f"output:={out}", "--params-file", str(params), "-p", "flush_period:=0.25",
+         "-p", "x:=1", "-p", "use_sim_time:=true"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        from tests.ros.helpers import wait_until
+
+        wait_until(out.exists, 30, "the recorder to create its file")
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    run = Recording(out).metadata()["blade_run"]
+    assert run["recorder.node"] == "/foo"
+    import json
+
+    params_used = json.loads(run["recorder.parameters"])
+    assert params_used["compression"] == "zstd"  # node-specific section of the file
+    assert params_used["chunk_size"] == 65536  # /** section
+    assert params_used["flush_period"] == 0.25  # a later -p wins over the file
+    assert str(out) == params_used["output"]
+    assert run["recorder.use_sim_time"] == "true"
+
+
+def test_blade_help_lists_record_and_replay() -> None:
+    res = subprocess.run([str(Path(sys.prefix) / "bin" / "blade"), "--help"],
+                         capture_output=True, text=True, timeout=30, check=False)
+    assert res.returncode == 0
+    assert "record" in res.stdout and "replay" in res.stdout
+    res = subprocess.run(
+        [sys.executable, "-c",
+         "import sys, blade_cli.main as m; m.build_parser(); print('rclpy' in sys.modules)"],
+        capture_output=True, text=True, timeout=30, check=False,
+    )
+    assert res.stdout.strip() == "False", res.stderr
