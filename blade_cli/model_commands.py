@@ -13,7 +13,7 @@ from blade_model.fe import discretize
 from blade_model.linear import linearize
 from blade_model.modal import compute_modes
 from blade_model.steady import Loads, SteadyState, solve_steady
-from blade_model.validation import table2
+from blade_model.validation import table2, table3, table4_paper
 
 from .common import error, positive_int, print_json, vector3
 
@@ -146,16 +146,32 @@ def _steady_cmd(args: argparse.Namespace) -> int:
 
 def _validate(args: argparse.Namespace) -> int:
     rows = table2(args.elements, args.converged_elements)
+    t3 = table3()
+    t4 = _table4()
     if args.json:
-        print_json({"table2": [
-            {"case": r.case, "mode": r.mode, "paper_present": r.paper_present,
-             "paper_exact": r.paper_exact, "ours": r.ours,
-             "diff_present_pct": r.diff_present_pct, "ours_converged": r.ours_converged,
-             "converged_elements": r.converged_elements, "diff_exact_pct": r.diff_exact_pct}
-            for r in rows]})
+        print_json({
+            "table2": [
+                {"case": r.case, "mode": r.mode, "paper_present": r.paper_present,
+                 "paper_exact": r.paper_exact, "ours": r.ours,
+                 "diff_present_pct": r.diff_present_pct, "ours_converged": r.ours_converged,
+                 "converged_elements": r.converged_elements, "diff_exact_pct": r.diff_exact_pct}
+                for r in rows],
+            "table3": [
+                {"omega_rad_s": r.omega, "index": r.index, "class": r.paper_class,
+                 "paper_rad_s": r.paper, "ours_rad_s": r.ours_same_class,
+                 "diff_pct": r.diff_pct, "ours_class_at_index": r.ours_class_at_index,
+                 "ours_rad_s_at_index": r.ours_at_index} for r in t3],
+            "table4": t4,
+        })
         return 0
+    _print_table2(rows, args.elements, args.converged_elements)
+    _print_table3(t3)
+    _print_table4(t4)
+    return 0
+
+
+def _print_table2(rows: list[Any], n: int, nc: int) -> None:
     print("Table 2 — blade structural frequencies (rad/s), Table 1 blade")
-    n, nc = args.elements, args.converged_elements
     print(f"{'mode':<10} {'paper ' + str(n) + ' el.':>12} {'ours ' + str(n) + ' el.':>12} "
           f"{'diff %':>8} | {'exact':>8} {'ours ' + str(nc) + ' el.':>13} {'diff %':>8}")
     case = ""
@@ -170,4 +186,39 @@ def _validate(args: argparse.Namespace) -> int:
     worst_e = max(abs(r.diff_exact_pct) for r in rows)
     print(f"worst |diff|: {worst_p:.3f} % against the paper's {n}-element model, "
           f"{worst_e:.3f} % against the exact values at {nc} elements")
-    return 0
+
+
+def _print_table3(t3: list[Any]) -> None:
+    print("\nTable 3 — ATR-equivalent blade, 12 elements (rad/s); 0 rad/s fitted, "
+          "72 rad/s is the independent check")
+    print(f"{'#':>3} {'class':<6} {'paper 0':>9} {'ours 0':>9} {'diff %':>7} | "
+          f"{'class':<6} {'paper 72':>9} {'ours 72':>9} {'diff %':>7} {'ours #n at 72':>15}")
+    zero = [r for r in t3 if r.omega == 0.0]
+    rot = [r for r in t3 if r.omega != 0.0]
+    for a, b in zip(zero, rot, strict=True):
+        print(f"{a.index:>3} {a.paper_class:<6} {a.paper:>9.2f} {a.ours_same_class:>9.2f} "
+              f"{a.diff_pct:>7.2f} | {b.paper_class:<6} {b.paper:>9.2f} "
+              f"{b.ours_same_class:>9.2f} {b.diff_pct:>7.2f} "
+              f"{b.ours_class_at_index + ' ' + format(b.ours_at_index, '.1f'):>15}")
+
+
+def _table4() -> list[dict[str, Any]]:
+    from blade_model.blade import load_blade as _load
+    from blade_model.control import design
+    from blade_model.plant import build_plant
+
+    des = design(build_plant(_load("atr")))
+    paper = table4_paper()
+    return [{"class": c, "frequency_hz": float(f / (2 * np.pi)), "damping_ratio": float(z),
+             "continuous_damping_ratio": float(zc), "paper_damping_ratio": paper.get(c)}
+            for c, f, z, zc in zip(des.kept.classes, des.closed_loop_freq,
+                                   des.closed_loop_damping, des.continuous_damping, strict=True)]
+
+
+def _print_table4(t4: list[dict[str, Any]]) -> None:
+    print("\nTable 4 — closed-loop damping, 13-mode model at 72 rad/s (blade design atr)")
+    print(f"{'class':<7} {'Hz':>8} {'ours (1 kHz)':>13} {'ours (cont.)':>13} {'paper':>8}")
+    for r in t4:
+        pz = "" if r["paper_damping_ratio"] is None else f"{r['paper_damping_ratio']:.4f}"
+        print(f"{r['class']:<7} {r['frequency_hz']:>8.2f} {r['damping_ratio']:>13.4f} "
+              f"{r['continuous_damping_ratio']:>13.4f} {pz:>8}")

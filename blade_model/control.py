@@ -338,3 +338,50 @@ def continuous_lqr(a: FloatArray, b: FloatArray, q_modes: FloatArray,
     x = sla.solve_continuous_are(a, b, qm, r)
     gain: FloatArray = np.linalg.solve(r, b.T @ x)
     return gain
+
+
+@dataclasses.dataclass(frozen=True)
+class Spillover:
+    """The discrete compensator closed around the full-order plant."""
+
+    structural_damping: float
+    worst_damping_ratio: float
+    worst_frequency_hz: float
+    max_abs_pole: float  # spectral radius of the discrete closed loop (< 1: stable)
+    n_states: int
+
+    @property
+    def stable(self) -> bool:
+        return self.max_abs_pole < 1.0
+
+
+def closed_loop_matrix(des: Design, ap: FloatArray, bp: FloatArray,
+                       cp: FloatArray) -> FloatArray:
+    """Discrete closed loop of a plant (ap, bp, cp; input u̇a, output us) with the design's
+    current-estimator Kalman filter and LQR; state ``[plant; prior estimate x⁻]``."""
+    k, m, c = des.K, des.M, des.C
+    f = np.eye(des.n_x) - m @ c
+    ak = des.Ad - des.Bd @ k
+    out: FloatArray = np.block([[ap - bp @ k @ m @ cp, -bp @ k @ f],
+                                [ak @ m @ cp, ak @ f]])
+    return out
+
+
+def spillover(des: Design, plant: Plant, structural_damping: float | None = None) -> Spillover:
+    """Close the design's LQR + Kalman around the full plant (all 12 N X̂ states + ua).
+
+    The full plant is the real modal form with every mode, pole-corrected, with
+    ``structural_damping`` (default: the design's ζs), discretized exactly at the loop rate.
+    """
+    zs = des.params.structural_damping if structural_damping is None else structural_damping
+    full = plant.modal_model(None, structural_damping=zs)
+    n_act = plant.layout.n_actuators
+    ap, bp = zoh(full.system.A, full.system.B[:, :n_act], des.params.dt)
+    acl = closed_loop_matrix(des, ap, bp, full.system.C)
+    z = np.linalg.eigvals(acl).astype(complex)
+    s = continuous_poles(z, des.params.dt)
+    osc = s[np.abs(s.imag) > 1e-6]
+    zeta = -osc.real / np.abs(osc)
+    i = int(np.argmin(zeta))
+    return Spillover(zs, float(zeta[i]), float(abs(osc[i]) / (2 * np.pi)),
+                     float(np.abs(z).max()), int(acl.shape[0]))

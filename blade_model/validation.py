@@ -92,3 +92,41 @@ def table2(elements: int = 10, converged_elements: int = 160) -> list[Table2Row]
                 float(fine.frequency_rad_s[fine.index_of(cls)]), converged_elements,
             ))
     return rows
+
+
+@dataclasses.dataclass(frozen=True)
+class Table3Row:
+    """One Table 3 frequency (rad/s) at 0 or 72 rad/s: the paper's and ours."""
+
+    omega: float
+    index: int
+    paper_class: str
+    paper: float
+    ours_same_class: float
+    ours_class_at_index: str
+    ours_at_index: float
+
+    @property
+    def diff_pct(self) -> float:
+        """Difference for the same mode class."""
+        return 100.0 * (self.ours_same_class - self.paper) / self.paper
+
+
+def table3(blade: Blade | None = None) -> list[Table3Row]:
+    """Table 3 with the ATR-equivalent blade (12 elements), at 0 and 72 rad/s."""
+    atr = load_blade("atr") if blade is None else blade
+    t3 = paper_tables()["table3_atr_frequencies"]
+    rows = []
+    for omega, col in ((0.0, "omega0"), (72.0, "omega72")):
+        modes = blade_modes(atr, 12, omega, 0.0, count=16)
+        f = dict(zip(modes.classes, modes.frequency_rad_s, strict=True))
+        for i, (cls, _hz, w) in enumerate(t3[col]):
+            rows.append(Table3Row(omega, i + 1, cls, w, float(f.get(cls, np.nan)),
+                                  modes.classes[i], float(modes.frequency_rad_s[i])))
+    return rows
+
+
+def table4_paper() -> dict[str, float]:
+    """The paper's Table 4: closed-loop damping ratio per mode class."""
+    rows = paper_tables()["table4_closed_loop_damping_ratio"]["modes"]
+    return {str(cls): float(z) for cls, z in rows}

@@ -1,0 +1,131 @@
+"""Design files: what `blade design -o` writes and the nodes load (NumPy ``.npz``).
+
+A design file is self-describing: arrays of the discrete design (Ad, Bd, Bwd, C, K, M, ...)
+plus one JSON entry ``meta`` holding the design parameters, the blade's full content (so a
+node can rebuild the plant), both digests and the software version. The nodes compare the
+``digest`` they load with the one their peers announce and refuse a mismatch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import __version__
+from .blade import Blade, blade_from_dict
+from .control import Design, DesignParameters
+
+FloatArray = NDArray[Any]  # float arrays (complex for kept_eigenvalues)
+FORMAT = "active-blade-loop/design/1"
+ARRAYS = ("Ad", "Bd", "Bwd", "C", "K", "M", "q", "Qn", "Rn", "closed_loop_freq",
+          "closed_loop_damping", "kept_eigenvalues", "basis", "projector")
+
+
+class DesignFileError(ValueError):
+    """A design file is missing, unreadable or inconsistent (names the file and the key)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DesignFile:
+    """The contents of a design file (what the estimator and LQR nodes run on)."""
+
+    path: str
+    params: DesignParameters
+    digest: str
+    blade_digest: str
+    blade: Blade
+    classes: tuple[str, ...]
+    arrays: dict[str, FloatArray]
+    meta: dict[str, Any]
+
+    def __getattr__(self, name: str) -> FloatArray:
+        arrays = self.__dict__.get("arrays", {})
+        if name in arrays:
+            out: FloatArray = arrays[name]
+            return out
+        raise AttributeError(name)
+
+    @property
+    def dt(self) -> float:
+        return self.params.dt
+
+
+def design_arrays(des: Design) -> dict[str, FloatArray]:
+    """The arrays a design file stores."""
+    return {
+        "Ad": des.Ad, "Bd": des.Bd, "Bwd": des.Bwd, "C": des.C, "K": des.K, "M": des.M,
+        "q": des.q, "Qn": des.Qn, "Rn": des.Rn, "closed_loop_freq": des.closed_loop_freq,
+        "closed_loop_damping": des.closed_loop_damping,
+        "kept_eigenvalues": des.kept.eigenvalues, "basis": des.model.basis,
+        "projector": des.model.projector,
+    }
+
+
+def save_design(des: Design, blade: Blade, path: str | Path,
+                extra: dict[str, Any] | None = None) -> Path:
+    """Write ``des`` to ``path`` (``.npz``); raises OSError with the path on failure."""
+    meta = {
+        "format": FORMAT, "software_version": __version__, "digest": des.digest,
+        "blade_digest": des.blade_digest, "params": des.params.as_dict(),
+        "blade": json.loads(json.dumps(dict(blade.data), default=float)),
+        "blade_source": blade.source, "classes": list(des.kept.classes),
+        **(extra or {}),
+    }
+    out = Path(path)
+    arrays = {k: np.asarray(v) for k, v in design_arrays(des).items()}
+    with out.open("wb") as fh:
+        np.savez(fh, meta=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
+    return out
+
+
+def load_design(path: str | Path) -> DesignFile:
+    """Read a design file written by :func:`save_design`.
+
+    Raises:
+        DesignFileError: missing file, not a design file, or a missing/malformed entry.
+    """
+    src = str(path)
+    try:
+        with np.load(src, allow_pickle=False) as data:
+            content = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        msg = f"{src}: no such design file"
+        raise DesignFileError(msg) from None
+    except (OSError, ValueError) as exc:
+        msg = f"{src}: not a design file ({exc})"
+        raise DesignFileError(msg) from None
+    if "meta" not in content:
+        msg = f"{src}: key 'meta' missing: not a design file"
+        raise DesignFileError(msg)
+    meta = json.loads(str(content.pop("meta")))
+    if meta.get("format") != FORMAT:
+        msg = f"{src}: key 'format': expected {FORMAT!r}, got {meta.get('format')!r}"
+        raise DesignFileError(msg)
+    for key in ARRAYS:
+        if key not in content:
+            msg = f"{src}: array '{key}' missing"
+            raise DesignFileError(msg)
+    raw = dict(meta["params"])
+    if raw.get("omega") is not None:
+        raw["omega"] = tuple(raw["omega"])
+    if raw.get("modal_weights") is not None:
+        raw["modal_weights"] = tuple(raw["modal_weights"])
+    params = DesignParameters(**raw)
+    blade = blade_from_dict(meta["blade"], f"{src}:blade")
+    arrays = {k: np.asarray(v) for k, v in content.items()}
+    n_x = arrays["Ad"].shape[0]
+    shapes = {"Bd": n_x, "M": n_x, "K": None}
+    for key, rows in shapes.items():
+        if rows is not None and arrays[key].shape[0] != rows:
+            msg = f"{src}: array '{key}' has {arrays[key].shape[0]} rows, expected {rows}"
+            raise DesignFileError(msg)
+    if arrays["K"].shape[1] != n_x:
+        msg = f"{src}: array 'K' has {arrays['K'].shape[1]} columns, expected {n_x}"
+        raise DesignFileError(msg)
+    return DesignFile(src, params, meta["digest"], meta["blade_digest"], blade,
+                      tuple(meta["classes"]), arrays, meta)
