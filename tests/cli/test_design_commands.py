@@ -1,0 +1,61 @@
+"""`blade design` / `blade controllability` / `blade validate` on the ATR: CLI contract."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from blade_cli.main import main
+from blade_model.designfile import load_design
+
+
+def _json(capsys: pytest.CaptureFixture[str], *argv: str) -> Any:
+    code = main([*argv, "--json"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    return json.loads(out)
+
+
+def test_design_json_contract_and_file(capsys: pytest.CaptureFixture[str],
+                                       tmp_path: Path) -> None:
+    out = tmp_path / "atr.npz"
+    data = _json(capsys, "design", "-o", str(out))
+    assert {"closed_loop", "open_loop", "worst_spillover_damping_ratio",
+            "controllability"} <= set(data)
+    assert len(data["closed_loop"]) == 13
+    assert set(data["closed_loop"][0]) >= {"class", "frequency_hz", "damping_ratio"}
+    assert data["controllability"][0]["class"] == "bf1"
+    assert len(data["controllability"][0]["per_station"]) == 6
+    assert data["worst_spillover_damping_ratio"] >= -0.0021
+    loaded = load_design(out)
+    assert loaded.digest == data["digest"]
+
+
+def test_design_structural_damping_makes_spillover_stable(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    data = _json(capsys, "design", "--structural-damping", "0.008")
+    assert data["spillover"]["stable"] is True
+    assert all(m["damping_ratio"] == 0.008 for m in data["open_loop"])
+
+
+def test_controllability_sweep(capsys: pytest.CaptureFixture[str]) -> None:
+    data = _json(capsys, "controllability", "--omega-sweep", "0:72:3", "--modes", "3")
+    assert data["omega"] == [0.0, 36.0, 72.0]
+    bf1 = next(m for m in data["modes"] if m["class"] == "bf1")
+    assert bf1["measure"][0] > bf1["measure"][-1]
+
+
+def test_design_rejects_a_blade_without_actuators(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["design", "table1"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "actuators" in err
+
+
+def test_validate_has_tables_3_and_4(capsys: pytest.CaptureFixture[str]) -> None:
+    data = _json(capsys, "validate", "--converged-elements", "20")
+    assert len(data["table3"]) == 22
+    assert len(data["table4"]) == 13
