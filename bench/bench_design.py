@@ -10,13 +10,13 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
-import statistics  # noqa: E402
-import time  # noqa: E402
+import argparse
+import statistics
+import time
 
-from blade_model.blade import load_blade  # noqa: E402
-from blade_model.control import DesignParameters, design, spillover  # noqa: E402
-from blade_model.plant import build_plant  # noqa: E402
+from blade_model.blade import load_blade
+from blade_model.control import DesignParameters, design, spillover
+from blade_model.plant import build_plant
 
 
 def main() -> None:
