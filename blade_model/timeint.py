@@ -62,8 +62,10 @@ from .damping import (
     mass_blocks,
 )
 from .errors import ConvergenceError
-from .fe import Discretization, element_jacobians
+from .fe import Discretization, element_jacobians, element_state
+from .kinematics import ReferenceLine, reference_line
 from .linear import LinearModel, StateSpace
+from .so3 import expm_so3
 from .steady import Loads, SteadyState, dead_load_columns, dead_tip_load, root_values, solve_steady
 
 FloatArray = NDArray[np.float64]
@@ -79,7 +81,10 @@ __all__ = [
     "NonlinearPlant",
     "StepReport",
     "Trajectory",
+    "angular_momentum",
+    "deformed_line",
     "energy",
+    "jacobi_integral",
     "linear_plant",
     "simulate",
     "zoh",
@@ -250,6 +255,13 @@ class GeneralizedAlpha:
         self._scale = problem.scale(self.z)
         self._zdot_prev = self.zdot
         self._prev_h = 0.0
+        self.factorizations = 0
+
+    def restart_rate(self, zdot: FloatArray) -> None:
+        """Replace ż_n (after an input discontinuity at t_n) and forget the rate history."""
+        self.zdot = np.array(zdot, dtype=float)
+        self._zdot_prev = self.zdot
+        self._prev_h = 0.0
 
     def step(self) -> StepReport:
         """Advance by Δt; raises ConvergenceError if Newton fails even with substeps."""
@@ -334,6 +346,7 @@ class GeneralizedAlpha:
         self._factor_h = h
         self._stale = False
         report.factorizations += 1
+        self.factorizations += 1
         return True
 
 
@@ -373,17 +386,40 @@ class LinearProblem:
 
     def initial_rate(self, z: FloatArray, t: float) -> FloatArray:
         b = np.zeros(self.size) if self.forcing is None else self.forcing(t)
-        return _consistent_rate(self.E, self.A, b - self.A @ z)
+        return RateSolver(self.E, self.A).solve(b - self.A @ z)
 
 
-def _consistent_rate(E: FloatArray, A: FloatArray, rhs: FloatArray) -> FloatArray:
-    """ż with E ż = rhs on the differential rows and A ż = 0 on the algebraic (zero) rows of E."""
-    alg = ~np.any(E != 0, axis=1)
-    mat = E.copy()
-    b = rhs.copy()
-    mat[alg] = A[alg]
-    b[alg] = 0.0
-    return np.asarray(np.linalg.solve(mat, b), dtype=np.float64)
+class RateSolver:
+    """Solves for rates: ``E ż = rhs`` on the differential rows, ``A ż = 0`` on the
+    algebraic rows (rows of E that are zero), i.e. the time-differentiated constraints.
+
+    Exact for index-1 systems (the algebraic rows determine the algebraic variables). With
+    higher-index constraints (e.g. rigid extension/shear: the forces are Lagrange
+    multipliers of f3) the multipliers' rates are not fixed by the equations; the
+    minimum-norm rate is taken (ρ∞ < 1 damps what is inconsistent within a few steps).
+    """
+
+    def __init__(self, E: FloatArray, A: FloatArray) -> None:
+        self.algebraic = ~np.any(E != 0, axis=1)
+        mat = np.array(E, dtype=float)
+        mat[self.algebraic] = A[self.algebraic]
+        self._lu: tuple[FloatArray, NDArray[np.int32]] | None = None
+        self._pinv: FloatArray | None = None
+        lu, piv, info = lapack.dgetrf(mat)
+        if info == 0 and np.all(np.isfinite(lu)) and np.min(np.abs(np.diag(lu))) > \
+                1e-13 * np.max(np.abs(np.diag(lu))):
+            self._lu = (lu, piv)
+        else:
+            self._pinv = np.linalg.pinv(mat, rcond=1e-12)
+
+    def solve(self, rhs: FloatArray) -> FloatArray:
+        b = np.array(rhs, dtype=float)
+        b[self.algebraic] = 0.0
+        if self._lu is not None:
+            out, _ = lapack.dgetrs(self._lu[0], self._lu[1], b)
+            return np.asarray(out)
+        assert self._pinv is not None
+        return np.asarray(self._pinv @ b)
 
 
 # --------------------------------------------------------------------------- the blade
@@ -577,8 +613,6 @@ class BladeProblem:
         right = c_z * (half + eye) + c_zdot * hm
         mu = self.damping.time_constant
         if mu > 0:
-            from .fe import element_state
-
             st = element_state(disc, xn, exc.ua)
             lr, rr = element_blocks_rate(disc, np.asarray(st.gamma), np.asarray(st.kappa))
             left[:, :, 0:6] += c_zdot * mu * lr
@@ -656,13 +690,27 @@ class BladeProblem:
         out: FloatArray = np.maximum(np.maximum(mags, cross), _SCALE_FLOOR)[self._group]
         return out
 
+    def rate_solver(self, z: FloatArray, t: float) -> RateSolver:
+        """The :class:`RateSolver` of ∂R/∂ż (algebraic rows: ∂R/∂z) at (z, t)."""
+        return RateSolver(self.rate_matrix(z, t), self.state_matrix(z, np.zeros(self.size), t))
+
     def initial_rate(self, z: FloatArray, t: float) -> FloatArray:
         """ż from R(z, ż, t) = 0 (R is linear in ż); algebraic rows differentiated in time
         with the inputs held (their explicit time dependence at t is neglected)."""
-        e = self.rate_matrix(z, t)
-        a = self.state_matrix(z, np.zeros(self.size), t)
         r0 = self.residual(z, np.zeros(self.size), t)
-        return _consistent_rate(e, a, -r0)
+        return self.rate_solver(z, t).solve(-r0)
+
+    def input_terms(self, w: FloatArray | None, ua_dot: FloatArray) -> FloatArray:
+        """(size,) the part of R that the held inputs add: ``w/Δl`` on f1, f2 and
+        ``−AMⁿ u̇a`` on f3, f4 (Eq. 15 with Eq. 17)."""
+        f = np.zeros((self.disc.n_elements, 12))
+        if w is not None:
+            f[:, 0:6] = w * self.inv_dl[:, None]
+        if self.act.shape[2]:
+            f[:, 6:12] = -(self.act @ ua_dot)
+        out = np.zeros(self.size)
+        out[: self.n_x] = f.reshape(-1)
+        return out
 
     def consistent_tip(self, x: FloatArray, t: float) -> FloatArray:
         """(6,) tip values c with c = Cᴺ(x, c) (P_b, Q_b) (Newton on the 6 equations)."""
@@ -699,6 +747,43 @@ def energy(disc: Discretization, xn: FloatArray,
     u = 0.5 * float(np.einsum("n,ni,nij,nj->", disc.dl, sig, disc.flexibility, sig))
     t = 0.5 * float(np.einsum("n,ni,nij,nj->", disc.dl, vel, disc.mass, vel))
     return t, u
+
+
+def deformed_line(disc: Discretization, xn: FloatArray,
+                  ua: FloatArray | None = None) -> ReferenceLine:
+    """Displacement and rotation along the span (Eqs. 4-5) of nodal values ``xn``."""
+    st = element_state(disc, xn, np.zeros(disc.n_actuators) if ua is None else ua)
+    return reference_line(disc.s, disc.dl, np.asarray(st.gamma), np.asarray(st.kappa))
+
+
+def angular_momentum(disc: Discretization, xn: FloatArray,
+                     ua: FloatArray | None = None) -> FloatArray:
+    """(3,) angular momentum about the root, b frame: ``Σ Δl (r × Cᵀ P̄ + Cᵀ H̄)``.
+
+    Midpoint rule per element: r and C at the element centre from Eqs. (4)-(5).
+    """
+    ua_ = np.zeros(disc.n_actuators) if ua is None else ua
+    st = element_state(disc, xn, ua_)
+    kap = np.asarray(st.kappa)
+    line = reference_line(disc.s, disc.dl, np.asarray(st.gamma), kap)
+    c_mid = expm_so3(-0.5 * kap * disc.dl[:, None]) @ line.rotation[:-1]
+    r_mid = 0.5 * (line.position[1:] + line.position[:-1])
+    p_b = np.einsum("nji,nj->ni", c_mid, np.asarray(st.P))
+    h_b = np.einsum("nji,nj->ni", c_mid, np.asarray(st.H))
+    return np.asarray(np.sum(disc.dl[:, None] * (np.cross(r_mid, p_b) + h_b), axis=0))
+
+
+def jacobi_integral(disc: Discretization, xn: FloatArray, motion: Motion,
+                    ua: FloatArray | None = None) -> float:
+    """``T + U − ω·h`` (J): the conserved energy of a blade whose root spins at constant ω
+    about a fixed axis through the root (v = 0).
+
+    With the root driven, kinetic + strain energy alone is not conserved: the drive does the
+    work ``ω · dh/dt``. (Recovered positions make it conserved only to the spatial
+    discretization's accuracy.)
+    """
+    t, u = energy(disc, xn)
+    return t + u - float(motion.angular_velocity @ angular_momentum(disc, xn, ua))
 
 
 # --------------------------------------------------------------------------- plants
@@ -752,6 +837,8 @@ class NonlinearPlant:
             else x0
         self.integrator = GeneralizedAlpha(self.problem, dt, z0, rho_inf=rho_inf, t0=t0,
                                            tol=tol, reuse_jacobian=reuse_jacobian)
+        self._rates: RateSolver | None = None
+        self._rates_at = -1
 
     def _excitation(self, t: float) -> Excitation:
         tau = t - self._t_k
@@ -792,10 +879,21 @@ class NonlinearPlant:
     def step(self, ua_dot: FloatArray | None = None, w: FloatArray | None = None) -> StepReport:
         """Advance one Δt with u̇a (n_act,) and w (N, 6) held over the step."""
         na = self.disc.n_actuators
+        new_uad = np.zeros(na) if ua_dot is None else np.asarray(ua_dot, dtype=float)
+        new_w = None if w is None else np.asarray(w, dtype=float)
+        before = self.problem.input_terms(self._w, self._ua_dot)
         self._ua0 = self.ua
         self._t_k = self.t
-        self._ua_dot = np.zeros(na) if ua_dot is None else np.asarray(ua_dot, dtype=float)
-        self._w = None if w is None else np.asarray(w, dtype=float)
+        self._ua_dot, self._w = new_uad, new_w
+        jump = self.problem.input_terms(new_w, new_uad) - before
+        if np.any(jump):
+            # the inputs jump at t: so do the rates (R is linear in ż): restart the rate
+            # history from the consistent ż(t⁺), else the step is only first-order accurate
+            integ = self.integrator
+            if self._rates is None or self._rates_at != integ.factorizations:
+                self._rates = self.problem.rate_solver(integ.z, self.t)
+                self._rates_at = integ.factorizations
+            integ.restart_rate(integ.zdot - self._rates.solve(jump))
         return self.integrator.step()
 
 
