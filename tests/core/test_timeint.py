@@ -1,0 +1,334 @@
+"""Time integration (blade_model.timeint) and structural damping (blade_model.damping).
+
+Reference numbers come from outside the integrator: the generalized-α amplification of
+ẏ = λy worked out here by hand, exact matrix exponentials, the steady-state solver and the
+eigenvalues of the linearization. The long acceptance runs are in test_timeint_acceptance.py.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from blade_model.blade import Blade, load_blade
+from blade_model.damping import StructuralDamping, damped_linear_model, damping_ratios, tune
+from blade_model.fe import Discretization, discretize, element_residual
+from blade_model.linear import linearize
+from blade_model.steady import Loads, SteadyState, solve_steady
+from blade_model.timeint import (
+    AlphaParameters,
+    BladeProblem,
+    Excitation,
+    GeneralizedAlpha,
+    LinearProblem,
+    NonlinearPlant,
+    deformed_line,
+    energy,
+    linear_plant,
+    simulate,
+    zoh,
+)
+
+RHOS = (0.0, 0.5, 0.9, 1.0)
+
+
+def _table1(n: int, omega: float) -> tuple[Blade, Discretization, SteadyState]:
+    blade = load_blade("table1")
+    disc = discretize(blade, n)
+    ss = solve_steady(disc, blade.motion.replace(np.array([0.0, 0.0, omega])))
+    return blade, disc, ss
+
+
+def _scheme_map(lam: complex, h: float, rho: float) -> np.ndarray:
+    """Generalized-α step map of ẏ = λy on (y, ẏ), written out from JWH's three equations."""
+    p = AlphaParameters(rho)
+    am, af, g = p.alpha_m, p.alpha_f, p.gamma
+    left = np.array([[-lam * af, am], [1.0, -h * g]], dtype=complex)
+    right = np.array([[lam * (1 - af), -(1 - am)], [1.0, h * (1 - g)]], dtype=complex)
+    return np.asarray(np.linalg.solve(left, right))
+
+
+def _step_map(problem: LinearProblem, h: float, rho: float) -> np.ndarray:
+    """The integrator's one-step map on (z, ż), column by column from unit states."""
+    n = problem.size
+    out = np.zeros((2 * n, 2 * n))
+    for i in range(2 * n):
+        s = np.zeros(2 * n)
+        s[i] = 1.0
+        integ = GeneralizedAlpha(problem, h, s[:n], s[n:], rho_inf=rho, tol=1e-13)
+        integ.step()
+        out[:n, i] = integ.z
+        out[n:, i] = integ.zdot
+    return out
+
+
+def test_trapezoidal_parameters() -> None:
+    p = AlphaParameters(1.0)
+    assert (p.alpha_m, p.alpha_f, p.gamma) == (0.5, 0.5, 0.5)
+    with pytest.raises(ValueError, match="rho_inf"):
+        AlphaParameters(1.5)
+
+
+@pytest.mark.parametrize("rho", RHOS)
+def test_oscillator_spectral_radius_at_infinity_is_rho(rho: float) -> None:
+    """Acceptance 1 (oscillator): ρ(step map) → ρ∞ as ωΔt → ∞; ≈ 1 for ωΔt → 0."""
+    om = 1.0
+    prob = LinearProblem(np.array([[0.0, -om], [om, 0.0]]), np.eye(2))
+    # the two roots at infinity coincide (a Jordan pair): they approach −ρ∞ like (ωΔt)^-½
+    big = np.abs(np.linalg.eigvals(_step_map(prob, 1e12, rho)))
+    assert big.max() == pytest.approx(rho, abs=2e-6)
+    small = np.linalg.eigvals(_step_map(prob, 1e-3, rho))
+    principal = small[np.argsort(-np.abs(small))[:2]]
+    np.testing.assert_allclose(np.abs(principal), 1.0, atol=1e-9)
+    np.testing.assert_allclose(np.sort(np.abs(np.angle(principal))), [1e-3, 1e-3], rtol=1e-6)
+
+
+@pytest.mark.parametrize("rho", [0.5, 1.0])
+def test_oscillator_second_order(rho: float) -> None:
+    """Acceptance 1: error of a forced oscillator at t = 1 s drops 4× per halving of Δt."""
+    om = 6.0
+    a = np.array([[0.0, -om], [om, 0.0]])
+
+    def forcing(t: float) -> np.ndarray:
+        return np.array([np.sin(3 * t), 0.0])
+
+    def run(h: float) -> np.ndarray:
+        integ = GeneralizedAlpha(LinearProblem(a, np.eye(2), forcing), h, np.array([1.0, 0.0]),
+                                 rho_inf=rho, tol=1e-14)
+        for _ in range(round(1.0 / h)):
+            integ.step()
+        return integ.z
+
+    # exact: ż = −A z + b(t) by the augmented exponential of a sampled-free closed form
+    sol = sla.expm(-a * 1.0) @ np.array([1.0, 0.0])
+    ts = np.linspace(0.0, 1.0, 20001)
+    vals = np.array([sla.expm(-a * (1.0 - t)) @ forcing(t) for t in ts])
+    exact = sol + np.trapezoid(vals, ts, axis=0)
+    errs = [np.linalg.norm(run(h) - exact) for h in (0.02, 0.01, 0.005)]
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all((orders > 1.85) & (orders < 2.2)), orders
+
+
+@pytest.mark.parametrize("rho", [0.5, 0.9])
+def test_beam_step_map_is_the_scheme_on_every_mode(rho: float) -> None:
+    """Acceptance 1 (beam): the integrator's step map of the linearized rotating beam has
+    exactly the eigenvalues of the scalar scheme at each beam eigenvalue, and its stiff
+    extension/shear modes (ωΔt ~ 1e5) sit at ρ∞."""
+    _, _, ss = _table1(3, 3.189)
+    lin = linearize(ss)
+    prob = LinearProblem(lin.JX.toarray(), lin.JXdot.toarray())
+    h = 1e-3
+    got = np.linalg.eigvals(_step_map(prob, h, rho))
+    lam = sla.eigvals(lin.system_matrix())
+    theory = np.concatenate([np.linalg.eigvals(_scheme_map(x, h, rho)) for x in lam])
+    for mu in theory:
+        assert np.min(np.abs(got - mu)) < 1e-5
+    stiff = np.abs(lam) * h > 1e4
+    assert stiff.sum() >= 6
+    top = np.concatenate([np.abs(np.linalg.eigvals(_scheme_map(x, h, rho))) for x in lam[stiff]])
+    assert top.max() == pytest.approx(rho, abs=0.02)
+
+
+def test_fast_residual_equals_core_residual() -> None:
+    rng = np.random.default_rng(3)
+    blade = load_blade("table1")
+    disc = discretize(blade, 5, actuation=1e-3 * rng.normal(size=(5, 6, 2)))
+    exc = Excitation(rng.normal(size=(5, 6)), rng.normal(size=2), rng.normal(size=2),
+                     rng.normal(size=6), rng.normal(size=6))
+    prob = BladeProblem(disc, lambda _t: exc)
+    z, zd = rng.normal(size=prob.size), rng.normal(size=prob.size)
+    xn = prob.nodal(z, exc.root)
+    xd = prob.nodal(zd, exc.root_dot, np.zeros(6))
+    ref = element_residual(disc, xn, xd, exc.w, exc.ua, exc.ua_dot).reshape(-1)
+    np.testing.assert_allclose(prob.residual(z, zd, 0.0), ref, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("dead", [False, True])
+@pytest.mark.parametrize("damped", [False, True])
+def test_newton_matrix_is_the_derivative_of_the_residual(dead: bool, damped: bool) -> None:
+    rng = np.random.default_rng(4)
+    blade = load_blade("table1")
+    disc = discretize(blade, 4, actuation=1e-3 * rng.normal(size=(4, 6, 1)))
+    exc = Excitation(rng.normal(size=(4, 6)), rng.normal(size=1), rng.normal(size=1),
+                     rng.normal(size=6), rng.normal(size=6))
+    damping = StructuralDamping(0.01, 0.3, rng.normal(size=(5, 12))) if damped \
+        else StructuralDamping()
+    prob = BladeProblem(disc, lambda _t: exc, tip_force=np.array([0.0, 3.0, 40.0]) if dead
+                        else None, damping=damping)
+    z, zd = rng.normal(size=prob.size), rng.normal(size=prob.size)
+    jz, jzd = prob.state_matrix(z, zd, 0.0), prob._dense_jacobian(z, zd, 0.0, 0.0, 1.0)
+    eps = 1e-6
+    for i in range(prob.size):
+        e = np.zeros(prob.size)
+        e[i] = eps
+        col = (prob.residual(z + e, zd, 0.0) - prob.residual(z - e, zd, 0.0)) / (2 * eps)
+        np.testing.assert_allclose(jz[:, i], col, rtol=1e-6, atol=1e-6 * np.abs(jz).max())
+        col = (prob.residual(z, zd + e, 0.0) - prob.residual(z, zd - e, 0.0)) / (2 * eps)
+        np.testing.assert_allclose(jzd[:, i], col, rtol=1e-6, atol=1e-6 * np.abs(jzd).max())
+
+
+@pytest.mark.parametrize("solver", ["dense", "banded", "sparse"])
+def test_linear_solvers_agree(solver: str) -> None:
+    _, disc, ss = _table1(8, 3.189)
+    w = np.zeros((8, 6))
+    w[:, 2] = 0.5
+    plant = NonlinearPlant(disc, ss.motion, 2e-3, initial=ss, solver=solver)
+    ref = NonlinearPlant(disc, ss.motion, 2e-3, initial=ss, solver="dense")
+    for _ in range(50):
+        plant.step(w=w)
+        ref.step(w=w)
+    np.testing.assert_allclose(plant.x, ref.x, rtol=0, atol=1e-9 * np.abs(ref.x).max())
+
+
+@pytest.mark.parametrize("omega", [3.189, 72.0])
+def test_steady_state_does_not_drift(omega: float) -> None:
+    """Acceptance 2 (Table 1 blade): < 1e-9 relative over 1 s at Δt = 1 ms."""
+    _, disc, ss = _table1(12, omega)
+    plant = NonlinearPlant(disc, ss.motion, 1e-3, initial=ss)
+    tr = simulate(plant, 1000)
+    drift = np.abs(tr.x - ss.x).max() / np.abs(ss.x).max()
+    assert drift < 1e-9
+
+
+def test_atr_steady_state_does_not_drift() -> None:
+    """Acceptance 2 (ATR, 72 rad/s, actuators at rest, with the default damping)."""
+    from blade_model.blade import packaged_blades
+
+    if "atr" not in packaged_blades():
+        pytest.skip("no packaged ATR blade")
+    blade = load_blade("atr")
+    assert blade.actuators is not None
+    disc = discretize(blade, 12, actuation=blade.actuators.actuation_matrices(12))
+    ss = solve_steady(disc, blade.motion)
+    damping = tune(linearize(ss), 0.008, (0, 3))
+    plant = NonlinearPlant(disc, ss.motion, 1e-3, initial=ss, damping=damping)
+    tr = simulate(plant, 1000)
+    assert np.abs(tr.x - ss.x).max() / np.abs(ss.x).max() < 1e-9
+
+
+def test_zoh_of_the_full_model_matches_the_eigendecomposition() -> None:
+    _, _, ss = _table1(6, 3.189)
+    system = linearize(ss).state_space()
+    d = zoh(system, 1e-3)
+    lam, vec = sla.eig(system.A)
+    phi = (vec @ np.diag(np.exp(lam * 1e-3)) @ np.linalg.inv(vec)).real
+    # Bd = ∫₀^Δt e^{Aτ} dτ B (eigen form, λ ≠ 0 here)
+    g = vec @ np.diag((np.exp(lam * 1e-3) - 1) / lam) @ np.linalg.inv(vec) @ system.B
+    # (the eigenvector basis is ill-conditioned: its round-off is ~1e-7 of the entries)
+    np.testing.assert_allclose(d.Ad, phi, atol=1e-6 * np.abs(phi).max())
+    np.testing.assert_allclose(d.Bd, g.real, atol=1e-6 * np.abs(g).max())
+    # semigroup: two steps of Δt are one of 2Δt (to round-off)
+    d2 = zoh(system, 2e-3)
+    np.testing.assert_allclose(d2.Ad, d.Ad @ d.Ad, atol=1e-10 * np.abs(d2.Ad).max())
+    np.testing.assert_allclose(d2.Bd, d.Ad @ d.Bd + d.Bd, atol=1e-10 * np.abs(d2.Bd).max())
+
+
+def test_zoh_of_a_modal_block_is_a_damped_rotation() -> None:
+    from blade_model.linear import StateSpace
+
+    sig, om, h = -0.3, 5.0, 0.01
+    a = np.array([[sig, om], [-om, sig]])
+    d = zoh(StateSpace(a, np.array([[0.0], [1.0]]), np.eye(2)), h)
+    rot = np.exp(sig * h) * np.array([[np.cos(om * h), np.sin(om * h)],
+                                      [-np.sin(om * h), np.cos(om * h)]])
+    np.testing.assert_allclose(d.Ad, rot, atol=1e-14)
+    np.testing.assert_allclose(d.Bd, np.linalg.solve(a, (rot - np.eye(2)) @ [[0.0], [1.0]]),
+                               atol=1e-14)
+
+
+def test_small_amplitude_response_matches_the_linear_zoh_plant() -> None:
+    """Acceptance 3 (fast version: Table 1 blade, 6 elements, 3.189 rad/s, damped).
+
+    A step of a distributed flap load (1e-3 of the blade weight) from t = 0: both plants
+    hold it as a ZOH input; the nonlinear response minus the steady state matches the exact
+    ZOH response of Eq. (19) within 1 % RMS (energy norm) over 1 s.
+    """
+    _, disc, ss = _table1(6, 3.189)
+    lin = linearize(ss)
+    damping = tune(lin, 0.008, (0, 3))
+    dt = 1e-3
+    lp, _ = linear_plant(lin, dt, damping=damping)
+    plant = NonlinearPlant(disc, ss.motion, dt, initial=ss, damping=damping)
+    w = np.zeros((6, 6))
+    w[:, 2] = 1e-3 * 0.75 * 9.81 * disc.dl
+    err, ref = 0.0, 0.0
+    zero = np.zeros(6)
+    for _ in range(1000):
+        lp.step(w.ravel())
+        plant.step(w=w)
+        dx_lin = lp.s[: lin.n_x]
+        dx_nl = plant.x - ss.x
+        err += sum(energy(disc, plant.problem.nodal(dx_nl - dx_lin, zero)))
+        ref += sum(energy(disc, plant.problem.nodal(dx_lin, zero)))
+    assert np.sqrt(err / ref) < 0.01
+
+
+def test_damping_tuning_puts_zeta_on_the_anchors() -> None:
+    _, _, ss = _table1(8, 3.189)
+    lin = linearize(ss)
+    d = tune(lin, 0.008, (0, 3))
+    modes = damping_ratios(lin, d, 6)
+    base = linearize(ss)
+    undamped = damping_ratios(base, StructuralDamping(), 6)
+    np.testing.assert_allclose(modes.damping_ratio[[0, 3]], 0.008, rtol=1e-5)
+    # damping changes frequencies only to second order in ζ
+    np.testing.assert_allclose(modes.frequency_rad_s, undamped.frequency_rad_s, rtol=1e-3)
+    assert d.anchors == ("bf1", "bc1")
+    kv = tune(lin, 0.01)  # one anchor: Kelvin–Voigt only
+    assert kv.mass_coefficient == 0.0
+    assert damping_ratios(lin, kv, 1).damping_ratio[0] == pytest.approx(0.01, rel=1e-5)
+
+
+def test_nonlinear_free_decay_has_the_linear_damping_ratio() -> None:
+    """The nonlinear plant's damping is the damped linearization's: the bf1 free decay of
+    the non-rotating Table 1 cantilever decays like exp(−ζωt) with ζ from the eigenvalues."""
+    _, disc, ss = _table1(6, 0.0)
+    lin = linearize(ss)
+    d = tune(lin, 0.02)
+    modes = damping_ratios(lin, d, 1)
+    lam = modes.eigenvalues[0]
+    theta = modes.vectors[:, 0].real
+    x0 = ss.x + 1e-3 * theta / np.abs(theta).max()
+    start = dataclasses.replace(ss, x=x0, nodal=ss.nodal)
+    plant = NonlinearPlant(disc, ss.motion, 1e-2, initial=start, damping=d)
+    tr = simulate(plant, 600)
+    # kinetic + strain energy of a single damped mode: E ∝ exp(2σt) (T ↔ U exchange aside)
+    slope = np.polyfit(tr.t, np.log(tr.energy), 1)[0]
+    assert slope / 2 == pytest.approx(lam.real, rel=0.03)
+
+
+def test_singular_mass_matrix_rigid_extension_and_shear() -> None:
+    """Rigid extension and shear (R = 0): J_Ẋ is singular (18 zero rows for 6 elements);
+    the damped cantilever under a suddenly applied tip load settles on the steady solution
+    of the same discretization."""
+    blade = load_blade("table1")
+    disc = discretize(blade, 6)
+    flex = disc.flexibility.copy()
+    flex[:, 0:3, 0:3] = 0.0
+    disc = dataclasses.replace(disc, flexibility=flex)
+    ss = solve_steady(disc, blade.motion)
+    tip = np.array([0.0, 0.0, 50.0])
+    lin = linearize(ss)
+    assert np.linalg.matrix_rank(lin.JXdot.toarray()) == 72 - 18
+    # Kelvin–Voigt, ζ ≈ βω/2 = 0.3 on bf1 (2.25 rad/s)
+    d = StructuralDamping(2 * 0.3 / 2.25)
+    plant = NonlinearPlant(disc, blade.motion, 0.02, initial=ss, tip_force=tip, damping=d)
+    simulate(plant, 1000)
+    target = solve_steady(disc, blade.motion, Loads(tip_force=tip))
+    u_dyn = deformed_line(disc, plant.nodal).displacement[-1]
+    u_st = target.reference_line().displacement[-1]
+    np.testing.assert_allclose(u_dyn, u_st, atol=1e-4 * np.abs(u_st).max())
+
+
+def test_damped_linear_model_changes_only_the_expected_jacobians() -> None:
+    _, _, ss = _table1(4, 3.189)
+    lin = linearize(ss)
+    kv = damped_linear_model(lin, StructuralDamping(0.01))
+    assert (kv.JX != lin.JX).nnz == 0
+    assert (kv.JXdot != lin.JXdot).nnz > 0
+    ms = damped_linear_model(lin, StructuralDamping(0.0, 0.5, ss.nodal))
+    assert (ms.JXdot != lin.JXdot).nnz == 0
+    assert (ms.JX != lin.JX).nnz > 0
