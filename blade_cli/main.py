@@ -14,6 +14,7 @@ from collections.abc import Sequence
 # Subcommand modules, in the order they appear in `blade --help`.
 _COMMAND_MODULES = (
     "blade_cli.model_commands",
+    "blade_cli.simulate_commands",
     "blade_cli.design_commands",
     "blade_cli.ros_commands",
 )

@@ -597,8 +597,20 @@ class BladeProblem:
         f = self.element_residual(xn, xd, exc).reshape(-1)
         if not self.dead:
             return f
-        c = dead_tip_load(self.disc, xn, exc.ua, self.loads).c
-        return np.concatenate([f, z[self.n_x:] - c])
+        return np.concatenate([f, z[self.n_x:] - self._dead_tip_values(xn, exc.ua)])
+
+    def _dead_tip_values(self, xn: FloatArray, ua: FloatArray) -> FloatArray:
+        """(6,) ``Cᴺ (P_b, Q_b)`` with Cᴺ from Eq. (5) (as steady.dead_tip_load, without
+        the sensitivities)."""
+        sig = 0.5 * (xn[1:, 0:6] + xn[:-1, 0:6])
+        kap = np.matmul(self.flex[:, 3:6, :], sig[..., None])[..., 0]
+        if self.act.shape[2]:
+            kap = kap + self.act[:, 3:6, :] @ ua
+        steps = _rodrigues(-kap * self.disc.dl[:, None])
+        c_tip = steps[0]
+        for k in range(1, steps.shape[0]):
+            c_tip = steps[k] @ c_tip
+        return np.concatenate([c_tip @ self.loads.tip_force, c_tip @ self.loads.tip_moment])
 
     # ---- Jacobian
     def _blocks(self, z: FloatArray, zdot: FloatArray, exc: Excitation, c_z: float,
@@ -727,6 +739,20 @@ class BladeProblem:
                 break
         del n
         return tip
+
+
+def _rodrigues(phi: FloatArray) -> FloatArray:
+    """(N, 3, 3) exp(φ̃) for real (N, 3) φ (lean :func:`so3.expm_so3` for the residual)."""
+    t2 = np.einsum("ni,ni->n", phi, phi)
+    small = t2 < 1e-8
+    t = np.sqrt(np.where(small, 1.0, t2))
+    a = np.where(small, 1.0 - t2 / 6.0, np.sin(t) / t)
+    b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(t)) / np.where(small, 1.0, t2))
+    k = np.zeros((phi.shape[0], 3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
+    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    out: FloatArray = np.eye(3) + a[:, None, None] * k + b[:, None, None] * (k @ k)
+    return out
 
 
 # --------------------------------------------------------------------------- energy
