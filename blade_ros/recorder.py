@@ -56,6 +56,7 @@ __all__ = [
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
+_DRAIN_LIMIT = 200
 
 #: The recorder's ROS parameters: name -> (default, description).
 PARAMETERS: dict[str, tuple[Any, str]] = {
@@ -65,7 +66,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "chunk_size": (DEFAULT_CHUNK_SIZE, "uncompressed bytes that close a chunk"),
     "flush_period": (1.0, "seconds after which an open chunk is closed and flushed (SIGKILL loss)"),
     "diagnostics_period": (1.0, "seconds between diagnostics messages"),
-    "depth": (1000, "history depth of the recorder's subscriptions"),
+    "depth": (10000, "history depth of the recorder's subscriptions"),
     "overwrite": (False, "replace an existing output file"),
     "metadata": ([""], "run metadata entries KEY=VALUE stored in the blade_run record"),
     "attachments": ([""], "files attached to the recording (blade file, design file)"),
@@ -147,6 +148,63 @@ def _media_type(path: Path) -> str:
 
 def _clean_list(values: Sequence[str]) -> list[str]:
     return [v for v in values if v]
+
+
+class _TopicSink:
+    """Writes one topic's messages; the subscription callback of the recorder.
+
+    The executor hands over one message per wake-up, and a wake-up (rebuilding rclpy's wait
+    set) costs far more than writing a message; so after the message it was given, the
+    callback also takes whatever else is already queued on its subscription (up to
+    `_DRAIN_LIMIT`, so the other topics and timers keep their turn).
+    """
+
+    def __init__(self, rec: _Recorder, spec: topic_table.TopicSpec) -> None:
+        self.rec = rec
+        self.spec = spec
+        self.step_index = spec.has_step_index
+        self.stats: ChannelStats | None = None
+        self.counter: TopicCounter | None = None
+        self.sub: Any = None
+
+    def _register(self) -> None:
+        rec = self.rec
+        self.sub = rec.subscriptions[rec.specs.index(self.spec)]
+        topic = self.sub.topic_name
+        self.stats = rec.writer.add_topic(topic, self.spec.type_name,
+                                          rec._offered_qos(topic, self.spec))
+        self.counter = rec.counters[topic]
+
+    def write(self, data: bytes, info: dict[str, Any]) -> None:
+        """Count and write one message."""
+        counter = self.counter
+        assert counter is not None and self.stats is not None
+        log_time = info.get("received_timestamp") or time.time_ns()
+        publish_time = info.get("source_timestamp") or 0
+        if self.step_index:
+            try:
+                stamp, k = stamp_and_step(data)
+            except CdrError:
+                counter.undecodable += 1
+            else:
+                counter.step(k)
+                publish_time = publish_time or stamp
+        self.rec.writer.write(self.stats, data, log_time, publish_time or log_time)
+        counter.received += 1
+
+    def callback(self, data: bytes, info: dict[str, Any]) -> None:
+        """Subscription callback: write the message, then drain the subscription's queue."""
+        if self.stats is None:
+            self._register()
+        self.write(data, info)
+        handle = self.sub.handle
+        msg_type = self.sub.msg_type
+        with handle:
+            for _ in range(_DRAIN_LIMIT):
+                taken = handle.take_message(msg_type, True)
+                if taken is None:
+                    break
+                self.write(taken[0], taken[1])
 
 
 class _Recorder:
@@ -257,31 +315,7 @@ class _Recorder:
 
     # -- hot path --------------------------------------------------------------------------
     def _callback_for(self, spec: topic_table.TopicSpec) -> Any:
-        topic_holder: dict[str, Any] = {}
-        step_index = spec.has_step_index
-
-        def callback(data: bytes, info: dict[str, Any]) -> None:
-            log_time = info.get("received_timestamp") or time.time_ns()
-            stats = topic_holder.get("stats")
-            if stats is None:
-                topic = self.subscriptions[self.specs.index(spec)].topic_name
-                stats = self.writer.add_topic(topic, spec.type_name, self._offered_qos(topic, spec))
-                topic_holder["stats"] = stats
-                topic_holder["counter"] = self.counters[topic]
-            counter: TopicCounter = topic_holder["counter"]
-            publish_time = info.get("source_timestamp") or 0
-            if step_index:
-                try:
-                    stamp, k = stamp_and_step(data)
-                except CdrError:
-                    counter.undecodable += 1
-                else:
-                    counter.step(k)
-                    publish_time = publish_time or stamp
-            self.writer.write(stats, data, log_time, publish_time or log_time)
-            counter.received += 1
-
-        return callback
+        return _TopicSink(self, spec).callback
 
     def _flush(self) -> None:
         if self.error is None and self.writer.message_count:
@@ -379,6 +413,22 @@ class _Recorder:
         self.writer.close(custom_data={"blade.recorder_counters": counters["counters"]})
 
 
+def _drain(executor: Any, rec: _Recorder, quiet: float = 0.2, limit: float = 5.0) -> None:
+    """After a stop request, write what is still queued until ``quiet`` s pass without any."""
+    end = time.monotonic() + limit
+    last_count = rec.writer.message_count
+    last_change = time.monotonic()
+    while time.monotonic() < end and time.monotonic() - last_change < quiet:
+        try:
+            executor.spin_once(timeout_sec=0.02)
+        except RecorderError as exc:
+            rec.error = exc
+            return
+        if rec.writer.message_count != last_count:
+            last_count = rec.writer.message_count
+            last_change = time.monotonic()
+
+
 def _declare(node: Node) -> None:
     from rcl_interfaces.msg import ParameterDescriptor
 
@@ -444,6 +494,8 @@ def run_recorder(
                 print(f"blade record: {exc}", file=sys.stderr)
                 code = EXIT_ERROR
                 break
+        if code == 0:
+            _drain(executor, rec)
         try:
             rec.finalize()
         except RecorderError as exc:

@@ -195,7 +195,8 @@ def replay(
         first = last = t0
         names = {name: remap.get(name, name) for name in pubs}
         # Read everything first: decompressing a chunk mid-replay would delay its messages.
-        messages = list(rec.messages(list(pubs)))
+        # The schedule is the receive time line; file order can differ slightly across topics.
+        messages = sorted(rec.messages(list(pubs)), key=lambda m: m.log_time)
         for m in messages:
             if stop["signal"]:
                 break

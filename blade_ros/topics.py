@@ -49,7 +49,7 @@ __all__ = [
 class QosKind(Enum):
     """The QoS profiles the loop uses (see `qos_settings` for the exact values)."""
 
-    #: Loop data: RELIABLE, KEEP_LAST 10, VOLATILE (the rclpy default profile).
+    #: Loop data: RELIABLE, KEEP_LAST 1000, VOLATILE (deep history: see `_QOS`).
     LOOP = "loop"
     #: ``/clock``: BEST_EFFORT, KEEP_LAST 1, VOLATILE (what rclpy's time source subscribes with).
     CLOCK = "clock"
@@ -223,8 +223,12 @@ def by_resolved_name(name: str, namespace: str = "/") -> TopicSpec | None:
     return None
 
 
+# Loop publishers keep 1000 samples: a reliable writer can only repair (re-send) what is still
+# in its history, so this is the longest stall of a subscriber (e.g. the recorder on a busy
+# machine) that loses nothing at 1 kHz — 1 s. Subscribers choose their own depth (a node that
+# only wants the latest message may subscribe with depth 1).
 _QOS: dict[QosKind, dict[str, Any]] = {
-    QosKind.LOOP: {"history": "keep_last", "depth": 10, "reliability": "reliable",
+    QosKind.LOOP: {"history": "keep_last", "depth": 1000, "reliability": "reliable",
                    "durability": "volatile"},
     QosKind.CLOCK: {"history": "keep_last", "depth": 1, "reliability": "best_effort",
                     "durability": "volatile"},
