@@ -188,8 +188,8 @@ def main() -> int:
     parser.add_argument("--rates", type=float, nargs="+",
                         default=[5000, 10000, 20000, 30000, 40000])
     parser.add_argument("--burst-seconds", type=float, default=10.0,
-                        help="length of each rate step; longer than the 1 s writer history, so
-                        "a recorder slower than the rate cannot hide behind buffering")
+                        help="length of each rate step (s); longer than the 1 s writer history, "
+                        "so a recorder slower than the rate cannot hide behind buffering")
     parser.add_argument("--skip-loop", action="store_true")
     args = parser.parse_args()
     import rclpy
