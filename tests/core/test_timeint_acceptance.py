@@ -51,8 +51,8 @@ def test_sudden_dead_tip_load_settles_on_the_elastica() -> None:
     assert u_dyn[0] / L == pytest.approx(-0.16064, rel=5e-3)
 
 
-def _free_vibration_jacobi(disc: Discretization, ss: SteadyState, tip: float, rho: float, duration: float,
-                           dt: float = 1e-3) -> np.ndarray:
+def _free_vibration_jacobi(disc: Discretization, ss: SteadyState, tip: float, rho: float,
+                           duration: float, dt: float = 1e-3) -> np.ndarray:
     """J − J_ss sampled every 10 steps after releasing a flap tip load at t = 0."""
     loaded = solve_steady(disc, ss.motion, Loads(tip_force=np.array([0.0, 0.0, tip])))
     plant = NonlinearPlant(disc, ss.motion, dt, initial=loaded, rho_inf=rho)
@@ -84,7 +84,7 @@ def test_free_vibration_energy_does_not_grow_table1(rho: float) -> None:
 def test_free_vibration_energy_does_not_grow_atr(rho: float) -> None:
     """Acceptance 5: the ATR at 72 rad/s, 10 s after releasing a 2 N flap tip load, no
     structural damping, Δt = 1 ms: T + U − ω·h does not grow (last second vs first)."""
-    blade, disc, ss = _atr()
+    _, disc, ss = _atr()
     j = _free_vibration_jacobi(disc, ss, 2.0, rho, 10.0)
     m = len(j) // 10
     assert j[-m:].mean() <= j[:m].mean() * (1 + 1e-3)
