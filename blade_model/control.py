@@ -190,7 +190,8 @@ class Design:
         params: the design parameters; blade_digest / digest: hashes (see :func:`digest`).
         model: the continuous reduced model (Eq. 20 + ua states).
         Ad, Bd, Bwd, C: discrete reduced model (inputs u̇a, w; output us).
-        K: (n_act, n_x) LQR gain; M: (n_x, n_s) current-estimator Kalman gain.
+        K: (n_act, n_x + d n_act) LQR gain on ``[x̂; u_{k-1}; …; u_{k-d}]`` (d = delay_steps;
+            d = 0: on x̂ only); M: (n_x, n_s) current-estimator Kalman gain.
         q: (n_modes,) tuned modal weights; Qn, Rn: Kalman process/measurement covariances.
         closed_loop_freq, closed_loop_damping: per kept mode from eig(Ad − Bd K).
         estimator_poles: eig((I − M C) Ad) as continuous poles.
@@ -216,6 +217,7 @@ class Design:
     estimator_poles: ComplexArray
     continuous_K: FloatArray  # noqa: N815 - K as in the paper
     continuous_damping: FloatArray
+    P_post: FloatArray  # noqa: N815 - posterior error covariance P_{k|k} of the filter
 
     @property
     def kept(self) -> Modes:
@@ -232,14 +234,32 @@ def digest(blade_digest: str, params: DesignParameters) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def delay_augmented(ad: FloatArray, bd: FloatArray, d: int) -> tuple[FloatArray, FloatArray]:
+    """The design model with a loop delay of d periods: the command computed at step k is
+    applied over [k+d, k+d+1). State ``[x; u_{k-1}; …; u_{k-d}]`` (the commands still in
+    flight, known to the controller); d = 0 returns the model unchanged."""
+    if d == 0:
+        return ad, bd
+    n, m = bd.shape
+    a = np.zeros((n + d * m, n + d * m))
+    a[:n, :n] = ad
+    a[:n, n + (d - 1) * m:] = bd  # x_{k+1} = Ad x_k + Bd u_{k-d}
+    for i in range(1, d):  # shift register
+        a[n + i * m:n + (i + 1) * m, n + (i - 1) * m:n + i * m] = np.eye(m)
+    b = np.zeros((n + d * m, m))
+    b[n:n + m] = np.eye(m)
+    return a, b
+
+
 def lqr_weights(q_modes: FloatArray, p: DesignParameters, n_x: int,
                 n_act: int) -> tuple[FloatArray, FloatArray]:
-    """LQR state weight (q_i on both coordinates of mode i, ``ua_weight`` on ua) and input
-    weight (``uadot_weight`` on u̇a)."""
+    """LQR state weight (q_i on both coordinates of mode i, ``ua_weight`` on ua, nothing on
+    delayed commands) and input weight (``uadot_weight`` on u̇a)."""
     qm = np.zeros((n_x, n_x))
     idx = np.arange(2 * q_modes.shape[0])
     qm[idx, idx] = np.repeat(q_modes, 2)
-    qm[idx.size:, idx.size:] = p.ua_weight * np.eye(n_x - idx.size)
+    end = idx.size + n_act
+    qm[idx.size:end, idx.size:end] = p.ua_weight * np.eye(n_act)
     return qm, p.uadot_weight * np.eye(n_act)
 
 
@@ -302,21 +322,19 @@ def design(plant: Plant, params: DesignParameters | None = None) -> Design:
     """Discrete LQR + Kalman design on the first ``params.modes`` modes of ``plant``."""
     p = DesignParameters() if params is None else params
     p.validate()
-    if p.delay_steps:
-        msg = "delay-aware designs are built by design_with_delay (not yet available)"
-        raise NotImplementedError(msg)
     n_act = plant.layout.n_actuators
     model = plant.modal_model(p.modes, structural_damping=p.structural_damping)
     a, b, c = model.system.A, model.system.B, model.system.C
     ad, bd = zoh(a, b[:, :n_act], p.dt)
     _, bwd = zoh(a, b[:, n_act:], p.dt)
     ref = model.modes.frequency_rad_s
+    ad_l, bd_l = delay_augmented(ad, bd, p.delay_steps)
     if p.modal_weights is not None:
         q = np.asarray(p.modal_weights, dtype=float)
-        gain = _lqr(ad, bd, q, p, n_act)
-        freq, zeta = modal_damping(ad - bd @ gain, ref, p.dt)
+        gain = _lqr(ad_l, bd_l, q, p, n_act)
+        freq, zeta = modal_damping(ad_l - bd_l @ gain, ref, p.dt)
     else:
-        q, gain, freq, zeta = tune_modal_weights(ad, bd, ref, p, n_act)
+        q, gain, freq, zeta = tune_modal_weights(ad_l, bd_l, ref, p, n_act)
     sigma_s = plant.sensors.noise_std if p.sensor_noise_std is None else p.sensor_noise_std
     qn = p.disturbance_std**2 * bwd @ bwd.T + p.command_noise_std**2 * bd @ bd.T
     rn = sigma_s**2 * np.eye(c.shape[0]) + np.diag(np.diag(residual_sensor_covariance(plant, p)))
@@ -324,11 +342,12 @@ def design(plant: Plant, params: DesignParameters | None = None) -> Design:
     kal: FloatArray = np.linalg.solve(c @ pf @ c.T + rn, c @ pf).T
     est = continuous_poles(np.linalg.eigvals((np.eye(ad.shape[0]) - kal @ c) @ ad).astype(complex),
                            p.dt)
-    kc = continuous_lqr(a, b[:, :n_act], q, p)
+    kc = continuous_lqr(a, b[:, :n_act], q, p)  # without delay (the paper's design)
     _, zeta_c = modal_damping(a - b[:, :n_act] @ kc, ref)
     bdig = plant.blade.digest()
+    p_post = (np.eye(ad.shape[0]) - kal @ c) @ pf
     return Design(p, bdig, digest(bdig, p), model, ad, bd, bwd, c, gain, kal, q, qn, rn,
-                  freq, zeta, est, kc, zeta_c)
+                  freq, zeta, est, kc, zeta_c, 0.5 * (p_post + p_post.T))
 
 
 def continuous_lqr(a: FloatArray, b: FloatArray, q_modes: FloatArray,
@@ -358,13 +377,42 @@ class Spillover:
 def closed_loop_matrix(des: Design, ap: FloatArray, bp: FloatArray,
                        cp: FloatArray) -> FloatArray:
     """Discrete closed loop of a plant (ap, bp, cp; input u̇a, output us) with the design's
-    current-estimator Kalman filter and LQR; state ``[plant; prior estimate x⁻]``."""
-    k, m, c = des.K, des.M, des.C
-    f = np.eye(des.n_x) - m @ c
-    ak = des.Ad - des.Bd @ k
-    out: FloatArray = np.block([[ap - bp @ k @ m @ cp, -bp @ k @ f],
-                                [ak @ m @ cp, ak @ f]])
-    return out
+    current-estimator Kalman filter and LQR, including its loop delay d.
+
+    State ``[plant; prior estimate x⁻; u_{k-1}; …; u_{k-d}]``; the plant and the estimator's
+    prediction both use the applied command u_{k-d}.
+    """
+    d, na, nx = des.params.delay_steps, bp.shape[1], des.n_x
+    k_x, k_b = des.K[:, :nx], des.K[:, nx:]
+    m, c = des.M, des.C
+    f = np.eye(nx) - m @ c
+    npl = ap.shape[0]
+    n = npl + nx + d * na
+    acl = np.zeros((n, n))
+    # u_k = -k_x x_{k|k} - k_b b_k with x_{k|k} = f x⁻ + m cp s
+    u_s, u_x, u_b = -k_x @ m @ cp, -k_x @ f, -k_b
+    if d == 0:
+        acl[:npl, :npl] = ap + bp @ u_s
+        acl[:npl, npl:] = bp @ u_x
+        ak = des.Ad - des.Bd @ k_x
+        acl[npl:, :npl] = ak @ m @ cp
+        acl[npl:, npl:] = ak @ f
+        return acl
+    bsl = slice(npl + nx, n)
+    last = slice(n - na, n)  # u_{k-d}
+    acl[:npl, :npl] = ap
+    acl[:npl, last] = bp
+    acl[npl:npl + nx, :npl] = des.Ad @ m @ cp
+    acl[npl:npl + nx, npl:npl + nx] = des.Ad @ f
+    acl[npl:npl + nx, last] = des.Bd
+    first = slice(npl + nx, npl + nx + na)  # new u_{k} enters the register
+    acl[first, :npl] = u_s
+    acl[first, npl:npl + nx] = u_x
+    acl[first, bsl] = u_b
+    for i in range(1, d):
+        acl[npl + nx + i * na:npl + nx + (i + 1) * na,
+            npl + nx + (i - 1) * na:npl + nx + i * na] = np.eye(na)
+    return acl
 
 
 def spillover(des: Design, plant: Plant, structural_damping: float | None = None) -> Spillover:

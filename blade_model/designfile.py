@@ -23,7 +23,7 @@ from .control import Design, DesignParameters
 FloatArray = NDArray[Any]  # float arrays (complex for kept_eigenvalues)
 FORMAT = "active-blade-loop/design/1"
 ARRAYS = ("Ad", "Bd", "Bwd", "C", "K", "M", "q", "Qn", "Rn", "closed_loop_freq",
-          "closed_loop_damping", "kept_eigenvalues", "basis", "projector")
+          "closed_loop_damping", "kept_eigenvalues", "basis", "projector", "P_post")
 
 
 class DesignFileError(ValueError):
@@ -62,7 +62,7 @@ def design_arrays(des: Design) -> dict[str, FloatArray]:
         "q": des.q, "Qn": des.Qn, "Rn": des.Rn, "closed_loop_freq": des.closed_loop_freq,
         "closed_loop_damping": des.closed_loop_damping,
         "kept_eigenvalues": des.kept.eigenvalues, "basis": des.model.basis,
-        "projector": des.model.projector,
+        "projector": des.model.projector, "P_post": des.P_post,
     }
 
 

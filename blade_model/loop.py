@@ -1,0 +1,330 @@
+"""The closed loop's numerics, transport-free: plant simulator, Kalman estimator, LQR with
+limits and watchdog, and the loop as direct function calls.
+
+The ROS 2 nodes are thin wrappers around these classes (``blade_sim_node`` around
+:class:`LinearBladePlant`, ``estimator_node`` around :class:`KalmanEstimator`, ``lqr_node``
+around :class:`LqrController`); :func:`run_direct` runs the same loop without DDS (tests and
+the overhead benchmark).
+
+One control period k (dt = 1 / rate):
+1. the plant publishes ``us_k`` (noisy) and the disturbance ``w_k`` it will apply;
+2. the estimator updates with ``us_k`` and the command it knows was applied over the previous
+   period → ``x̂_{k|k}``;
+3. the controller computes ``u̇a_k = −K x̂_{k|k}``, limited;
+4. the plant applies ``u̇a_k`` (plus command noise) and ``w_k`` over [k, k+1) — ZOH, exact.
+
+Signals are perturbations about the steady state (``us`` from AC-coupled piezo sensors,
+``F, M, V, Ω`` of the true state as the paper's Fig. 10 shows them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .control import Design, zoh
+from .fe import nodal_values
+from .plant import Plant
+
+FloatArray = NDArray[np.float64]
+
+DIRECTIONS = ("f1", "f2", "f3", "m1", "m2", "m3")
+
+
+@dataclasses.dataclass(frozen=True)
+class NoiseSpec:
+    """White-noise inputs of the simulated plant (standard deviations per sample).
+
+    Attributes:
+        disturbance_std: w on the selected element components (N or N m per sample).
+        disturbance_bandwidth_hz: None: w is white per sample (independent every period);
+            a number: w is white noise through a first-order low-pass of that corner
+            frequency (a Dryden-like load spectrum), exactly discretized, stationary std
+            ``disturbance_std``.
+        elements: 1-based element numbers that receive w (None: all).
+        directions: indices into (f1, f2, f3, m1, m2, m3) that receive w.
+        command_std: noise added to the applied voltage rate (V/s per channel).
+        sensor_std: noise added to each sensor voltage (V).
+    """
+
+    disturbance_std: float = 1.0
+    disturbance_bandwidth_hz: float | None = None
+    elements: tuple[int, ...] | None = None
+    directions: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
+    command_std: float = 100.0
+    sensor_std: float = 1.0e-3
+
+    def mask(self, n_elements: int) -> NDArray[np.bool_]:
+        """(N, 6) where w is applied."""
+        mask = np.zeros((n_elements, 6), dtype=bool)
+        rows = range(n_elements) if self.elements is None else [e - 1 for e in self.elements]
+        for e in rows:
+            if not 0 <= e < n_elements:
+                msg = f"disturbance element {e + 1} outside 1..{n_elements}"
+                raise ValueError(msg)
+            for d in self.directions:
+                if not 0 <= d < 6:
+                    msg = f"disturbance direction {d} outside 0..5 ({', '.join(DIRECTIONS)})"
+                    raise ValueError(msg)
+                mask[e, d] = True
+        return mask
+
+    @classmethod
+    def from_design(cls, des: Design, sensor_std: float) -> NoiseSpec:
+        """The noise the design assumed (disturbance on every element and direction)."""
+        return cls(des.params.disturbance_std, None, None, (0, 1, 2, 3, 4, 5),
+                   des.params.command_noise_std, sensor_std)
+
+
+class LinearBladePlant:
+    """The full-order linear plant: all 12 N X̂ states (every mode, pole-corrected, with
+    structural damping ζs) plus the ua states, discretized exactly (ZOH) at dt.
+
+    ``ua`` is clamped to ±V_max *exactly*: the applied rate is limited so that ua (linear
+    within a period) ends inside the limits; every limited channel-step is counted.
+    """
+
+    def __init__(self, plant: Plant, dt: float, structural_damping: float, noise: NoiseSpec,
+                 seed: int, observe_nodes: Sequence[int] = (6,)) -> None:
+        self.plant = plant
+        self.dt = float(dt)
+        self.noise = noise
+        self.rng = np.random.default_rng(seed)
+        model = plant.modal_model(None, structural_damping=structural_damping)
+        self.n_act = plant.layout.n_actuators
+        self.n_el = plant.disc.n_elements
+        self.Ad, self.Bd = zoh(model.system.A, model.system.B, self.dt)
+        self.C = model.system.C
+        self.basis = model.basis
+        self.n_modal = model.basis.shape[1]
+        self.s = np.zeros(self.Ad.shape[0])
+        self.k = 0
+        self.v_max = plant.layout.max_voltage
+        self.clamp_count = 0
+        self.mask = noise.mask(self.n_el)
+        bw = noise.disturbance_bandwidth_hz
+        self._w_pole = 0.0 if bw is None else float(np.exp(-2 * np.pi * bw * self.dt))
+        self._w = np.zeros((self.n_el, 6))
+        if bw is not None and noise.disturbance_std:  # start in the stationary distribution
+            self._w[self.mask] = self.rng.normal(0.0, noise.disturbance_std,
+                                                 int(self.mask.sum()))
+        self.observe_nodes = tuple(observe_nodes)
+        for n in self.observe_nodes:
+            if not 1 <= n <= self.n_el + 1:
+                msg = f"observed node {n} outside 1..{self.n_el + 1}"
+                raise ValueError(msg)
+
+    @property
+    def ua(self) -> FloatArray:
+        out: FloatArray = self.s[self.n_modal:]
+        return out
+
+    def measure(self) -> FloatArray:
+        """Sensor voltages ``us_k`` (with sensor noise) of the current state."""
+        us: FloatArray = self.C @ self.s
+        if self.noise.sensor_std:
+            us = us + self.rng.normal(0.0, self.noise.sensor_std, us.shape)
+        return us
+
+    def draw_disturbance(self) -> FloatArray:
+        """The disturbance w_k (N, 6) for the coming period (zero outside the mask)."""
+        std = self.noise.disturbance_std
+        if not std:
+            return np.zeros((self.n_el, 6))
+        a = self._w_pole
+        fresh = self.rng.normal(0.0, std, int(self.mask.sum()))
+        self._w[self.mask] = a * self._w[self.mask] + np.sqrt(1.0 - a * a) * fresh
+        return self._w.copy()
+
+    def advance(self, ua_dot: FloatArray, w: FloatArray) -> FloatArray:
+        """Apply ``ua_dot`` (+ command noise) and ``w`` over one period; returns the rate
+        actually applied (after the voltage clamp)."""
+        rate = np.asarray(ua_dot, dtype=float)
+        if self.noise.command_std:
+            rate = rate + self.rng.normal(0.0, self.noise.command_std, rate.shape)
+        lo = (-self.v_max - self.ua) / self.dt
+        hi = (self.v_max - self.ua) / self.dt
+        applied = np.clip(rate, lo, hi)
+        self.clamp_count += int(np.count_nonzero(applied != rate))
+        u = np.concatenate([applied, np.asarray(w, dtype=float).reshape(-1)])
+        self.s = self.Ad @ self.s + self.Bd @ u
+        self.k += 1
+        return applied
+
+    def node_states(self) -> FloatArray:
+        """(len(observe_nodes), 12) true (F, M, V, Ω) perturbation at the observed nodes."""
+        x = self.basis @ self.s[: self.n_modal]
+        xn = nodal_values(self.plant.disc, x, np.zeros(6), np.zeros(6))
+        out: FloatArray = xn[[n - 1 for n in self.observe_nodes]]
+        return out
+
+
+class KalmanEstimator:
+    """Steady-state current-estimator Kalman filter of the design (see :mod:`.control`).
+
+    ``step(us, applied)``: predict with the command applied over the last period, then update
+    with ``us`` (``None``: a missing measurement → predict only, counted).
+    """
+
+    def __init__(self, Ad: FloatArray, Bd: FloatArray, C: FloatArray, M: FloatArray,
+                 covariance_trace: float = float("nan")) -> None:
+        self.Ad, self.Bd, self.C, self.M = Ad, Bd, C, M
+        self.x = np.zeros(Ad.shape[0])
+        self.covariance_trace = covariance_trace
+        self.innovation_norm = 0.0
+        self.predict_only = 0
+        self.started = False
+
+    @classmethod
+    def from_design(cls, des: Design) -> KalmanEstimator:
+        return cls(des.Ad, des.Bd, des.C, des.M, float(np.trace(des.P_post)))
+
+    def step(self, us: FloatArray | None, applied: FloatArray | None) -> FloatArray:
+        """``x̂_{k|k}`` from ``x̂_{k-1|k-1}``, the applied rate u̇a_{k-1} and ``us_k``."""
+        if self.started:
+            u = np.zeros(self.Bd.shape[1]) if applied is None else applied
+            prior = self.Ad @ self.x + self.Bd @ u
+        else:
+            prior = self.x
+            self.started = True
+        if us is None:
+            self.predict_only += 1
+            self.x = prior
+            return self.x
+        innovation = us - self.C @ prior
+        self.innovation_norm = float(np.linalg.norm(innovation))
+        self.x = prior + self.M @ innovation
+        return self.x
+
+
+@dataclasses.dataclass
+class Watchdog:
+    """No fresh estimate within ``periods`` control periods → fallback (zero rate, hold ua
+    for ``hold_periods``, then ramp ua to 0 V at ``decay_rate`` V/s); recovers when estimates
+    return. Pure state machine: the node feeds it step indices."""
+
+    periods: int = 5
+    hold_periods: int = 50
+    decay_rate: float = 500.0  # V/s
+    tripped: bool = False
+    trips: int = 0
+    since_trip: int = 0
+
+    def check(self, k_now: int, k_last_estimate: int | None) -> bool:
+        """True when the controller must use the fallback at step ``k_now``."""
+        stale = k_last_estimate is None or k_now - k_last_estimate > self.periods
+        if stale and not self.tripped:
+            self.tripped, self.trips, self.since_trip = True, self.trips + 1, 0
+        elif not stale and self.tripped:
+            self.tripped = False
+        if self.tripped:
+            self.since_trip += 1
+        return self.tripped
+
+
+class LqrController:
+    """``u̇a = −K [x̂; u_{k-1}; …; u_{k-d}]`` with rate and voltage limits, tracking ua.
+
+    The voltage limit is enforced on the command: the rate is limited so that
+    ``ua + dt u̇a`` stays within ±V_max. Limited channel-steps are counted. With a loop delay
+    of d periods the gain also acts on the d commands still in flight (see
+    :func:`blade_model.control.delay_augmented`).
+    """
+
+    def __init__(self, K: FloatArray, dt: float, v_max: float, rate_max: float,
+                 watchdog: Watchdog | None = None, delay_steps: int = 0) -> None:
+        self.K = K
+        self.delay_steps = int(delay_steps)
+        self.history = np.zeros((self.delay_steps, K.shape[0]))  # u_{k-1} first
+        self.dt = float(dt)
+        self.v_max = float(v_max)
+        self.rate_max = float(rate_max)
+        self.ua = np.zeros(K.shape[0])
+        self.rate_limited = 0
+        self.voltage_limited = 0
+        self.watchdog = Watchdog() if watchdog is None else watchdog
+
+    def _limit(self, rate: FloatArray) -> FloatArray:
+        limited = np.clip(rate, -self.rate_max, self.rate_max)
+        self.rate_limited += int(np.count_nonzero(limited != rate))
+        lo = (-self.v_max - self.ua) / self.dt
+        hi = (self.v_max - self.ua) / self.dt
+        out = np.clip(limited, lo, hi)
+        self.voltage_limited += int(np.count_nonzero(out != limited))
+        self.ua = self.ua + self.dt * out
+        if self.delay_steps:
+            self.history = np.roll(self.history, 1, axis=0)
+            self.history[0] = out
+        return out
+
+    def command(self, x_hat: FloatArray) -> FloatArray:
+        """The limited rate u̇a_k for the estimate ``x̂_{k|k}``."""
+        if self.delay_steps:
+            return self._limit(-self.K @ np.concatenate([x_hat, self.history.reshape(-1)]))
+        return self._limit(-self.K @ x_hat)
+
+    def fallback(self) -> FloatArray:
+        """Watchdog command: hold ua, then ramp it to 0 V at the safe decay rate."""
+        if self.watchdog.since_trip <= self.watchdog.hold_periods:
+            return self._limit(np.zeros_like(self.ua))
+        step = self.watchdog.decay_rate * self.dt
+        target = self.ua - np.clip(self.ua, -step, step)
+        return self._limit((target - self.ua) / self.dt)
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopResult:
+    """Time series of a direct-call loop run, shape (steps, channels), step k at t = k dt."""
+
+    us: FloatArray
+    ua: FloatArray
+    ua_dot: FloatArray
+    w: FloatArray
+    node_states: FloatArray  # (steps, n_nodes, 12)
+    clamp_count: int
+
+    def rms_node(self, i: int = 0) -> dict[str, FloatArray]:
+        """RMS over the run of the observed node's F, M, V, Ω perturbation (3-vectors)."""
+        x = self.node_states[:, i, :]
+        rms = np.sqrt(np.mean(x**2, axis=0))
+        return {"F": rms[0:3], "M": rms[3:6], "V": rms[6:9], "Omega": rms[9:12]}
+
+
+def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: bool = False,
+               noise: NoiseSpec | None = None, observe_nodes: Sequence[int] = (6,),
+               rate_max: float = 1.0e6) -> LoopResult:
+    """The loop as direct function calls (no DDS): same classes as the nodes."""
+    nz = NoiseSpec.from_design(des, plant.sensors.noise_std) if noise is None else noise
+    sim = LinearBladePlant(plant, des.params.dt, des.params.structural_damping, nz, seed,
+                           observe_nodes)
+    est = KalmanEstimator.from_design(des)
+    d = des.params.delay_steps
+    ctl = LqrController(des.K, des.params.dt, plant.layout.max_voltage, rate_max,
+                        delay_steps=d)
+    in_flight = [np.zeros(plant.layout.n_actuators) for _ in range(d)]
+    n_s, n_a = sim.C.shape[0], sim.n_act
+    us_h = np.zeros((steps, n_s))
+    ua_h = np.zeros((steps, n_a))
+    rate_h = np.zeros((steps, n_a))
+    w_h = np.zeros((steps, sim.n_el * 6))
+    nodes_h = np.zeros((steps, len(observe_nodes), 12))
+    last = np.zeros(n_a)
+    for k in range(steps):
+        us = sim.measure()
+        w = sim.draw_disturbance()
+        nodes_h[k] = sim.node_states()
+        if open_loop:
+            rate = np.zeros(n_a)
+        else:
+            x_hat = est.step(us, last)
+            rate = ctl.command(x_hat)
+        us_h[k], ua_h[k], rate_h[k], w_h[k] = us, sim.ua, rate, w.reshape(-1)
+        if d:  # the command computed now is applied d periods later
+            in_flight.append(rate)
+            rate = in_flight.pop(0)
+        sim.advance(rate, w)
+        last = rate  # what the plant applied (the estimator predicts with it)
+    return LoopResult(us_h, ua_h, rate_h, w_h, nodes_h, sim.clamp_count)
