@@ -217,7 +217,7 @@ class Design:
     estimator_poles: ComplexArray
     continuous_K: FloatArray  # noqa: N815 - K as in the paper
     continuous_damping: FloatArray
-    P_post: FloatArray  # noqa: N815 - posterior error covariance P_{k|k} of the filter
+    P_post: FloatArray  # posterior error covariance P_{k|k} of the filter
 
     @property
     def kept(self) -> Modes:

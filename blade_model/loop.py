@@ -147,7 +147,7 @@ class LinearBladePlant:
             rate = rate + self.rng.normal(0.0, self.noise.command_std, rate.shape)
         lo = (-self.v_max - self.ua) / self.dt
         hi = (self.v_max - self.ua) / self.dt
-        applied = np.clip(rate, lo, hi)
+        applied: FloatArray = np.clip(rate, lo, hi)
         self.clamp_count += int(np.count_nonzero(applied != rate))
         u = np.concatenate([applied, np.asarray(w, dtype=float).reshape(-1)])
         self.s = self.Ad @ self.s + self.Bd @ u
