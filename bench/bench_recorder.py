@@ -28,8 +28,8 @@ from typing import Any
 os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-from blade_ros import topics as topic_table  # noqa: E402
-from blade_ros.mcap_read import Recording  # noqa: E402
+from blade_ros import topics as topic_table
+from blade_ros.mcap_read import Recording
 
 BLADE = str(Path(sys.prefix) / "bin" / "blade")
 # Sizes of an ATR-like loop: 8 sensors, 20 elements, 24 actuators, 16 modal states, 3 nodes.

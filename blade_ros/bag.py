@@ -210,7 +210,7 @@ class BagWriter:
             msg = f"cannot create {path}: it is a directory"
             raise RecorderError(msg)
         try:
-            return open(path, "wb" if overwrite else "xb")  # noqa: SIM115 (closed in close())
+            return open(path, "wb" if overwrite else "xb")  # closed in close()
         except FileExistsError:
             msg = f"output {path} already exists (choose another name or overwrite it)"
             raise RecorderError(msg) from None

@@ -159,13 +159,15 @@ class _TopicSink:
     `_DRAIN_LIMIT`, so the other topics and timers keep their turn).
     """
 
+    stats: ChannelStats  # set by _register() at the first message
+    counter: TopicCounter
+    sub: Any
+
     def __init__(self, rec: _Recorder, spec: topic_table.TopicSpec) -> None:
         self.rec = rec
         self.spec = spec
         self.step_index = spec.has_step_index
-        self.stats: ChannelStats | None = None
-        self.counter: TopicCounter | None = None
-        self.sub: Any = None
+        self.registered = False
 
     def _register(self) -> None:
         rec = self.rec
@@ -174,11 +176,11 @@ class _TopicSink:
         self.stats = rec.writer.add_topic(topic, self.spec.type_name,
                                           rec._offered_qos(topic, self.spec))
         self.counter = rec.counters[topic]
+        self.registered = True
 
     def write(self, data: bytes, info: dict[str, Any]) -> None:
         """Count and write one message."""
         counter = self.counter
-        assert counter is not None and self.stats is not None
         log_time = info.get("received_timestamp") or time.time_ns()
         publish_time = info.get("source_timestamp") or 0
         if self.step_index:
@@ -194,7 +196,7 @@ class _TopicSink:
 
     def callback(self, data: bytes, info: dict[str, Any]) -> None:
         """Subscription callback: write the message, then drain the subscription's queue."""
-        if self.stats is None:
+        if not self.registered:
             self._register()
         self.write(data, info)
         handle = self.sub.handle
@@ -211,7 +213,7 @@ class _Recorder:
     """The recorder's state around its rclpy node (built by `run_recorder`)."""
 
     def __init__(self, node: Node, writer_factory: Any = BagWriter) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
+        from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 
         self.node = node
         self.params = {name: node.get_parameter(name).value for name in PARAMETERS}
@@ -247,16 +249,21 @@ class _Recorder:
             library="blade_ros.recorder",
         )
         self.counters: dict[str, TopicCounter] = {}
+        self.incompatible: dict[str, int] = {}
         self.channels: dict[str, ChannelStats] = {}
         self.error: RecorderError | None = None
         self._write_run_metadata()
         depth = int(self.params["depth"])
         self.subscriptions = []
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
         for spec in self.specs:
             msg_type = topic_table.message_class(spec.type_name)
             sub = node.create_subscription(
                 msg_type, spec.name, self._callback_for(spec),
                 topic_table.qos_profile(spec.qos, depth=depth), raw=True,
+                event_callbacks=SubscriptionEventCallbacks(
+                    incompatible_qos=self._incompatible(spec.name)),
             )
             self.subscriptions.append(sub)
             self.counters[sub.topic_name] = TopicCounter()
@@ -264,7 +271,8 @@ class _Recorder:
             DiagnosticArray, topic_table.DIAGNOSTICS.name,
             topic_table.qos_profile(topic_table.DIAGNOSTICS.qos),
         )
-        from rclpy.clock import Clock, ClockType
+        from rclpy.clock import Clock
+        from rclpy.clock_type import ClockType
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         node.create_timer(float(self.params["flush_period"]), self._flush, clock=steady)
@@ -289,6 +297,15 @@ class _Recorder:
             self.writer.add_attachment(path.name, data, _media_type(path), now)
         run.update({f"user.{k}": v for k, v in self.user_meta.items()})
         self.writer.add_metadata("blade_run", run)
+
+    def _incompatible(self, name: str) -> Any:
+        def report(info: Any) -> None:
+            self.incompatible[name] = int(info.total_count)
+            self.node.get_logger().error(  # type: ignore[no-untyped-call]
+                f"a publisher on {name} offers a QoS incompatible with the recorder's "
+                f"(policy {info.last_policy_kind}); its messages are NOT recorded")
+
+        return report
 
     def _offered_qos(self, topic: str, spec: topic_table.TopicSpec) -> list[dict[str, Any]]:
         from rclpy.duration import Infinite
@@ -337,6 +354,9 @@ class _Recorder:
         if self.error is not None:
             status.level = DiagnosticStatus.ERROR
             status.message = str(self.error)
+        elif self.incompatible:
+            status.level = DiagnosticStatus.ERROR
+            status.message = f"publishers with incompatible QoS not recorded: {self.incompatible}"
         elif lost:
             status.level = DiagnosticStatus.WARN
             status.message = f"{lost} step gaps / out-of-order / undecodable messages"
@@ -354,7 +374,10 @@ class _Recorder:
 
     def snapshot_node_parameters(self, timeout: float) -> dict[str, dict[str, str]]:
         """Parameters of the other nodes in the graph (name -> value as YAML), best effort."""
-        from rcl_interfaces.srv import GetParameters, ListParameters
+        from rcl_interfaces.srv import (  # type: ignore[import-untyped]
+            GetParameters,
+            ListParameters,
+        )
         from rclpy.parameter import parameter_value_to_python
 
         own = self.node.get_fully_qualified_name()
@@ -406,6 +429,7 @@ class _Recorder:
             for fqn, values in self.snapshot_node_parameters(timeout=2.0).items():
                 self.writer.add_metadata(f"node_parameters:{fqn}", values)
         counters = {"counters": json.dumps(self.counter_summary()),
+                    "incompatible_qos_publishers": json.dumps(self.incompatible),
                     "stop_time_ns": str(time.time_ns()),
                     "messages_written": str(self.writer.message_count)}
         if self.error is None:
@@ -430,7 +454,7 @@ def _drain(executor: Any, rec: _Recorder, quiet: float = 0.2, limit: float = 5.0
 
 
 def _declare(node: Node) -> None:
-    from rcl_interfaces.msg import ParameterDescriptor
+    from rcl_interfaces.msg import ParameterDescriptor  # type: ignore[import-untyped]
 
     for name, (default, description) in PARAMETERS.items():
         node.declare_parameter(name, default, ParameterDescriptor(description=description))
@@ -454,12 +478,13 @@ def run_recorder(
         `EXIT_USAGE` for a bad configuration.
     """
     import rclpy
+    from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
     args = list(sys.argv if argv is None else argv)
-    context = rclpy.Context()
+    context = Context()
     rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     stop = {"signal": 0}
 
@@ -471,7 +496,8 @@ def run_recorder(
     try:
         from rclpy.node import Node
 
-        params = [Parameter(k, value=v) for k, v in (overrides or {}).items()]
+        params = [Parameter(k, value=v)  # type: ignore[no-untyped-call]
+                  for k, v in (overrides or {}).items()]
         node = Node("blade_recorder", context=context, parameter_overrides=params)
         _declare(node)
         try:
@@ -509,7 +535,7 @@ def run_recorder(
             print(f"blade record: wrote {total} messages to {rec.writer.path}"
                   + (f"; step gaps: {lost}" if lost else ""), file=sys.stderr)
         executor.shutdown()
-        node.destroy_node()
+        node.destroy_node()  # type: ignore[no-untyped-call]
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)

@@ -3,10 +3,11 @@
 ``blade replay FILE.mcap [--rate R | --fast] [--topics ...] [--remap FROM:=TO] [--clock]``, or
 ``ros2 run blade_recorder replay FILE.mcap ...`` (same options).
 
-- Messages are published raw (the recorded CDR bytes) in file order, which is the recorder's
-  receive order. The selected messages are read into memory before the first publish. Message i is due at ``t0 + (log_time_i - log_time_0) / rate`` on the steady
-  clock; the replayer sleeps and then spins for the last fraction of a millisecond, and it
-  measures each publish's lateness (reported as median / p99 / max).
+- Messages are published raw (the recorded CDR bytes) in receive-time (log time) order; the
+  selected messages are read into memory before the first publish. Message i is due at
+  ``t0 + (log_time_i - log_time_0) / rate`` on the steady clock; the replayer sleeps and then
+  spins for the last fraction of a millisecond, and it measures each publish's lateness
+  (reported as median / p99 / max).
 - ``--fast`` publishes as fast as possible (no timing).
 - ``--clock`` publishes ``/clock`` (rosgraph_msgs/Clock) with the recording's receive time line
   before each message, so nodes with ``use_sim_time:=true`` follow the replay; a recorded
@@ -16,6 +17,7 @@
 
 from __future__ import annotations
 
+import gc
 import signal
 import statistics
 import sys
@@ -101,7 +103,7 @@ def _qos_for(topic: RecordedTopic) -> Any:
     if spec is not None:
         return topic_table.qos_profile(spec.qos)
     offered = topic.qos_profiles[0] if topic.qos_profiles else {}
-    return QoSProfile(
+    return QoSProfile(  # type: ignore[no-untyped-call]
         depth=10,
         reliability=(ReliabilityPolicy.BEST_EFFORT
                      if offered.get("reliability") == "best_effort"
@@ -144,6 +146,7 @@ def replay(
         ReplayError: Bad rate, unknown topic, or unreadable recording.
     """
     import rclpy
+    from rclpy.context import Context
     from rclpy.duration import Duration
     from rclpy.node import Node
     from rclpy.signals import SignalHandlerOptions
@@ -157,7 +160,7 @@ def replay(
     if clock:
         selected.pop(topic_table.CLOCK.name, None)
     stats = ReplayStats()
-    context = rclpy.Context()
+    context = Context()
     rclpy.init(args=["blade_replay", *ros_args], context=context,
                signal_handler_options=SignalHandlerOptions.NO)
     stop = {"signal": 0}
@@ -174,8 +177,8 @@ def replay(
             msg_type = topic_table.message_class(topic.type_name)
             pubs[name] = node.create_publisher(msg_type, out_name, _qos_for(topic))
             stats.published[out_name] = 0
-        clock_pub = None
-        clock_msg = None
+        clock_pub: Any = None
+        clock_msg: Any = None
         if clock:
             clock_type = topic_table.message_class(topic_table.CLOCK.type_name)
             clock_pub = node.create_publisher(
@@ -197,6 +200,8 @@ def replay(
         # Read everything first: decompressing a chunk mid-replay would delay its messages.
         # The schedule is the receive time line; file order can differ slightly across topics.
         messages = sorted(rec.messages(list(pubs)), key=lambda m: m.log_time)
+        gc_was_enabled = gc.isenabled()
+        gc.disable()  # a collection over the preloaded messages would delay a publish
         for m in messages:
             if stop["signal"]:
                 break
@@ -219,6 +224,8 @@ def replay(
             if not fast:
                 stats.lateness_ns.append(last - due)
             stats.published[names[m.topic]] += 1
+        if gc_was_enabled:
+            gc.enable()
         stats.duration_s = (last - first) / 1e9
         if rec.truncation and not rec.complete:
             print(f"blade replay: {rec.path} is truncated ({rec.truncation}); "
@@ -229,7 +236,7 @@ def replay(
             p.wait_for_all_acked(Duration(seconds=0.1)) for p in pubs.values()
         ):
             pass
-        node.destroy_node()
+        node.destroy_node()  # type: ignore[no-untyped-call]
     finally:
         for s, handler in old.items():
             signal.signal(s, handler)

@@ -51,7 +51,8 @@ class QosKind(Enum):
 
     #: Loop data: RELIABLE, KEEP_LAST 1000, VOLATILE (deep history: see `_QOS`).
     LOOP = "loop"
-    #: ``/clock``: BEST_EFFORT, KEEP_LAST 1, VOLATILE (what rclpy's time source subscribes with).
+    #: ``/clock``: published RELIABLE, KEEP_LAST 1000, VOLATILE, so the recorder gets every
+    #: tick; rclpy's time source subscribes BEST_EFFORT depth 1, which a reliable writer serves.
     CLOCK = "clock"
     #: ``diagnostics``: RELIABLE, KEEP_LAST 10, VOLATILE.
     DIAGNOSTICS = "diagnostics"
@@ -230,7 +231,7 @@ def by_resolved_name(name: str, namespace: str = "/") -> TopicSpec | None:
 _QOS: dict[QosKind, dict[str, Any]] = {
     QosKind.LOOP: {"history": "keep_last", "depth": 1000, "reliability": "reliable",
                    "durability": "volatile"},
-    QosKind.CLOCK: {"history": "keep_last", "depth": 1, "reliability": "best_effort",
+    QosKind.CLOCK: {"history": "keep_last", "depth": 1000, "reliability": "reliable",
                     "durability": "volatile"},
     QosKind.DIAGNOSTICS: {"history": "keep_last", "depth": 10, "reliability": "reliable",
                           "durability": "volatile"},
@@ -252,7 +253,7 @@ def qos_profile(kind: QosKind, depth: int | None = None) -> QoSProfile:
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     s = _QOS[kind]
-    return QoSProfile(
+    return QoSProfile(  # type: ignore[no-untyped-call]
         history=HistoryPolicy.KEEP_LAST,
         depth=s["depth"] if depth is None else depth,
         reliability=(

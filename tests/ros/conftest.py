@@ -23,6 +23,7 @@ if sys.prefix not in os.environ["AMENT_PREFIX_PATH"].split(os.pathsep):
 
 try:
     import rclpy  # noqa: F401
+
     from msgs_schema.msg import SensorVoltages  # noqa: F401
 except ImportError as exc:  # pragma: no cover - set-up problem, reported clearly
     _SETUP_ERROR: str | None = (

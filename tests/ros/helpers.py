@@ -61,17 +61,22 @@ def sample(type_name: str, k: int) -> Any:
     return m
 
 
+def _message_fields(value: Any) -> list[str] | None:
+    """Field names of an rclpy, rosbags or mcap_ros2 message; None for a non-message."""
+    if hasattr(value, "get_fields_and_field_types"):
+        return list(value.get_fields_and_field_types())
+    if hasattr(value, "__dataclass_fields__"):  # rosbags: constants are upper-case fields
+        return [f for f in value.__dataclass_fields__ if f != "__msgtype__" and not f.isupper()]
+    if hasattr(value, "__slots__") and not isinstance(value, (bytes, str)):  # mcap_ros2
+        return [f for f in value.__slots__ if not f.startswith("_") and not f.isupper()]
+    return None
+
+
 def plain(value: Any) -> Any:
     """A ROS / rosbags / mcap_ros2 message as nested dicts and lists (for comparisons)."""
-    if hasattr(value, "get_fields_and_field_types"):
-        return {f: plain(getattr(value, f)) for f in value.get_fields_and_field_types()}
-    if hasattr(value, "__dataclass_fields__"):
-        # rosbags message classes: constants are upper-case class fields, not message fields.
-        return {f: plain(getattr(value, f)) for f in value.__dataclass_fields__
-                if f != "__msgtype__" and not f.isupper()}
-    if hasattr(value, "__slots__") and not isinstance(value, (bytes, str)):
-        return {f: plain(getattr(value, f)) for f in value.__slots__
-                if not f.startswith("_") and not f.isupper()}
+    fields = _message_fields(value)
+    if fields is not None:
+        return {f: plain(getattr(value, f)) for f in fields}
     if isinstance(value, (bytes, bytearray)):
         # rclpy gives a ROS `byte` field as bytes of length 1; the readers give an int.
         return value[0] if len(value) == 1 else list(value)

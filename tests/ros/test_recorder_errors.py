@@ -85,10 +85,14 @@ def test_full_disk_mid_recording_stops_with_a_clear_error(monkeypatch: pytest.Mo
     st = w.add_topic("/sensor_voltages", topic_table.SENSOR_VOLTAGES.type_name,
                      [topic_table.qos_settings(topic_table.QosKind.LOOP)])
     data = serialize_message(sample(topic_table.SENSOR_VOLTAGES.type_name, 1))
-    with pytest.raises(RecorderError, match=r"failed after \d+ messages: the disk is full.*"
-                                            r"--recover"):
+
+    def fill() -> None:
         for i in range(10_000):
             w.write(st, data, i, i)
+
+    with pytest.raises(RecorderError, match=r"failed after \d+ messages: the disk is full.*"
+                                            r"--recover"):
+        fill()
     with pytest.raises(RecorderError, match="the disk is full"):  # no silent continuation
         w.write(st, data, 0, 0)
     with pytest.raises(RecorderError, match="the disk is full"):
@@ -98,7 +102,8 @@ def test_full_disk_mid_recording_stops_with_a_clear_error(monkeypatch: pytest.Mo
 def test_blade_record_reports_unwritable_path_and_exits_2(tmp_path: Path) -> None:
     res = _blade("record", "-o", str(tmp_path / "missing" / "x.mcap"), "--duration", "1")
     assert res.returncode == 2
-    assert "directory" in res.stderr and "does not exist" in res.stderr
+    assert "directory" in res.stderr
+    assert "does not exist" in res.stderr
     assert not (tmp_path / "missing").exists()
 
 

@@ -171,7 +171,8 @@ def test_sigint_and_sigterm_leave_a_complete_file(ros_context: Any, tmp_path: Pa
     pubs.close()
     assert code == 0, err
     rec = Recording(out)
-    assert rec.complete and rec.truncation is None
+    assert rec.complete
+    assert rec.truncation is None
     ks = [msg.k for _, msg in rec.decoded(["/sensor_voltages"])]
     assert ks == list(range(n))
 

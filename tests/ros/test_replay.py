@@ -57,10 +57,13 @@ def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     for topic in {m.topic for m in src}:
         assert [m.data for m in got if m.topic == topic] == [
             m.data for m in src if m.topic == topic]
-    send_err = [abs((g.publish_time - by_send[0].publish_time) - (s.log_time - src[0].log_time))
-                for g, s in zip(by_send, src, strict=True)]
-    recv_err = [abs((g.log_time - by_send[0].log_time) - (s.log_time - src[0].log_time))
-                for g, s in zip(by_send, src, strict=True)]
+    # Timing error of message i: its time offset against the original's, minus the median
+    # offset (the replay starts at an arbitrary wall time; a stall before the first message
+    # must not shift every later one).
+    send_off = [g.publish_time - s.log_time for g, s in zip(by_send, src, strict=True)]
+    recv_off = [g.log_time - s.log_time for g, s in zip(by_send, src, strict=True)]
+    send_err = [abs(o - statistics.median(send_off)) for o in send_off]
+    recv_err = [abs(o - statistics.median(recv_off)) for o in recv_off]
     print(f"\nreplay timing error, send time: median {statistics.median(send_err) / 1e6:.3f} ms,"
           f" max {max(send_err) / 1e6:.3f} ms; receive time: median "
           f"{statistics.median(recv_err) / 1e6:.3f} ms, max {max(recv_err) / 1e6:.3f} ms; "

@@ -102,7 +102,8 @@ def test_blade_help_lists_record_and_replay() -> None:
     res = subprocess.run([str(Path(sys.prefix) / "bin" / "blade"), "--help"],
                          capture_output=True, text=True, timeout=30, check=False)
     assert res.returncode == 0
-    assert "record" in res.stdout and "replay" in res.stdout
+    assert "record" in res.stdout
+    assert "replay" in res.stdout
     res = subprocess.run(
         [sys.executable, "-c",
          "import sys, blade_cli.main as m; m.build_parser(); print('rclpy' in sys.modules)"],
