@@ -250,6 +250,7 @@ class _Recorder:
         )
         self.counters: dict[str, TopicCounter] = {}
         self.incompatible: dict[str, int] = {}
+        self.executor: Any = None  # the executor spinning self.node (set by run_recorder)
         self.channels: dict[str, ChannelStats] = {}
         self.error: RecorderError | None = None
         self._write_run_metadata()
@@ -412,11 +413,9 @@ class _Recorder:
         return result
 
     def _call(self, client: Any, request: Any, deadline: float) -> Any:
-        import rclpy
-
         future = client.call_async(request)
         while not future.done() and time.monotonic() < deadline:
-            rclpy.spin_once(self.node, timeout_sec=0.02)
+            self.executor.spin_once(timeout_sec=0.02)
         return future.result() if future.done() else None
 
     def finalize(self) -> None:
@@ -507,6 +506,7 @@ def run_recorder(
             return EXIT_USAGE
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
+        rec.executor = executor
         print(
             f"blade record: recording {', '.join(s.topic_name for s in rec.subscriptions)} "
             f"to {rec.writer.path}", file=sys.stderr, flush=True,

@@ -98,10 +98,12 @@ def wait_until(pred: Callable[[], bool], timeout: float, what: str, step: float 
     raise AssertionError(msg)
 
 
-def start_recorder(output: Path, *extra: str, topics: Sequence[str] | None = None
-                   ) -> subprocess.Popen[str]:
+def start_recorder(output: Path, *extra: str, topics: Sequence[str] | None = None,
+                   node_parameters: bool = False) -> subprocess.Popen[str]:
     """Start ``blade record -o output`` as a child process."""
-    cmd = [BLADE, "record", "-o", str(output), "--no-node-parameters", *extra]
+    cmd = [BLADE, "record", "-o", str(output), *extra]
+    if not node_parameters:
+        cmd.append("--no-node-parameters")
     if topics:
         cmd += ["--topics", *topics]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

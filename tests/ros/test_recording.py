@@ -13,7 +13,7 @@ import yaml
 
 from blade_ros import topics as topic_table
 from blade_ros.mcap_read import Recording, recover
-from tests.ros.helpers import Publishers, plain, sample, start_recorder, stop
+from tests.ros.helpers import Publishers, plain, sample, start_recorder, stop, wait_until
 
 pytestmark = pytest.mark.multiprocess
 
@@ -205,3 +205,69 @@ def test_sigkill_leaves_every_completed_chunk_readable(ros_context: Any, tmp_pat
     assert [msg.k for _, msg in rec2.decoded()] == ks
     assert rec2.counters()["/sensor_voltages"]["gaps"] == 0
     assert "blade_run" in rec2.metadata()
+
+
+def test_run_metadata_attachments_node_parameters_and_incompatible_qos(
+    ros_context: Any, tmp_path: Path
+) -> None:
+    """A recording is self-describing, and a publisher it cannot hear is reported, not hidden."""
+    import hashlib
+    import threading
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    blade_file = tmp_path / "blade.yaml"
+    blade_file.write_text("name: test blade\nelements: 3\n")
+    node = Node("sim_params", context=ros_context)
+    node.declare_parameter("dt", 0.001)
+    node.declare_parameter("mode", "lockstep")
+    loud = node.create_publisher(  # best effort: incompatible with the recorder's reliable
+        topic_table.message_class(topic_table.SENSOR_VOLTAGES.type_name), "sensor_voltages",
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    diagnostics: list[Any] = []
+    node.create_subscription(
+        topic_table.message_class(topic_table.DIAGNOSTICS.type_name), "diagnostics",
+        diagnostics.append, topic_table.qos_profile(topic_table.DIAGNOSTICS.qos))
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    spinning = threading.Event()
+    spinning.set()
+
+    def spin() -> None:
+        while spinning.is_set():
+            ex.spin_once(timeout_sec=0.05)
+
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    out = tmp_path / "meta.mcap"
+    cmd_proc = start_recorder(out, "--attach", str(blade_file), "--meta", "seed=7",
+                              topics=["sensor_voltages"], node_parameters=True)
+    try:
+        wait_until(out.exists, 30, "the recorder's file")
+        loud.publish(sample(topic_table.SENSOR_VOLTAGES.type_name, 0))
+        # The recorder reports the publisher it cannot hear on /diagnostics (level ERROR).
+        wait_until(lambda: any(st.level == b"\x02" and "incompatible QoS" in st.message
+                               for d in list(diagnostics) for st in d.status),
+                   30, "an ERROR diagnostic about the incompatible publisher")
+    finally:
+        code, err = stop(cmd_proc)
+        spinning.clear()
+        thread.join(timeout=5)
+        ex.shutdown()
+        node.destroy_node()
+    assert code == 0, err
+    rec = Recording(out)
+    meta = rec.metadata()
+    assert meta["blade_run"]["user.seed"] == "7"
+    media, data = rec.attachments()["blade.yaml"]
+    assert data == blade_file.read_bytes()
+    assert media == "application/yaml"
+    assert meta["blade_run"]["attachment.blade.yaml.sha256"] == hashlib.sha256(data).hexdigest()
+    assert json.loads(meta["blade_recorder"]["incompatible_qos_publishers"]) == {
+        "sensor_voltages": 1}, err
+    assert "incompatible" in err
+    params = meta["node_parameters:/sim_params"]
+    assert json.loads(params["dt"]) == 0.001
+    assert json.loads(params["mode"]) == "lockstep"
