@@ -19,6 +19,7 @@ Example (offline analysis)::
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,7 +121,8 @@ class Recording:
                     record = next(it)
                 except StopIteration:
                     return
-                except (McapError, EOFError, ValueError) as exc:
+                except (McapError, EOFError, ValueError, struct.error) as exc:
+                    # A record cut short raises one of these from the stream parser.
                     if self.complete:
                         msg = f"{self.path} is corrupt: {type(exc).__name__}: {exc}"
                         raise McapReadError(msg) from None

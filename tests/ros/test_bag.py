@@ -1,0 +1,80 @@
+"""The MCAP writer and reader without DDS: compressions, truncation anywhere, definitions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from blade_ros import topics as topic_table
+from blade_ros.bag import BagWriter
+from blade_ros.mcap_read import Recording, recover
+from tests.ros.helpers import plain, sample
+
+SPECS = [topic_table.SENSOR_VOLTAGES, topic_table.PLANT_STATE, topic_table.DIAGNOSTICS]
+
+
+def _write(path: Path, steps: int, **kwargs: object) -> list[tuple[str, bytes]]:
+    from rclpy.serialization import serialize_message
+
+    w = BagWriter(path, **kwargs)  # type: ignore[arg-type]
+    chans = {s.name: w.add_topic(topic_table.resolve(s.name), s.type_name,
+                                 [topic_table.qos_settings(s.qos)]) for s in SPECS}
+    written = []
+    for k in range(steps):
+        for s in SPECS:
+            data = serialize_message(sample(s.type_name, k))
+            w.write(chans[s.name], data, 1_000 + k * 10, 1_000 + k * 10)
+            written.append((topic_table.resolve(s.name), data))
+    w.close()
+    return written
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
+def test_every_compression_reads_back_in_rosbags_and_mcap_read(tmp_path: Path,
+                                                              compression: str) -> None:
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    out = tmp_path / f"{compression}.mcap"
+    written = _write(out, 50, compression=compression, chunk_size=2048)
+    rec = Recording(out)
+    assert rec.complete
+    assert [(m.topic, m.data) for m in rec.messages()] == written
+    with AnyReader([out], default_typestore=get_typestore(Stores.EMPTY)) as reader:
+        n = sum(1 for _ in reader.messages())
+    assert n == len(written)
+    first = next(iter(rec.decoded(["/plant_state"])))[1]
+    assert plain(first) == plain(sample(topic_table.PLANT_STATE.type_name, 0))
+
+
+def test_a_file_cut_anywhere_reads_a_prefix_and_recovers(tmp_path: Path) -> None:
+    full = tmp_path / "full.mcap"
+    written = _write(full, 200, chunk_size=1024)
+    data = full.read_bytes()
+    previous = -1
+    for cut in range(64, len(data), max(1, len(data) // 25)):
+        part = tmp_path / f"cut{cut}.mcap"
+        part.write_bytes(data[:cut])
+        rec = Recording(part)
+        assert not rec.complete
+        got = [(m.topic, m.data) for m in rec.messages()]
+        assert got == written[: len(got)], f"cut at {cut}: not a prefix"
+        assert len(got) >= previous
+        previous = len(got)
+        fixed = tmp_path / f"fixed{cut}.mcap"
+        recover(part, fixed)
+        assert Recording(fixed).complete
+        assert [(m.topic, m.data) for m in Recording(fixed).messages()] == got
+    assert previous > len(written) // 2  # late cuts keep most of the file
+
+
+def test_schema_text_contains_every_nested_definition(tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    _write(out, 1)
+    topics = Recording(out).topics()
+    diag = topics["/diagnostics"].definition
+    for nested in ("std_msgs/Header", "builtin_interfaces/Time",
+                   "diagnostic_msgs/DiagnosticStatus", "diagnostic_msgs/KeyValue"):
+        assert f"\nMSG: {nested}\n" in diag
+    assert topics["/sensor_voltages"].type_hash.startswith("RIHS01_")
