@@ -4,8 +4,9 @@
 #
 #   tools/setup_ros.sh VENV          (./run calls it after `pip install -e .[dev]`)
 #
-# Idempotent: a stamp in VENV (hash of msgs_schema/, this script and the layout installer)
-# makes a second run with nothing changed return at once. Set BLADE_ROS_FORCE=1 to rebuild.
+# Idempotent: a stamp in VENV (hash of the msgs_schema sources, this script, the package.xml
+# files and the layout installer) makes a second run with nothing changed return at once.
+# Set BLADE_ROS_FORCE=1 to rebuild.
 # When something needed is missing the script stops and names exactly what is missing.
 set -euo pipefail
 
@@ -33,7 +34,8 @@ stamp=$( {
     printf '%s\n' "${ROS_WHEELS[@]}"
     cat "$0" blade_ros/ament_layout.py blade_ros/packaging/*/package.xml \
         blade_sim_node/package.xml estimator_node/package.xml lqr_node/package.xml
-    find msgs_schema -type f -not -name '*.pyc' | LC_ALL=C sort | xargs cat
+    find msgs_schema -type f \( -name '*.msg' -o -name CMakeLists.txt -o -name package.xml \) |
+        LC_ALL=C sort | xargs cat
 } | sha256sum | cut -d' ' -f1)
 marker="$VENV/share/ament_index/resource_index/packages/msgs_schema"
 if [ "${BLADE_ROS_FORCE:-0}" != 1 ] && [ "$(cat "$stamp_file" 2>/dev/null)" = "$stamp" ] &&
