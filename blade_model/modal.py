@@ -25,7 +25,9 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 from .fe import Discretization, nodal_values
+from .kinematics import ReferenceLine, reference_line
 from .linear import LinearModel, StateSpace
+from .steady import SteadyState
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -324,3 +326,21 @@ def modal_reduction(lin: LinearModel, modes: Modes, *, pole_correction: bool = T
     c = np.hstack([lin.SM @ basis, lin.SA])
     return ModalModel(StateSpace(a, b, c), modes, basis, proj, pole_correction,
                       structural_damping)
+
+
+def mode_reference_line(steady: SteadyState, vector: ComplexArray, amplitude: float,
+                        phase: float = 0.0) -> ReferenceLine:
+    """Deformed reference line of the steady state plus ``amplitude · Re(e^{iφ} θ)``.
+
+    The mode's strain perturbation ``δ(γ, κ) = [[R, S], [Sᵀ, T]] δ(F̄, M̄)`` is added to the
+    steady strains and integrated with Eqs. (4)-(5) (paper Fig. 6). ``vector`` is a (12N,)
+    eigenvector (unit modal energy, so ``amplitude`` is in √J).
+    """
+    disc = steady.disc
+    bar = _element_perturbations(disc, vector[:, None])[0]
+    d_strain = np.einsum("nij,nj->ni", disc.flexibility, bar[:, 0:6])
+    d_strain = (amplitude * np.exp(1j * phase) * d_strain).real
+    st = steady.elements
+    gamma = np.asarray(st.gamma) + d_strain[:, 0:3]
+    kappa = np.asarray(st.kappa) + d_strain[:, 3:6]
+    return reference_line(disc.s, disc.dl, gamma, kappa)
