@@ -184,7 +184,7 @@ def test_sigkill_leaves_every_completed_chunk_readable(ros_context: Any, tmp_pat
     pubs.wait_for_subscribers()
     n = _stream(pubs, 1.5)
     pubs.wait_acked()
-    time.sleep(0.6)  # > flush period: everything received so far is in completed chunks
+    time.sleep(1.2)  # >> flush period: everything received so far is in completed chunks
     n_more = _stream(pubs, 0.05, k0=n) - n  # a few more, in the chunk still open
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=10)
