@@ -37,7 +37,7 @@ from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 from blade_ros import topics as topic_table
-from blade_ros.bag import DEFAULT_CHUNK_SIZE, BagWriter, ChannelStats
+from blade_ros.bag import DEFAULT_CHUNK_SIZE, INFINITE_DURATION, BagWriter, ChannelStats
 from blade_ros.cdr import CdrError, stamp_and_step
 from blade_ros.errors import RecorderError
 
@@ -161,7 +161,7 @@ class _TopicSink:
 
     stats: ChannelStats  # set by _register() at the first message
     counter: TopicCounter
-    sub: Any
+    sub: Any  # the rclpy subscription, set right after it is created
 
     def __init__(self, rec: _Recorder, spec: topic_table.TopicSpec) -> None:
         self.rec = rec
@@ -171,7 +171,6 @@ class _TopicSink:
 
     def _register(self) -> None:
         rec = self.rec
-        self.sub = rec.subscriptions[rec.specs.index(self.spec)]
         topic = self.sub.topic_name
         self.stats = rec.writer.add_topic(topic, self.spec.type_name,
                                           rec._offered_qos(topic, self.spec))
@@ -212,7 +211,7 @@ class _TopicSink:
 class _Recorder:
     """The recorder's state around its rclpy node (built by `run_recorder`)."""
 
-    def __init__(self, node: Node, writer_factory: Any = BagWriter) -> None:
+    def __init__(self, node: Node) -> None:
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 
         self.node = node
@@ -241,7 +240,7 @@ class _Recorder:
             if not path.is_file():
                 msg = f"attachment {path} is not a readable file"
                 raise RecorderError(msg)
-        self.writer = writer_factory(
+        self.writer = BagWriter(
             Path(output),
             compression=str(self.params["compression"]),
             chunk_size=int(self.params["chunk_size"]),
@@ -251,7 +250,6 @@ class _Recorder:
         self.counters: dict[str, TopicCounter] = {}
         self.incompatible: dict[str, int] = {}
         self.executor: Any = None  # the executor spinning self.node (set by run_recorder)
-        self.channels: dict[str, ChannelStats] = {}
         self.error: RecorderError | None = None
         self._write_run_metadata()
         depth = int(self.params["depth"])
@@ -259,13 +257,15 @@ class _Recorder:
         from rclpy.event_handler import SubscriptionEventCallbacks
 
         for spec in self.specs:
-            msg_type = topic_table.message_class(spec.type_name)
+            sink = _TopicSink(self, spec)
+            callback: Any = sink.callback  # rclpy's stub lacks the (msg, info) signature
             sub = node.create_subscription(
-                msg_type, spec.name, self._callback_for(spec),
+                topic_table.message_class(spec.type_name), spec.name, callback,
                 topic_table.qos_profile(spec.qos, depth=depth), raw=True,
                 event_callbacks=SubscriptionEventCallbacks(
-                    incompatible_qos=self._incompatible(spec.name)),
+                    incompatible_qos=self._incompatible(sink)),
             )
+            sink.sub = sub
             self.subscriptions.append(sub)
             self.counters[sub.topic_name] = TopicCounter()
         self.diag_pub = node.create_publisher(
@@ -280,7 +280,6 @@ class _Recorder:
         node.create_timer(
             float(self.params["diagnostics_period"]), self.publish_diagnostics, clock=steady
         )
-        self.started_ns = time.time_ns()
 
     # -- set-up ----------------------------------------------------------------------------
     def _write_run_metadata(self) -> None:
@@ -299,8 +298,9 @@ class _Recorder:
         run.update({f"user.{k}": v for k, v in self.user_meta.items()})
         self.writer.add_metadata("blade_run", run)
 
-    def _incompatible(self, name: str) -> Any:
+    def _incompatible(self, sink: _TopicSink) -> Any:
         def report(info: Any) -> None:
+            name = sink.sub.topic_name
             self.incompatible[name] = int(info.total_count)
             self.node.get_logger().error(  # type: ignore[no-untyped-call]
                 f"a publisher on {name} offers a QoS incompatible with the recorder's "
@@ -314,7 +314,7 @@ class _Recorder:
         def duration(d: Any) -> dict[str, int]:
             ns = int(d.nanoseconds)
             if ns >= Infinite.nanoseconds:
-                return {"sec": 9223372036, "nsec": 854775807}
+                return dict(INFINITE_DURATION)
             return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
         profiles = []
@@ -330,10 +330,6 @@ class _Recorder:
                 "avoid_ros_namespace_conventions": q.avoid_ros_namespace_conventions,
             })
         return profiles or [topic_table.qos_settings(spec.qos)]
-
-    # -- hot path --------------------------------------------------------------------------
-    def _callback_for(self, spec: topic_table.TopicSpec) -> Any:
-        return _TopicSink(self, spec).callback
 
     def _flush(self) -> None:
         if self.error is None and self.writer.message_count:

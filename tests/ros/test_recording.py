@@ -266,7 +266,7 @@ def test_run_metadata_attachments_node_parameters_and_incompatible_qos(
     assert media == "application/yaml"
     assert meta["blade_run"]["attachment.blade.yaml.sha256"] == hashlib.sha256(data).hexdigest()
     assert json.loads(meta["blade_recorder"]["incompatible_qos_publishers"]) == {
-        "sensor_voltages": 1}, err
+        "/sensor_voltages": 1}, err
     assert "incompatible" in err
     params = meta["node_parameters:/sim_params"]
     assert json.loads(params["dt"]) == 0.001
