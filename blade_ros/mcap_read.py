@@ -107,6 +107,7 @@ class Recording:
                 summary = None
                 self.truncation = f"no readable summary ({type(exc).__name__}: {exc})"
         self.complete = summary is not None
+        self._summary = summary
         if summary is None and self.truncation is None:
             self.truncation = "no summary section"
         self._topics: dict[str, RecordedTopic] | None = None
@@ -130,6 +131,21 @@ class Recording:
                     return
                 yield record
 
+    def _topic(self, channel: Channel, schemas: dict[int, Schema]) -> RecordedTopic:
+        schema = schemas.get(channel.schema_id)
+        if schema is None:
+            msg = f"{self.path}: channel {channel.topic} refers to an unknown schema"
+            raise McapReadError(msg)
+        qos_text = channel.metadata.get("offered_qos_profiles", "")
+        qos = yaml.safe_load(qos_text) if qos_text else []
+        return RecordedTopic(
+            topic=channel.topic,
+            type_name=schema.name,
+            definition=schema.data.decode(),
+            type_hash=channel.metadata.get("topic_type_hash", ""),
+            qos_profiles=list(qos or []),
+        )
+
     def _scan(self) -> Iterator[tuple[Any, dict[int, RecordedTopic]]]:
         schemas: dict[int, Schema] = {}
         channels: dict[int, RecordedTopic] = {}
@@ -137,28 +153,20 @@ class Recording:
             if isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
-                schema = schemas.get(record.schema_id)
-                if schema is None:
-                    msg = f"{self.path}: channel {record.topic} refers to unknown schema"
-                    raise McapReadError(msg)
-                qos_text = record.metadata.get("offered_qos_profiles", "")
-                qos = yaml.safe_load(qos_text) if qos_text else []
-                channels[record.id] = RecordedTopic(
-                    topic=record.topic,
-                    type_name=schema.name,
-                    definition=schema.data.decode(),
-                    type_hash=record.metadata.get("topic_type_hash", ""),
-                    qos_profiles=list(qos or []),
-                )
+                channels[record.id] = self._topic(record, schemas)
             yield record, channels
 
     def topics(self) -> dict[str, RecordedTopic]:
-        """The recorded topics by name."""
+        """The recorded topics by name (from the summary when the file is complete)."""
         if self._topics is None:
             found: dict[str, RecordedTopic] = {}
-            for _, channels in self._scan():
-                for t in channels.values():
-                    found.setdefault(t.topic, t)
+            if self._summary is not None:
+                for ch in self._summary.channels.values():
+                    found.setdefault(ch.topic, self._topic(ch, self._summary.schemas))
+            else:
+                for _, channels in self._scan():
+                    for t in channels.values():
+                        found.setdefault(t.topic, t)
             self._topics = found
         return dict(self._topics)
 
