@@ -17,6 +17,7 @@ _COMMAND_MODULES = (
     "blade_cli.simulate_commands",
     "blade_cli.design_commands",
     "blade_cli.ros_commands",
+    "blade_cli.loop_commands",
 )
 
 

@@ -1,0 +1,166 @@
+"""`blade loop`: run the node set (plant, estimator, LQR, optionally the recorder) and print the
+summary of the run.
+
+rclpy and the nodes are imported only when the command runs, so ``blade --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from .common import error, print_json
+
+__all__ = ["REALTIME_DELAY_STEPS", "register"]
+
+#: Loop delay (control periods) of the default realtime design: the measured ring latency on
+#: the project's 2-core machines is about one period, so a command computed from step k is
+#: applied over [k+2, k+3) (see bench/bench_loop.py for the fraction that arrives in time).
+REALTIME_DELAY_STEPS = 2
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        msg = f"expected a number, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if not value > 0:
+        msg = f"expected a positive number, got {text!r}"
+        raise argparse.ArgumentTypeError(msg)
+    return value
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        msg = f"expected an integer >= 0, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if value < 0:
+        msg = f"expected an integer >= 0, got {value}"
+        raise argparse.ArgumentTypeError(msg)
+    return value
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add `loop`."""
+    p = sub.add_parser(
+        "loop", help="run the closed loop (plant, estimator, LQR nodes) over DDS",
+        description="Start blade_sim, estimator and lqr (and the recorder with --record) as "
+        "separate processes, or in this process with --in-process, run DURATION seconds of "
+        "simulated time, stop everything and print the summary. The design is loaded from "
+        "--design or computed once from the blade and cached by digest.")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: deterministic, as fast as possible, sim time on /clock; "
+                   "realtime: wall-clock steps at the loop rate (default lockstep)")
+    p.add_argument("--rate", type=_positive_float, default=None, metavar="HZ",
+                   help="loop rate (default 1000, or the design file's)")
+    p.add_argument("--duration", type=_positive_float, default=1.0, metavar="S",
+                   help="simulated seconds (default 1)")
+    p.add_argument("--open-loop", action="store_true",
+                   help="zero voltage rate: only the plant node runs")
+    p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
+                   help="record every loop topic to FILE.mcap (rosbag2 layout)")
+    p.add_argument("--force", action="store_true", help="overwrite the --record file")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="noise seed (default 0)")
+    p.add_argument("--in-process", action="store_true",
+                   help="all nodes in this process on one SingleThreadedExecutor")
+    p.add_argument("--json", action="store_true",
+                   help="print steps, deadline_misses, latency_us, rms_node6 as JSON")
+    g = p.add_argument_group("design and plant")
+    g.add_argument("--design", type=Path, default=None, metavar="DESIGN_FILE",
+                   help="design file from `blade design -o` (default: computed and cached)")
+    g.add_argument("--blade", default="atr", help="blade for the computed design (atr)")
+    g.add_argument("--structural-damping", type=float, default=None, metavar="Z",
+                   help="zeta_s of plant and design (default 0 as in the paper)")
+    g.add_argument("--delay-steps", type=_nonneg_int, default=None, metavar="D",
+                   help=f"loop delay the design compensates (default: 0 lockstep, "
+                   f"{REALTIME_DELAY_STEPS} realtime)")
+    g.add_argument("--disturbance-std", type=float, default=None, metavar="N",
+                   help="white disturbance std per sample on f2, f3, m1 of every element "
+                   "(default 0.01 N, N m)")
+    g.add_argument("--disturbance-bandwidth", type=_positive_float, default=None,
+                   metavar="HZ", help="low-pass corner of the disturbance (default: white)")
+    g.add_argument("--timeout", type=_positive_float, default=None, metavar="S",
+                   help="wall-clock limit of the run (default 120 + 60 x duration)")
+    p.set_defaults(func=cmd_loop)
+
+
+def _design_file(args: argparse.Namespace) -> str:
+    from blade_model.control import DesignParameters
+    from blade_sim_node.common import design_for
+
+    if args.design is not None:
+        from blade_model.designfile import load_design
+
+        df = load_design(args.design)
+        checks = {"rate": (args.rate, df.params.rate_hz),
+                  "structural-damping": (args.structural_damping,
+                                         df.params.structural_damping),
+                  "delay-steps": (args.delay_steps, df.params.delay_steps)}
+        for name, (given, has) in checks.items():
+            if given is not None and given != has:
+                msg = f"--{name} {given:g} contradicts the design file {args.design} ({has:g})"
+                raise ValueError(msg)
+        if args.mode == "realtime" and df.params.delay_steps < 1:
+            print("blade loop: warning: realtime mode with a design for delay_steps=0: every "
+                  "step will miss its deadline", file=sys.stderr)
+        return str(args.design)
+    d = args.delay_steps
+    if d is None:
+        d = REALTIME_DELAY_STEPS if args.mode == "realtime" else 0
+    params = DesignParameters(rate_hz=args.rate or 1000.0,
+                              structural_damping=args.structural_damping or 0.0,
+                              delay_steps=d)
+
+    def log(text: str) -> None:
+        print(f"blade loop: {text}", file=sys.stderr, flush=True)
+
+    return str(design_for(args.blade, params, log=log))
+
+
+def cmd_loop(args: argparse.Namespace) -> int:
+    from blade_model.designfile import DesignFileError
+    from blade_model.errors import BladeError
+
+    if args.record is not None and args.record.exists() and not args.force:
+        return error(f"{args.record} exists (use --force to overwrite)")
+    try:
+        design_file = _design_file(args)
+    except (BladeError, DesignFileError, ValueError, OSError) as exc:
+        return error(str(exc))
+    return _run(args, design_file)
+
+
+def _run(args: argparse.Namespace, design_file: str) -> int:
+    from blade_sim_node.common import DesignMismatchError, NodeConfigError
+    from blade_sim_node.runner import (
+        EXIT_INTERRUPTED,
+        LoopConfig,
+        LoopError,
+        run_in_process,
+        run_processes,
+    )
+
+    sim: dict[str, Any] = {}
+    if args.disturbance_std is not None:
+        sim["disturbance_std"] = args.disturbance_std
+    if args.disturbance_bandwidth is not None:
+        sim["disturbance_bandwidth_hz"] = args.disturbance_bandwidth
+    cfg = LoopConfig(design_file, mode=args.mode, duration=args.duration,
+                     open_loop=args.open_loop, seed=args.seed,
+                     record=None if args.record is None else str(args.record),
+                     overwrite=args.force, sim=sim, timeout=args.timeout,
+                     parameter_services=not args.in_process)
+    try:
+        summary = run_in_process(cfg) if args.in_process else run_processes(cfg)
+    except (LoopError, DesignMismatchError, NodeConfigError) as exc:
+        return error(str(exc), 1)
+    if args.json:
+        print_json(summary.as_json())
+    else:
+        print(summary.text())
+    return EXIT_INTERRUPTED if summary.interrupted else 0

@@ -1,0 +1,423 @@
+"""The plant node: the ATR's full-order linear plant (:class:`blade_model.loop.LinearBladePlant`)
+behind the loop topics.
+
+Per control step k it publishes ``/clock`` (t = k dt), ``sensor_voltages`` (us_k, noisy),
+``disturbance`` (w_k it applies over [k, k+1)) and optionally ``plant_state`` (the true F, M,
+V, Ω perturbation at ``state_nodes``), then applies the actuator command due for the period —
+the command of step k - d for a design with loop delay d — plus command noise, ua clamped to
+±V_max (counted), and advances exactly (ZOH).
+
+- **lockstep**: after publishing step k the node waits for the command of step k, then
+  advances and publishes step k+1 at once; deterministic for a seed (the same numbers as
+  :func:`blade_model.loop.run_direct`), as fast as the loop allows.
+- **realtime**: a wall-clock timer steps at the loop rate; the command due (step k - d) is
+  applied if it has arrived, else the newest one received before it (a **deadline miss**,
+  counted; the realtime design needs d >= 1). Latency = sensor publish → command received.
+
+The RMS of the ``rms_node`` (paper node 6) F, M, V, Ω over the run and every counter go to
+``diagnostics``, to the summary file and to `counters`.
+"""
+
+from __future__ import annotations
+
+import array
+import time
+from typing import Any
+
+import numpy as np
+from rclpy.node import Node
+
+from blade_model.loop import DIRECTIONS, LinearBladePlant, NoiseSpec
+from blade_ros import topics
+
+from .common import (
+    LoopNode,
+    NodeConfigError,
+    ParamSpec,
+    check_vector,
+    format_frame,
+    percentiles_us,
+    pub_options,
+    sub_options,
+)
+
+__all__ = ["SIM_PARAMETERS", "BladeSimNode"]
+
+SIM_PARAMETERS: dict[str, ParamSpec] = {
+    "duration": ParamSpec(1.0, "simulated seconds to run, then stop (0: until stopped)"),
+    "seed": ParamSpec(0, "seed of the disturbance, command and sensor noise"),
+    "open_loop": ParamSpec(False, "apply zero voltage rate and ignore commands"),
+    "disturbance_std": ParamSpec(0.01, "std of the white disturbance w per sample and "
+                                 "component (N, N m)"),
+    "disturbance_bandwidth_hz": ParamSpec(0.0, "0: w white per sample; else first-order "
+                                          "low-pass corner of w (Hz)"),
+    "disturbance_elements": ParamSpec([0], "1-based elements that receive w ([0]: all)"),
+    "disturbance_directions": ParamSpec(["f2", "f3", "m1"], "components of w: any of "
+                                        + ", ".join(DIRECTIONS)),
+    "command_noise_std": ParamSpec(10.0, "noise added to the applied voltage rate (V/s)"),
+    "sensor_noise_std": ParamSpec(-1.0, "sensor noise std in V (-1: the blade file's)"),
+    "plant_structural_damping": ParamSpec(-1.0, "zeta_s of the simulated plant (-1: the "
+                                          "design's)"),
+    "state_nodes": ParamSpec([6], "1-based FE nodes published on plant_state ([0]: none)"),
+    "rms_node": ParamSpec(6, "FE node whose F, M, V, Omega RMS is reported (paper: 6)"),
+    "expected_subscribers": ParamSpec(-1, "sensor_voltages subscriptions to wait for before "
+                                      "step 0 (-1: 2 closed loop, 0 open loop; +1 recorder)"),
+    "start_delay": ParamSpec(0.5, "seconds to wait after the peers are matched"),
+    "step_timeout": ParamSpec(10.0, "lockstep: stop with an error when no command arrives "
+                              "within this many wall-clock seconds"),
+    "flow_control_steps": ParamSpec(100, "lockstep: every N steps wait until every subscriber "
+                                    "acknowledged all messages, so a slow recorder loses none "
+                                    "(0: off)"),
+}
+
+
+def _f64(values: Any) -> array.array[float]:
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+    return out
+
+
+class BladeSimNode(LoopNode, Node):
+    """The plant node (see the module docstring)."""
+
+    def __init__(self, context: Any = None, name: str = "blade_sim", **kwargs: Any) -> None:
+        Node.__init__(self, name, context=context, **kwargs)
+        self.setup_common(SIM_PARAMETERS, need_arrays=False)
+        from blade_model.errors import BladeError
+        from blade_model.plant import build_plant
+
+        v = self.values
+        des = self.design
+        self.dt = des.dt
+        self.d = des.params.delay_steps
+        self.open_loop = bool(v["open_loop"])
+        duration = float(v["duration"])
+        if duration < 0:
+            msg = f"parameter duration={duration}: must be >= 0"
+            raise NodeConfigError(msg)
+        self.n_steps: int | None = round(duration / self.dt) if duration > 0 else None
+        omega = des.params.omega
+        try:
+            plant = build_plant(des.blade, None if omega is None else np.array(omega))
+        except (BladeError, ValueError) as exc:
+            raise NodeConfigError(f"plant of {des.describe()}: {exc}") from None
+        self.n_act = plant.layout.n_actuators
+        self.n_el = plant.disc.n_elements
+        noise = self._noise(v, plant.sensors.noise_std)
+        zs = float(v["plant_structural_damping"])
+        zs = des.params.structural_damping if zs < 0 else zs
+        state_nodes = [int(n) for n in v["state_nodes"] if int(n) != 0]
+        self.rms_node = int(v["rms_node"])
+        observe = tuple(dict.fromkeys([self.rms_node, *state_nodes]))
+        self.state_rows = [observe.index(n) for n in state_nodes]
+        self.state_nodes = state_nodes
+        try:
+            self.plant = LinearBladePlant(plant, self.dt, zs, noise, int(v["seed"]), observe)
+        except ValueError as exc:
+            raise NodeConfigError(str(exc)) from None
+        if self.mode == "realtime" and self.d < 1 and not self.open_loop:
+            self.log.warning(
+                "realtime mode with delay_steps=0: the command of step k cannot arrive "
+                "before step k is applied, every step will be a deadline miss; use a "
+                "delay-aware design (delay_steps >= 1)")
+        self._make_endpoints(v)
+        # loop state
+        self.k = 0
+        self.w = np.zeros((self.n_el, 6))
+        self.cmds: dict[int, np.ndarray[Any, Any]] = {}
+        self.applied_index = -1  # command index applied over the last period
+        self.t_pub: dict[int, int] = {}
+        self.latency_ns: list[int] = []
+        self.deadline_misses = 0
+        self.due_steps = 0
+        self.late_commands = 0
+        self.sumsq = np.zeros(12)
+        self.n_pub = 0
+        self.waiting = False
+        self.wait_since = 0.0
+        self.started_at: float | None = None
+        self.finished_at: float | None = None
+        self.ready_since: float | None = None
+        self.error: str = ""
+        expected = int(v["expected_subscribers"])
+        self.expected = (0 if self.open_loop else 2) if expected < 0 else expected
+        self._start_timer: Any = self.create_timer(0.02, self._try_start, clock=self.steady)
+        self._pump: Any = self.create_guard_condition(self._pump_step)
+        self._retry_timer: Any = None
+
+    # -- set-up ----------------------------------------------------------------------------
+    def _noise(self, v: dict[str, Any], blade_sensor_std: float) -> NoiseSpec:
+        dirs = []
+        for name in v["disturbance_directions"]:
+            if name not in DIRECTIONS:
+                msg = (f"parameter disturbance_directions: {name!r} is not one of "
+                       f"{', '.join(DIRECTIONS)}")
+                raise NodeConfigError(msg)
+            dirs.append(DIRECTIONS.index(name))
+        elements = [int(e) for e in v["disturbance_elements"]]
+        bw = float(v["disturbance_bandwidth_hz"])
+        sensor = float(v["sensor_noise_std"])
+        spec = NoiseSpec(float(v["disturbance_std"]), bw if bw > 0 else None,
+                         None if elements == [0] else tuple(elements), tuple(dirs),
+                         float(v["command_noise_std"]),
+                         blade_sensor_std if sensor < 0 else sensor)
+        try:
+            spec.mask(self.n_el)
+        except ValueError as exc:
+            raise NodeConfigError(f"parameter disturbance_*: {exc}") from None
+        return spec
+
+    def _make_endpoints(self, v: dict[str, Any]) -> None:
+        ActuatorCommand = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
+        Disturbance = topics.message_class(topics.DISTURBANCE.type_name)
+        PlantState = topics.message_class(topics.PLANT_STATE.type_name)
+        SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
+        Clock = topics.message_class(topics.CLOCK.type_name)
+
+        def pub(spec: topics.TopicSpec, cls: Any) -> Any:
+            return self.create_publisher(cls, spec.name, topics.qos_profile(spec.qos),
+                                         **pub_options())
+
+        self.msg_cls = (SensorVoltages, Disturbance, PlantState, Clock)
+        self.sensor_pub = pub(topics.SENSOR_VOLTAGES, SensorVoltages)
+        self.dist_pub = pub(topics.DISTURBANCE, Disturbance)
+        self.state_pub = pub(topics.PLANT_STATE, PlantState) if self.state_nodes else None
+        self.clock_pub = pub(topics.CLOCK, Clock)
+        self.cmd_sub = self.create_subscription(
+            ActuatorCommand, topics.ACTUATOR_COMMAND.name, self._on_command,
+            topics.qos_profile(topics.ACTUATOR_COMMAND.qos), **sub_options())
+        self.flow_steps = int(v["flow_control_steps"])
+        self.step_timeout = float(v["step_timeout"])
+        self.start_delay = float(v["start_delay"])
+        self._frame = format_frame(self.design.digest)
+
+    # -- start -----------------------------------------------------------------------------
+    def _ready(self) -> bool:
+        if self.sensor_pub.get_subscription_count() < self.expected:
+            return False
+        return self.open_loop or self.cmd_sub.get_publisher_count() >= 1
+
+    def _try_start(self) -> None:
+        now = time.monotonic()
+        if self.ready_since is None:
+            if not self._ready():
+                return
+            self.ready_since = now
+        if now - self.ready_since < self.start_delay:
+            return
+        self._start_timer.cancel()
+        self.destroy_timer(self._start_timer)
+        self.started_at = now
+        self.log.info(
+            f"starting: {'open' if self.open_loop else 'closed'} loop, "
+            f"{self.n_steps if self.n_steps is not None else 'unlimited'} steps, seed "
+            f"{self.values['seed']}")
+        if self.mode == "realtime":
+            self._tick_timer: Any = self.create_timer(self.dt, self._tick, clock=self.steady)
+        else:
+            self._watch: Any = self.create_timer(0.05, self._watch_lockstep, clock=self.steady)
+            self._pump.trigger()
+
+    # -- one step --------------------------------------------------------------------------
+    def _publish_step(self) -> None:
+        """Measure, draw w_k and publish step k (same call order as run_direct)."""
+        k = self.k
+        plant = self.plant
+        us = plant.measure()
+        self.w = plant.draw_disturbance()
+        states = plant.node_states()
+        self.sumsq += states[0] ** 2
+        self.n_pub += 1
+        SensorVoltages, Disturbance, PlantState, Clock = self.msg_cls
+        if self.mode == "lockstep":
+            ns = round(k * self.dt * 1e9)
+            sec, nsec = divmod(ns, 1_000_000_000)
+        else:
+            sec, nsec = divmod(time.time_ns(), 1_000_000_000)
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = divmod(round(k * self.dt * 1e9), 1_000_000_000)
+        self.clock_pub.publish(c)
+        m = SensorVoltages()
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.header.frame_id = format_frame(self.design.digest, self.applied_index)
+        m.k = k
+        m.us = _f64(us)
+        self.t_pub[k] = time.perf_counter_ns()
+        self.sensor_pub.publish(m)
+        dm = Disturbance()
+        dm.header.stamp.sec, dm.header.stamp.nanosec = sec, nsec
+        dm.header.frame_id = self._frame
+        dm.k = k
+        dm.n_elements = self.n_el
+        dm.w = _f64(self.w.reshape(-1))
+        self.dist_pub.publish(dm)
+        if self.state_pub is not None:
+            x = states[self.state_rows]
+            sm = PlantState()
+            sm.header.stamp.sec, sm.header.stamp.nanosec = sec, nsec
+            sm.header.frame_id = self._frame
+            sm.k = k
+            sm.nodes = array.array("I", self.state_nodes)
+            sm.f, sm.m = _f64(x[:, 0:3]), _f64(x[:, 3:6])
+            sm.v, sm.omega = _f64(x[:, 6:9]), _f64(x[:, 9:12])
+            self.state_pub.publish(sm)
+
+    def _advance(self, rate: np.ndarray[Any, Any], index: int) -> None:
+        self.plant.advance(rate, self.w)
+        self.applied_index = index
+        self.k += 1
+        for old in [j for j in self.cmds if j < self.k - self.d - 2]:
+            del self.cmds[old]
+        if self.n_steps is not None and self.k >= self.n_steps:
+            self._finish()
+
+    def _finish(self) -> None:
+        self.finished_at = time.monotonic()
+        self.finished = True
+        self.waiting = False
+        self.publish_diagnostics()
+        self.log.info(f"finished {self.k} steps")
+
+    # -- lockstep --------------------------------------------------------------------------
+    def _pump_step(self) -> None:
+        """Publish the next step (lockstep), or in open loop also advance it."""
+        if self.finished or self.waiting:
+            return
+        if self.flow_steps and self.k and self.k % self.flow_steps == 0 and not self._acked():
+            if self._retry_timer is None:
+                self._retry_timer = self.create_timer(0.001, self._retry, clock=self.steady)
+            return
+        self._publish_step()
+        if self.open_loop:
+            self._advance(np.zeros(self.n_act), -1)
+            if not self.finished:
+                self._pump.trigger()
+            return
+        self.waiting = True
+        self.wait_since = time.monotonic()
+
+    def _acked(self) -> bool:
+        from rclpy.duration import Duration
+
+        zero = Duration(seconds=0)
+        pubs = [self.sensor_pub, self.dist_pub, self.clock_pub, self.state_pub]
+        return all(p.wait_for_all_acked(zero) for p in pubs if p is not None)
+
+    def _retry(self) -> None:
+        if self._acked() or time.monotonic() - self.wait_since > 5.0:
+            assert self._retry_timer is not None
+            self._retry_timer.cancel()
+            self.destroy_timer(self._retry_timer)
+            self._retry_timer = None
+            self._pump.trigger()
+
+    def _watch_lockstep(self) -> None:
+        if self.waiting and time.monotonic() - self.wait_since > self.step_timeout:
+            self.error = (f"no actuator command for step {self.k} within "
+                          f"{self.step_timeout:g} s (are estimator and lqr running?)")
+            self.fatal = RuntimeError(self.error)
+            self.log.error(self.error)
+            self._finish()
+
+    # -- commands --------------------------------------------------------------------------
+    def _on_command(self, msg: Any) -> None:
+        if self.open_loop or self.finished:
+            return
+        t = time.perf_counter_ns()
+        self.check_digest(msg.header.frame_id, topics.ACTUATOR_COMMAND.name)
+        k = int(msg.k)
+        rate, reason, detail = check_vector(msg.ua_dot, self.n_act, "ua_dot")
+        if rate is None:
+            self.burst.reject(reason, f"actuator_command k={k}: {detail}")
+            return
+        if k >= self.k + (0 if self.mode == "realtime" else 1):
+            self.burst.reject("future_step", f"actuator_command k={k}: the plant is at step "
+                              f"{self.k}")
+            return
+        if k in self.cmds or (self.mode == "lockstep" and (k != self.k or not self.waiting)):
+            self.burst.reject("stale_step", f"actuator_command k={k}: already received or "
+                              f"past (plant at step {self.k})")
+            return
+        t0 = self.t_pub.pop(k, None)
+        if t0 is not None:
+            self.latency_ns.append(t - t0)
+        for old in [j for j in self.t_pub if j < k - 1000]:
+            del self.t_pub[old]
+        self.cmds[k] = rate
+        if self.mode == "realtime":
+            if k < self.k - self.d:
+                self.late_commands += 1
+            return
+        self.waiting = False
+        j = k - self.d
+        self._advance(self.cmds[j] if j >= 0 else np.zeros(self.n_act), j if j >= 0 else -1)
+        if not self.finished:
+            self._pump_step()
+
+    # -- realtime --------------------------------------------------------------------------
+    def _tick(self) -> None:
+        if self.finished:
+            return
+        k = self.k
+        if self.open_loop:
+            rate, index = np.zeros(self.n_act), -1
+        else:
+            due = k - self.d
+            if due >= 0:
+                self.due_steps += 1
+            if due in self.cmds:
+                rate, index = self.cmds[due], due
+            else:
+                older = [j for j in self.cmds if j < due]
+                if due >= 0:
+                    self.deadline_misses += 1
+                index = max(older) if older else -1
+                rate = self.cmds[index] if older else np.zeros(self.n_act)
+        self._publish_step()
+        self._advance(rate, index)
+        if self.finished:
+            self._tick_timer.cancel()
+
+    # -- reporting -------------------------------------------------------------------------
+    def rms(self) -> dict[str, list[float]]:
+        """RMS over the steps run of the rms_node's F, M, V, Ω perturbation (3-vectors)."""
+        r = np.sqrt(self.sumsq / max(self.n_pub, 1))
+        return {"F": r[0:3].tolist(), "M": r[3:6].tolist(), "V": r[6:9].tolist(),
+                "Omega": r[9:12].tolist()}
+
+    def counters(self) -> dict[str, Any]:
+        wall = None
+        if self.started_at is not None:
+            wall = (self.finished_at or time.monotonic()) - self.started_at
+        on_time = (1.0 - self.deadline_misses / self.due_steps) if self.due_steps else None
+        return {
+            "node": "blade_sim", "mode": self.mode, "design": self.design.digest,
+            "steps": self.k, "open_loop": self.open_loop, "seed": int(self.values["seed"]),
+            "delay_steps": self.d, "deadline_misses": self.deadline_misses,
+            "due_steps": self.due_steps, "on_time_fraction": on_time,
+            "late_commands": self.late_commands,
+            "latency_us": percentiles_us(self.latency_ns),
+            "latency_samples": len(self.latency_ns),
+            "clamp_count": self.plant.clamp_count, "rms_node": self.rms_node,
+            "rms": self.rms(), "rejected": dict(self.burst.counts),
+            "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
+            "error": self.error,
+        }
+
+    def status(self) -> tuple[int, str]:
+        if self.error:
+            return 2, self.error
+        if self.started_at is None:
+            return 0, f"waiting for {self.expected} subscribers / the lqr"
+        if self.burst.total:
+            return 1, f"step {self.k}; {self.burst.total} rejected commands"
+        if self.deadline_misses:
+            return 1, f"step {self.k}; {self.deadline_misses} deadline misses"
+        return 0, f"step {self.k}"
+
+    def latency_samples(self) -> list[int]:
+        return list(self.latency_ns)
+
+    def close(self) -> None:
+        self.write_summary()
+

@@ -1,0 +1,408 @@
+"""Run the node set without ``launch``: three processes (+ the recorder), or all nodes in one
+process on one SingleThreadedExecutor. What ``blade loop`` and ``bench/bench_loop.py`` call.
+
+Multi-process: every node is ``python -m <pkg>.main --ros-args --params-file RUN.yaml`` in its
+own process group, with ``PR_SET_PDEATHSIG`` so it gets SIGTERM if this process dies (no
+orphans even on SIGKILL). The run ends when the plant node finishes its ``duration``; then the
+estimator and LQR get SIGINT, and the recorder last (so it drains everything). SIGINT/SIGTERM
+to this process, or any node exiting on its own, stops all of them the same way (SIGKILL after
+a grace period). Each node writes its counters to a summary file at exit; `LoopSummary`
+gathers them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import yaml
+
+__all__ = ["LoopConfig", "LoopError", "LoopSummary", "run_in_process", "run_processes"]
+
+EXIT_INTERRUPTED = 130
+
+
+class LoopError(RuntimeError):
+    """A node failed or the run timed out (the message says which and why)."""
+
+
+@dataclasses.dataclass
+class LoopConfig:
+    """One run of the loop.
+
+    Attributes:
+        design_file: the design all nodes load.
+        mode: ``lockstep`` | ``realtime``.
+        duration: simulated seconds.
+        open_loop: zero voltage rate; only the plant node (and the recorder) run.
+        seed: noise seed.
+        record: MCAP output file (None: no recording).
+        overwrite: replace an existing recording.
+        sim, estimator, lqr: extra ROS parameters of each node.
+        timeout: wall-clock limit in seconds (None: 120 + 60 x duration).
+        parameter_services: give the nodes their ROS parameter services (in-process runs
+            leave them out by default: each service is one more entity per executor wake-up).
+        metadata: KEY=VALUE entries stored in the recording.
+    """
+
+    design_file: str
+    mode: str = "lockstep"
+    duration: float = 1.0
+    open_loop: bool = False
+    seed: int = 0
+    record: str | None = None
+    overwrite: bool = False
+    sim: dict[str, Any] = dataclasses.field(default_factory=dict)
+    estimator: dict[str, Any] = dataclasses.field(default_factory=dict)
+    lqr: dict[str, Any] = dataclasses.field(default_factory=dict)
+    timeout: float | None = None
+    parameter_services: bool = True
+    metadata: dict[str, str] = dataclasses.field(default_factory=dict)
+
+    def wall_limit(self) -> float:
+        return self.timeout if self.timeout is not None else 120.0 + 60.0 * self.duration
+
+    def node_parameters(self) -> dict[str, dict[str, Any]]:
+        """ROS parameters of each node, by node name."""
+        common = {"design_file": self.design_file, "mode": self.mode}
+        expected = (0 if self.open_loop else 2) + (1 if self.record else 0)
+        sim = {**common, "duration": self.duration, "seed": self.seed,
+               "open_loop": self.open_loop, "expected_subscribers": expected,
+               **({"start_delay": 1.0} if self.record else {}), **self.sim}
+        out = {"blade_sim": sim}
+        if not self.open_loop:
+            out["estimator"] = {**common, **self.estimator}
+            out["lqr"] = {**common, **self.lqr}
+        return out
+
+    def recorder_parameters(self) -> dict[str, Any]:
+        meta = {"loop.mode": self.mode, "loop.duration": f"{self.duration:g}",
+                "loop.seed": str(self.seed), "loop.open_loop": str(self.open_loop).lower(),
+                **self.metadata}
+        return {"output": str(self.record), "overwrite": self.overwrite,
+                "node_parameters": self.parameter_services,
+                "metadata": [f"{k}={v}" for k, v in meta.items()],
+                "attachments": [self.design_file]}
+
+
+@dataclasses.dataclass
+class LoopSummary:
+    """What a run reports: each node's counters (their summary files) and the wall time."""
+
+    sim: dict[str, Any]
+    estimator: dict[str, Any] | None
+    lqr: dict[str, Any] | None
+    wall_time_s: float
+    record: str | None = None
+    interrupted: bool = False
+
+    def as_json(self) -> dict[str, Any]:
+        """The ``blade loop --json`` object: exactly ``steps``, ``deadline_misses``,
+        ``latency_us`` {p50, p99, max}, ``rms_node6`` {F, M, V, Omega}."""
+        return {"steps": self.sim["steps"], "deadline_misses": self.sim["deadline_misses"],
+                "latency_us": self.sim["latency_us"], "rms_node6": self.sim["rms"]}
+
+    def text(self) -> str:
+        """The human-readable summary."""
+        s = self.sim
+        loop = "open loop" if s["open_loop"] else "closed loop"
+        rate = s.get("steps_per_s") or 0.0
+        lines = [f"blade loop: {s['mode']}, {loop}, {s['steps']} steps, seed {s['seed']}, "
+                 f"design {s['design'][:12]} (delay_steps {s['delay_steps']}); loop "
+                 f"{s.get('wall_time_s') or 0.0:.2f} s wall ({rate:.0f} steps/s), total "
+                 f"{self.wall_time_s:.1f} s"]
+        if s["mode"] == "realtime":
+            frac = s.get("on_time_fraction")
+            lines.append(f"deadline misses: {s['deadline_misses']} of {s['due_steps']} due "
+                         f"commands" + (f" (on time {100 * frac:.3f} %)" if frac is not None
+                                        else "") + f", late commands {s['late_commands']}")
+        else:
+            lines.append("deadline misses: 0 (lockstep waits for every command)")
+        lat = s["latency_us"]
+        lines.append(f"latency sensor publish -> command received (us): p50 {lat['p50']:.0f}"
+                     f"  p99 {lat['p99']:.0f}  max {lat['max']:.0f}")
+        clamps = f"clamps: plant ua clamp {s['clamp_count']}"
+        if self.lqr is not None:
+            clamps += (f", lqr rate-limited {self.lqr['rate_limited']}, voltage-limited "
+                       f"{self.lqr['voltage_limited']}; watchdog trips "
+                       f"{self.lqr['watchdog_trips']}")
+        lines.append(clamps)
+        rejected = {"blade_sim": s["rejected"]}
+        if self.estimator is not None:
+            rejected["estimator"] = self.estimator["rejected"]
+        if self.lqr is not None:
+            rejected["lqr"] = self.lqr["rejected"]
+        if any(rejected.values()):
+            lines.append(f"rejected messages: {rejected}")
+        units = {"F": "N", "M": "N m", "V": "m/s", "Omega": "rad/s"}
+        rms = "  ".join(f"{k} [{', '.join(f'{x:.4g}' for x in v)}] {units[k]}"
+                        for k, v in s["rms"].items())
+        lines.append(f"RMS node {s['rms_node']}: {rms}")
+        if self.record:
+            lines.append(f"recorded to {self.record}")
+        if self.interrupted:
+            lines.append("interrupted before the end of the run")
+        return "\n".join(lines)
+
+
+# -- in-process ----------------------------------------------------------------------------
+def _overrides(values: dict[str, Any]) -> list[Any]:
+    from rclpy.parameter import Parameter
+
+    return [Parameter(k, value=v) for k, v in values.items()]  # type: ignore[no-untyped-call]
+
+
+@contextlib.contextmanager
+def _signals_to_flag() -> Iterator[dict[str, int]]:
+    stop = {"signal": 0}
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop["signal"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
+                   context: Any = None) -> LoopSummary:
+    """All nodes (+ the recorder) in this process on one SingleThreadedExecutor.
+
+    Args:
+        cfg: the run.
+        extra_nodes: callables ``f(context) -> Node`` added to the executor (tests' probes).
+        context: an initialised rclpy Context to use (default: a new one, shut down after).
+
+    Raises:
+        DesignMismatchError, NodeConfigError: from the nodes; LoopError: timeout.
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    from estimator_node.node import EstimatorNode
+    from lqr_node.node import LqrNode
+
+    from .node import BladeSimNode
+
+    own = context is None
+    ctx = Context() if context is None else context
+    if own:
+        rclpy.init(args=["blade_loop"], context=ctx,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    kinds = {"blade_sim": BladeSimNode, "estimator": EstimatorNode, "lqr": LqrNode}
+    nodes: list[Any] = []
+    rec: Any = None
+    t0 = time.monotonic()
+    try:
+        with _signals_to_flag() as stop:
+            for name, values in cfg.node_parameters().items():
+                nodes.append(kinds[name](ctx, parameter_overrides=_overrides(values),
+                                         start_parameter_services=cfg.parameter_services))
+            sim = nodes[0]
+            executor = SingleThreadedExecutor(context=ctx)
+            for n in nodes:
+                executor.add_node(n)
+            extras = [f(ctx) for f in extra_nodes]
+            for n in extras:
+                executor.add_node(n)
+            if cfg.record:
+                rec = _in_process_recorder(ctx, cfg)
+                executor.add_node(rec.node)
+            end = time.monotonic() + cfg.wall_limit()
+            while not sim.finished and not stop["signal"]:
+                executor.spin_once(timeout_sec=0.1)
+                if time.monotonic() > end:
+                    msg = f"the loop did not finish within {cfg.wall_limit():g} s"
+                    raise LoopError(msg)
+            for n in nodes[1:]:
+                if n.fatal is not None:
+                    raise n.fatal
+            if sim.fatal is not None:
+                raise LoopError(str(sim.fatal))
+            if rec is not None:
+                from blade_ros import recorder as recorder_module
+
+                recorder_module._drain(executor, rec)
+                rec.finalize()
+            for n in nodes:
+                n.close()
+            counters = {n.get_name(): n.counters() for n in nodes}
+            executor.shutdown()
+            return LoopSummary(counters["blade_sim"], counters.get("estimator"),
+                               counters.get("lqr"), time.monotonic() - t0,
+                               cfg.record, bool(stop["signal"]))
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        if rec is not None:
+            rec.node.destroy_node()
+        if own and ctx.ok():
+            rclpy.shutdown(context=ctx)
+
+
+def _in_process_recorder(ctx: Any, cfg: LoopConfig) -> Any:
+    """The recorder on this process's executor.
+
+    ``blade_ros.recorder`` offers only a process entry point (`run_recorder`); this builds its
+    node the same way through the module's internals (``_declare``, ``_Recorder``).
+    """
+    from rclpy.node import Node
+
+    from blade_ros import recorder as recorder_module
+
+    params = {**cfg.recorder_parameters(), "node_parameters": False}
+    node = Node("blade_recorder", context=ctx, parameter_overrides=_overrides(params))
+    recorder_module._declare(node)
+    return recorder_module._Recorder(node)
+
+
+# -- multi-process -------------------------------------------------------------------------
+_MODULES = {"blade_sim": "blade_sim_node.main", "estimator": "estimator_node.main",
+            "lqr": "lqr_node.main"}
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+@dataclasses.dataclass
+class _Child:
+    name: str
+    proc: subprocess.Popen[bytes]
+    log: Path
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(f"    {line}" for line in text[-lines:])
+
+
+def _start(name: str, cmd: list[str], workdir: Path) -> _Child:
+    log = workdir / f"{name}.log"
+    with log.open("wb") as fh:
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=fh,
+                                stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,  # noqa: PLW1509
+                                process_group=0)
+    return _Child(name, proc, log)
+
+
+def _stop(children: list[_Child], grace: float) -> None:
+    for c in children:
+        if c.proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                c.proc.send_signal(signal.SIGINT)
+    end = time.monotonic() + grace
+    for c in children:
+        try:
+            c.proc.wait(timeout=max(0.1, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            c.proc.kill()
+            c.proc.wait()
+
+
+def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
+    """The nodes (+ the recorder) as separate processes; see the module docstring.
+
+    Args:
+        cfg: the run.
+        workdir: where the parameter file, the node logs and summaries go (default: a
+            temporary directory, removed afterwards).
+
+    Raises:
+        LoopError: a node failed (its exit code and the end of its log), or the timeout.
+    """
+    if workdir is None:
+        with tempfile.TemporaryDirectory(prefix="blade-loop-") as tmp:
+            return run_processes(cfg, tmp)
+    wd = Path(workdir)
+    params = cfg.node_parameters()
+    for name, values in params.items():
+        values["summary_file"] = str(wd / f"{name}.json")
+    param_file = wd / "run_params.yaml"
+    param_file.write_text(yaml.safe_dump(
+        {name: {"ros__parameters": values} for name, values in params.items()}))
+    py = sys.executable
+    nodes: list[_Child] = []
+    recorder: _Child | None = None
+    t0 = time.monotonic()
+    failure = ""
+    interrupted = False
+    with _signals_to_flag() as stop:
+        try:
+            if cfg.record:
+                rp = cfg.recorder_parameters()
+                cmd = [py, "-m", "blade_cli.main", "record", "-o", rp["output"],
+                       "--attach", cfg.design_file]
+                for entry in rp["metadata"]:
+                    cmd += ["--meta", entry]
+                if cfg.overwrite:
+                    cmd.append("--force")
+                if not cfg.parameter_services:
+                    cmd.append("--no-node-parameters")
+                recorder = _start("recorder", cmd, wd)
+            for name in params:
+                nodes.append(_start(name, [py, "-m", _MODULES[name], "--ros-args",
+                                           "--params-file", str(param_file)], wd))
+            sim = nodes[0]
+            others = nodes[1:] + ([recorder] if recorder is not None else [])
+            end = time.monotonic() + cfg.wall_limit()
+            while True:
+                if stop["signal"]:
+                    interrupted = True
+                    break
+                code = sim.proc.poll()
+                if code is not None:
+                    if code != 0:
+                        failure = f"blade_sim exited with code {code}:\n{sim.tail()}"
+                    break
+                dead = [c for c in others if c.proc.poll() is not None]
+                if dead:
+                    c = dead[0]
+                    failure = f"{c.name} exited with code {c.proc.returncode}:\n{c.tail()}"
+                    break
+                if time.monotonic() > end:
+                    failure = f"the loop did not finish within {cfg.wall_limit():g} s"
+                    break
+                time.sleep(0.05)
+        finally:
+            _stop(nodes, grace=15.0)
+            if recorder is not None:
+                _stop([recorder], grace=60.0)
+    if recorder is not None and recorder.proc.returncode != 0 and not failure:
+        failure = f"recorder exited with code {recorder.proc.returncode}:\n{recorder.tail()}"
+    summaries: dict[str, dict[str, Any]] = {}
+    for c in nodes:
+        path = wd / f"{c.name}.json"
+        if path.is_file():
+            summaries[c.name] = json.loads(path.read_text())
+        elif not failure and not interrupted:
+            failure = f"{c.name} wrote no summary (exit code {c.proc.returncode}):\n{c.tail()}"
+    if failure:
+        raise LoopError(failure)
+    if "blade_sim" not in summaries:
+        msg = "interrupted before the plant node started"
+        raise LoopError(msg)
+    return LoopSummary(summaries["blade_sim"], summaries.get("estimator"),
+                       summaries.get("lqr"), time.monotonic() - t0, cfg.record, interrupted)
+

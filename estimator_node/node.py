@@ -1,0 +1,202 @@
+"""The estimator node: the design's steady-state Kalman filter
+(:class:`blade_model.loop.KalmanEstimator`) on ``sensor_voltages`` and ``actuator_command``.
+
+For sensor step k the filter predicts with the command the plant applied over [k-1, k) — the
+plant names it in the sensor message's ``header.frame_id`` (``applied=j``, see
+:mod:`blade_sim_node.common`) and this node looks it up among the commands it received — then
+updates with us_k and publishes ``modal_estimate`` of step k.
+
+- A sensor message waits (in order) until its command j has arrived; if j never comes (a later
+  command arrived, or ``command_wait`` seconds passed) the nearest older command is used and
+  the step is counted as ``command_unknown``.
+- Missing sensor steps (a gap in k) are bridged by predict-only steps, counted.
+- Malformed messages (wrong length, NaN/Inf, a step index from the past or a jump beyond
+  ``max_step_jump``, an unreadable frame_id) are rejected, counted per reason and logged
+  once per burst; a message of another design stops the node (design mismatch).
+"""
+
+from __future__ import annotations
+
+import array
+import collections
+import time
+from typing import Any
+
+import numpy as np
+from rclpy.node import Node
+
+from blade_model.loop import KalmanEstimator
+from blade_ros import topics
+from blade_sim_node.common import (
+    LoopNode,
+    ParamSpec,
+    check_vector,
+    format_frame,
+    parse_frame,
+    pub_options,
+    sub_options,
+)
+
+__all__ = ["ESTIMATOR_PARAMETERS", "EstimatorNode"]
+
+ESTIMATOR_PARAMETERS: dict[str, ParamSpec] = {
+    "command_wait": ParamSpec(0.5, "seconds a sensor message waits for the command the plant "
+                              "applied before the nearest older command is used (counted)"),
+}
+
+
+class _Pending:
+    __slots__ = ("applied", "arrived", "k", "stamp", "us")
+
+    def __init__(self, k: int, us: np.ndarray[Any, Any], applied: int, stamp: Any) -> None:
+        self.k, self.us, self.applied, self.stamp = k, us, applied, stamp
+        self.arrived = time.monotonic()
+
+
+class EstimatorNode(LoopNode, Node):
+    """The estimator node (see the module docstring)."""
+
+    def __init__(self, context: Any = None, name: str = "estimator", **kwargs: Any) -> None:
+        Node.__init__(self, name, context=context, **kwargs)
+        self.setup_common(ESTIMATOR_PARAMETERS, need_arrays=True)
+        ActuatorCommand = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
+        ModalEstimate = topics.message_class(topics.MODAL_ESTIMATE.type_name)
+        SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
+
+        des = self.design
+        ad, bd, c, m = (des.array(n) for n in ("Ad", "Bd", "C", "M"))
+        self.kf = KalmanEstimator(ad, bd, c, m, float(np.trace(des.array("P_post"))))
+        self.n_s, self.n_act, self.n_x = c.shape[0], bd.shape[1], ad.shape[0]
+        self.d = des.params.delay_steps
+        self.command_wait = float(self.values["command_wait"])
+        self.max_jump = int(self.values["max_step_jump"])
+        self.msg_cls = ModalEstimate
+        self.pub = self.create_publisher(ModalEstimate, topics.MODAL_ESTIMATE.name,
+                                         topics.qos_profile(topics.MODAL_ESTIMATE.qos),
+                                         **pub_options())
+        self.create_subscription(SensorVoltages, topics.SENSOR_VOLTAGES.name, self._on_sensor,
+                                 topics.qos_profile(topics.SENSOR_VOLTAGES.qos), **sub_options())
+        self.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND.name,
+                                 self._on_command,
+                                 topics.qos_profile(topics.ACTUATOR_COMMAND.qos), **sub_options())
+        self.create_timer(0.02, self._process, clock=self.steady)
+        self._frame = format_frame(des.digest)
+        self.cmds: dict[int, np.ndarray[Any, Any]] = {}
+        self.pending: collections.deque[_Pending] = collections.deque()
+        self.last_seen: int | None = None  # newest accepted sensor step (pending included)
+        self.last_k: int | None = None  # newest processed sensor step
+        self.last_cmd: int | None = None
+        self.estimates = 0
+        self.command_unknown = 0
+
+    # -- inputs ----------------------------------------------------------------------------
+    def _on_sensor(self, msg: Any) -> None:
+        try:
+            digest, applied = parse_frame(msg.header.frame_id)
+        except ValueError as exc:
+            self.burst.reject("malformed_frame", f"sensor_voltages k={msg.k}: frame_id "
+                              f"{msg.header.frame_id!r}: {exc}")
+            return
+        self.check_digest(digest, topics.SENSOR_VOLTAGES.name)
+        k = int(msg.k)
+        us, reason, detail = check_vector(msg.us, self.n_s, "us")
+        if us is None:
+            self.burst.reject(reason, f"sensor_voltages k={k}: {detail}")
+            return
+        if applied is None:
+            self.burst.reject("malformed_frame", f"sensor_voltages k={k}: frame_id without "
+                              "the applied command index")
+            return
+        if self.last_seen is not None:
+            if k <= self.last_seen:
+                self.burst.reject("stale_step", f"sensor_voltages k={k}: not after step "
+                                  f"{self.last_seen}")
+                return
+            if k - self.last_seen > self.max_jump:
+                self.burst.reject("step_jump", f"sensor_voltages k={k}: jumps "
+                                  f"{k - self.last_seen} steps after {self.last_seen}")
+                return
+        self.last_seen = k
+        self.pending.append(_Pending(k, us, applied, msg.header.stamp))
+        self._process()
+
+    def _on_command(self, msg: Any) -> None:
+        self.check_digest(msg.header.frame_id, topics.ACTUATOR_COMMAND.name)
+        k = int(msg.k)
+        rate, reason, detail = check_vector(msg.ua_dot, self.n_act, "ua_dot")
+        if rate is None:
+            self.burst.reject(reason, f"actuator_command k={k}: {detail}")
+            return
+        if self.last_cmd is not None:
+            if k <= self.last_cmd:
+                self.burst.reject("stale_step", f"actuator_command k={k}: not after step "
+                                  f"{self.last_cmd}")
+                return
+            if k - self.last_cmd > self.max_jump:
+                self.burst.reject("step_jump", f"actuator_command k={k}: jumps "
+                                  f"{k - self.last_cmd} steps after {self.last_cmd}")
+                return
+        self.last_cmd = k
+        self.cmds[k] = rate
+        self._process()
+
+    # -- filter ----------------------------------------------------------------------------
+    def _command(self, j: int) -> np.ndarray[Any, Any]:
+        if j < 0:
+            return np.zeros(self.n_act)
+        got = self.cmds.get(j)
+        if got is not None:
+            return got
+        older = [i for i in self.cmds if i < j]
+        return self.cmds[max(older)] if older else np.zeros(self.n_act)
+
+    def _process(self) -> None:
+        """Run the filter on every pending sensor step whose applied command is known."""
+        while self.pending:
+            p = self.pending[0]
+            if self.kf.started and p.applied >= 0 and p.applied not in self.cmds:
+                newer = self.last_cmd is not None and self.last_cmd > p.applied
+                if not newer and time.monotonic() - p.arrived < self.command_wait:
+                    return
+                self.command_unknown += 1
+            self.pending.popleft()
+            if self.last_k is not None:
+                for m in range(self.last_k + 1, p.k):  # missing steps: predict only
+                    self.kf.step(None, self._command(m - 1 - self.d))
+            x = self.kf.step(p.us, self._command(p.applied))
+            self.last_k = p.k
+            self._publish(p, x)
+            for old in [i for i in self.cmds if i < p.applied - 8]:
+                del self.cmds[old]
+
+    def _publish(self, p: _Pending, x: np.ndarray[Any, Any]) -> None:
+        m = self.msg_cls()
+        m.header.stamp = p.stamp
+        m.header.frame_id = self._frame
+        m.k = p.k
+        xa = array.array("d")
+        xa.frombytes(np.ascontiguousarray(x, dtype=np.float64).tobytes())
+        m.x_hat = xa
+        m.innovation_norm = float(self.kf.innovation_norm)
+        m.covariance_trace = float(self.kf.covariance_trace)
+        self.pub.publish(m)
+        self.estimates += 1
+
+    # -- reporting -------------------------------------------------------------------------
+    def counters(self) -> dict[str, Any]:
+        return {
+            "node": "estimator", "mode": self.mode, "design": self.design.digest,
+            "estimates": self.estimates, "last_step": self.last_k,
+            "predict_only": self.kf.predict_only, "command_unknown": self.command_unknown,
+            "pending": len(self.pending), "innovation_norm": self.kf.innovation_norm,
+            "rejected": dict(self.burst.counts),
+        }
+
+    def status(self) -> tuple[int, str]:
+        if self.burst.total or self.kf.predict_only or self.command_unknown:
+            return 1, (f"step {self.last_k}; rejected {self.burst.total}, predict-only "
+                       f"{self.kf.predict_only}, command unknown {self.command_unknown}")
+        return 0, f"step {self.last_k}"
+
+    def close(self) -> None:
+        self.write_summary()

@@ -1,0 +1,260 @@
+"""The LQR node: ``u̇a_k = −K [x̂_k; commands in flight]`` with rate and voltage limits and the
+watchdog (:class:`blade_model.loop.LqrController`, :class:`blade_model.loop.Watchdog`).
+
+It publishes ``actuator_command`` of step k when ``modal_estimate`` of step k arrives. It also
+reads the step index of every ``sensor_voltages`` message (header only, not deserialized) so
+it knows which step the plant is at when estimates stop:
+
+- **realtime**: when sensor step k arrives and the newest estimate is more than
+  ``watchdog_periods`` steps old, the command of step k is decided at once (the watchdog trips:
+  zero rate, hold ua for ``watchdog_hold_periods``, then ramp ua to 0 V at
+  ``watchdog_decay_rate``);
+- **lockstep**: the plant waits for command k, so when estimate k has not come
+  ``estimate_timeout`` wall-clock seconds after sensor k (or no estimator is in the graph any
+  more) the step is decided without it: from the last estimate while it is at most
+  ``watchdog_periods`` steps old (counted as ``stale_commands``), else by the watchdog.
+
+The watchdog reports its trips and recoveries on ``diagnostics`` at once; estimates returning
+reset it (closed-loop control resumes). Malformed estimates (wrong length, NaN/Inf, a step
+from the past or a step already decided) are rejected, counted, logged once per burst.
+"""
+
+from __future__ import annotations
+
+import array
+import time
+from typing import Any
+
+import numpy as np
+from rclpy.node import Node
+
+from blade_model.loop import LqrController, Watchdog
+from blade_ros import topics
+from blade_sim_node.common import (
+    LoopNode,
+    NodeConfigError,
+    ParamSpec,
+    check_vector,
+    format_frame,
+    parse_frame,
+    peek_header,
+    pub_options,
+    sub_options,
+)
+
+__all__ = ["LQR_PARAMETERS", "LqrNode"]
+
+LQR_PARAMETERS: dict[str, ParamSpec] = {
+    "rate_limit": ParamSpec(1.0e6, "largest commanded voltage rate |ua_dot| (V/s)"),
+    "watchdog_periods": ParamSpec(5, "control periods without a fresh estimate that trip "
+                                  "the watchdog"),
+    "watchdog_hold_periods": ParamSpec(50, "periods the watchdog holds ua before the decay"),
+    "watchdog_decay_rate": ParamSpec(500.0, "rate at which the watchdog ramps ua to 0 V (V/s)"),
+    "estimate_timeout": ParamSpec(0.5, "lockstep: wall-clock seconds to wait for estimate k "
+                                  "after sensor step k before deciding without it"),
+}
+
+
+class LqrNode(LoopNode, Node):
+    """The LQR node (see the module docstring)."""
+
+    def __init__(self, context: Any = None, name: str = "lqr", **kwargs: Any) -> None:
+        Node.__init__(self, name, context=context, **kwargs)
+        self.setup_common(LQR_PARAMETERS, need_arrays=True)
+        ActuatorCommand = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
+        ModalEstimate = topics.message_class(topics.MODAL_ESTIMATE.type_name)
+        SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
+
+        v = self.values
+        des = self.design
+        gain = des.array("K")
+        self.d = des.params.delay_steps
+        self.n_x = des.array("Ad").shape[0]
+        self.n_act = gain.shape[0]
+        if gain.shape[1] != self.n_x + self.d * self.n_act:
+            msg = (f"design {des.source}: K has {gain.shape[1]} columns, expected "
+                   f"{self.n_x} + {self.d} x {self.n_act} for delay_steps={self.d}")
+            raise NodeConfigError(msg)
+        if des.blade.actuators is None:
+            msg = f"design {des.source}: the blade has no actuators"
+            raise NodeConfigError(msg)
+        periods = int(v["watchdog_periods"])
+        if periods < 1:
+            msg = f"parameter watchdog_periods={periods}: must be >= 1"
+            raise NodeConfigError(msg)
+        self.watchdog = Watchdog(periods, int(v["watchdog_hold_periods"]),
+                                 float(v["watchdog_decay_rate"]))
+        self.ctl = LqrController(gain, des.dt, des.blade.actuators.max_voltage,
+                                 float(v["rate_limit"]), self.watchdog, delay_steps=self.d)
+        self.timeout = float(v["estimate_timeout"])
+        self.max_jump = int(v["max_step_jump"])
+        self.msg_cls = ActuatorCommand
+        self.pub = self.create_publisher(ActuatorCommand, topics.ACTUATOR_COMMAND.name,
+                                         topics.qos_profile(topics.ACTUATOR_COMMAND.qos),
+                                         **pub_options())
+        self.est_sub = self.create_subscription(
+            ModalEstimate, topics.MODAL_ESTIMATE.name, self._on_estimate,
+            topics.qos_profile(topics.MODAL_ESTIMATE.qos), **sub_options())
+        self.create_subscription(SensorVoltages, topics.SENSOR_VOLTAGES.name, self._on_sensor,
+                                 topics.qos_profile(topics.SENSOR_VOLTAGES.qos), raw=True,
+                                 **sub_options())
+        if self.mode == "lockstep":
+            self.create_timer(0.01, self._check_pending, clock=self.steady)
+        self._frame = format_frame(des.digest)
+        self.pending: dict[int, tuple[Any, float]] = {}  # lockstep: step -> (stamp, since)
+        self.first_sensor: int | None = None
+        self.last_sensor: int | None = None
+        self.last_est: int | None = None
+        self.last_x: np.ndarray[Any, Any] | None = None
+        self.decided = -1  # newest step a command was published for
+        self.commands = 0
+        self.stale_commands = 0
+        self.fallback_commands = 0
+        self.late_estimates = 0
+        self.trip_steps: list[int] = []
+        self.recover_steps: list[int] = []
+
+    # -- inputs ----------------------------------------------------------------------------
+    def _on_sensor(self, data: bytes) -> None:
+        try:
+            stamp_ns, frame, k = peek_header(data)
+            digest, _ = parse_frame(frame)
+        except ValueError as exc:
+            self.burst.reject("malformed_frame", f"sensor_voltages: {exc}")
+            return
+        self.check_digest(digest, topics.SENSOR_VOLTAGES.name)
+        if self.last_sensor is not None:
+            if k <= self.last_sensor:
+                self.burst.reject("stale_step", f"sensor_voltages k={k}: not after step "
+                                  f"{self.last_sensor}")
+                return
+            if k - self.last_sensor > self.max_jump:
+                self.burst.reject("step_jump", f"sensor_voltages k={k}: jumps "
+                                  f"{k - self.last_sensor} steps after {self.last_sensor}")
+                return
+        else:
+            self.first_sensor = k
+        self.last_sensor = k
+        if k <= self.decided:
+            return
+        from builtin_interfaces.msg import Time  # type: ignore[import-untyped]
+
+        sec, nsec = divmod(stamp_ns, 1_000_000_000)
+        stamp = Time(sec=sec, nanosec=nsec)
+        if self.mode == "realtime":
+            if k - self._reference() > self.watchdog.periods:
+                self._decide_without_estimate(k, stamp)
+        else:
+            self.pending[k] = (stamp, time.monotonic())
+
+    def _reference(self) -> int:
+        """Step of the newest estimate (before the first one: the first sensor step - 1)."""
+        if self.last_est is not None:
+            return self.last_est
+        return (self.first_sensor if self.first_sensor is not None else 0) - 1
+
+    def _on_estimate(self, msg: Any) -> None:
+        self.check_digest(msg.header.frame_id, topics.MODAL_ESTIMATE.name)
+        k = int(msg.k)
+        x, reason, detail = check_vector(msg.x_hat, self.n_x, "x_hat")
+        if x is None:
+            self.burst.reject(reason, f"modal_estimate k={k}: {detail}")
+            return
+        if self.last_est is not None:
+            if k <= self.last_est:
+                self.burst.reject("stale_step", f"modal_estimate k={k}: not after step "
+                                  f"{self.last_est}")
+                return
+            if k - self.last_est > self.max_jump:
+                self.burst.reject("step_jump", f"modal_estimate k={k}: jumps "
+                                  f"{k - self.last_est} steps after {self.last_est}")
+                return
+        self.last_est = k
+        self.last_x = x
+        if k <= self.decided:
+            self.late_estimates += 1  # its step was already decided without it
+            return
+        self._watch(self.watchdog.check(k, k), k)
+        rate = self.ctl.command(x)
+        self.pending.pop(k, None)
+        self._publish(k, msg.header.stamp, rate)
+
+    # -- decisions -------------------------------------------------------------------------
+    def _check_pending(self) -> None:
+        """Lockstep: decide the steps whose estimate did not come in time."""
+        if not self.pending:
+            return
+        now = time.monotonic()
+        gone = self.est_sub.get_publisher_count() == 0
+        for k in sorted(self.pending):
+            stamp, since = self.pending[k]
+            if gone or now - since > self.timeout:
+                del self.pending[k]
+                if k > self.decided:
+                    self._decide_without_estimate(k, stamp)
+
+    def _decide_without_estimate(self, k: int, stamp: Any) -> None:
+        tripped = self.watchdog.check(k, self._reference())
+        self._watch(tripped, k)
+        if tripped or self.last_x is None:
+            rate = self.ctl.fallback()
+            self.fallback_commands += 1
+        else:
+            rate = self.ctl.command(self.last_x)
+            self.stale_commands += 1
+        self._publish(k, stamp, rate)
+
+    def _watch(self, tripped: bool, k: int) -> None:
+        was = len(self.trip_steps) > len(self.recover_steps)
+        if tripped and not was:
+            self.trip_steps.append(k)
+            self.log.warning(
+                f"watchdog tripped at step {k}: no estimate since step {self._reference()} "
+                f"(> {self.watchdog.periods} periods); zero rate, hold ua "
+                f"{self.watchdog.hold_periods} periods, then decay at "
+                f"{self.watchdog.decay_rate:g} V/s")
+            self.publish_diagnostics()
+        elif was and not tripped:
+            self.recover_steps.append(k)
+            self.log.info(f"watchdog recovered at step {k}: estimates are back")
+            self.publish_diagnostics()
+
+    def _publish(self, k: int, stamp: Any, rate: np.ndarray[Any, Any]) -> None:
+        m = self.msg_cls()
+        m.header.stamp = stamp
+        m.header.frame_id = self._frame
+        m.k = k
+        a = array.array("d")
+        a.frombytes(np.ascontiguousarray(rate, dtype=np.float64).tobytes())
+        m.ua_dot = a
+        b = array.array("d")
+        b.frombytes(np.ascontiguousarray(self.ctl.ua, dtype=np.float64).tobytes())
+        m.ua = b
+        self.pub.publish(m)
+        self.decided = k
+        self.commands += 1
+
+    # -- reporting -------------------------------------------------------------------------
+    def counters(self) -> dict[str, Any]:
+        return {
+            "node": "lqr", "mode": self.mode, "design": self.design.digest,
+            "commands": self.commands, "last_step": self.decided,
+            "watchdog_tripped": self.watchdog.tripped, "watchdog_trips": self.watchdog.trips,
+            "trip_steps": self.trip_steps, "recover_steps": self.recover_steps,
+            "stale_commands": self.stale_commands, "fallback_commands": self.fallback_commands,
+            "late_estimates": self.late_estimates, "rate_limited": self.ctl.rate_limited,
+            "voltage_limited": self.ctl.voltage_limited,
+            "max_abs_ua": float(np.abs(self.ctl.ua).max()),
+            "rejected": dict(self.burst.counts),
+        }
+
+    def status(self) -> tuple[int, str]:
+        if self.watchdog.tripped:
+            return 1, (f"WATCHDOG: no fresh estimate since step {self._reference()}; "
+                       f"commanding zero rate / ua decay (step {self.decided})")
+        if self.burst.total:
+            return 1, f"step {self.decided}; {self.burst.total} rejected estimates"
+        return 0, f"closed loop, step {self.decided}"
+
+    def close(self) -> None:
+        self.write_summary()
