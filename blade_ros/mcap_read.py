@@ -19,11 +19,12 @@ Example (offline analysis)::
 from __future__ import annotations
 
 import json
+import re
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 from mcap.exceptions import McapError
@@ -33,6 +34,9 @@ from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader
 
 from blade_ros.errors import McapReadError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["RecordedMessage", "RecordedTopic", "Recording", "recover"]
 
@@ -206,6 +210,58 @@ class Recording:
                 dec = generate_dynamic(t.type_name, t.definition)[t.type_name]
                 decoders[m.type_name] = dec
             yield m, dec(m.data)
+
+    def series(self, topic: str) -> dict[str, np.ndarray[Any, Any]]:
+        """One topic as arrays over its messages (the project's time-series convention).
+
+        Returns ``log_time`` and ``publish_time`` (ns, int64), ``stamp`` (header stamp in s)
+        when the type has a header, and one array per numeric field: scalars as ``(n,)``,
+        arrays as ``(n, length)`` — or ``(n, rows, cols)`` when the topic table gives the field
+        a ``(rows, cols)`` layout (e.g. Disturbance ``w``: ``(n, n_elements, 6)``). Rows are in
+        receive order.
+
+        Raises:
+            McapReadError: The topic is not recorded, or an array field changes length.
+        """
+        import numpy as np
+
+        from blade_ros import topics as topic_table
+
+        if topic not in self.topics():
+            msg = f"{self.path} has no topic {topic}; it has {', '.join(sorted(self.topics()))}"
+            raise McapReadError(msg)
+        spec = topic_table.by_resolved_name(topic)
+        cols: dict[str, int] = {}
+        for name, layout in (spec.layout.items() if spec else ()):
+            m = re.match(r"^\(\w+, (\d+)\)", layout)
+            if m:
+                cols[name] = int(m.group(1))
+        rows: dict[str, list[Any]] = {"log_time": [], "publish_time": []}
+        for rm, msg_obj in self.decoded([topic]):
+            rows["log_time"].append(rm.log_time)
+            rows["publish_time"].append(rm.publish_time)
+            for field in msg_obj.__slots__:
+                value = getattr(msg_obj, field)
+                if field == "header":
+                    rows.setdefault("stamp", []).append(
+                        value.stamp.sec + value.stamp.nanosec * 1e-9)
+                elif isinstance(value, (int, float)) or (
+                        isinstance(value, (list, tuple)) and all(
+                            isinstance(v, (int, float)) for v in value)):
+                    rows.setdefault(field, []).append(value)
+        out: dict[str, np.ndarray[Any, Any]] = {}
+        for field, values in rows.items():
+            try:
+                arr = np.asarray(values)
+            except ValueError:
+                msg = f"{topic}.{field} changes length between messages"
+                raise McapReadError(msg) from None
+            if field in ("log_time", "publish_time"):
+                arr = arr.astype(np.int64)
+            if field in cols and arr.ndim == 2:
+                arr = arr.reshape(arr.shape[0], -1, cols[field])
+            out[field] = arr
+        return out
 
     def metadata(self) -> dict[str, dict[str, str]]:
         """Metadata records by name (a later record of the same name wins)."""

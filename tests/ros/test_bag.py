@@ -8,6 +8,7 @@ import pytest
 
 from blade_ros import topics as topic_table
 from blade_ros.bag import BagWriter
+from blade_ros.errors import McapReadError
 from blade_ros.mcap_read import Recording, recover
 from tests.ros.helpers import plain, sample
 
@@ -78,3 +79,20 @@ def test_schema_text_contains_every_nested_definition(tmp_path: Path) -> None:
                    "diagnostic_msgs/DiagnosticStatus", "diagnostic_msgs/KeyValue"):
         assert f"\nMSG: {nested}\n" in diag
     assert topics["/sensor_voltages"].type_hash.startswith("RIHS01_")
+
+
+def test_series_gives_arrays_in_the_table_layout(tmp_path: Path) -> None:
+    out = tmp_path / "series.mcap"
+    _write(out, 4)
+    rec = Recording(out)
+    ps = rec.series("/plant_state")
+    assert ps["k"].tolist() == [0, 1, 2, 3]
+    assert ps["f"].shape == (4, 3, 3)  # (n, n_sel, 3)
+    assert ps["f"][2].ravel().tolist() == [float(2 + i) for i in range(9)]
+    assert ps["nodes"].shape == (4, 3)
+    assert ps["stamp"][1] == 1001 + 1007e-9
+    sv = rec.series("/sensor_voltages")
+    assert sv["us"].shape == (4, 8)
+    assert sv["log_time"].dtype.name == "int64"
+    with pytest.raises(McapReadError, match="has no topic /nope"):
+        rec.series("/nope")
