@@ -229,6 +229,7 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
                 if time.monotonic() > end:
                     msg = f"the loop did not finish within {cfg.wall_limit():g} s"
                     raise LoopError(msg)
+            _settle(executor)
             for n in nodes[1:]:
                 if n.fatal is not None:
                     raise n.fatal
@@ -253,6 +254,16 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
             rec.node.destroy_node()
         if own and ctx.ok():
             rclpy.shutdown(context=ctx)
+
+
+def _settle(executor: Any, quiet: float = 0.1, limit: float = 2.0) -> None:
+    """Spin until ``quiet`` seconds pass without a callback (the last step's messages)."""
+    end = time.monotonic() + limit
+    while time.monotonic() < end:
+        t = time.monotonic()
+        executor.spin_once(timeout_sec=quiet)
+        if time.monotonic() - t >= 0.9 * quiet:
+            return
 
 
 def _in_process_recorder(ctx: Any, cfg: LoopConfig) -> Any:

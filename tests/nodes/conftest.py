@@ -1,0 +1,70 @@
+"""Fixtures of the node tests: an isolated DDS domain, the design the nodes load, and the
+reference loop (:func:`blade_model.loop.run_direct`) they must reproduce.
+
+The design (13 modes, 1 kHz, zeta_s = 0, no delay: the paper's) takes ~15 s to compute; it is
+cached by digest in pytest's cache directory, so only the first session pays for it.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+# Before rclpy is imported (children inherit it). 120..219: apart from tests/ros (1..100).
+os.environ["ROS_DOMAIN_ID"] = str(120 + os.getpid() % 100)
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+try:
+    import rclpy  # noqa: F401
+
+    from msgs_schema.msg import SensorVoltages  # noqa: F401
+except ImportError as exc:  # pragma: no cover - set-up problem, reported clearly
+    _SETUP_ERROR: str | None = (
+        f"the ROS 2 interfaces are not installed in {sys.prefix} ({exc}); "
+        f"run tools/setup_ros.sh {sys.prefix} (./run test does this)"
+    )
+else:
+    _SETUP_ERROR = None
+
+
+@pytest.fixture(autouse=True)
+def _ros_installed() -> None:
+    if _SETUP_ERROR is not None:
+        pytest.fail(_SETUP_ERROR)
+
+
+@pytest.fixture(scope="session")
+def design_cache(request: pytest.FixtureRequest) -> Path:
+    path = Path(request.config.cache.mkdir("blade-designs"))  # type: ignore[union-attr]
+    os.environ["BLADE_DESIGN_CACHE"] = str(path)  # `blade loop` children find it too
+    return path
+
+
+@pytest.fixture(scope="session")
+def design0(design_cache: Path) -> Path:
+    """The paper's design (zeta_s = 0, d = 0) as a design file."""
+    from blade_model.control import DesignParameters
+    from blade_sim_node.common import design_for
+
+    return design_for("atr", DesignParameters(), design_cache)
+
+
+@pytest.fixture(scope="session")
+def plant() -> Any:
+    from blade_model.blade import load_blade
+    from blade_model.plant import build_plant
+
+    return build_plant(load_blade("atr"))
+
+
+@pytest.fixture(scope="session")
+def design0_loaded(design0: Path) -> Any:
+    """The design file as run_direct takes it (it reads the same arrays as the nodes)."""
+    from blade_model.designfile import load_design
+
+    return load_design(design0)

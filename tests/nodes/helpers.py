@@ -1,0 +1,121 @@
+"""Helpers of the node tests: the default noise, probes and saboteurs on the loop topics."""
+
+from __future__ import annotations
+
+import array
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from blade_model.loop import NoiseSpec
+from blade_ros import topics
+
+#: The nodes' default noise (blade_sim parameters): 0.01 N white on f2, f3, m1 of every
+#: element, 10 V/s command noise, the blade's 1 mV sensor noise.
+DEFAULT_NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
+
+
+def wait_until(pred: Callable[[], bool], timeout: float, what: str, step: float = 0.05) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return
+        time.sleep(step)
+    msg = f"timed out after {timeout} s waiting for {what}"
+    raise AssertionError(msg)
+
+
+class Probe:
+    """Collects the first well-formed message per step k of sensor_voltages and
+    actuator_command, and every diagnostics status (in one rclpy node)."""
+
+    def __init__(self, context: Any, name: str = "probe") -> None:
+        from rclpy.node import Node
+
+        self.node = Node(name, context=context)
+        self.us: dict[int, np.ndarray[Any, Any]] = {}
+        self.ua_dot: dict[int, np.ndarray[Any, Any]] = {}
+        self.diag: list[tuple[str, int, str, dict[str, str]]] = []
+        for spec, store, field in ((topics.SENSOR_VOLTAGES, self.us, "us"),
+                                   (topics.ACTUATOR_COMMAND, self.ua_dot, "ua_dot")):
+            self.node.create_subscription(topics.message_class(spec.type_name), spec.name,
+                                          self._keep(store, field), topics.qos_profile(spec.qos))
+        self.node.create_subscription(
+            topics.message_class(topics.DIAGNOSTICS.type_name), topics.DIAGNOSTICS.name,
+            self._on_diag, topics.qos_profile(topics.DIAGNOSTICS.qos, depth=1000))
+
+    @staticmethod
+    def _keep(store: dict[int, Any], field: str) -> Callable[[Any], None]:
+        def cb(msg: Any) -> None:
+            v = np.array(getattr(msg, field))
+            if msg.k not in store and v.size == 24 and np.all(np.isfinite(v)):
+                store[int(msg.k)] = v
+        return cb
+
+    def _on_diag(self, msg: Any) -> None:
+        for st in msg.status:
+            self.diag.append((st.name, st.level[0], st.message,
+                              {kv.key: kv.value for kv in st.values}))
+
+    def series(self, store: dict[int, Any], steps: int) -> np.ndarray[Any, Any]:
+        missing = [k for k in range(steps) if k not in store]
+        assert not missing, f"{len(missing)} steps missing, first {missing[:5]}"
+        return np.array([store[k] for k in range(steps)])
+
+
+def f64(values: Any) -> array.array[float]:
+    return array.array("d", [float(x) for x in values])
+
+
+class Saboteur:
+    """Publishes malformed messages (correct design digest) on the loop topics: wrong length,
+    NaN / Inf, and steps from the past, cycling through them on a wall-clock timer."""
+
+    KINDS = ("wrong_length", "non_finite", "stale_step")
+
+    def __init__(self, context: Any, digest: str, n_x: int, active: Callable[[], bool],
+                 period: float = 0.005) -> None:
+        from rclpy.clock import Clock
+        from rclpy.clock_type import ClockType
+        from rclpy.node import Node
+
+        self.node = Node("saboteur", context=context)
+        self.digest = digest
+        self.n_x = n_x
+        self.pubs = {s.name: self.node.create_publisher(topics.message_class(s.type_name),
+                                                       s.name, topics.qos_profile(s.qos))
+                     for s in (topics.SENSOR_VOLTAGES, topics.MODAL_ESTIMATE,
+                               topics.ACTUATOR_COMMAND)}
+        self.sent: dict[tuple[str, str], int] = {}
+        self.active = active
+        self.i = 0
+        self.node.create_timer(period, self._send,
+                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _send(self) -> None:
+        if not self.active():
+            return
+        topic = list(self.pubs)[self.i % 3]
+        kind = self.KINDS[(self.i // 3) % 3]
+        self.i += 1
+        n = {"sensor_voltages": 24, "modal_estimate": self.n_x, "actuator_command": 24}[topic]
+        values = [1e-3] * n
+        if kind == "wrong_length":
+            values = values[:-1]
+        elif kind == "non_finite":
+            values[3] = float("nan") if self.i % 2 else float("inf")
+        cls = topics.message_class(topics.by_name(topic).type_name)
+        m = cls()
+        m.k = 0  # a step of the past once the loop runs (and never a future one)
+        m.header.frame_id = self.digest + (" applied=-1" if topic == "sensor_voltages" else "")
+        if topic == "sensor_voltages":
+            m.us = f64(values)
+        elif topic == "modal_estimate":
+            m.x_hat = f64(values)
+        else:
+            m.ua_dot = f64(values)
+            m.ua = f64([0.0] * len(values))
+        self.pubs[topic].publish(m)
+        self.sent[(topic, kind)] = self.sent.get((topic, kind), 0) + 1
