@@ -22,7 +22,7 @@ os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 try:
     import rclpy  # noqa: F401
 
-    from msgs_schema.msg import SensorVoltages  # noqa: F401
+    from msgs_schema.msg import SensorVoltages  # type: ignore[attr-defined]  # noqa: F401
 except ImportError as exc:  # pragma: no cover - set-up problem, reported clearly
     _SETUP_ERROR: str | None = (
         f"the ROS 2 interfaces are not installed in {sys.prefix} ({exc}); "
@@ -40,7 +40,8 @@ def _ros_installed() -> None:
 
 @pytest.fixture(scope="session")
 def design_cache(request: pytest.FixtureRequest) -> Path:
-    path = Path(request.config.cache.mkdir("blade-designs"))  # type: ignore[union-attr]
+    assert request.config.cache is not None
+    path = Path(request.config.cache.mkdir("blade-designs"))
     os.environ["BLADE_DESIGN_CACHE"] = str(path)  # `blade loop` children find it too
     return path
 

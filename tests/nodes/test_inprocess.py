@@ -42,9 +42,12 @@ def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any,
     assert out.sim["clamp_count"] == ref.clamp_count
     for key, value in ref.rms_node().items():
         np.testing.assert_allclose(out.sim["rms"][key], value, rtol=1e-12)
-    assert out.estimator is not None and out.lqr is not None
-    assert out.estimator["estimates"] == steps and out.estimator["predict_only"] == 0
-    assert out.lqr["commands"] == steps and out.lqr["watchdog_trips"] == 0
+    assert out.estimator is not None
+    assert out.lqr is not None
+    assert out.estimator["estimates"] == steps
+    assert out.estimator["predict_only"] == 0
+    assert out.lqr["commands"] == steps
+    assert out.lqr["watchdog_trips"] == 0
     assert out.sim["latency_samples"] == steps
 
 
@@ -113,7 +116,8 @@ def test_bad_input_is_rejected_and_the_loop_is_unaffected(
     p = holder["probe"]
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
     assert out.sim["steps"] == steps
-    assert out.estimator is not None and out.lqr is not None
+    assert out.estimator is not None
+    assert out.lqr is not None
     est, lqr, sim = out.estimator["rejected"], out.lqr["rejected"], out.sim["rejected"]
     print(f"\nrejected: estimator {est}, lqr {lqr}, blade_sim {sim}; sent {sent}")
     for kind in ("wrong_length", "non_finite", "stale_step"):
