@@ -190,7 +190,8 @@ def main() -> int:
     parser.add_argument("--burst-seconds", type=float, default=10.0,
                         help="length of each rate step (s); longer than the 1 s writer history, "
                         "so a recorder slower than the rate cannot hide behind buffering")
-    parser.add_argument("--skip-loop", action="store_true")
+    parser.add_argument("--skip-loop", action="store_true", help="skip part 1")
+    parser.add_argument("--skip-rates", action="store_true", help="skip part 2")
     args = parser.parse_args()
     import rclpy
 
@@ -201,6 +202,8 @@ def main() -> int:
             work = Path(tmp)
             if not args.skip_loop:
                 bench_loop(ctx, args.seconds, args.loop_rate, work, args.compression)
+            if args.skip_rates:
+                return 0
             best = 0.0
             for rate in args.rates:
                 ok, achieved = bench_rate(ctx, rate, args.burst_seconds, work)
