@@ -531,7 +531,8 @@ def run_main(name: str, factory: Callable[[Context], Any],
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
         try:
-            while not stop["signal"] and not node.finished:
+            while not stop["signal"] and not (node.finished and not getattr(node, "linger",
+                                                                               False)):
                 executor.spin_once(timeout_sec=0.1)
         except DesignMismatchError as exc:
             print(f"{name}: {exc}", file=sys.stderr, flush=True)

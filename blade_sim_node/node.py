@@ -65,9 +65,12 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "start_delay": ParamSpec(0.5, "seconds to wait after the peers are matched"),
     "step_timeout": ParamSpec(10.0, "lockstep: stop with an error when no command arrives "
                               "within this many wall-clock seconds"),
-    "flow_control_steps": ParamSpec(100, "lockstep: every N steps wait until every subscriber "
-                                    "acknowledged all messages, so a slow recorder loses none "
-                                    "(0: off)"),
+    "linger": ParamSpec(False, "after the last step keep the node (and its parameter "
+                        "services) up until SIGINT / SIGTERM; the summary file is written at "
+                        "the last step either way"),
+    "flow_control_steps": ParamSpec(0, "lockstep: every N steps wait until every subscriber "
+                                    "acknowledged all messages (0: off; slow: Fast DDS acks "
+                                    "come with heartbeats, every N steps costs up to ~3 s)"),
 }
 
 
@@ -91,6 +94,7 @@ class BladeSimNode(LoopNode, Node):
         self.dt = des.dt
         self.d = des.params.delay_steps
         self.open_loop = bool(v["open_loop"])
+        self.linger = bool(v["linger"])
         duration = float(v["duration"])
         if duration < 0:
             msg = f"parameter duration={duration}: must be >= 0"
@@ -276,6 +280,7 @@ class BladeSimNode(LoopNode, Node):
         self.finished = True
         self.waiting = False
         self.publish_diagnostics()
+        self.write_summary()
         self.log.info(f"finished {self.k} steps")
 
     # -- lockstep --------------------------------------------------------------------------

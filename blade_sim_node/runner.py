@@ -78,6 +78,7 @@ class LoopConfig:
         expected = (0 if self.open_loop else 2) + (1 if self.record else 0)
         sim = {**common, "duration": self.duration, "seed": self.seed,
                "open_loop": self.open_loop, "expected_subscribers": expected,
+               "linger": bool(self.record) and self.parameter_services,
                **({"start_delay": 1.0} if self.record else {}), **self.sim}
         out = {"blade_sim": sim}
         if not self.open_loop:
@@ -387,6 +388,8 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
                     if code != 0:
                         failure = f"blade_sim exited with code {code}:\n{sim.tail()}"
                     break
+                if (wd / "blade_sim.json").is_file():  # finished (lingering for the recorder)
+                    break
                 dead = [c for c in others if c.proc.poll() is not None]
                 if dead:
                     c = dead[0]
@@ -397,8 +400,14 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
                     break
                 time.sleep(0.05)
         finally:
+            # After a complete run the recorder stops first: it stores the (still running)
+            # nodes' parameters, and the nodes publish nothing once the plant has finished.
+            # Otherwise the nodes stop first, so the recorder drains their last messages.
+            complete = not failure and not interrupted
+            if recorder is not None and complete:
+                _stop([recorder], grace=60.0)
             _stop(nodes, grace=15.0)
-            if recorder is not None:
+            if recorder is not None and not complete:
                 _stop([recorder], grace=60.0)
     if recorder is not None and recorder.proc.returncode != 0 and not failure:
         failure = f"recorder exited with code {recorder.proc.returncode}:\n{recorder.tail()}"
@@ -409,6 +418,8 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
             summaries[c.name] = json.loads(path.read_text())
         elif not failure and not interrupted:
             failure = f"{c.name} wrote no summary (exit code {c.proc.returncode}):\n{c.tail()}"
+    if not failure and summaries.get("blade_sim", {}).get("error"):
+        failure = f"blade_sim: {summaries['blade_sim']['error']}"
     if failure:
         raise LoopError(failure)
     if "blade_sim" not in summaries:
