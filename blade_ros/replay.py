@@ -159,6 +159,9 @@ def replay(
     remap = remap or {}
     if clock:
         selected.pop(topic_table.CLOCK.name, None)
+    # Read everything first: decompressing a chunk mid-replay would delay its messages. The
+    # schedule is the receive time line; file order can differ slightly across topics.
+    messages = sorted(rec.messages(list(selected)), key=lambda m: m.log_time)
     stats = ReplayStats()
     context = Context()
     rclpy.init(args=["blade_replay", *ros_args], context=context,
@@ -193,40 +196,35 @@ def replay(
                 time.sleep(0.01)
         if delay > 0:
             time.sleep(delay)
-        t0_bag: int | None = None
-        t0 = time.monotonic_ns()
-        first = last = t0
         names = {name: remap.get(name, name) for name in pubs}
-        # Read everything first: decompressing a chunk mid-replay would delay its messages.
-        # The schedule is the receive time line; file order can differ slightly across topics.
-        messages = sorted(rec.messages(list(pubs)), key=lambda m: m.log_time)
+        t0_bag = messages[0].log_time if messages else 0
         gc_was_enabled = gc.isenabled()
         gc.disable()  # a collection over the preloaded messages would delay a publish
-        for m in messages:
-            if stop["signal"]:
-                break
-            if t0_bag is None:
-                t0_bag = m.log_time
-                t0 = time.monotonic_ns()
-                first = t0
-            if not fast:
+        t0 = last = time.monotonic_ns()
+        try:
+            for m in messages:
+                if stop["signal"]:
+                    break
                 due = t0 + int((m.log_time - t0_bag) / rate)
-                now = time.monotonic_ns()
-                if due - now > _SPIN_NS:
-                    time.sleep((due - now - _SPIN_NS) / 1e9)
-                while time.monotonic_ns() < due:
-                    pass
-            if clock_pub is not None:
-                clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(m.log_time, 1_000_000_000)
-                clock_pub.publish(clock_msg)
-            pubs[m.topic].publish(m.data)
-            last = time.monotonic_ns()
-            if not fast:
-                stats.lateness_ns.append(last - due)
-            stats.published[names[m.topic]] += 1
-        if gc_was_enabled:
-            gc.enable()
-        stats.duration_s = (last - first) / 1e9
+                if not fast:
+                    now = time.monotonic_ns()
+                    if due - now > _SPIN_NS:
+                        time.sleep((due - now - _SPIN_NS) / 1e9)
+                    while time.monotonic_ns() < due:
+                        pass
+                if clock_pub is not None:
+                    clock_msg.clock.sec, clock_msg.clock.nanosec = divmod(
+                        m.log_time, 1_000_000_000)
+                    clock_pub.publish(clock_msg)
+                pubs[m.topic].publish(m.data)
+                last = time.monotonic_ns()
+                if not fast:
+                    stats.lateness_ns.append(last - due)
+                stats.published[names[m.topic]] += 1
+        finally:
+            if gc_was_enabled:
+                gc.enable()
+        stats.duration_s = (last - t0) / 1e9
         if rec.truncation and not rec.complete:
             print(f"blade replay: {rec.path} is truncated ({rec.truncation}); "
                   "replayed its readable part", file=sys.stderr)
