@@ -1,0 +1,368 @@
+"""Modal identification: OKID/ERA (input–output) and SSI-COV (output-only).
+
+Both methods end in the same realization step, the Eigensystem Realization Algorithm (ERA) on
+a sequence of ``(n_out, n_ref)`` matrices ``Y_1, Y_2, …`` that behave like ``C A^{j-1} G``:
+
+- **input–output (OKID/ERA)**: ``Y_j`` are the system Markov parameters (impulse response)
+  from the measured input u (the recorded disturbance w) to the outputs y (the sensor
+  voltages us), recovered from a least-squares ARX/observer model of order p (Juang's OKID):
+  ``y_k = Σ_{j=1..p} (Θu_j u_{k-j} + Θy_j y_{k-j}) + e_k`` and then
+  ``Y_k = Θu_k + Σ_{i=1..min(k-1,p)} Θy_i Y_{k-i}`` (Θ·_k = 0 for k > p). There is no direct
+  term: w_k acts over [k, k+1) and us_k is measured before it.
+- **output-only (SSI-COV)**: ``Y_j`` are the output correlations ``R_j = E[y_{k+j} y_kᵀ]``
+  (references: all outputs or a subset).
+
+ERA: block Hankel ``H0 = [Y_{i+j+1}]``, ``H1 = [Y_{i+j+2}]`` (i < rows, j < cols),
+``H0 = U Σ Vᵀ``; for model order n, ``A = Σn^{-1/2} Unᵀ H1 Vn Σn^{-1/2}`` and
+``C = (Un Σn^{1/2})[:n_out]``. Every order of a stabilization diagram comes from one SVD.
+
+Conventions: time series y (n_samples, n_out), u (n_samples, n_in), sample k at t = k·dt;
+continuous poles ``s = ln(z)/dt``; a mode is a pole with Im s > 0, natural frequency |s|/2π,
+damping ratio −Re s/|s|; its shape at the sensors ``φ = C ψ`` (n_out,), complex, unit norm,
+largest entry real and positive. Channels are scaled to unit variance for the numerics and
+the shapes are returned in the original units.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.lib.stride_tricks import sliding_window_view
+from numpy.typing import NDArray
+
+from .errors import AnalysisError
+
+FloatArray = NDArray[np.float64]
+ComplexArray = NDArray[np.complex128]
+Progress = Callable[[str, float], None]
+
+__all__ = [
+    "ModalSet",
+    "MoespGram",
+    "correlations",
+    "era",
+    "modes_of",
+    "moesp",
+    "moesp_gram",
+    "normalize_shapes",
+]
+
+
+@dataclasses.dataclass(frozen=True)
+class ModalSet:
+    """The modes of one identified model (one model order of a stabilization diagram).
+
+    Attributes:
+        order: model order n (number of states).
+        frequency_hz: (k,) natural frequencies of the oscillatory poles (Im s > 0).
+        damping_ratio: (k,) damping ratios.
+        shapes: (n_out, k) complex mode shapes at the sensors (unit norm).
+        poles: (k,) continuous poles s (rad/s).
+    """
+
+    order: int
+    frequency_hz: FloatArray
+    damping_ratio: FloatArray
+    shapes: ComplexArray
+    poles: ComplexArray
+
+    def __len__(self) -> int:
+        return int(self.frequency_hz.shape[0])
+
+
+def normalize_shapes(shapes: ComplexArray) -> ComplexArray:
+    """Columns scaled to unit norm with the largest entry real and positive."""
+    norm = np.linalg.norm(shapes, axis=0)
+    out = shapes / np.where(norm > 0, norm, 1.0)[None, :]
+    big = np.argmax(np.abs(out), axis=0)
+    ph = out[big, np.arange(out.shape[1])]
+    ph = np.where(np.abs(ph) > 0, ph, 1.0)
+    res: ComplexArray = out * (np.abs(ph) / ph)[None, :]
+    return res
+
+
+def modes_of(a: FloatArray, c: FloatArray, dt: float, order: int,
+             output_scale: FloatArray | None = None) -> ModalSet:
+    """Oscillatory modes of the discrete model (a, c), sorted by frequency.
+
+    Args:
+        a: (n, n) discrete state matrix.
+        c: (n_out, n) output matrix (scaled channels).
+        dt: sampling period (s).
+        order: the model order stored with the set.
+        output_scale: (n_out,) channel scale to undo on the shapes (default 1).
+    """
+    z, vec = np.linalg.eig(a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.log(z.astype(complex)) / dt
+    keep = np.isfinite(s) & (s.imag > 1e-9 * np.maximum(np.abs(s), 1e-300))
+    s, vec = s[keep], vec[:, keep]
+    order_idx = np.argsort(np.abs(s), kind="stable")
+    s, vec = s[order_idx], vec[:, order_idx]
+    shapes = c @ vec
+    if output_scale is not None:
+        shapes = output_scale[:, None] * shapes
+    wn = np.abs(s)
+    return ModalSet(order, wn / (2 * np.pi), -s.real / wn, normalize_shapes(shapes), s)
+
+
+def channel_scales(x: FloatArray, what: str) -> FloatArray:
+    """Standard deviation per channel; raises AnalysisError naming a constant channel."""
+    sd = np.std(x, axis=0)
+    bad = np.flatnonzero(~(sd > 0))
+    if bad.size:
+        msg = f"{what} channel(s) {', '.join(str(int(b)) for b in bad[:8])} are constant"
+        raise AnalysisError(msg)
+    out: FloatArray = sd
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class MoespGram:
+    """A record compressed for PO-MOESP/CVA: the Gram matrix of its stacked windows.
+
+    Window k is ``[v_{k-i}, …, v_{k+i-1}]`` of ``v = [u/su, y/sy]`` (channels scaled,
+    output means removed), flattened time-major; ``gram = Σ_k w_k w_kᵀ`` over the complete
+    windows of the record (d = 2 i (n_in + n_out)), built from lagged products
+    (:func:`window_gram`). Adding two records' data stacks their windows.
+
+    Attributes:
+        horizon: i (block rows of the past and of the future).
+        gram: (d, d).
+        n: number of samples.
+        su, sy: (n_in,), (n_out,) channel scales.
+    """
+
+    horizon: int
+    gram: FloatArray
+    n: int
+    su: FloatArray
+    sy: FloatArray
+
+    def __add__(self, other: MoespGram) -> MoespGram:
+        if self.horizon != other.horizon or self.gram.shape != other.gram.shape:
+            msg = "cannot add MOESP data of different horizon or channel count"
+            raise ValueError(msg)
+        return MoespGram(self.horizon, self.gram + other.gram, self.n + other.n,
+                         self.su, self.sy)
+
+    @property
+    def n_in(self) -> int:
+        return int(self.su.shape[0])
+
+    @property
+    def n_out(self) -> int:
+        return int(self.sy.shape[0])
+
+
+def moesp_gram(y: FloatArray, u: FloatArray, horizon: int, *, su: FloatArray | None = None,
+               sy: FloatArray | None = None) -> MoespGram:
+    """Compress a record for PO-MOESP/CVA (see :class:`MoespGram`).
+
+    Args:
+        y: (n_samples, n_out) outputs; u: (n_samples, n_in) measured inputs.
+        horizon: i, past and future block rows (the largest model order is (i − 1) n_out).
+        su, sy: channel scales (default: this record's standard deviations); pass the same
+            scales for every segment whose data are added.
+    """
+    if y.ndim != 2 or u.ndim != 2 or y.shape[0] != u.shape[0]:
+        msg = f"y {y.shape} and u {u.shape} must be (n_samples, channels) of equal length"
+        raise AnalysisError(msg)
+    if y.shape[0] <= 4 * horizon:
+        msg = f"{y.shape[0]} samples are too few for a MOESP horizon of {horizon}"
+        raise AnalysisError(msg)
+    su = channel_scales(u, "input") if su is None else su
+    sy = channel_scales(y, "output") if sy is None else sy
+    v = np.hstack([u / su, (y - y.mean(axis=0)) / sy])
+    return MoespGram(horizon, window_gram(v, 2 * horizon), int(v.shape[0]), su, sy)
+
+
+def window_gram(v: FloatArray, t: int) -> FloatArray:
+    """``Σ_k w_k w_kᵀ`` over the complete windows ``w_k = [v_k, …, v_{k+t-1}]`` (time-major).
+
+    Block (a, b), a ≥ b, τ = a − b, is ``Σ_{j=b}^{n−t+b} v_{j+τ} v_jᵀ``: the full lagged sum
+    ``S[τ]`` (:func:`lag_sums`) minus the products before the first and after the last
+    complete window (cumulative sums over at most t products each), so the cost is that of
+    the t lagged sums, not of the n × d² window products.
+
+    Args:
+        v: (n, nv) samples; t: window length (< n).
+
+    Returns:
+        (t nv, t nv).
+    """
+    n, nv = v.shape
+    lags = lag_sums(v, t)
+    head = np.einsum("tja,jb->tjab", sliding_window_view(v[:2 * t - 1], (t, nv))[:, 0]
+                     .transpose(1, 0, 2)[:, :t], v[:t], optimize=True)  # [τ, j] v_{j+τ} v_jᵀ
+    ch = np.zeros((t, t + 1, nv, nv))
+    np.cumsum(head, axis=1, out=ch[:, 1:])
+    end = v[n - t:]  # e = 0 … t−1 ↔ sample n − t + e
+    q = np.zeros((t, t, nv, nv))
+    for tau in range(t):
+        m = t - tau
+        q[tau, :m] = np.einsum("ea,eb->eab", end[tau:tau + m], end[:m])
+    cq = np.zeros((t, t + 1, nv, nv))
+    np.cumsum(q, axis=1, out=cq[:, 1:])
+    g = np.empty((t, nv, t, nv))
+    for a in range(t):
+        for b in range(a + 1):
+            tau = a - b
+            blk = lags[tau] - ch[tau, b] - (cq[tau, t - tau] - cq[tau, b + 1])
+            g[a, :, b, :] = blk
+            if a != b:
+                g[b, :, a, :] = blk.T
+    out: FloatArray = g.reshape(t * nv, t * nv)
+    return out
+
+
+def lag_sums(v: FloatArray, n_lags: int, chunk: int = 2048) -> FloatArray:
+    """``S[τ] = Σ_k v_{k+τ} v_kᵀ`` over every available pair, τ = 0 … n_lags − 1.
+
+    Args:
+        v: (n_samples, nv).
+        n_lags: number of lags T (< n_samples).
+
+    Returns:
+        (T, nv, nv).
+    """
+    n, nv = v.shape
+    t = n_lags
+    out = np.zeros((nv, t, nv))  # out[:, τ, :] = Σ_k v_k v_{k+τ}ᵀ  (transposed below)
+    win = sliding_window_view(v, (t, nv))[:, 0]  # (n - t + 1, t, nv)
+    for start in range(0, win.shape[0], chunk):
+        block = win[start:start + chunk]
+        out += np.einsum("ka,kb->ab", block[:, 0, :], block.reshape(block.shape[0], t * nv),
+                         optimize=True).reshape(nv, t, nv)
+    tail = v[n - t + 1:]  # pairs whose later sample lies beyond the last full window
+    for tau in range(t - 1):
+        m = tail.shape[0] - tau
+        out[:, tau, :] += tail[:m].T @ tail[tau:tau + m]
+    res: FloatArray = np.ascontiguousarray(out.transpose(1, 2, 0))
+    return res
+
+
+def moesp(data: MoespGram, orders: Sequence[int], dt: float, *, weighting: str = "moesp"
+          ) -> list[ModalSet]:
+    """PO-MOESP / CVA subspace identification: modes of the models of the given orders.
+
+    Covariance form: with the window sums split into future inputs f_u, past p = (u, y) and
+    future outputs f_y, and partial sums given the future inputs
+    ``Σ_ab|u = Σ_ab − Σ_a,fu Σ_fu,fu⁻¹ Σ_fu,b``, the matrix
+    ``M = W Σ_fy,p|u Σ_pp|u^{-½}`` has the column space of the extended observability matrix
+    (W = I for PO-MOESP, ``Σ_fy,fy|u^{-½}`` for CVA). ``M = U S Vᵀ``,
+    ``Γ = W⁻¹ U_n S_n^{½}``, ``C = Γ[:l]``, ``A = Γ_↑⁺ Γ_↓`` (shift invariance, least
+    squares). Consistent with white output noise and unmeasured process noise independent of
+    the input (the past is the instrument); the same left factor as PO-MOESP's ``L₃₂``.
+    """
+    if weighting not in ("moesp", "cva"):
+        msg = f"weighting {weighting!r} is not 'moesp' or 'cva'"
+        raise ValueError(msg)
+    i, m, l_out = data.horizon, data.n_in, data.n_out
+    nv = m + l_out
+    d = 2 * i * nv
+    idx = np.arange(d).reshape(2 * i, nv)
+    fu, fy = idx[i:, :m].ravel(), idx[i:, m:].ravel()
+    past = np.concatenate([idx[:i, :m].ravel(), idx[:i, m:].ravel()])
+    g = data.gram
+    g = g + 1e-10 * np.trace(g) / d * np.eye(d)
+    rest = np.concatenate([past, fy])
+    g_uu = g[np.ix_(fu, fu)]
+    g_ur = g[np.ix_(fu, rest)]
+    partial = g[np.ix_(rest, rest)] - g_ur.T @ np.linalg.solve(g_uu, g_ur)
+    n_p = past.shape[0]
+    s_pp, s_fp, s_ff = partial[:n_p, :n_p], partial[n_p:, :n_p], partial[n_p:, n_p:]
+    lp = np.linalg.cholesky(s_pp)
+    mm = np.linalg.solve(lp, s_fp.T).T  # Σ_fp Σ_pp^{-½} (lower Cholesky form)
+    if weighting == "cva":
+        lf = np.linalg.cholesky(s_ff)
+        mm = np.linalg.solve(lf, mm)
+    u_svd, sig, _ = np.linalg.svd(mm, full_matrices=False)
+    n_max = max(orders)
+    if n_max > (i - 1) * l_out:
+        msg = f"model order {n_max} exceeds what a horizon of {i} with {l_out} outputs gives"
+        raise AnalysisError(msg)
+    gam = u_svd[:, :n_max] * np.sqrt(sig[:n_max])[None, :]
+    if weighting == "cva":
+        gam = lf @ gam
+    return shift_invariance(gam, l_out, orders, dt, data.sy)
+
+
+def shift_invariance(gam: FloatArray, l_out: int, orders: Sequence[int], dt: float,
+                     output_scale: FloatArray | None = None) -> list[ModalSet]:
+    """Modes from an extended observability matrix for nested orders.
+
+    ``A_n = Γ_↑,n⁺ Γ_↓,n`` for the first n columns of ``gam`` ((rows, n_max)); one QR of
+    ``Γ_↑`` serves every order (the QR of leading columns is nested).
+    """
+    q, r = np.linalg.qr(gam[:-l_out])
+    qtg = q.T @ gam[l_out:]
+    out = []
+    for n in orders:
+        a = sla.solve_triangular(r[:n, :n], qtg[:n, :n])
+        out.append(modes_of(a, gam[:l_out, :n], dt, n, output_scale))
+    return out
+
+
+def era(markov: FloatArray, orders: Sequence[int], dt: float, rows: int, cols: int,
+        output_scale: FloatArray | None = None) -> list[ModalSet]:
+    """ERA realizations of the given orders from one SVD of the block Hankel matrix.
+
+    Args:
+        markov: (n_lags, n_out, n_ref) ``Y_1, Y_2, …`` (n_lags ≥ rows + cols).
+        orders: model orders n (each ≤ min(rows n_out, cols n_ref)).
+        dt: sampling period (s).
+        rows, cols: block rows and columns of the Hankel matrix.
+        output_scale: (n_out,) channel scale applied to the shapes.
+    """
+    n_lags, l_out, n_ref = markov.shape
+    if n_lags < rows + cols:
+        msg = f"ERA needs {rows + cols} lags, got {n_lags}"
+        raise AnalysisError(msg)
+    idx = np.arange(rows)[:, None] + np.arange(cols)[None, :]  # (rows, cols) lag - 1
+    h0 = markov[idx].transpose(0, 2, 1, 3).reshape(rows * l_out, cols * n_ref)
+    h1 = markov[idx + 1].transpose(0, 2, 1, 3).reshape(rows * l_out, cols * n_ref)
+    u_svd, sig, vt = np.linalg.svd(h0, full_matrices=False)
+    n_max = max(orders)
+    if n_max > sig.shape[0]:
+        msg = f"model order {n_max} exceeds the Hankel rank bound {sig.shape[0]}"
+        raise AnalysisError(msg)
+    un, vn, sn = u_svd[:, :n_max], vt[:n_max].T, sig[:n_max]
+    core = un.T @ h1 @ vn
+    out = []
+    for n in orders:
+        w = 1.0 / np.sqrt(sn[:n])
+        a = w[:, None] * core[:n, :n] * w[None, :]
+        c = un[:l_out, :n] * np.sqrt(sn[:n])[None, :]
+        out.append(modes_of(a, c, dt, n, output_scale))
+    return out
+
+
+def correlations(y: FloatArray, max_lag: int, refs: Sequence[int] | None = None) -> FloatArray:
+    """Output correlations ``R_j = Σ_k y_{k+j} y_ref,kᵀ / (N − j)``, j = 1..max_lag.
+
+    Args:
+        y: (n_samples, n_out), mean removed by the caller or here (it is removed).
+        max_lag: largest lag.
+        refs: reference channel indices (default: all).
+
+    Returns:
+        (max_lag, n_out, n_ref).
+    """
+    n = y.shape[0]
+    if n <= 4 * max_lag:
+        msg = f"{n} samples are too few for correlations up to lag {max_lag}"
+        raise AnalysisError(msg)
+    yc = y - y.mean(axis=0)
+    ref_idx = list(range(y.shape[1])) if refs is None else list(refs)
+    nfft = 1 << int(np.ceil(np.log2(n + max_lag + 1)))
+    spec = np.fft.rfft(yc, n=nfft, axis=0)  # (nf, n_out)
+    out = np.empty((max_lag, y.shape[1], len(ref_idx)))
+    norm = (n - np.arange(1, max_lag + 1)).astype(float)
+    for col, r in enumerate(ref_idx):
+        cross = np.fft.irfft(spec * np.conj(spec[:, r])[:, None], n=nfft, axis=0)
+        out[:, :, col] = cross[1:max_lag + 1] / norm[:, None]
+    return out
