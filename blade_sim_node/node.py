@@ -62,6 +62,8 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "rms_node": ParamSpec(6, "FE node whose F, M, V, Omega RMS is reported (paper: 6)"),
     "expected_subscribers": ParamSpec(-1, "sensor_voltages subscriptions to wait for before "
                                       "step 0 (-1: 2 closed loop, 0 open loop; +1 recorder)"),
+    "expected_recorders": ParamSpec(0, "matched subscriptions to wait for on disturbance, "
+                                    "plant_state and /clock before step 0 (1 with a recorder)"),
     "start_delay": ParamSpec(0.5, "seconds to wait after the peers are matched"),
     "step_timeout": ParamSpec(10.0, "lockstep: stop with an error when no command arrives "
                               "within this many wall-clock seconds"),
@@ -145,6 +147,7 @@ class BladeSimNode(LoopNode, Node):
         self.error: str = ""
         expected = int(v["expected_subscribers"])
         self.expected = (0 if self.open_loop else 2) if expected < 0 else expected
+        self.expected_recorders = int(v["expected_recorders"])
         self._start_timer: Any = self.create_timer(0.02, self._try_start, clock=self.steady)
         self._pump: Any = self.create_guard_condition(self._pump_step)
         self._retry_timer: Any = None
@@ -198,6 +201,9 @@ class BladeSimNode(LoopNode, Node):
     # -- start -----------------------------------------------------------------------------
     def _ready(self) -> bool:
         if self.sensor_pub.get_subscription_count() < self.expected:
+            return False
+        others = [p for p in (self.dist_pub, self.state_pub, self.clock_pub) if p is not None]
+        if any(p.get_subscription_count() < self.expected_recorders for p in others):
             return False
         return self.open_loop or self.cmd_sub.get_publisher_count() >= 1
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -79,11 +80,13 @@ class LoopConfig:
         sim = {**common, "duration": self.duration, "seed": self.seed,
                "open_loop": self.open_loop, "expected_subscribers": expected,
                "linger": bool(self.record) and self.parameter_services,
-               **({"start_delay": 1.0} if self.record else {}), **self.sim}
-        out = {"blade_sim": sim}
+               **({"start_delay": 1.0} if self.record else {})}
+        rec = 1 if self.record else 0
+        sim["expected_recorders"] = rec
+        out = {"blade_sim": {**sim, **self.sim}}
         if not self.open_loop:
-            out["estimator"] = {**common, **self.estimator}
-            out["lqr"] = {**common, **self.lqr}
+            out["estimator"] = {**common, "expected_subscribers": 1 + rec, **self.estimator}
+            out["lqr"] = {**common, "expected_subscribers": 2 + rec, **self.lqr}
         return out
 
     def recorder_parameters(self) -> dict[str, Any]:
@@ -310,10 +313,23 @@ class _Child:
         return "\n".join(f"    {line}" for line in text[-lines:])
 
 
+def child_environment() -> dict[str, str]:
+    """The node processes' environment: this one with single-threaded BLAS (unless set).
+
+    OpenBLAS results depend on its thread count (the split of each product), and idle BLAS
+    threads spin on the cores the other loop processes need; one thread per node process
+    makes runs reproducible across environments and faster.
+    """
+    env = dict(os.environ)
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
+        env.setdefault(var, "1")
+    return env
+
+
 def _start(name: str, cmd: list[str], workdir: Path) -> _Child:
     log = workdir / f"{name}.log"
     with log.open("wb") as fh:
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=fh,
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=fh, env=child_environment(),
                                 stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,  # noqa: PLW1509
                                 process_group=0)
     return _Child(name, proc, log)

@@ -40,6 +40,9 @@ from blade_sim_node.common import (
 __all__ = ["ESTIMATOR_PARAMETERS", "EstimatorNode"]
 
 ESTIMATOR_PARAMETERS: dict[str, ParamSpec] = {
+    "expected_subscribers": ParamSpec(-1, "matched modal_estimate subscriptions to wait for "
+                                      "before the first estimate (-1: 1, the lqr; +1 for a "
+                                      "recorder)"),
     "command_wait": ParamSpec(0.5, "seconds a sensor message waits for the command the plant "
                               "applied before the nearest older command is used (counted)"),
 }
@@ -88,6 +91,9 @@ class EstimatorNode(LoopNode, Node):
         self.last_cmd: int | None = None
         self.estimates = 0
         self.command_unknown = 0
+        expected = int(self.values["expected_subscribers"])
+        self.expected = 1 if expected < 0 else expected
+        self.ready = self.expected == 0
 
     # -- inputs ----------------------------------------------------------------------------
     def _on_sensor(self, msg: Any) -> None:
@@ -152,6 +158,10 @@ class EstimatorNode(LoopNode, Node):
 
     def _process(self) -> None:
         """Run the filter on every pending sensor step whose applied command is known."""
+        if not self.ready:  # publish nothing before every expected subscriber matched
+            if self.pub.get_subscription_count() < self.expected:
+                return
+            self.ready = True
         while self.pending:
             p = self.pending[0]
             if self.kf.started and p.applied >= 0 and p.applied not in self.cmds:

@@ -50,6 +50,9 @@ LQR_PARAMETERS: dict[str, ParamSpec] = {
                                   "the watchdog"),
     "watchdog_hold_periods": ParamSpec(50, "periods the watchdog holds ua before the decay"),
     "watchdog_decay_rate": ParamSpec(500.0, "rate at which the watchdog ramps ua to 0 V (V/s)"),
+    "expected_subscribers": ParamSpec(-1, "matched actuator_command subscriptions to wait "
+                                      "for before the first command (-1: 2, plant and "
+                                      "estimator; +1 for a recorder)"),
     "estimate_timeout": ParamSpec(0.5, "lockstep: wall-clock seconds to wait for estimate k "
                                   "after sensor step k before deciding without it"),
 }
@@ -98,8 +101,7 @@ class LqrNode(LoopNode, Node):
         self.create_subscription(SensorVoltages, topics.SENSOR_VOLTAGES.name, self._on_sensor,
                                  topics.qos_profile(topics.SENSOR_VOLTAGES.qos), raw=True,
                                  **sub_options())
-        if self.mode == "lockstep":
-            self.create_timer(0.01, self._check_pending, clock=self.steady)
+        self.create_timer(0.01, self._check_pending, clock=self.steady)
         self._frame = format_frame(des.digest)
         self.pending: dict[int, tuple[Any, float]] = {}  # lockstep: step -> (stamp, since)
         self.first_sensor: int | None = None
@@ -111,6 +113,9 @@ class LqrNode(LoopNode, Node):
         self.stale_commands = 0
         self.fallback_commands = 0
         self.late_estimates = 0
+        expected = int(v["expected_subscribers"])
+        self.expected = 2 if expected < 0 else expected
+        self.held: list[Any] = []  # commands computed before every subscriber matched
         self.trip_steps: list[int] = []
         self.recover_steps: list[int] = []
 
@@ -181,7 +186,9 @@ class LqrNode(LoopNode, Node):
 
     # -- decisions -------------------------------------------------------------------------
     def _check_pending(self) -> None:
-        """Lockstep: decide the steps whose estimate did not come in time."""
+        """Release held commands; lockstep: decide the steps whose estimate is overdue."""
+        if self.held:
+            self._release()
         if not self.pending:
             return
         now = time.monotonic()
@@ -230,9 +237,19 @@ class LqrNode(LoopNode, Node):
         b = array.array("d")
         b.frombytes(np.ascontiguousarray(self.ctl.ua, dtype=np.float64).tobytes())
         m.ua = b
-        self.pub.publish(m)
         self.decided = k
         self.commands += 1
+        self.held.append(m)
+        self._release()
+
+    def _release(self) -> None:
+        """Publish the held commands once every expected subscriber has matched."""
+        if self.expected and self.pub.get_subscription_count() < self.expected:
+            return
+        self.expected = 0
+        for m in self.held:
+            self.pub.publish(m)
+        self.held.clear()
 
     # -- reporting -------------------------------------------------------------------------
     def counters(self) -> dict[str, Any]:

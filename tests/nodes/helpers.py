@@ -38,6 +38,11 @@ class Probe:
         self.us: dict[int, np.ndarray[Any, Any]] = {}
         self.ua_dot: dict[int, np.ndarray[Any, Any]] = {}
         self.diag: list[tuple[str, int, str, dict[str, str]]] = []
+        self.estimate_steps: list[int] = []
+        self.node.create_subscription(
+            topics.message_class(topics.MODAL_ESTIMATE.type_name), topics.MODAL_ESTIMATE.name,
+            self._on_estimate,
+            topics.qos_profile(topics.MODAL_ESTIMATE.qos))
         for spec, store, field in ((topics.SENSOR_VOLTAGES, self.us, "us"),
                                    (topics.ACTUATOR_COMMAND, self.ua_dot, "ua_dot")):
             self.node.create_subscription(topics.message_class(spec.type_name), spec.name,
@@ -54,10 +59,16 @@ class Probe:
                 store[int(msg.k)] = v
         return cb
 
+    def _on_estimate(self, msg: Any) -> None:
+        self.estimate_steps.append(int(msg.k))
+
     def _on_diag(self, msg: Any) -> None:
         for st in msg.status:
             self.diag.append((st.name, st.level[0], st.message,
                               {kv.key: kv.value for kv in st.values}))
+
+    def newest(self, store: dict[int, Any]) -> int:
+        return max(store, default=-1)
 
     def series(self, store: dict[int, Any], steps: int) -> np.ndarray[Any, Any]:
         missing = [k for k in range(steps) if k not in store]
@@ -119,3 +130,63 @@ class Saboteur:
             m.ua = f64([0.0] * len(values))
         self.pubs[topic].publish(m)
         self.sent[(topic, kind)] = self.sent.get((topic, kind), 0) + 1
+
+
+class SpinThread:
+    """A probe node in its own context, spun by a background thread (multi-process tests)."""
+
+    def __init__(self) -> None:
+        import threading
+
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.probe = Probe(self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.probe.node)
+        self._stop = False
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        import rclpy
+
+        self._stop = True
+        self.thread.join(timeout=5)
+        self.executor.shutdown()
+        node: Any = self.probe.node
+        node.destroy_node()
+        rclpy.shutdown(context=self.ctx)
+
+
+REFERENCE_SCRIPT = """
+import sys, numpy as np
+from blade_model.designfile import load_design
+from blade_model.loop import NoiseSpec, run_direct
+from blade_model.plant import build_plant
+df = load_design(sys.argv[1])
+r = run_direct(build_plant(df.blade), df, int(sys.argv[2]), int(sys.argv[3]),
+               noise=NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3))
+np.savez(sys.argv[4], us=r.us, ua_dot=r.ua_dot, **{k: v for k, v in r.rms_node().items()})
+"""
+
+
+def reference_in_child(design: Any, steps: int, seed: int, out: Any) -> dict[str, Any]:
+    """run_direct in a process with the node processes' BLAS threading (the runner's
+    `child_environment`): OpenBLAS sums differently with another thread count."""
+    import subprocess
+    import sys
+
+    from blade_sim_node.runner import child_environment
+
+    subprocess.run([sys.executable, "-c", REFERENCE_SCRIPT, str(design), str(steps), str(seed),
+                    str(out)], check=True, env=child_environment(), timeout=300)
+    with np.load(out) as data:
+        return {k: data[k] for k in data.files}

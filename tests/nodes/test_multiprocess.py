@@ -1,0 +1,277 @@
+"""The node set as separate processes: `blade loop`, recording, the watchdog when the estimator
+is killed, clean shutdown without orphans, and the `ros2 run` executables."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from blade_ros.mcap_read import Recording
+
+from .helpers import SpinThread, reference_in_child, wait_until
+
+BLADE = str(Path(sys.prefix) / "bin" / "blade")
+LOOP_TOPICS = ("/sensor_voltages", "/disturbance", "/modal_estimate", "/actuator_command",
+               "/plant_state")
+FIELDS = {"/sensor_voltages": ("us",), "/disturbance": ("w",), "/modal_estimate": ("x_hat",),
+          "/actuator_command": ("ua_dot", "ua"), "/plant_state": ("f", "m", "v", "omega")}
+
+
+@pytest.fixture
+def probe() -> Iterator[SpinThread]:
+    spin = SpinThread()
+    try:
+        yield spin
+    finally:
+        spin.close()
+
+
+def _read(path: Path) -> dict[str, list[Any]]:
+    """Per topic the decoded (k, stamp, arrays...) rows in file order; /clock: times."""
+    out: dict[str, list[Any]] = {}
+    for m, msg in Recording(path).decoded():
+        if m.topic in FIELDS:
+            row = (int(msg.k), msg.header.stamp.sec, msg.header.stamp.nanosec,
+                   *(np.asarray(getattr(msg, f), dtype=float) for f in FIELDS[m.topic]))
+            out.setdefault(m.topic, []).append(row)
+        elif m.topic == "/clock":
+            out.setdefault(m.topic, []).append((msg.clock.sec, msg.clock.nanosec))
+    return out
+
+
+@pytest.mark.multiprocess
+def test_acceptance2_recorded_runs_have_every_step_and_are_bit_identical(
+        tmp_path: Path, design0: Path) -> None:
+    """Issue 5, acceptance 2: `blade loop` (3 processes + recorder), closed loop, 2 s."""
+    steps, seed = 2000, 5
+    runs = []
+    for i in (1, 2):
+        out = tmp_path / f"run{i}.mcap"
+        t0 = time.monotonic()
+        res = subprocess.run([BLADE, "loop", "--duration", "2", "--record", str(out), "--seed",
+                              str(seed), "--design", str(design0), "--json"],
+                             capture_output=True, text=True, timeout=600, check=False)
+        assert res.returncode == 0, res.stderr
+        summary = json.loads(res.stdout)
+        print(f"\nrun {i}: {time.monotonic() - t0:.1f} s wall, summary {summary}")
+        assert set(summary) == {"steps", "deadline_misses", "latency_us", "rms_node6"}
+        assert set(summary["latency_us"]) == {"p50", "p99", "max"}
+        assert {k: len(v) for k, v in summary["rms_node6"].items()} == {
+            "F": 3, "M": 3, "V": 3, "Omega": 3}
+        assert summary["steps"] == steps
+        rec = _read(out)
+        for topic in LOOP_TOPICS:
+            assert [r[0] for r in rec[topic]] == list(range(steps)), topic  # no gaps
+        assert len(rec["/clock"]) == steps
+        counters = Recording(out).counters()
+        assert all(c["gaps"] == 0 and c["out_of_order"] == 0 for c in counters.values())
+        runs.append((summary, rec))
+    (s1, r1), (s2, r2) = runs
+    assert s1["rms_node6"] == s2["rms_node6"]
+    for topic in LOOP_TOPICS:  # lockstep stamps are sim time: everything is identical
+        for a, b in zip(r1[topic], r2[topic], strict=True):
+            assert a[:3] == b[:3]
+            for x, y in zip(a[3:], b[3:], strict=True):
+                assert x.tobytes() == y.tobytes(), topic
+    ref = reference_in_child(design0, steps, seed, tmp_path / "ref.npz")
+    us = np.array([r[3] for r in r1["/sensor_voltages"]])
+    np.testing.assert_array_equal(us, ref["us"])  # the recording is run_direct, bit for bit
+    ua_dot = np.array([r[3] for r in r1["/actuator_command"]])
+    np.testing.assert_array_equal(ua_dot, ref["ua_dot"])
+    for key in ("F", "M", "V", "Omega"):
+        np.testing.assert_allclose(s1["rms_node6"][key], ref[key], rtol=1e-12)
+    meta = Recording(tmp_path / "run1.mcap").metadata()
+    assert {"node_parameters:/blade_sim", "node_parameters:/estimator",
+            "node_parameters:/lqr"} <= set(meta)
+    assert meta["blade_run"]["user.loop.seed"] == str(seed)
+
+
+def _node(module: str, workdir: Path, name: str, **params: Any) -> subprocess.Popen[bytes]:
+    args = [sys.executable, "-m", module, "--ros-args"]
+    for k, v in params.items():
+        value = str(v).lower() if isinstance(v, bool) else str(v)
+        args += ["-p", f"{k}:={value}"]
+    args += ["-p", f"summary_file:={workdir / (name + '.json')}"]
+    log = (workdir / f"{name}.log").open("wb")
+    return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
+
+
+def _stop(proc: subprocess.Popen[bytes], timeout: float = 20.0) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        return proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        raise
+
+
+@pytest.mark.multiprocess
+def test_acceptance3_killed_estimator_trips_the_watchdog_and_restart_resumes(
+        tmp_path: Path, design0: Path, probe: SpinThread) -> None:
+    """Issue 5, acceptance 3 (lockstep): SIGKILL the estimator mid-run; the LQR commands zero
+    rate within watchdog_periods, the plant keeps stepping, diagnostics report it; a new
+    estimator process brings closed-loop control back."""
+    periods = 5
+    common = {"design_file": design0}
+    p = probe.probe
+    sim = _node("blade_sim_node.main", tmp_path, "blade_sim", duration=600.0, **common,
+                expected_subscribers=3)  # estimator, lqr, probe
+    lqr = _node("lqr_node.main", tmp_path, "lqr", watchdog_periods=periods,
+                estimate_timeout=0.05, **common)
+    est = _node("estimator_node.main", tmp_path, "estimator", **common)
+    procs = [sim, lqr, est]
+    try:
+        wait_until(lambda: p.newest(p.ua_dot) > 300, 120, "300 closed-loop steps")
+        est.kill()
+        est.wait()
+        last_estimate = max(p.estimate_steps)
+        wait_until(lambda: any(n.startswith("lqr") and "WATCHDOG" in msg
+                               for n, _, msg, _ in p.diag), 60, "the watchdog on diagnostics")
+        wait_until(lambda: p.newest(p.ua_dot) > last_estimate + periods + 60, 60,
+                   "the plant to keep stepping")
+        trip = [(lvl, msg) for n, lvl, msg, _ in p.diag if n.startswith("lqr")
+                and "WATCHDOG" in msg]
+        assert trip[0][0] == 1  # WARN
+        first_zero = min(k for k, v in p.ua_dot.items() if k > last_estimate
+                         and not np.any(v))
+        print(f"\nlast estimate step {last_estimate}, first zero-rate command {first_zero}; "
+              f"diagnostics: {trip[0][1]}")
+        assert first_zero - last_estimate <= periods + 1
+        hold = [p.ua_dot[k] for k in range(first_zero, first_zero + 40)]
+        assert not np.any(hold)  # zero rate: ua held
+        est2 = _node("estimator_node.main", tmp_path, "estimator2", **common)
+        procs.append(est2)
+        restart = p.newest(p.ua_dot)
+        wait_until(lambda: max(p.estimate_steps) > restart + 50, 120,
+                   "estimates from the restarted estimator")
+        wait_until(lambda: any(n.startswith("lqr") and lvl == 0 and "closed loop" in msg
+                               for n, lvl, msg, _ in p.diag[-50:]), 30, "recovery")
+        newest = p.newest(p.ua_dot)
+        assert np.any(p.ua_dot[newest])  # closed-loop commands again
+    finally:
+        codes = {i: _stop(proc) for i, proc in enumerate(procs) if proc is not est}
+    assert all(c == 0 for c in codes.values()), codes
+    lqr_summary = json.loads((tmp_path / "lqr.json").read_text())
+    sim_summary = json.loads((tmp_path / "blade_sim.json").read_text())
+    print(f"lqr: trips at {lqr_summary['trip_steps']}, recoveries at "
+          f"{lqr_summary['recover_steps']}, fallback commands "
+          f"{lqr_summary['fallback_commands']}, stale {lqr_summary['stale_commands']}")
+    assert lqr_summary["watchdog_trips"] == 1
+    assert lqr_summary["trip_steps"][0] - last_estimate <= periods + 1
+    assert lqr_summary["recover_steps"][0] > lqr_summary["trip_steps"][0]
+    assert not lqr_summary["watchdog_tripped"]
+    assert sim_summary["steps"] > newest - 10
+    assert sim_summary["error"] == ""
+
+
+def _children(pid: int) -> list[int]:
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True,
+                         text=True, check=False)
+    return [int(x) for x in out.stdout.split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state != "Z"
+
+
+def _start_long_loop(design0: Path) -> subprocess.Popen[str]:
+    return subprocess.Popen([BLADE, "loop", "--duration", "600", "--design", str(design0)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ))
+
+
+@pytest.mark.multiprocess
+def test_blade_loop_sigint_stops_every_process(design0: Path, probe: SpinThread) -> None:
+    loop = _start_long_loop(design0)
+    try:
+        wait_until(lambda: probe.probe.newest(probe.probe.us) > 100, 120, "the loop to run")
+        kids = _children(loop.pid)
+        assert len(kids) == 3, kids
+        loop.send_signal(signal.SIGINT)
+        out, err = loop.communicate(timeout=60)
+    finally:
+        if loop.poll() is None:
+            loop.kill()
+    assert loop.returncode == 130, err
+    assert "interrupted" in out
+    assert not [k for k in kids if _alive(k)]
+
+
+@pytest.mark.multiprocess
+def test_node_crash_stops_the_loop_and_sigkill_leaves_no_orphans(
+        design0: Path, probe: SpinThread) -> None:
+    loop = _start_long_loop(design0)
+    try:
+        wait_until(lambda: probe.probe.newest(probe.probe.us) > 100, 120, "the loop to run")
+        kids = _children(loop.pid)
+        names = {k: Path(f"/proc/{k}/cmdline").read_text().split("\0") for k in kids}
+        lqr = next(k for k, c in names.items() if "lqr_node.main" in c)
+        os.kill(lqr, signal.SIGKILL)
+        _, err = loop.communicate(timeout=60)
+    finally:
+        if loop.poll() is None:
+            loop.kill()
+    assert loop.returncode == 1
+    assert "lqr exited with code -9" in err
+    assert not [k for k in kids if _alive(k)]
+    # SIGKILL of `blade loop` itself: the children get SIGTERM (PR_SET_PDEATHSIG)
+    loop = _start_long_loop(design0)
+    n0 = probe.probe.newest(probe.probe.us)
+    try:
+        wait_until(lambda: len(_children(loop.pid)) == 3, 60, "the node processes")
+        kids = _children(loop.pid)
+        time.sleep(1.0)
+        loop.kill()
+        loop.wait()
+        wait_until(lambda: not [k for k in kids if _alive(k)], 30, "the orphans to exit")
+    finally:
+        for k in kids:
+            if _alive(k):
+                os.kill(k, signal.SIGKILL)
+    assert n0 >= 100
+
+
+def _executable(package: str, name: str) -> Path:
+    from ament_index_python.packages import get_package_prefix
+
+    return Path(get_package_prefix(package)) / "lib" / package / name
+
+
+@pytest.mark.multiprocess
+def test_ros2_run_executables_take_ros_args_and_report_bad_parameters(tmp_path: Path) -> None:
+    params = tmp_path / "p.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    mode: fast\n")
+    runs = {
+        "blade_sim": subprocess.Popen(
+            [str(_executable("blade_sim_node", "blade_sim")), "--ros-args", "-p",
+             f"design_file:={tmp_path / 'missing.npz'}"], stderr=subprocess.PIPE, text=True),
+        "estimator": subprocess.Popen(
+            [str(_executable("estimator_node", "estimator")), "--ros-args", "--params-file",
+             str(params), "-r", "__node:=est2"], stderr=subprocess.PIPE, text=True),
+        "lqr": subprocess.Popen(
+            [str(_executable("lqr_node", "lqr")), "--ros-args", "-p", "omega:=[1.0, 2.0]"],
+            stderr=subprocess.PIPE, text=True),
+    }
+    errs = {}
+    for name, proc in runs.items():
+        _, errs[name] = proc.communicate(timeout=120)
+        assert proc.returncode == 2, (name, errs[name])
+    assert "missing.npz: no such design file" in errs["blade_sim"]
+    assert "parameter mode='fast'" in errs["estimator"]
+    assert "parameter omega=[1.0, 2.0]" in errs["lqr"]
