@@ -1,4 +1,5 @@
-# Optional true plant state at selected FE nodes (as in the paper's Fig. 10), step k.
+# Optional true plant state at selected FE nodes, step k: the perturbation about the
+# steady state (dF, dM, dV, dOmega, as the paper's Fig. 10 plots them).
 std_msgs/Header header
 # Control step index k.
 uint64 k
