@@ -39,6 +39,7 @@ from .common import (
     percentiles_us,
     pub_options,
     sub_options,
+    sub_qos,
 )
 
 __all__ = ["SIM_PARAMETERS", "BladeSimNode"]
@@ -74,6 +75,9 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
                                     "acknowledged all messages (0: off; slow: Fast DDS acks "
                                     "come with heartbeats, every N steps costs up to ~3 s)"),
 }
+
+
+_CATCH_UP = 5  # realtime: most steps one timer tick runs to catch up with the wall clock
 
 
 def _f64(values: Any) -> array.array[float]:
@@ -137,6 +141,9 @@ class BladeSimNode(LoopNode, Node):
         self.deadline_misses = 0
         self.due_steps = 0
         self.late_commands = 0
+        self.tick_overruns = 0
+        self.skipped_periods = 0
+        self.t0: float | None = None
         self.sumsq = np.zeros(12)
         self.n_pub = 0
         self.waiting = False
@@ -192,7 +199,7 @@ class BladeSimNode(LoopNode, Node):
         self.clock_pub = pub(topics.CLOCK, Clock)
         self.cmd_sub = self.create_subscription(
             ActuatorCommand, topics.ACTUATOR_COMMAND.name, self._on_command,
-            topics.qos_profile(topics.ACTUATOR_COMMAND.qos), **sub_options())
+            sub_qos(topics.ACTUATOR_COMMAND, self.mode, 10), **sub_options())
         self.flow_steps = int(v["flow_control_steps"])
         self.step_timeout = float(v["step_timeout"])
         self.start_delay = float(v["start_delay"])
@@ -202,7 +209,9 @@ class BladeSimNode(LoopNode, Node):
     def _ready(self) -> bool:
         if self.sensor_pub.get_subscription_count() < self.expected:
             return False
-        others = [p for p in (self.dist_pub, self.state_pub, self.clock_pub) if p is not None]
+        others = [p for p in (self.dist_pub, self.state_pub) if p is not None]
+        if self.mode == "lockstep":
+            others.append(self.clock_pub)
         if any(p.get_subscription_count() < self.expected_recorders for p in others):
             return False
         return self.open_loop or self.cmd_sub.get_publisher_count() >= 1
@@ -244,9 +253,10 @@ class BladeSimNode(LoopNode, Node):
             sec, nsec = divmod(ns, 1_000_000_000)
         else:
             sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-        c = Clock()
-        c.clock.sec, c.clock.nanosec = divmod(round(k * self.dt * 1e9), 1_000_000_000)
-        self.clock_pub.publish(c)
+        if self.mode == "lockstep":  # realtime nodes run on the wall clock
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = sec, nsec
+            self.clock_pub.publish(c)
         m = SensorVoltages()
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
         m.header.frame_id = format_frame(self.design.digest, self.applied_index)
@@ -367,8 +377,28 @@ class BladeSimNode(LoopNode, Node):
 
     # -- realtime --------------------------------------------------------------------------
     def _tick(self) -> None:
+        """Run the steps the wall clock asks for: step k is due at t0 + k dt. A tick that
+        finds more than one step due (the plant itself fell behind) runs them back to back,
+        up to `_CATCH_UP`; beyond that the time grid is moved (both counted)."""
         if self.finished:
             return
+        now = time.monotonic()
+        if self.t0 is None:
+            self.t0 = now
+        due = int((now - self.t0) / self.dt) + 1 - self.k
+        if due > _CATCH_UP:
+            self.skipped_periods += due - _CATCH_UP
+            self.t0 += (due - _CATCH_UP) * self.dt
+            due = _CATCH_UP
+        if due > 1:
+            self.tick_overruns += due - 1
+        for _ in range(due):
+            self._realtime_step()
+            if self.finished:
+                self._tick_timer.cancel()
+                return
+
+    def _realtime_step(self) -> None:
         k = self.k
         if self.open_loop:
             rate, index = np.zeros(self.n_act), -1
@@ -386,8 +416,6 @@ class BladeSimNode(LoopNode, Node):
                 rate = self.cmds[index] if older else np.zeros(self.n_act)
         self._publish_step()
         self._advance(rate, index)
-        if self.finished:
-            self._tick_timer.cancel()
 
     # -- reporting -------------------------------------------------------------------------
     def rms(self) -> dict[str, list[float]]:
@@ -406,7 +434,9 @@ class BladeSimNode(LoopNode, Node):
             "steps": self.k, "open_loop": self.open_loop, "seed": int(self.values["seed"]),
             "delay_steps": self.d, "deadline_misses": self.deadline_misses,
             "due_steps": self.due_steps, "on_time_fraction": on_time,
-            "late_commands": self.late_commands,
+            "late_commands": self.late_commands, "tick_overruns": self.tick_overruns,
+            "skipped_periods": self.skipped_periods,
+            "realtime_factor": (self.k * self.dt / wall) if wall else None,
             "latency_us": percentiles_us(self.latency_ns),
             "latency_samples": len(self.latency_ns),
             "clamp_count": self.plant.clamp_count, "rms_node": self.rms_node,

@@ -129,7 +129,10 @@ class LoopSummary:
             frac = s.get("on_time_fraction")
             lines.append(f"deadline misses: {s['deadline_misses']} of {s['due_steps']} due "
                          f"commands" + (f" (on time {100 * frac:.3f} %)" if frac is not None
-                                        else "") + f", late commands {s['late_commands']}")
+                                        else "") + f", late commands {s['late_commands']}; "
+                         f"plant steps run late to catch up {s['tick_overruns']}, skipped "
+                         f"periods {s.get('skipped_periods', 0)}, "
+                         f"realtime factor {s.get('realtime_factor') or 0.0:.3f}")
         else:
             lines.append("deadline misses: 0 (lockstep waits for every command)")
         lat = s["latency_us"]

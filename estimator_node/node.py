@@ -35,6 +35,7 @@ from blade_sim_node.common import (
     parse_frame,
     pub_options,
     sub_options,
+    sub_qos,
 )
 
 __all__ = ["ESTIMATOR_PARAMETERS", "EstimatorNode"]
@@ -78,10 +79,10 @@ class EstimatorNode(LoopNode, Node):
                                          topics.qos_profile(topics.MODAL_ESTIMATE.qos),
                                          **pub_options())
         self.create_subscription(SensorVoltages, topics.SENSOR_VOLTAGES.name, self._on_sensor,
-                                 topics.qos_profile(topics.SENSOR_VOLTAGES.qos), **sub_options())
+                                 sub_qos(topics.SENSOR_VOLTAGES, self.mode, 1), **sub_options())
         self.create_subscription(ActuatorCommand, topics.ACTUATOR_COMMAND.name,
                                  self._on_command,
-                                 topics.qos_profile(topics.ACTUATOR_COMMAND.qos), **sub_options())
+                                 sub_qos(topics.ACTUATOR_COMMAND, self.mode, 10), **sub_options())
         self.create_timer(0.02, self._process, clock=self.steady)
         self._frame = format_frame(des.digest)
         self.cmds: dict[int, np.ndarray[Any, Any]] = {}

@@ -40,6 +40,7 @@ from blade_sim_node.common import (
     peek_header,
     pub_options,
     sub_options,
+    sub_qos,
 )
 
 __all__ = ["LQR_PARAMETERS", "LqrNode"]
@@ -97,9 +98,9 @@ class LqrNode(LoopNode, Node):
                                          **pub_options())
         self.est_sub = self.create_subscription(
             ModalEstimate, topics.MODAL_ESTIMATE.name, self._on_estimate,
-            topics.qos_profile(topics.MODAL_ESTIMATE.qos), **sub_options())
+            sub_qos(topics.MODAL_ESTIMATE, self.mode, 1), **sub_options())
         self.create_subscription(SensorVoltages, topics.SENSOR_VOLTAGES.name, self._on_sensor,
-                                 topics.qos_profile(topics.SENSOR_VOLTAGES.qos), raw=True,
+                                 sub_qos(topics.SENSOR_VOLTAGES, self.mode, 1), raw=True,
                                  **sub_options())
         self.create_timer(0.01, self._check_pending, clock=self.steady)
         self._frame = format_frame(des.digest)
