@@ -57,11 +57,12 @@ def lockstep(design: Path, steps: int, tmp: Path) -> dict[str, float]:
 
     out: dict[str, float] = {}
     dur = steps / 1000.0
-    cases = [("3 processes + recorder", dict(record=str(tmp / "bench.mcap"), overwrite=True)),
-             ("3 processes", {})]
+    cases: list[tuple[str, dict[str, Any]]] = [
+        ("3 processes + recorder", {"record": str(tmp / "bench.mcap"), "overwrite": True}),
+        ("3 processes", {})]
     for name, extra in cases:
         print(f"lockstep, {name}, {steps} steps ... ({_load()})", flush=True)
-        s = run_processes(LoopConfig(str(design), duration=dur, **extra))  # type: ignore[arg-type]
+        s = run_processes(LoopConfig(str(design), duration=dur, **extra))
         out[name] = float(s.sim["steps_per_s"])
         lat = s.sim["latency_us"]
         print(f"  {out[name]:.0f} steps/s (x{out[name] / 1000:.2f} real time); latency p50 "
