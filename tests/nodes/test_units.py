@@ -1,0 +1,98 @@
+"""Node plumbing without a running loop: burst logging, the wire frame, parameters."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from blade_sim_node.common import (
+    BurstLog,
+    NodeConfigError,
+    format_frame,
+    parse_frame,
+    peek_header,
+)
+
+
+def test_burst_log_logs_once_per_burst() -> None:
+    logged: list[str] = []
+    log = BurstLog(logged.append, quiet=0.2)
+    for _ in range(50):
+        log.reject("non_finite", "x has NaN")
+    assert len(logged) == 1
+    log.reject("wrong_length", "x has 3 entries")  # another reason: its own burst
+    assert len(logged) == 2
+    time.sleep(0.3)
+    log.reject("non_finite", "x has NaN")  # a new burst, reporting the suppressed ones
+    assert len(logged) == 3
+    assert "49 more in the previous burst" in logged[-1]
+    assert log.counts == {"non_finite": 51, "wrong_length": 1}
+
+
+def test_frame_and_raw_header() -> None:
+    from rclpy.serialization import serialize_message
+
+    from blade_ros import topics
+
+    digest = "ab" * 32
+    assert parse_frame(format_frame(digest, 41)) == (digest, 41)
+    assert parse_frame(format_frame(digest)) == (digest, None)
+    with pytest.raises(ValueError, match="unknown frame_id field"):
+        parse_frame(digest + " other=1")
+    msg = topics.message_class(topics.SENSOR_VOLTAGES.type_name)()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 500
+    msg.header.frame_id = format_frame(digest, 7)
+    msg.k = 8
+    assert peek_header(serialize_message(msg)) == (3_000_000_500, f"{digest} applied=7", 8)
+
+
+@pytest.fixture
+def context() -> Iterator[Any]:
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def test_parameters_have_descriptions_and_params_file_and_remap_work(
+        context: Any, design0: Path, tmp_path: Path) -> None:
+    from lqr_node.node import LqrNode
+
+    params = tmp_path / "p.yaml"
+    params.write_text(f"/**:\n  ros__parameters:\n    watchdog_periods: 7\n"
+                      f"    design_file: {design0}\n")
+    node = LqrNode(context, cli_args=["--ros-args", "--params-file", str(params), "-r",
+                                      "__node:=lqr2", "-p", "estimate_timeout:=0.25"])
+    try:
+        assert node.get_name() == "lqr2"
+        assert node.watchdog.periods == 7
+        assert node.timeout == 0.25
+        from blade_sim_node.common import DESIGN_PARAMETERS
+        from lqr_node.node import LQR_PARAMETERS
+
+        names = [*DESIGN_PARAMETERS, *LQR_PARAMETERS]
+        for d in node.describe_parameters(names):
+            assert d.description, d.name
+        assert node.has_parameter("use_sim_time")
+    finally:
+        node.destroy_node()  # type: ignore[no-untyped-call]
+
+
+def test_design_parameters_must_match_the_design_file(context: Any, design0: Path) -> None:
+    from rclpy.parameter import Parameter
+
+    from estimator_node.node import EstimatorNode
+
+    bad = [Parameter("design_file", value=str(design0)),  # type: ignore[no-untyped-call]
+           Parameter("rate_hz", value=500.0)]  # type: ignore[no-untyped-call]
+    with pytest.raises(NodeConfigError, match=r"rate_hz=500.0 contradicts the design file"):
+        EstimatorNode(context, parameter_overrides=bad)
