@@ -154,7 +154,7 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
                      open_loop=args.open_loop, seed=args.seed,
                      record=None if args.record is None else str(args.record),
                      overwrite=args.force, sim=sim, timeout=args.timeout,
-                     parameter_services=not args.in_process)
+                     parameter_services=not args.in_process, log_level="warn")
     try:
         summary = run_in_process(cfg) if args.in_process else run_processes(cfg)
     except (LoopError, DesignMismatchError, NodeConfigError) as exc:

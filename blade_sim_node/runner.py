@@ -54,6 +54,7 @@ class LoopConfig:
         parameter_services: give the nodes their ROS parameter services (in-process runs
             leave them out by default: each service is one more entity per executor wake-up).
         metadata: KEY=VALUE entries stored in the recording.
+        log_level: ROS log level of in-process nodes (the processes log to files).
     """
 
     design_file: str
@@ -69,6 +70,7 @@ class LoopConfig:
     timeout: float | None = None
     parameter_services: bool = True
     metadata: dict[str, str] = dataclasses.field(default_factory=dict)
+    log_level: str = "info"
 
     def wall_limit(self) -> float:
         return self.timeout if self.timeout is not None else 120.0 + 60.0 * self.duration
@@ -209,7 +211,7 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
     own = context is None
     ctx = Context() if context is None else context
     if own:
-        rclpy.init(args=["blade_loop"], context=ctx,
+        rclpy.init(args=["blade_loop", "--ros-args", "--log-level", cfg.log_level], context=ctx,
                    signal_handler_options=SignalHandlerOptions.NO)
     kinds = {"blade_sim": BladeSimNode, "estimator": EstimatorNode, "lqr": LqrNode}
     nodes: list[Any] = []
