@@ -183,10 +183,10 @@ def moesp_gram(y: FloatArray, u: FloatArray, horizon: int, *, su: FloatArray | N
 def window_gram(v: FloatArray, t: int) -> FloatArray:
     """``Σ_k w_k w_kᵀ`` over the complete windows ``w_k = [v_k, …, v_{k+t-1}]`` (time-major).
 
-    Block (a, b), a ≥ b, τ = a − b, is ``Σ_{j=b}^{n−t+b} v_{j+τ} v_jᵀ``: the full lagged sum
-    ``S[τ]`` (:func:`lag_sums`) minus the products before the first and after the last
-    complete window (cumulative sums over at most t products each), so the cost is that of
-    the t lagged sums, not of the n × d² window products.
+    The block Toeplitz matrix of the lagged sums (:func:`lag_sums`) is the Gram matrix of
+    every window of the zero-padded record; the 2 (t − 1) partial windows at the two ends
+    are subtracted explicitly (they would tie a zero past to a non-zero future and bias
+    lightly damped modes). Cost: the t lagged sums plus 2t rank-one updates of size d².
 
     Args:
         v: (n, nv) samples; t: window length (< n).
@@ -196,26 +196,20 @@ def window_gram(v: FloatArray, t: int) -> FloatArray:
     """
     n, nv = v.shape
     lags = lag_sums(v, t)
-    head = np.einsum("tja,jb->tjab", sliding_window_view(v[:2 * t - 1], (t, nv))[:, 0]
-                     .transpose(1, 0, 2)[:, :t], v[:t], optimize=True)  # [τ, j] v_{j+τ} v_jᵀ
-    ch = np.zeros((t, t + 1, nv, nv))
-    np.cumsum(head, axis=1, out=ch[:, 1:])
-    end = v[n - t:]  # e = 0 … t−1 ↔ sample n − t + e
-    q = np.zeros((t, t, nv, nv))
-    for tau in range(t):
-        m = t - tau
-        q[tau, :m] = np.einsum("ea,eb->eab", end[tau:tau + m], end[:m])
-    cq = np.zeros((t, t + 1, nv, nv))
-    np.cumsum(q, axis=1, out=cq[:, 1:])
     g = np.empty((t, nv, t, nv))
     for a in range(t):
-        for b in range(a + 1):
-            tau = a - b
-            blk = lags[tau] - ch[tau, b] - (cq[tau, t - tau] - cq[tau, b + 1])
-            g[a, :, b, :] = blk
-            if a != b:
-                g[b, :, a, :] = blk.T
-    out: FloatArray = g.reshape(t * nv, t * nv)
+        for b in range(t):
+            g[a, :, b, :] = lags[a - b] if a >= b else lags[b - a].T
+    pad = np.zeros((3 * t - 2, nv))
+    edge = np.zeros((2 * (t - 1), t * nv))
+    pad[t - 1:2 * t - 1] = v[:t]  # windows starting at k = −(t−1) … −1
+    for j in range(t - 1):
+        edge[j] = pad[j:j + t].reshape(-1)
+    pad[:] = 0.0
+    pad[:t] = v[n - t:]  # windows starting at k = n − t + 1 … n − 1
+    for j in range(t - 1):
+        edge[t - 1 + j] = pad[j + 1:j + 1 + t].reshape(-1)
+    out: FloatArray = g.reshape(t * nv, t * nv) - edge.T @ edge
     return out
 
 
@@ -280,7 +274,8 @@ def moesp(data: MoespGram, orders: Sequence[int], dt: float, *, weighting: str =
     if weighting == "cva":
         lf = np.linalg.cholesky(s_ff)
         mm = np.linalg.solve(lf, mm)
-    u_svd, sig, _ = np.linalg.svd(mm, full_matrices=False)
+    ev, u_svd = np.linalg.eigh(mm @ mm.T)  # left singular vectors of mm
+    u_svd, sig = u_svd[:, ::-1], np.sqrt(np.clip(ev[::-1], 0.0, None))
     n_max = max(orders)
     if n_max > (i - 1) * l_out:
         msg = f"model order {n_max} exceeds what a horizon of {i} with {l_out} outputs gives"

@@ -134,7 +134,7 @@ def identify_io(y: FloatArray, u: FloatArray, dt: float, settings: Settings | No
     if len(parts) > 1:
         for j, p in enumerate(parts):
             progress("io: realizations", (j + 1) / (len(parts) + 1))
-            seg_sets.append(moesp(p, orders, dt, weighting=st.weighting))
+            seg_sets.append(moesp(p, _segment_orders(orders), dt, weighting=st.weighting))
     progress("io: realizations", 1.0)
     return _finish(IO, full, seg_sets, dt, y.shape[0], len(parts), st)
 
@@ -161,9 +161,15 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
     if len(corr) > 1:
         for j, c in enumerate(corr):
             progress("output-only: realizations", (j + 1) / (len(corr) + 1))
-            seg_sets.append(era(c, orders, dt, r, r, sy))
+            seg_sets.append(era(c, _segment_orders(orders), dt, r, r, sy))
     progress("output-only: realizations", 1.0)
     return _finish(OUTPUT_ONLY, full, seg_sets, dt, y.shape[0], len(corr), st)
+
+
+def _segment_orders(orders: list[int]) -> list[int]:
+    """Orders realized per segment: every other order of the upper half (where
+    :func:`.stabilization.segment_spread` reads the segments' poles)."""
+    return orders[len(orders) // 2::2]
 
 
 def _finish(method: str, full: list[ModalSet], seg_sets: list[list[ModalSet]], dt: float,
@@ -171,5 +177,6 @@ def _finish(method: str, full: list[ModalSet], seg_sets: list[list[ModalSet]], d
     diagram = stabilization(full, st.criteria)
     modes = select_modes(diagram, method, st.fmax_fraction / dt)
     if seg_sets:
-        modes = segment_spread(modes, [stabilization(s, st.criteria) for s in seg_sets])
+        modes = segment_spread(modes, [stabilization(s, st.criteria) for s in seg_sets],
+                               upper_half=False)
     return Identification(method, modes, diagram, dt, n, n_seg, st)

@@ -217,12 +217,14 @@ def _merge_duplicates(modes: list[IdentifiedMode], crit: StabilityCriteria
 
 
 def segment_spread(modes: Sequence[IdentifiedMode], segments: Sequence[Diagram],
-                   frequency_tol: float = 0.02, mac_min: float = 0.8
-                   ) -> list[IdentifiedMode]:
+                   frequency_tol: float = 0.02, mac_min: float = 0.8, *,
+                   upper_half: bool = True) -> list[IdentifiedMode]:
     """Standard errors of f and ζ from diagrams of independent data segments.
 
-    For each mode and segment: the median f and ζ of the poles (upper half of the orders)
-    within ``frequency_tol`` and MAC > ``mac_min`` of the mode; the standard error is the
+    For each mode and segment: the median f and ζ of the poles (of the upper half of the
+    orders, or of every order when ``upper_half`` is False: the segments were realized at
+    high orders only) within ``frequency_tol`` and MAC > ``mac_min`` of the mode; the
+    standard error is the
     standard deviation over the segments divided by √(number of segments) (the variance of
     an estimate from the whole record, n segments long, is 1/n of a segment's).
     """
@@ -230,7 +232,7 @@ def segment_spread(modes: Sequence[IdentifiedMode], segments: Sequence[Diagram],
     for mode in modes:
         fz: list[tuple[float, float]] = []
         for dg in segments:
-            top = dg.sets[len(dg.sets) // 2:]
+            top = dg.sets[len(dg.sets) // 2:] if upper_half else dg.sets
             fs: list[float] = []
             zs: list[float] = []
             for s in top:

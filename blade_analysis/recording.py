@@ -1,0 +1,321 @@
+"""The data of one run: from a recording (MCAP) or from a direct-call loop result.
+
+Topics read (names from :mod:`blade_ros.topics`, matched with or without a namespace):
+``sensor_voltages`` → us, ``disturbance`` → w, ``actuator_command`` → ua, ``plant_state``
+→ node states. Messages are ordered by the step index k; the sampling period comes from the
+``blade_run`` metadata (``rate_hz``) or else from the header stamps. The blade and the
+design come from the recording's attachments (a blade YAML, a design ``.npz``) when present.
+
+Time series: (n_samples, n_channels), sample k at t = k·dt; node states
+(n_samples, n_nodes, 12) = [F, M, V, Ω] (B frame) per node.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tempfile
+from collections.abc import Iterable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from blade_model import __version__
+from blade_model.blade import Blade, blade_from_dict, parse_yaml
+from blade_model.designfile import DesignFile, DesignFileError, load_design
+
+from .errors import AnalysisError
+from .ident import FloatArray
+
+if TYPE_CHECKING:
+    from blade_model.loop import LoopResult
+
+__all__ = ["RunData", "read_recording", "write_recording"]
+
+SENSOR, DISTURBANCE, COMMAND, PLANT_STATE = (
+    "sensor_voltages", "disturbance", "actuator_command", "plant_state")
+
+
+@dataclasses.dataclass(frozen=True)
+class RunData:
+    """The time series and the provenance of one run.
+
+    Attributes:
+        source: the recording's path or a description ("direct-call loop").
+        dt: sampling period (s).
+        us: (n, n_sensors) sensor voltages (V).
+        w: (n, 6 N) applied disturbance (N, N m) or None (not recorded).
+        ua: (n, n_actuators) actuator voltages (V) or None.
+        node_states: (n, n_nodes, 12) [F, M, V, Ω] at ``nodes`` or None.
+        nodes: 1-based FE node numbers of ``node_states``.
+        metadata: the recording's metadata records (name → key → value).
+        blade: the blade (from an attachment or the caller) or None.
+        design: the design file (from an attachment) or None.
+        open_loop: True/False when known (metadata ``mode``), else None.
+    """
+
+    source: str
+    dt: float
+    us: FloatArray
+    w: FloatArray | None = None
+    ua: FloatArray | None = None
+    node_states: FloatArray | None = None
+    nodes: tuple[int, ...] = ()
+    metadata: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
+    blade: Blade | None = None
+    design: DesignFile | None = None
+    open_loop: bool | None = None
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.us.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        return self.n_samples * self.dt
+
+    def head(self, seconds: float) -> RunData:
+        """The first ``seconds`` of the run."""
+        n = max(1, min(self.n_samples, round(seconds / self.dt)))
+        return dataclasses.replace(
+            self, us=self.us[:n], w=None if self.w is None else self.w[:n],
+            ua=None if self.ua is None else self.ua[:n],
+            node_states=None if self.node_states is None else self.node_states[:n])
+
+    @classmethod
+    def from_loop(cls, result: LoopResult, dt: float, *, source: str = "direct-call loop",
+                  open_loop: bool | None = None, nodes: tuple[int, ...] = (6,),
+                  blade: Blade | None = None) -> RunData:
+        """A :class:`~blade_model.loop.LoopResult` of :func:`~blade_model.loop.run_direct`."""
+        return cls(source, float(dt), result.us, result.w, result.ua, result.node_states,
+                   nodes, {}, blade, None, open_loop)
+
+
+def _match(topic: str, name: str) -> bool:
+    return topic == name or topic.endswith("/" + name)
+
+
+def _ordered(rows: list[tuple[int, Any]], what: str, path: Path) -> list[Any]:
+    rows.sort(key=lambda r: r[0])
+    ks = np.array([r[0] for r in rows])
+    if ks.size and np.any(np.diff(ks) == 0):
+        msg = f"{path}: topic {what} has duplicate step indices"
+        raise AnalysisError(msg)
+    return [r[1] for r in rows]
+
+
+def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR,)
+                   ) -> RunData:
+    """Read the loop topics of a recording (see the module docstring).
+
+    Raises:
+        AnalysisError: unreadable file, a required topic missing or empty, inconsistent
+            sample counts; the message names the file and the topic.
+    """
+    from blade_ros.errors import McapReadError
+    from blade_ros.mcap_read import Recording
+
+    p = Path(path)
+    try:
+        rec = Recording(p)
+        names = list(rec.topics())
+    except McapReadError as exc:
+        raise AnalysisError(str(exc)) from None
+    wanted = {}
+    for base in (SENSOR, DISTURBANCE, COMMAND, PLANT_STATE):
+        hit = [t for t in names if _match(t, base)]
+        if hit:
+            wanted[hit[0]] = base
+    for req in topics_required:
+        if req not in wanted.values():
+            msg = (f"{p}: topic {req!r} not recorded (topics: {', '.join(sorted(names))})"
+                   if names else f"{p}: no topics recorded")
+            raise AnalysisError(msg)
+    rows: dict[str, list[tuple[int, Any]]] = {b: [] for b in wanted.values()}
+    stamps: list[tuple[int, int]] = []
+    try:
+        for m, msg in rec.decoded(list(wanted)):
+            base = wanted[m.topic]
+            k = int(msg.k)
+            if base == SENSOR:
+                rows[base].append((k, np.asarray(msg.us, dtype=float)))
+                st = msg.header.stamp
+                stamps.append((k, int(st.sec) * 1_000_000_000 + int(st.nanosec)))
+            elif base == DISTURBANCE:
+                rows[base].append((k, np.asarray(msg.w, dtype=float)))
+            elif base == COMMAND:
+                rows[base].append((k, np.asarray(msg.ua, dtype=float)))
+            else:
+                block = np.concatenate([np.asarray(getattr(msg, f), dtype=float).reshape(-1, 3)
+                                        for f in ("f", "m", "v", "omega")], axis=1)
+                rows[base].append((k, (tuple(int(x) for x in msg.nodes), block)))
+        metadata = rec.metadata()
+        attachments = rec.attachments()
+    except McapReadError as exc:
+        raise AnalysisError(str(exc)) from None
+    us_rows = _ordered(rows[SENSOR], SENSOR, p)
+    if len(us_rows) < 10:
+        msg = f"{p}: topic {SENSOR!r} has only {len(us_rows)} messages"
+        raise AnalysisError(msg)
+    us = np.vstack(us_rows)
+    n = us.shape[0]
+
+    def series(base: str) -> FloatArray | None:
+        if base not in rows or not rows[base]:
+            return None
+        arr = np.vstack(_ordered(rows[base], base, p))
+        if arr.shape[0] < n:
+            msg = f"{p}: topic {base!r} has {arr.shape[0]} messages, {SENSOR!r} {n}"
+            raise AnalysisError(msg)
+        out: FloatArray = arr[:n]
+        return out
+
+    w, ua = series(DISTURBANCE), series(COMMAND)
+    node_states, nodes = None, ()
+    if rows.get(PLANT_STATE):
+        ps = _ordered(rows[PLANT_STATE], PLANT_STATE, p)[:n]
+        if len(ps) == n:
+            nodes = ps[0][0]
+            node_states = np.stack([b for _, b in ps])
+    run_meta = metadata.get("blade_run", {})
+    dt = _sampling_period(run_meta, stamps, p)
+    blade, design = _attached(attachments, p)
+    mode = run_meta.get("mode", "").lower()
+    open_loop = True if mode in ("open", "open-loop", "open_loop") else (
+        False if mode in ("closed", "closed-loop", "closed_loop") else None)
+    if blade is None and design is not None:
+        blade = design.blade
+    return RunData(str(p), dt, us, w, ua, node_states, nodes, metadata, blade, design,
+                   open_loop)
+
+
+def _sampling_period(run_meta: dict[str, str], stamps: list[tuple[int, int]],
+                     path: Path) -> float:
+    for key in ("rate_hz", "rate"):
+        if key in run_meta:
+            try:
+                rate = float(run_meta[key])
+            except ValueError:
+                msg = f"{path}: blade_run metadata {key}={run_meta[key]!r} is not a number"
+                raise AnalysisError(msg) from None
+            if rate > 0:
+                return 1.0 / rate
+    stamps.sort()
+    ks = np.array([s[0] for s in stamps], dtype=float)
+    ts = np.array([s[1] for s in stamps], dtype=float)
+    dk, dtn = np.diff(ks), np.diff(ts)
+    ok = dk > 0
+    if not np.any(ok) or not np.all(np.isfinite(dtn)):
+        msg = f"{path}: cannot tell the sampling period (no rate_hz metadata, no stamps)"
+        raise AnalysisError(msg)
+    per = float(np.median(dtn[ok] / dk[ok])) * 1e-9
+    if not per > 0:
+        msg = f"{path}: header stamps of {SENSOR!r} do not advance; add rate_hz metadata"
+        raise AnalysisError(msg)
+    return per
+
+
+def _attached(attachments: dict[str, tuple[str, bytes]], path: Path
+              ) -> tuple[Blade | None, DesignFile | None]:
+    blade = design = None
+    for name, (_, data) in attachments.items():
+        if name.endswith((".yaml", ".yml")) and blade is None:
+            try:
+                blade = blade_from_dict(parse_yaml(data.decode()), f"{path}:{name}")
+            except (ValueError, UnicodeDecodeError):
+                blade = None
+        elif name.endswith(".npz") and design is None:
+            with tempfile.TemporaryDirectory() as tmp:
+                f = Path(tmp) / name
+                f.write_bytes(data)
+                try:
+                    design = load_design(f)
+                except DesignFileError:
+                    design = None
+    return blade, design
+
+
+# --- writing (tests, the bench, and direct-call runs saved for the report) ----------------
+
+def _definitions() -> dict[str, str]:
+    from blade_ros.msgdefs import full_definition
+
+    types = ("SensorVoltages", "Disturbance", "ActuatorCommand", "PlantState")
+    return {t: full_definition(f"msgs_schema/msg/{t}") for t in types}
+
+
+def write_recording(path: str | Path, run: RunData, *, metadata: dict[str, str] | None = None,
+                    attachments: dict[str, bytes] | None = None) -> Path:
+    """Write ``run`` as a rosbag2-layout MCAP of the loop topics (one message per step).
+
+    Header stamps are k·dt (sim time); a ``blade_run`` metadata record holds ``rate_hz``,
+    ``mode``, the software version and ``metadata``. Needs the installed msgs_schema
+    definitions (tools/setup_ros.sh).
+    """
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from blade_ros import topics
+    from blade_ros.bag import BagWriter
+
+    defs = _definitions()
+    enc = {t: serialize_dynamic(f"msgs_schema/msg/{t}", d)[f"msgs_schema/msg/{t}"]
+           for t, d in defs.items()}
+    out = BagWriter(Path(path), overwrite=True, library="blade_analysis")
+    qos = [topics.qos_settings(topics.QosKind.LOOP)]
+    try:
+        chans = {
+            "SensorVoltages": out.add_topic("/sensor_voltages", "msgs_schema/msg/SensorVoltages",
+                                            qos, definition=defs["SensorVoltages"],
+                                            topic_type_hash=""),
+        }
+        if run.w is not None:
+            chans["Disturbance"] = out.add_topic(
+                "/disturbance", "msgs_schema/msg/Disturbance", qos,
+                definition=defs["Disturbance"], topic_type_hash="")
+        if run.ua is not None:
+            chans["ActuatorCommand"] = out.add_topic(
+                "/actuator_command", "msgs_schema/msg/ActuatorCommand", qos,
+                definition=defs["ActuatorCommand"], topic_type_hash="")
+        if run.node_states is not None:
+            chans["PlantState"] = out.add_topic(
+                "/plant_state", "msgs_schema/msg/PlantState", qos,
+                definition=defs["PlantState"], topic_type_hash="")
+        run_meta = {"software_version": __version__, "rate_hz": repr(1.0 / run.dt),
+                    "mode": "" if run.open_loop is None else (
+                        "open" if run.open_loop else "closed"),
+                    "source": run.source, **(metadata or {})}
+        out.add_metadata("blade_run", run_meta)
+        for name, data in (attachments or {}).items():
+            out.add_attachment(name, data, "application/octet-stream", 0)
+        n_el = 0 if run.w is None else run.w.shape[1] // 6
+        for k in range(run.n_samples):
+            t_ns = round(k * run.dt * 1e9)
+            header = {"stamp": {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000},
+                      "frame_id": ""}
+            out.write(chans["SensorVoltages"],
+                      enc["SensorVoltages"]({"header": header, "k": k,
+                                             "us": run.us[k].tolist()}), t_ns, t_ns)
+            if run.w is not None:
+                out.write(chans["Disturbance"], enc["Disturbance"](
+                    {"header": header, "k": k, "n_elements": n_el, "w": run.w[k].tolist()}),
+                    t_ns, t_ns)
+            if run.ua is not None:
+                out.write(chans["ActuatorCommand"], enc["ActuatorCommand"](
+                    {"header": header, "k": k, "ua_dot": [0.0] * run.ua.shape[1],
+                     "ua": run.ua[k].tolist()}), t_ns, t_ns)
+            if run.node_states is not None:
+                x = run.node_states[k]
+                out.write(chans["PlantState"], enc["PlantState"](
+                    {"header": header, "k": k, "nodes": list(run.nodes),
+                     "f": x[:, 0:3].ravel().tolist(), "m": x[:, 3:6].ravel().tolist(),
+                     "v": x[:, 6:9].ravel().tolist(), "omega": x[:, 9:12].ravel().tolist()}),
+                    t_ns, t_ns)
+    finally:
+        out.close()
+    return Path(path)
+
+
+def blade_attachment(blade: Blade) -> bytes:
+    """The blade's validated content as YAML-compatible JSON text (for an attachment)."""
+    return json.dumps(dict(blade.data), default=float, indent=1).encode()
