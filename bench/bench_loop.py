@@ -92,7 +92,8 @@ def realtime(design: Path, seconds: float, tmp: Path) -> None:
     df = read_design(design)
     d = df.params.delay_steps
     print(f"realtime, 3 processes + recorder, {seconds:g} s at {df.params.rate_hz:g} Hz, "
-          f"delay-aware design d = {d} ... ({_load()})", flush=True)
+          f"delay-aware design d = {d}, zeta_s = {df.params.structural_damping:g} ... "
+          f"({_load()})", flush=True)
     s = run_processes(LoopConfig(str(design), mode="realtime", duration=seconds,
                                  record=str(tmp / "rt.mcap"), overwrite=True))
     sim = s.sim
@@ -113,7 +114,8 @@ def realtime(design: Path, seconds: float, tmp: Path) -> None:
                         noise=NoiseSpec(*NOISE_ARGS), open_loop=True).rms_node()
     r = _ratio(sim["rms"], {k: v.tolist() for k, v in opened.items()})
     print(f"  RMS node 6 open/closed: {_fmt_ratio(r)}")
-    print("  the same design in lockstep (no timing effects), run_direct with its delay:")
+    print("  reference: the same design and steps as direct calls with exactly d periods of "
+          "delay (run_direct), RMS node 6 open/closed:")
     closed = run_direct(build_plant(df.blade), df, int(sim["steps"]), 0,
                         noise=NoiseSpec(*NOISE_ARGS)).rms_node()
     print(f"    {_fmt_ratio(_ratio({k: v.tolist() for k, v in closed.items()}, opened))}")
@@ -160,6 +162,9 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=2000, help="lockstep steps per case")
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--delay-steps", type=int, default=2, help="d of the realtime design")
+    ap.add_argument("--realtime-structural-damping", type=float, default=0.008,
+                    help="zeta_s of the realtime run (default 0.008: with zeta_s = 0 the "
+                    "spillover mode near 185 Hz grows and a 60 s run diverges)")
     ap.add_argument("--skip-lockstep", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--skip-profile", action="store_true")
@@ -177,7 +182,9 @@ def main() -> int:
         if not args.skip_lockstep:
             lockstep(d0, args.steps, Path(tmp))
         if not args.skip_realtime:
-            dd = design_for("atr", DesignParameters(delay_steps=args.delay_steps), log=log)
+            dd = design_for("atr", DesignParameters(
+                delay_steps=args.delay_steps,
+                structural_damping=args.realtime_structural_damping), log=log)
             realtime(dd, args.realtime_seconds, Path(tmp))
     if not args.skip_profile:
         profile(d0, min(args.steps, 1000))

@@ -239,24 +239,17 @@ class BladeSimNode(LoopNode, Node):
 
     # -- one step --------------------------------------------------------------------------
     def _publish_step(self) -> None:
-        """Measure, draw w_k and publish step k (same call order as run_direct)."""
+        """Measure, draw w_k and publish step k (same call order as run_direct; the sensor
+        message, which the loop waits for, goes out first)."""
         k = self.k
         plant = self.plant
         us = plant.measure()
         self.w = plant.draw_disturbance()
-        states = plant.node_states()
-        self.sumsq += states[0] ** 2
-        self.n_pub += 1
         SensorVoltages, Disturbance, PlantState, Clock = self.msg_cls
         if self.mode == "lockstep":
-            ns = round(k * self.dt * 1e9)
-            sec, nsec = divmod(ns, 1_000_000_000)
+            sec, nsec = divmod(round(k * self.dt * 1e9), 1_000_000_000)
         else:
             sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-        if self.mode == "lockstep":  # realtime nodes run on the wall clock
-            c = Clock()
-            c.clock.sec, c.clock.nanosec = sec, nsec
-            self.clock_pub.publish(c)
         m = SensorVoltages()
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
         m.header.frame_id = format_frame(self.design.digest, self.applied_index)
@@ -264,6 +257,13 @@ class BladeSimNode(LoopNode, Node):
         m.us = _f64(us)
         self.t_pub[k] = time.perf_counter_ns()
         self.sensor_pub.publish(m)
+        if self.mode == "lockstep":  # realtime nodes run on the wall clock
+            c = Clock()
+            c.clock.sec, c.clock.nanosec = sec, nsec
+            self.clock_pub.publish(c)
+        states = plant.node_states()
+        self.sumsq += states[0] ** 2
+        self.n_pub += 1
         dm = Disturbance()
         dm.header.stamp.sec, dm.header.stamp.nanosec = sec, nsec
         dm.header.frame_id = self._frame
