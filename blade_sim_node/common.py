@@ -495,6 +495,12 @@ class LoopNode:
         """(level 0 OK / 1 WARN / 2 ERROR, message)."""
         raise NotImplementedError
 
+    def clock_counters(self) -> dict[str, Any]:
+        """Whether the node follows /clock, and its clock's time now (ns)."""
+        node: Any = self
+        return {"use_sim_time": bool(node.get_parameter("use_sim_time").value),
+                "node_time_ns": int(node.get_clock().now().nanoseconds)}
+
     def check_digest(self, frame_digest: str, topic: str) -> None:
         """Refuse a message of another design: raises :class:`DesignMismatchError`."""
         if frame_digest == self.design.digest:

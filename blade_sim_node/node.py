@@ -442,7 +442,7 @@ class BladeSimNode(LoopNode, Node):
             "clamp_count": self.plant.clamp_count, "rms_node": self.rms_node,
             "rms": self.rms(), "rejected": dict(self.burst.counts),
             "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
-            "error": self.error,
+            "error": self.error, **self.clock_counters(),
         }
 
     def status(self) -> tuple[int, str]:

@@ -32,7 +32,8 @@ def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any,
 
     steps = 300
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=11,
-                     sim={"expected_subscribers": 3}, parameter_services=False)
+                     sim={"expected_subscribers": 3}, estimator={"use_sim_time": True},
+                     parameter_services=False)
     out = _run(cfg, probe)
     ref = run_direct(plant, design0_loaded, steps, 11, noise=DEFAULT_NOISE)
     p = probes[0]
@@ -49,6 +50,9 @@ def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any,
     assert out.lqr["commands"] == steps
     assert out.lqr["watchdog_trips"] == 0
     assert out.sim["latency_samples"] == steps
+    assert out.estimator["use_sim_time"]  # follows /clock: the time of the last step
+    assert out.estimator["node_time_ns"] == (steps - 1) * 1_000_000
+    assert not out.lqr["use_sim_time"]
 
 
 def _ratios(closed: dict[str, list[float]], opened: dict[str, list[float]]) -> dict[str, float]:
@@ -141,3 +145,32 @@ def test_design_mismatch_is_refused(design0: Path) -> None:
     print(f"\n{text}")
     assert "refusing sensor_voltages messages of design" in text
     assert "1000 Hz" in text
+
+
+@pytest.fixture(scope="module")
+def design_d1(design_cache: Path) -> Path:
+    """A delay-aware design (d = 1, zeta_s = 0.008) for realtime runs."""
+    from blade_model.control import DesignParameters
+    from blade_sim_node.common import design_for
+
+    return design_for("atr", DesignParameters(delay_steps=1, structural_damping=0.008),
+                      design_cache)
+
+
+def test_realtime_mode_counts_deadlines_and_latency(design_d1: Path) -> None:
+    """Realtime, in process: wall-clock steps; every due command is either on time or a
+    counted deadline miss; latency statistics come from every command received."""
+    out = _run(LoopConfig(str(design_d1), mode="realtime", duration=0.5,
+                          parameter_services=False))
+    s = out.sim
+    print(f"\nrealtime in-process 0.5 s, d = 1: deadline misses {s['deadline_misses']} of "
+          f"{s['due_steps']}, late {s['late_commands']}, latency {s['latency_us']}, realtime "
+          f"factor {s['realtime_factor']:.3f}, catch-up steps {s['tick_overruns']}")
+    assert s["steps"] == 500
+    assert s["due_steps"] == 499  # step 0 has no command due with d = 1
+    assert 0 <= s["deadline_misses"] <= s["due_steps"]
+    assert s["latency_samples"] > 0
+    assert s["latency_us"]["p50"] <= s["latency_us"]["p99"] <= s["latency_us"]["max"]
+    assert 0 < s["realtime_factor"] <= 1.01
+    assert out.lqr is not None
+    assert out.lqr["commands"] > 0
