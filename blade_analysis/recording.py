@@ -3,8 +3,10 @@
 Topics read (names from :mod:`blade_ros.topics`, matched with or without a namespace):
 ``sensor_voltages`` → us, ``disturbance`` → w, ``actuator_command`` → ua, ``plant_state``
 → node states. Messages are ordered by the step index k; the sampling period comes from the
-``blade_run`` metadata (``rate_hz``) or else from the header stamps. The blade and the
-design come from the recording's attachments (a blade YAML, a design ``.npz``) when present.
+``blade_run`` metadata (``rate_hz``), else the attached design file's rate, else the header
+stamps. The blade and the design come from the recording's attachments (a blade YAML, a
+design ``.npz`` as ``blade loop --record`` attaches it) when present; open or closed loop
+from the ``user.loop.open_loop`` entry of ``blade_run``.
 
 Time series: (n_samples, n_channels), sample k at t = k·dt; node states
 (n_samples, n_nodes, 12) = [F, M, V, Ω] (B frame) per node.
@@ -179,11 +181,12 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
             nodes = ps[0][0]
             node_states = np.stack([b for _, b in ps])
     run_meta = metadata.get("blade_run", {})
-    dt = _sampling_period(run_meta, stamps, p)
     blade, design = _attached(attachments, p)
-    mode = run_meta.get("mode", "").lower()
-    open_loop = True if mode in ("open", "open-loop", "open_loop") else (
-        False if mode in ("closed", "closed-loop", "closed_loop") else None)
+    if design is not None and not any(k in run_meta for k in ("rate_hz", "rate")):
+        run_meta = {**run_meta, "rate_hz": repr(design.params.rate_hz)}
+    dt = _sampling_period(run_meta, stamps, p)
+    flag = run_meta.get("user.loop.open_loop", "").lower()
+    open_loop = True if flag == "true" else (False if flag == "false" else None)
     if blade is None and design is not None:
         blade = design.blade
     return RunData(str(p), dt, us, w, ua, node_states, nodes, metadata, blade, design,
@@ -282,9 +285,9 @@ def write_recording(path: str | Path, run: RunData, *, metadata: dict[str, str] 
                 "/plant_state", "msgs_schema/msg/PlantState", qos,
                 definition=defs["PlantState"], topic_type_hash="")
         run_meta = {"software_version": __version__, "rate_hz": repr(1.0 / run.dt),
-                    "mode": "" if run.open_loop is None else (
-                        "open" if run.open_loop else "closed"),
                     "source": run.source, **(metadata or {})}
+        if run.open_loop is not None:
+            run_meta["user.loop.open_loop"] = str(run.open_loop).lower()
         out.add_metadata("blade_run", run_meta)
         for name, data in (attachments or {}).items():
             out.add_attachment(name, data, "application/octet-stream", 0)

@@ -260,7 +260,7 @@ def segment_spread(modes: Sequence[IdentifiedMode], segments: Sequence[Diagram],
 
 def label_modes(modes: Sequence[IdentifiedMode], frequency_hz: FloatArray,
                 shapes: ComplexArray, classes: Sequence[str], *, mac_min: float = 0.5,
-                frequency_tol: float = 0.3) -> list[IdentifiedMode]:
+                frequency_tol: float = 0.1) -> list[IdentifiedMode]:
     """Label identified modes with the predicted mode classes by MAC (one to one).
 
     Candidates must lie within ``frequency_tol`` (relative) of the predicted frequency; the

@@ -18,6 +18,7 @@ _COMMAND_MODULES = (
     "blade_cli.design_commands",
     "blade_cli.ros_commands",
     "blade_cli.loop_commands",
+    "blade_cli.analyze_commands",
 )
 
 
