@@ -498,6 +498,11 @@ class BladeProblem:
             ref = np.asarray(damping.reference)
             vbar = 0.5 * (ref[1:, 6:12] + ref[:-1, 6:12])
             self._mom_ref = np.matmul(self.mass, vbar[..., None])[..., 0]
+        self._uniform = bool(np.all(self.flex == self.flex[0])
+                             and np.all(self.mass == self.mass[0]))
+        self._flex_t = np.ascontiguousarray(self.flex[0].T)
+        self._mass_t = np.ascontiguousarray(self.mass[0].T)
+        self._emass_t = np.ascontiguousarray(self.emass[0].T)
         self._abuf = np.empty((12, n, 3))
         self._bbuf = np.empty((12, n, 3))
         # scatter pattern of element blocks (12 × 24) into z
@@ -550,10 +555,14 @@ class BladeProblem:
         without damping (vectorized for speed)."""
         bar = 0.5 * (xn[1:] + xn[:-1])
         f = (xn[1:] - xn[:-1]) * self.inv_dl[:, None]
-        strain = np.matmul(self.flex, bar[:, 0:6, None])[..., 0]
+        if self._uniform:  # one BLAS call instead of N small ones
+            strain = bar[:, 0:6] @ self._flex_t
+            mom = bar[:, 6:12] @ self._mass_t
+        else:
+            strain = np.matmul(self.flex, bar[:, 0:6, None])[..., 0]
+            mom = np.matmul(self.mass, bar[:, 6:12, None])[..., 0]
         if self.act.shape[2]:
             strain += self.act @ exc.ua
-        mom = np.matmul(self.mass, bar[:, 6:12, None])[..., 0]
         kap = strain[:, 3:6]
         e1g = strain[:, 0:3] + E1
         F, M, V, Om = bar[:, 0:3], bar[:, 3:6], bar[:, 6:9], bar[:, 9:12]
@@ -585,7 +594,10 @@ class BladeProblem:
         if exc.w is not None:
             f[:, 0:6] += exc.w * self.inv_dl[:, None]
         bar_dot = 0.5 * (xn_dot[1:] + xn_dot[:-1])
-        f -= np.matmul(self.emass, bar_dot[..., None])[..., 0]
+        if self._uniform:
+            f -= bar_dot @ self._emass_t
+        else:
+            f -= np.matmul(self.emass, bar_dot[..., None])[..., 0]
         if self.act.shape[2]:
             f[:, 6:12] -= self.act @ exc.ua_dot
         return f
