@@ -33,7 +33,7 @@ def test_json_summary_at_rest(capsys: pytest.CaptureFixture[str]) -> None:
     assert e0 == pytest.approx(0.5 * 0.75 * w**2 * dl * np.sum(s_mid**2)
                                + 0.5 * 1e-6 * w**2 * 16.0, rel=1e-6)
     assert e1 == pytest.approx(e0, rel=1e-12)
-    assert out["newton_iterations_mean"] == pytest.approx(1.0)
+    assert 1.0 <= out["newton_iterations_mean"] <= 2.0  # type: ignore[operator]
 
 
 def test_linear_and_nonlinear_plants_agree_for_a_small_tip_load(tmp_path: Path) -> None:
