@@ -12,9 +12,13 @@ Run on one core (the script sets OPENBLAS_NUM_THREADS=1 before importing numpy):
    from the steady state, 0.3 s. Errors (energy norm of the deviation from the steady
    state, RMS over 1 ms samples) against a generalized-α reference at Δt/32; solve_ivp's
    rtol is tightened until it is at least as accurate as generalized-α at Δt = 1 ms, and that
-   run's wall time is compared. Undamped and with the default damping; a run that exceeds
+   run's CPU time is compared. Undamped and with the default damping; a run that exceeds
    the budget is aborted and reported as such.
 3. Cost per step vs number of elements (dense vs banded LU).
+Times are CPU seconds of this process (time.process_time, one BLAS thread), so that other
+load on a shared machine does not distort them; the real-time factor is simulated time over
+CPU time.
+
 4. Energy of a 10 s free vibration (ρ∞ = 1, 0.9, 0.5, no structural damping): kinetic +
    strain T + U and the conserved T + U − ω·h, first vs last second.
 """
@@ -74,7 +78,7 @@ def real_time(blade: Blade, ss: SteadyState, damping: StructuralDamping, dt: flo
     na = disc.n_actuators
     print(f"\n1. real-time factor: {blade.name}, {disc.n_elements} elements, dt = {dt * 1e3:g} ms,"
           f" {duration:g} s, rho_inf = 0.5, damping {damping.anchors}")
-    print(f"{'case':<34} {'reuse':>6} {'wall s':>8} {'x real time':>12} {'Newton/step':>12} "
+    print(f"{'case':<34} {'reuse':>6} {'cpu s':>8} {'x real time':>12} {'Newton/step':>12} "
           f"{'factorizations':>15}")
     for case in ("at rest", "released tip load", "loop: new random ua_dot each step"):
         for reuse in (True, False):
@@ -84,10 +88,10 @@ def real_time(blade: Blade, ss: SteadyState, damping: StructuralDamping, dt: flo
             cmds = 20.0 * rng.standard_normal((steps, na)) if na and case.startswith("loop") \
                 else None
             its = 0
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for k in range(steps):
                 its += plant.step(None if cmds is None else cmds[k]).iterations
-            wall = time.perf_counter() - t0
+            wall = time.process_time() - t0
             print(f"{case:<34} {'yes' if reuse else 'no':>6} {wall:>8.3f} "
                   f"{duration / wall:>12.2f} {its / steps:>12.2f} "
                   f"{plant.integrator.factorizations:>15d}")
@@ -123,12 +127,12 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
         every = round(dt / h)
         out = [ss.x.copy()]
         its = 0
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for k in range(samples * every):
             its += integ.step().iterations
             if (k + 1) % every == 0:
                 out.append(integ.z.copy())
-        return np.asarray(out), time.perf_counter() - t0, its / (samples * every)
+        return np.asarray(out), time.process_time() - t0, its / (samples * every)
 
     x_ref, wall_ref, _ = ga(dt / 32)
 
@@ -144,7 +148,7 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
     e_ga = err(x_ga)
     print(f"\n2. versus solve_ivp ({label}): smooth flap-load pulse, {duration:g} s, reference "
           f"generalized-alpha dt/32 ({wall_ref:.1f} s)")
-    print(f"generalized-alpha dt = {dt * 1e3:g} ms: {wall_ga:.3f} s wall, {its_ga:.2f} Newton/step,"
+    print(f"generalized-alpha dt = {dt * 1e3:g} ms: {wall_ga:.3f} s cpu, {its_ga:.2f} Newton/step,"
           f" error {e_ga:.3e}")
     scale = prob.scale(ss.x)
     constant_e = not damp.time_constant > 0
@@ -154,12 +158,13 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
     for method in ("BDF", "Radau"):
         found = False
         for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8):
-            start = time.perf_counter()
+            start = time.process_time()
+            wall0 = time.perf_counter()
 
             def rate_lu(x: np.ndarray) -> Any:
                 return e_lu if constant_e else sla.lu_factor(prob.rate_matrix(x, 0.0))
 
-            def f(t: float, x: np.ndarray, _s: float = start) -> np.ndarray:
+            def f(t: float, x: np.ndarray, _s: float = wall0) -> np.ndarray:
                 if time.perf_counter() - _s > budget:
                     raise _BudgetError
                 out: np.ndarray = -sla.lu_solve(rate_lu(x), prob.residual(x, z0, t))
@@ -175,9 +180,9 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
             except _BudgetError:
                 print(f"  {method:<6} rtol {rtol:.0e}: aborted after the {budget:g} s budget")
                 break
-            wall = time.perf_counter() - start
+            wall = time.process_time() - start
             e = err(sol.y.T) if sol.status == 0 else float("nan")
-            print(f"  {method:<6} rtol {rtol:.0e}: {wall:8.3f} s wall, {sol.nfev:7d} f, "
+            print(f"  {method:<6} rtol {rtol:.0e}: {wall:8.3f} s cpu, {sol.nfev:7d} f, "
                   f"{sol.nlu:6d} LU, error {e:.3e}")
             if e <= e_ga:
                 print(f"  -> {method} matches generalized-alpha's accuracy at rtol {rtol:.0e}: "
@@ -206,14 +211,14 @@ def cost_vs_n(blade: Blade, sizes: tuple[int, ...], dt: float, steps: int) -> No
         for solver in ("dense", "banded"):
             plant = NonlinearPlant(disc, blade.motion, dt, initial=loaded, solver=solver)
             its = 0
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for _ in range(steps):
                 its += plant.step().iterations
-            per = (time.perf_counter() - t0) / steps
-            t1 = time.perf_counter()
+            per = (time.process_time() - t0) / steps
+            t1 = time.process_time()
             for _ in range(5):
                 plant.problem.factor(plant.integrator.z, plant.integrator.zdot, 0.0, 1.0, 1e3)
-            fac = (time.perf_counter() - t1) / 5
+            fac = (time.process_time() - t1) / 5
             times[solver].append(per)
             print(f"{n:>5} {12 * n:>9} {solver:>8} {per * 1e3:>9.3f} {its / steps:>12.2f} "
                   f"{fac * 1e3:>10.3f} {dt / per:>12.2f}")
@@ -279,12 +284,12 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
         plant = NonlinearPlant(disc, ss.motion, h, initial=ss, damping=damping)
         sub = round(dt / h)
         out = [plant.x.copy()]
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for k in range(steps):
             for _ in range(sub):
                 plant.step(cmds[k])
             out.append(plant.x.copy())
-        return np.asarray(out), time.perf_counter() - t0
+        return np.asarray(out), time.process_time() - t0
 
     x_ref, wall_ref = plant_run(dt / 32)
     x_ga, wall_ga = plant_run(dt)
@@ -302,7 +307,7 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
     e_ga = err(x_ga)
     print(f"\n2b. control-loop inputs ({label}): 1/rev + 2/rev ua_dot held every {dt * 1e3:g} ms, "
           f"{duration:g} s, reference generalized-alpha dt/32 ({wall_ref:.1f} s)")
-    print(f"generalized-alpha dt = {dt * 1e3:g} ms: {wall_ga:.3f} s wall, error {e_ga:.3e}")
+    print(f"generalized-alpha dt = {dt * 1e3:g} ms: {wall_ga:.3f} s cpu, error {e_ga:.3e}")
     scale = prob.scale(ss.x)
     z0 = np.zeros(prob.size)
     constant_e = not damping.time_constant > 0
@@ -311,7 +316,8 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
     for method in ("BDF", "Radau"):
         found = False
         for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7):
-            start = time.perf_counter()
+            start = time.process_time()
+            wall0 = time.perf_counter()
             x = ss.x.copy()
             ua = np.zeros(na)
             xs = [x.copy()]
@@ -326,7 +332,7 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
                     def rate_lu(x_: np.ndarray) -> Any:
                         return e_lu if constant_e else sla.lu_factor(prob.rate_matrix(x_, 0.0))
 
-                    def f(t: float, x_: np.ndarray, _s: float = start) -> np.ndarray:
+                    def f(t: float, x_: np.ndarray, _s: float = wall0) -> np.ndarray:
                         if time.perf_counter() - _s > budget:
                             raise _BudgetError
                         out: np.ndarray = -sla.lu_solve(rate_lu(x_), prob.residual(x_, z0, t))
@@ -344,9 +350,9 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
             except _BudgetError:
                 print(f"  {method:<6} rtol {rtol:.0e}: aborted after the {budget:g} s budget")
                 break
-            wall = time.perf_counter() - start
+            wall = time.process_time() - start
             e = err(np.asarray(xs))
-            print(f"  {method:<6} rtol {rtol:.0e}: {wall:8.3f} s wall, error {e:.3e}")
+            print(f"  {method:<6} rtol {rtol:.0e}: {wall:8.3f} s cpu, error {e:.3e}")
             if e <= e_ga:
                 print(f"  -> {method} matches generalized-alpha's accuracy at rtol {rtol:.0e}: "
                       f"{wall / wall_ga:.1f}x slower (goal >= 10x)")
