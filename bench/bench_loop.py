@@ -68,6 +68,9 @@ def lockstep(design: Path, steps: int, tmp: Path) -> dict[str, float]:
         print(f"  {out[name]:.0f} steps/s (x{out[name] / 1000:.2f} real time); latency p50 "
               f"{lat['p50']:.0f} us, p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us; "
               f"total with start-up {s.wall_time_s:.1f} s", flush=True)
+        cpu = ", ".join(f"{k} {v:.2f}" for k, v in s.cpu_ms_per_step.items())
+        print(f"  CPU per step (ms, user + system, whole process): {cpu}; sum "
+              f"{sum(s.cpu_ms_per_step.values()):.2f} ms on 2 cores", flush=True)
     print(f"lockstep, in-process (one executor), {steps} steps ... ({_load()})", flush=True)
     s = run_in_process(LoopConfig(str(design), duration=dur, parameter_services=False))
     out["in-process"] = float(s.sim["steps_per_s"])

@@ -81,7 +81,7 @@ class LoopConfig:
         expected = (0 if self.open_loop else 2) + (1 if self.record else 0)
         sim = {**common, "duration": self.duration, "seed": self.seed,
                "open_loop": self.open_loop, "expected_subscribers": expected,
-               "linger": bool(self.record) and self.parameter_services,
+               "linger": True,  # run_processes stops it (in-process runs ignore it)
                **({"start_delay": 1.0} if self.record else {})}
         rec = 1 if self.record else 0
         sim["expected_recorders"] = rec
@@ -111,6 +111,7 @@ class LoopSummary:
     wall_time_s: float
     record: str | None = None
     interrupted: bool = False
+    cpu_ms_per_step: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def as_json(self) -> dict[str, Any]:
         """The ``blade loop --json`` object: exactly ``steps``, ``deadline_misses``,
@@ -331,6 +332,15 @@ def child_environment() -> dict[str, str]:
     return env
 
 
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of a live process (Linux /proc), None if unreadable."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _start(name: str, cmd: list[str], workdir: Path) -> _Child:
     log = workdir / f"{name}.log"
     with log.open("wb") as fh:
@@ -400,7 +410,12 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
             sim = nodes[0]
             others = nodes[1:] + ([recorder] if recorder is not None else [])
             end = time.monotonic() + cfg.wall_limit()
+            everyone = nodes + ([recorder] if recorder is not None else [])
+            cpu0: dict[str, float | None] = {}
+            cpu1: dict[str, float | None] = {}
             while True:
+                if not cpu0 and "starting:" in sim.log.read_text(errors="replace"):
+                    cpu0 = {c.name: _cpu_seconds(c.proc.pid) for c in everyone}
                 if stop["signal"]:
                     interrupted = True
                     break
@@ -409,7 +424,8 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
                     if code != 0:
                         failure = f"blade_sim exited with code {code}:\n{sim.tail()}"
                     break
-                if (wd / "blade_sim.json").is_file():  # finished (lingering for the recorder)
+                if (wd / "blade_sim.json").is_file():  # finished (lingering)
+                    cpu1 = {c.name: _cpu_seconds(c.proc.pid) for c in everyone}
                     break
                 dead = [c for c in others if c.proc.poll() is not None]
                 if dead:
@@ -446,6 +462,10 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     if "blade_sim" not in summaries:
         msg = "interrupted before the plant node started"
         raise LoopError(msg)
+    steps = max(int(summaries["blade_sim"]["steps"]), 1)
+    cpu = {name: 1e3 * (b - a) / steps for name, a in cpu0.items()
+           if a is not None and (b := cpu1.get(name)) is not None}
     return LoopSummary(summaries["blade_sim"], summaries.get("estimator"),
-                       summaries.get("lqr"), time.monotonic() - t0, cfg.record, interrupted)
+                       summaries.get("lqr"), time.monotonic() - t0, cfg.record, interrupted,
+                       cpu)
 
