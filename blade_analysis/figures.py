@@ -87,8 +87,8 @@ def pole_map(pred: Predictions, identified: Mapping[str, Identification],
     def put(s: np.ndarray, style: dict[str, object], label: str) -> None:
         s = s[(s.imag > 0) & (np.abs(s) < wmax)]
         if s.size:
-            ax.plot(s.real, s.imag, linestyle="none", label=label, **style)  # type: ignore[arg-type]
-            bx.plot(np.abs(s) / (2 * np.pi), -s.real / np.abs(s), linestyle="none", **style)  # type: ignore[arg-type]
+            ax.plot(s.real, s.imag, linestyle="none", label=label, **style)
+            bx.plot(np.abs(s) / (2 * np.pi), -s.real / np.abs(s), linestyle="none", **style)
 
     wn = 2 * np.pi * pred.open_frequency_hz
     zo = pred.open_damping_ratio
@@ -210,8 +210,10 @@ def stabilization_figure(res: Identification, y: np.ndarray | None = None,
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("model order")
     ax.legend(fontsize=8, loc="lower right")
-    ax.set_title(f"Stabilization diagram ({res.method}, {res.duration_s:g} s): "
-                 + res.diagram.criteria.describe(), fontsize=8)
+    crit = res.diagram.criteria.describe()
+    cut = crit.find("; physical mode")
+    ax.set_title(f"Stabilization diagram ({res.method}, {res.duration_s:g} s)\n"
+                 f"{crit[:cut]}\n{crit[cut + 2:]}", fontsize=8)
     return fig
 
 
@@ -224,7 +226,7 @@ def controllability_figure(ctrl: Controllability, ctrl0: Controllability | None 
     width = 0.4 if ctrl0 is not None else 0.8
     ax.bar(x, ctrl.measure, width, label="nominal speed", color="C0")
     if ctrl0 is not None:
-        m0 = {c: v for c, v in zip(ctrl0.classes, ctrl0.measure, strict=True)}
+        m0 = dict(zip(ctrl0.classes, ctrl0.measure, strict=True))
         ax.bar(x + width, [m0.get(c, np.nan) for c in ctrl.classes], width, label="0 rad/s",
                color="C1")
     ax.set_xticks(x + (width / 2 if ctrl0 is not None else 0), ctrl.classes, rotation=60)
@@ -281,8 +283,10 @@ def steady_state_figure(plant: Plant) -> Figure:
     return fig
 
 
-def _mode_line(plant: Plant, i: int, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """Steady and deformed reference line (positions (N+1, 3)) for mode i."""
+def _mode_line(plant: Plant, i: int, scale: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steady and deformed reference line (positions (N+1, 3)) for mode i, and the deformed
+    chord direction C ᵀ b2 at the nodes (N+1, 3) (shows torsion)."""
     disc = plant.disc
     st = plant.steady.elements
     vec = plant.modes.vectors[:, i]
@@ -296,9 +300,9 @@ def _mode_line(plant: Plant, i: int, scale: float) -> tuple[np.ndarray, np.ndarr
     unit = reference_line(disc.s, disc.dl, gam0 + ds[:, :3], kap0 + ds[:, 3:]).position - base
     big = float(np.max(np.linalg.norm(unit, axis=1)))
     amp = scale * plant.blade.span / big if big > 0 else 0.0
-    deformed = reference_line(disc.s, disc.dl, gam0 + amp * ds[:, :3],
-                              kap0 + amp * ds[:, 3:]).position
-    return base, deformed
+    line = reference_line(disc.s, disc.dl, gam0 + amp * ds[:, :3], kap0 + amp * ds[:, 3:])
+    chord = np.einsum("nji,j->ni", line.rotation, np.array([0.0, 1.0, 0.0]))
+    return base, line.position, chord
 
 
 def mode_shapes_figure(plant: Plant, labels: Sequence[str] = ("bf1", "bc1", "bf2", "tors1",
@@ -307,7 +311,8 @@ def mode_shapes_figure(plant: Plant, labels: Sequence[str] = ("bf1", "bc1", "bf2
     """Mode shapes as 3-D deformed reference lines (cf. Fig. 6); tip deflection = scale·L.
 
     The deformed line integrates Eqs. (4)-(5) with the steady strains plus the mode's
-    strain perturbation (real part at the phase of largest strain), scaled for visibility.
+    strain perturbation (real part at the phase of largest strain), scaled for visibility;
+    blue marks show the deformed chord direction (C ᵀ b2) at each node, so torsion shows.
     """
     labs = [c for c in labels if c in plant.modes.classes]
     cols = 3
@@ -315,12 +320,16 @@ def mode_shapes_figure(plant: Plant, labels: Sequence[str] = ("bf1", "bc1", "bf2
     fig = Figure(figsize=(13, 4.3 * rows), layout="constrained")
     for k, lab in enumerate(labs):
         i = plant.modes.index_of(lab)
-        base, dfm = _mode_line(plant, i, scale)
+        base, dfm, chord = _mode_line(plant, i, scale)
         ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
         ax.plot(base[:, 0], base[:, 1], base[:, 2], "k--", lw=1, label="steady")
         ax.plot(dfm[:, 0], dfm[:, 1], dfm[:, 2], "o-", color="C3", ms=3, lw=1.5, label="mode")
         for p, q in zip(base, dfm, strict=True):
             ax.plot([p[0], q[0]], [p[1], q[1]], [p[2], q[2]], color="0.7", lw=0.5)
+        half = 0.06 * plant.blade.span  # chord marks (exaggerated length) show the twist
+        for q, c in zip(dfm, chord, strict=True):
+            a, b = q - half * c, q + half * c
+            ax.plot([a[0], b[0]], [a[1], b[1]], [a[2], b[2]], color="C0", lw=1.0)
         lim = 0.3 * plant.blade.span
         ax.set_ylim(-lim, lim)
         ax.set_zlim(-lim, lim)
@@ -352,7 +361,7 @@ def campbell_diagram(c: Campbell, nominal_omega: float, blades: int = 4,
         ax.plot(om, n * hz, "--", **style)  # type: ignore[arg-type]
         x_end = min(om[-1], top / n * 2 * np.pi) if n else om[-1]
         ax.text(x_end, min(n * x_end / (2 * np.pi), top), f"{n}/rev", fontsize=8,
-                color=style["color"], ha="right", va="bottom")  # type: ignore[arg-type]
+                color=style["color"], ha="right", va="bottom")
     for j, lab in enumerate(c.labels):
         ax.plot(om, c.frequency_hz[:, j], "o-", ms=3, label=lab)
     ax.axvline(nominal_omega, color="k", lw=1)

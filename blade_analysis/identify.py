@@ -12,6 +12,7 @@ applied disturbance w, constant channels dropped), sample k at t = k·dt.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 
@@ -94,7 +95,7 @@ class Identification:
 def _segment_bounds(n: int, count: int, min_len: int) -> list[tuple[int, int]]:
     count = max(1, min(count, n // min_len))
     edges = np.linspace(0, n, count + 1).astype(int)
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges)]
 
 
 def active_inputs(u: FloatArray) -> FloatArray:

@@ -189,7 +189,7 @@ class Campbell:
     track_mac: FloatArray
 
 
-def campbell(blade: Blade, omegas: Sequence[float], n_modes: int = 10,
+def campbell(blade: Blade, omegas: Sequence[float] | FloatArray, n_modes: int = 10,
              elements: int | None = None, progress: Progress = quiet) -> Campbell:
     """Modes of ``blade`` at each rotor speed, tracked from speed to speed by MAC.
 

@@ -36,7 +36,7 @@ class StderrProgress(Progress):
         if not self._tty and frac < 1.0 and frac - self._last < 0.25:
             return
         self._last = frac
-        filled = int(round(self.width * frac))
+        filled = round(self.width * frac)
         bar = "#" * filled + "." * (self.width - filled)
         line = f"[{bar}] {100 * frac:3.0f}% {stage} ({time.monotonic() - self._t0:.1f} s)"
         if self._tty:

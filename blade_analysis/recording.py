@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import struct
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -32,6 +34,7 @@ from .ident import FloatArray
 
 if TYPE_CHECKING:
     from blade_model.loop import LoopResult
+    from blade_ros.mcap_read import Recording
 
 __all__ = ["RunData", "read_recording", "write_recording"]
 
@@ -94,6 +97,152 @@ class RunData:
                    nodes, {}, blade, None, open_loop)
 
 
+_SCALAR = {"uint32": ("<I", 4), "float64": ("<d", 8), "uint64": ("<Q", 8), "int32": ("<i", 4)}
+_ARRAY = {"float64[]": ("<f8", 8), "uint32[]": ("<u4", 4)}
+
+
+def _root_fields(definition: str) -> list[tuple[str, str]]:
+    """(type, name) of the root message's fields (constants and comments skipped)."""
+    out = []
+    for line in definition.split("\n" + "=" * 80, maxsplit=1)[0].splitlines():
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        parts = text.split()
+        if len(parts) >= 2 and "=" not in parts[1]:
+            out.append((parts[0], parts[1]))
+    return out
+
+
+def fast_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
+    """A vectorized decoder for the loop's flat messages, from the schema in the file.
+
+    Handles a root message of ``std_msgs/Header header``, ``uint64 k`` and then scalars
+    (uint32, int32, uint64, float64) and arrays (float64[], uint32[]) in little-endian plain
+    CDR; returns None for any other layout (the caller then uses mcap_ros2).
+    """
+    fields = _root_fields(definition)
+    if fields[:2] != [("std_msgs/Header", "header"), ("uint64", "k")] or not all(
+            t in _SCALAR or t in _ARRAY for t, _ in fields[2:]):
+        return None
+    rest = fields[2:]
+
+    def decode(data: bytes) -> SimpleNamespace:
+        if data[:2] != b"\x00\x01":
+            msg = "not little-endian plain CDR"
+            raise ValueError(msg)
+        sec, nanosec, slen = struct.unpack_from("<iII", data, 4)
+        pos = 16 + slen
+
+        def align(p: int, n: int) -> int:
+            return 4 + ((p - 4 + n - 1) & ~(n - 1))
+
+        pos = align(pos, 8)
+        (k,) = struct.unpack_from("<Q", data, pos)
+        pos += 8
+        vals: dict[str, Any] = {}
+        for typ, name in rest:
+            if typ in _SCALAR:
+                fmt, size = _SCALAR[typ]
+                pos = align(pos, size)
+                (vals[name],) = struct.unpack_from(fmt, data, pos)
+                pos += size
+            else:
+                dtype, size = _ARRAY[typ]
+                pos = align(pos, 4)
+                (count,) = struct.unpack_from("<I", data, pos)
+                pos += 4
+                if count:
+                    pos = align(pos, size)
+                vals[name] = np.frombuffer(data, dtype=dtype, count=count, offset=pos)
+                pos += size * count
+        stamp = SimpleNamespace(sec=sec, nanosec=nanosec)
+        return SimpleNamespace(header=SimpleNamespace(stamp=stamp), k=k, **vals)
+
+    return decode
+
+
+def _decoded(rec: Recording, topics: list[str]) -> Iterator[tuple[str, Any]]:
+    """(topic, message) with the fast decoder where the schema allows, else mcap_ros2."""
+    info = rec.topics()
+    fast = {t: fast_decoder(info[t].definition) for t in topics}
+    slow = [t for t in topics if fast[t] is None]
+    for m in rec.messages(topics):
+        dec = fast[m.topic]
+        if dec is not None:
+            try:
+                yield m.topic, dec(m.data)
+                continue
+            except (ValueError, struct.error):
+                slow.append(m.topic)
+                fast[m.topic] = None
+        from mcap_ros2._dynamic import generate_dynamic
+
+        t = info[m.topic]
+        yield m.topic, generate_dynamic(t.type_name, t.definition)[t.type_name](m.data)
+
+
+class _Indexed:
+    """One pass over a complete (summarized) recording through mcap's indexed reader: the
+    topics and definitions from the summary, metadata and attachments by their indexes.
+    (:class:`blade_ros.mcap_read.Recording` scans the whole file for each of these.)"""
+
+    def __init__(self, path: Path, summary: Any) -> None:
+        self.path = path
+        self.summary = summary
+        self.topics: dict[str, tuple[str, str]] = {}
+        for ch in summary.channels.values():
+            sc = summary.schemas.get(ch.schema_id)
+            if sc is not None:
+                self.topics.setdefault(ch.topic, (sc.name, sc.data.decode()))
+
+    def decoded(self, topics: list[str]) -> Iterator[tuple[str, Any]]:
+        from mcap.reader import SeekingReader
+        from mcap_ros2._dynamic import generate_dynamic
+
+        fast = {t: fast_decoder(self.topics[t][1]) for t in topics}
+        slow: dict[str, Any] = {}
+        with self.path.open("rb") as f:
+            reader = SeekingReader(f)
+            for _, ch, m in reader.iter_messages(topics=topics, log_time_order=False):
+                dec = fast.get(ch.topic)
+                if dec is not None:
+                    try:
+                        yield ch.topic, dec(m.data)
+                        continue
+                    except (ValueError, struct.error):
+                        fast[ch.topic] = None
+                if ch.topic not in slow:
+                    name, text = self.topics[ch.topic]
+                    slow[ch.topic] = generate_dynamic(name, text)[name]
+                yield ch.topic, slow[ch.topic](m.data)
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        from mcap.reader import SeekingReader
+
+        with self.path.open("rb") as f:
+            return {r.name: dict(r.metadata) for r in SeekingReader(f).iter_metadata()}
+
+    def attachments(self) -> dict[str, tuple[str, bytes]]:
+        from mcap.reader import SeekingReader
+
+        with self.path.open("rb") as f:
+            return {r.name: (r.media_type, r.data)
+                    for r in SeekingReader(f).iter_attachments()}
+
+
+def _indexed(path: Path) -> _Indexed | None:
+    from mcap.exceptions import McapError
+    from mcap.reader import SeekingReader
+
+    try:
+        with path.open("rb") as f:
+            summary = SeekingReader(f).get_summary()
+    except (McapError, EOFError, ValueError):
+        return None
+    return None if summary is None else _Indexed(path, summary)
+
+
 def _match(topic: str, name: str) -> bool:
     return topic == name or topic.endswith("/" + name)
 
@@ -121,7 +270,11 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
     p = Path(path)
     try:
         rec = Recording(p)
-        names = list(rec.topics())
+    except McapReadError as exc:
+        raise AnalysisError(str(exc)) from None
+    fast = _indexed(p) if rec.complete else None
+    try:
+        names = list(fast.topics) if fast is not None else list(rec.topics())
     except McapReadError as exc:
         raise AnalysisError(str(exc)) from None
     wanted = {}
@@ -137,8 +290,9 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
     rows: dict[str, list[tuple[int, Any]]] = {b: [] for b in wanted.values()}
     stamps: list[tuple[int, int]] = []
     try:
-        for m, msg in rec.decoded(list(wanted)):
-            base = wanted[m.topic]
+        stream = fast.decoded(list(wanted)) if fast is not None else _decoded(rec, list(wanted))
+        for topic, msg in stream:
+            base = wanted[topic]
             k = int(msg.k)
             if base == SENSOR:
                 rows[base].append((k, np.asarray(msg.us, dtype=float)))
@@ -152,8 +306,8 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
                 block = np.concatenate([np.asarray(getattr(msg, f), dtype=float).reshape(-1, 3)
                                         for f in ("f", "m", "v", "omega")], axis=1)
                 rows[base].append((k, (tuple(int(x) for x in msg.nodes), block)))
-        metadata = rec.metadata()
-        attachments = rec.attachments()
+        metadata = fast.metadata() if fast is not None else rec.metadata()
+        attachments = fast.attachments() if fast is not None else rec.attachments()
     except McapReadError as exc:
         raise AnalysisError(str(exc)) from None
     us_rows = _ordered(rows[SENSOR], SENSOR, p)

@@ -36,7 +36,7 @@ from .identify import IO, OUTPUT_ONLY, Identification, Settings, identify_io, id
 from .predict import Campbell, Predictions, campbell, predictions
 from .progress import Progress, quiet
 from .recording import RunData, read_recording
-from .stabilization import IdentifiedMode, label_modes
+from .stabilization import label_modes
 
 __all__ = ["Analysis", "analyze", "build_report", "json_summary", "mode_rows", "write_report"]
 

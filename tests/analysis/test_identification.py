@@ -51,7 +51,8 @@ def test_io_identification_60s(seed: int) -> None:
     rows = _check(res.modes, 0.005, 0.10)
     assert len(res.modes) == len(FREQ)  # no spurious physical mode
     for m in res.modes:
-        assert np.isfinite(m.damping_ratio_std) and m.damping_ratio_std > 0
+        assert np.isfinite(m.damping_ratio_std)
+        assert m.damping_ratio_std > 0
     assert max(abs(r[5]) for r in rows) < 0.05  # in fact within 5 % on these seeds
 
 

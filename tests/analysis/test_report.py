@@ -1,0 +1,119 @@
+"""Report, figures, recordings and the CLI on short runs (issue 7, acceptance 3)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from blade_analysis.identify import Settings
+from blade_analysis.recording import RunData, read_recording, write_recording
+from blade_analysis.report import build_report, json_summary
+from blade_cli.main import main
+from blade_model.control import Design
+from blade_model.designfile import save_design
+from blade_model.loop import LoopResult
+from blade_model.plant import Plant
+
+FIGURES = ("time_histories.png", "pole_map.png", "damping.png", "stabilization_closed_io.png",
+           "stabilization_closed_output_only.png", "stabilization_open_io.png",
+           "stabilization_open_output_only.png", "controllability.png", "steady_state.png",
+           "mode_shapes.png", "campbell.png")
+FAST = Settings(max_order=80, segments=2)  # figures are what this file checks
+JSON_KEYS = {"class", "frequency_hz", "damping_ratio", "damping_ratio_std",
+             "predicted_frequency_hz", "predicted_damping_ratio", "method"}
+
+
+def _check_report(out: Path) -> dict[str, object]:
+    for name in FIGURES:
+        f = out / name
+        assert f.is_file(), f"{name} missing"
+        assert f.stat().st_size > 10_000, f"{name} is (nearly) empty"
+        assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    page = (out / "index.html").read_text()
+    for name in FIGURES:
+        assert f"src='{name}'" in page
+    for word in ("recording", "blade", "design", "software", "atr"):
+        assert word in page
+    doc: dict[str, object] = json.loads((out / "analysis.json").read_text())
+    return doc
+
+
+def test_report_from_loop_results(tmp_path: Path, short_runs: tuple[LoopResult, LoopResult],
+                                  atr_plant: Plant, atr_design: Design) -> None:
+    closed, opened = short_runs
+    page, an = build_report(closed, opened, out_dir=tmp_path / "rep", plant=atr_plant,
+                            design=atr_design, campbell_speeds=3, settings=FAST)
+    assert page == tmp_path / "rep" / "index.html"
+    doc = _check_report(tmp_path / "rep")
+    modes = doc["modes"]
+    assert isinstance(modes, list)
+    assert modes
+    assert all(set(m) == JSON_KEYS and m["method"] == "io" for m in modes)
+    labels = [m["class"] for m in modes]
+    assert "bc1" in labels
+    assert "tors1" in labels
+    assert len(labels) == len(set(labels))  # one entry per physical mode
+    assert "baseline" in doc
+    assert "cross_check" in doc
+    assert an.provenance["design"].startswith("sha256 " + atr_design.digest[:16])
+
+
+def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResult, LoopResult],
+                                      atr_plant: Plant, atr_design: Design,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    try:
+        from blade_analysis.recording import _definitions
+
+        _definitions()
+    except FileNotFoundError as exc:
+        pytest.skip(f"msgs_schema definitions not installed: {exc}")
+    closed, opened = short_runs
+    dfile = save_design(atr_design, atr_plant.blade, tmp_path / "design.npz")
+    att = {"design.npz": dfile.read_bytes()}
+    runs = {}
+    for name, res, ol in (("closed", closed, False), ("open", opened, True)):
+        rd = RunData.from_loop(res.__class__(res.us[:1500], res.ua[:1500], res.ua_dot[:1500],
+                                             res.w[:1500], res.node_states[:1500], 0),
+                               1e-3, open_loop=ol)
+        runs[name] = write_recording(tmp_path / f"{name}.mcap", rd, attachments=att)
+        back = read_recording(runs[name])
+        np.testing.assert_array_equal(back.us, rd.us)
+        assert back.w is not None
+        assert rd.w is not None
+        np.testing.assert_array_equal(back.w, rd.w)
+        assert back.node_states is not None
+        np.testing.assert_array_equal(back.node_states, rd.node_states)
+        assert back.dt == pytest.approx(1e-3)
+        assert back.open_loop is ol
+        assert back.nodes == (6,)
+        assert back.design is not None
+        assert back.design.digest == atr_design.digest
+    code = main(["analyze", str(runs["closed"]), "--baseline", str(runs["open"]), "--json",
+                 "--quiet", "--segments", "2"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["recording"] == str(runs["closed"])
+    assert doc["modes"]
+    assert all(set(m) == JSON_KEYS for m in doc["modes"])
+    assert doc["baseline"]["recording"] == str(runs["open"])
+
+
+def test_cli_names_a_missing_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]
+                                       ) -> None:
+    missing = tmp_path / "nope.mcap"
+    assert main(["analyze", str(missing), "--quiet"]) == 2
+    assert str(missing) in capsys.readouterr().err
+
+
+def test_json_without_a_design(short_runs: tuple[LoopResult, LoopResult]) -> None:
+    """No plant, no design: identification still runs, modes are unlabelled."""
+    from blade_analysis.report import analyze
+
+    closed, _ = short_runs
+    an = analyze(RunData.from_loop(closed, 1e-3, open_loop=False), settings=FAST)
+    doc = json_summary(an)
+    assert doc["modes"] == []  # nothing to label against
+    assert doc["unlabelled_poles"]
