@@ -39,9 +39,11 @@ def _ros_installed() -> None:
 
 
 @pytest.fixture(scope="session")
-def design_cache(request: pytest.FixtureRequest) -> Path:
-    assert request.config.cache is not None
-    path = Path(request.config.cache.mkdir("blade-designs"))
+def design_cache(request: pytest.FixtureRequest,
+                 tmp_path_factory: pytest.TempPathFactory) -> Path:
+    cache = getattr(request.config, "cache", None)  # None with -p no:cacheprovider
+    path = (Path(cache.mkdir("blade-designs")) if cache is not None
+            else tmp_path_factory.mktemp("blade-designs"))
     os.environ["BLADE_DESIGN_CACHE"] = str(path)  # `blade loop` children find it too
     return path
 
