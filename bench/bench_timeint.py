@@ -41,6 +41,7 @@ from scipy.integrate import solve_ivp
 
 from blade_model.blade import Blade, load_blade, packaged_blades
 from blade_model.damping import StructuralDamping, tune
+from blade_model.errors import ConvergenceError
 from blade_model.fe import Discretization, discretize
 from blade_model.linear import linearize
 from blade_model.steady import Loads, SteadyState, root_values, solve_steady
@@ -246,8 +247,13 @@ def energy_trend(blade: Blade, ss: SteadyState, duration: float, dt: float) -> N
     for rho in (1.0, 0.9, 0.5):
         plant = NonlinearPlant(disc, ss.motion, dt, initial=loaded, rho_inf=rho)
         es, js, ts = [], [], []
+        failed = ""
         for k in range(round(duration / dt)):
-            plant.step()
+            try:
+                plant.step()
+            except ConvergenceError:
+                failed = f"  Newton failed at t = {plant.t:.3f} s (the run stops there)"
+                break
             if k % 5 == 0:
                 ts.append(plant.t)
                 es.append(sum(energy(disc, plant.nodal)) - e_ss)
@@ -258,7 +264,7 @@ def energy_trend(blade: Blade, ss: SteadyState, duration: float, dt: float) -> N
         print(f"{rho:>7.2f} {e[first].mean():>19.6g} {e[last].mean():>18.6g} "
               f"{j[first].mean():>17.6g} {j[last].mean():>16.6g} "
               f"{100 * (j[last].mean() / j[first].mean() - 1):>11.3f} "
-              f"{100 * slope / j[first].mean():>12.4f}")
+              f"{100 * slope / j[first].mean():>12.4f}{failed}")
 
 
 def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,

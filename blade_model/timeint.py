@@ -91,8 +91,8 @@ __all__ = [
 ]
 
 E1 = np.array([1.0, 0.0, 0.0])
-# Sizes (unknowns) up to which dense LU beats banded/sparse LU (bench_timeint: see its
-# "linear solver" table; dense LU of 12N = 144 takes ~0.15 ms, banded ~0.05 ms).
+# Unknowns up to which the dense LU is used (bench_timeint part 3: per step dense is the
+# faster at N = 12, the two are even at N = 24, banded wins beyond and grows far slower).
 DENSE_LIMIT = 150
 # Absolute floors (SI) of the per-group scales in the Newton step test: F, M, V, Ω.
 _SCALE_FLOOR = np.array([1e-6, 1e-6, 1e-9, 1e-9])
