@@ -250,8 +250,11 @@ def _match(topic: str, name: str) -> bool:
 def _ordered(rows: list[tuple[int, Any]], what: str, path: Path) -> list[Any]:
     rows.sort(key=lambda r: r[0])
     ks = np.array([r[0] for r in rows])
-    if ks.size and np.any(np.diff(ks) == 0):
-        msg = f"{path}: topic {what} has duplicate step indices"
+    dup = int(np.count_nonzero(np.diff(ks) == 0)) if ks.size else 0
+    if dup:
+        first = int(ks[1:][np.diff(ks) == 0][0])
+        msg = (f"{path}: topic {what} has {dup} duplicate step indices (first k = {first}): "
+               "two runs in one recording (another loop on the same ROS domain?)")
         raise AnalysisError(msg)
     return [r[1] for r in rows]
 

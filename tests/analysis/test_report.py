@@ -117,3 +117,57 @@ def test_json_without_a_design(short_runs: tuple[LoopResult, LoopResult]) -> Non
     doc = json_summary(an)
     assert doc["modes"] == []  # nothing to label against
     assert doc["unlabelled_poles"]
+
+
+def test_fast_decoder_matches_mcap_ros2() -> None:
+    """The schema-driven CDR fast path decodes exactly what mcap_ros2 decodes."""
+    from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
+
+    from blade_analysis.recording import _definitions, fast_decoder
+
+    try:
+        defs = _definitions()
+    except FileNotFoundError as exc:
+        pytest.skip(f"msgs_schema definitions not installed: {exc}")
+    msg = {"header": {"stamp": {"sec": 3, "nanosec": 7}, "frame_id": "abc"}, "k": 41,
+           "nodes": [6, 9], "f": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "m": [], "v": [0.5] * 6,
+           "omega": [-1.0] * 6}
+    name = "msgs_schema/msg/PlantState"
+    data = serialize_dynamic(name, defs["PlantState"])[name](msg)
+    ref = generate_dynamic(name, defs["PlantState"])[name](data)
+    dec = fast_decoder(defs["PlantState"])
+    assert dec is not None
+    got = dec(data)
+    assert (got.k, got.header.stamp.sec, got.header.stamp.nanosec) == (41, 3, 7)
+    for field in ("nodes", "f", "m", "v", "omega"):
+        assert list(getattr(got, field)) == list(getattr(ref, field))
+    assert fast_decoder("string name\nfloat64[] x") is None  # other layouts: mcap_ros2
+
+
+def test_two_runs_in_one_recording_are_refused(tmp_path: Path,
+                                               short_runs: tuple[LoopResult, LoopResult]
+                                               ) -> None:
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from blade_analysis.errors import AnalysisError
+    from blade_analysis.recording import _definitions
+    from blade_ros import topics
+    from blade_ros.bag import BagWriter
+
+    try:
+        defs = _definitions()
+    except FileNotFoundError as exc:
+        pytest.skip(f"msgs_schema definitions not installed: {exc}")
+    name = "msgs_schema/msg/SensorVoltages"
+    enc = serialize_dynamic(name, defs["SensorVoltages"])[name]
+    out = BagWriter(tmp_path / "two.mcap", library="test")
+    ch = out.add_topic("/sensor_voltages", name, [topics.qos_settings(topics.QosKind.LOOP)],
+                       definition=defs["SensorVoltages"], topic_type_hash="")
+    us = short_runs[0].us
+    for k in [*range(50), *range(20)]:
+        t = k * 1_000_000
+        out.write(ch, enc({"header": {"stamp": {"sec": 0, "nanosec": t}, "frame_id": ""},
+                           "k": k, "us": us[k].tolist()}), t, t)
+    out.close()
+    with pytest.raises(AnalysisError, match="20 duplicate step indices"):
+        read_recording(tmp_path / "two.mcap")
