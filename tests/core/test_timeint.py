@@ -102,11 +102,15 @@ def test_oscillator_second_order(rho: float) -> None:
             integ.step()
         return integ.z
 
-    # exact: ż = −A z + b(t) by the augmented exponential of a sampled-free closed form
-    sol = sla.expm(-a * 1.0) @ np.array([1.0, 0.0])
+    # exact: ż = −A z + b(t), z(1) = e^{−A} z0 + ∫₀¹ e^{−A(1−τ)} b(τ) dτ, where e^{−As} is the
+    # rotation [[cos ωs, sin ωs], [−sin ωs, cos ωs]]; Simpson's rule on 20001 points
+    from scipy.integrate import simpson
+
+    sol = np.array([np.cos(om), -np.sin(om)])
     ts = np.linspace(0.0, 1.0, 20001)
-    vals = np.array([sla.expm(-a * (1.0 - t)) @ forcing(t) for t in ts])
-    exact = sol + np.trapezoid(vals, ts, axis=0)
+    b1 = np.sin(3 * ts)
+    exact = sol + np.array([simpson(b1 * np.cos(om * (1 - ts)), x=ts),
+                            simpson(-b1 * np.sin(om * (1 - ts)), x=ts)])
     errs = [np.linalg.norm(run(h) - exact) for h in (0.02, 0.01, 0.005)]
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all((orders > 1.85) & (orders < 2.2)), orders
