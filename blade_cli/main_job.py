@@ -1,0 +1,82 @@
+"""`blade main-job`: the project's main job, one command.
+
+Designs the controller for the packaged ATR-equivalent blade, runs the loop open and closed
+(lockstep, the three ROS 2 nodes as separate processes, recorded to MCAP), identifies the
+modal damping of both recordings and writes the report. Each step is the public `blade`
+subcommand, run as a child process, so the job is exactly what a user can do by hand:
+
+    blade design --structural-damping Z -o OUT/design.npz
+    blade loop --design OUT/design.npz --open-loop --duration S --record OUT/open.mcap
+    blade loop --design OUT/design.npz --duration S --record OUT/closed.mcap
+    blade analyze OUT/closed.mcap --baseline OUT/open.mcap --design OUT/design.npz -o OUT/report
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .common import error
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        msg = f"expected a number, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Add `main-job`."""
+    p = sub.add_parser("main-job", help="design, open- and closed-loop recorded runs of the "
+                       "ATR, damping identification and the report (the README's main job)")
+    p.add_argument("-o", "--output", default="out", metavar="DIR",
+                   help="output folder (default ./out)")
+    p.add_argument("--duration", type=_float, default=60.0, metavar="S",
+                   help="simulated seconds of each run (default 60)")
+    p.add_argument("--structural-damping", type=_float, default=0.008, metavar="Z",
+                   help="structural damping of plant and design (default 0.008, realistic)")
+    p.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
+    p.set_defaults(func=cmd_main_job)
+
+
+def _blade(*args: str) -> list[str]:
+    return [sys.executable, "-m", "blade_cli.main", *args]
+
+
+def cmd_main_job(args: argparse.Namespace) -> int:
+    out = Path(args.output)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        return error(f"cannot create output folder {out}: {exc.strerror}")
+    design = out / "design.npz"
+    steps = [
+        ("design", _blade("design", "--structural-damping", str(args.structural_damping),
+                          "-o", str(design))),
+        ("open-loop run", _blade("loop", "--design", str(design), "--open-loop", "--duration",
+                                 str(args.duration), "--seed", str(args.seed), "--record",
+                                 str(out / "open.mcap"), "--force")),
+        ("closed-loop run", _blade("loop", "--design", str(design), "--duration",
+                                   str(args.duration), "--seed", str(args.seed), "--record",
+                                   str(out / "closed.mcap"), "--force")),
+        ("analysis", _blade("analyze", str(out / "closed.mcap"), "--baseline",
+                            str(out / "open.mcap"), "--design", str(design), "-o",
+                            str(out / "report"))),
+    ]
+    t0 = time.perf_counter()
+    for i, (name, cmd) in enumerate(steps, 1):
+        print(f"[{i}/{len(steps)}] {name}: {' '.join(cmd[2:])}", flush=True)
+        t = time.perf_counter()
+        res = subprocess.run(cmd, check=False)
+        if res.returncode != 0:
+            return error(f"main job stopped: step '{name}' exited with {res.returncode}",
+                         res.returncode)
+        print(f"[{i}/{len(steps)}] {name} done in {time.perf_counter() - t:.1f} s", flush=True)
+    report = out / "report" / "index.html"
+    print(f"main job done in {time.perf_counter() - t0:.0f} s; report: {report.resolve()}")
+    return 0
