@@ -21,6 +21,7 @@ CPU time.
 
 4. Energy of a 10 s free vibration (ρ∞ = 1, 0.9, 0.5, no structural damping): kinetic +
    strain T + U and the conserved T + U − ω·h, first vs last second.
+5. The damping ratio every lower mode gets from the structural damping presets.
 """
 
 from __future__ import annotations
@@ -380,6 +381,24 @@ def _part2(blade: Blade, ss: SteadyState, damping: StructuralDamping, budget: fl
                           duration=0.05 if quick else 0.1)
 
 
+def damping_table(blade: Blade, ss: SteadyState, count: int = 10) -> None:
+    """Which modes get which ζ: the damped linearization's ratios for the default preset."""
+    from blade_model.damping import damping_ratios
+    from blade_model.modal import compute_modes
+
+    lin = linearize(ss)
+    undamped = compute_modes(lin)
+    print(f"\n5. damping ratios, {blade.name}, {ss.disc.n_elements} elements "
+          f"(undamped minimum zeta over all modes: {undamped.damping_ratio.min():.3e})")
+    for label, anchors in (("Kelvin-Voigt only, zeta = 0.008 on mode 1", (0,)),
+                           ("default: Rayleigh-like, zeta = 0.008 on modes 1 and 4", (0, 3))):
+        d = tune(lin, 0.008, anchors)
+        m = damping_ratios(lin, d, count)
+        print(f"{label} (beta = {d.time_constant:.4g} s, alpha = {d.mass_coefficient:.4g} 1/s):")
+        print("  " + "  ".join(f"{c} {w:.4g} rad/s: {z:.4f}" for c, w, z in
+                               zip(m.classes, m.frequency_rad_s, m.damping_ratio, strict=True)))
+
+
 def main() -> None:
     default = "atr" if "atr" in packaged_blades() else "table1"
     ap = argparse.ArgumentParser(description=__doc__,
@@ -388,7 +407,7 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=60.0,
                     help="wall-clock budget per solve_ivp run (s)")
     ap.add_argument("--quick", action="store_true", help="shorter runs (smoke test)")
-    ap.add_argument("--parts", default="1234", help="which parts to run (default 1234)")
+    ap.add_argument("--parts", default="12345", help="which parts to run (default 12345)")
     args = ap.parse_args()
     blade = load_blade(args.blade)
     disc = _disc(blade, 12)
@@ -403,6 +422,7 @@ def main() -> None:
         "3": lambda: cost_vs_n(blade, (12, 24, 48) if args.quick else (12, 24, 48, 96, 192),
                                1e-3, 50 if args.quick else 200),
         "4": lambda: energy_trend(blade, ss, 2.0 if args.quick else 10.0, 1e-3),
+        "5": lambda: damping_table(blade, ss),
     }
     for part in args.parts:
         runs[part]()
