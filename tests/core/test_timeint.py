@@ -336,3 +336,29 @@ def test_damped_linear_model_changes_only_the_expected_jacobians() -> None:
     ms = damped_linear_model(lin, StructuralDamping(0.0, 0.5, ss.nodal))
     assert (ms.JXdot != lin.JXdot).nnz == 0
     assert (ms.JX != lin.JX).nnz > 0
+
+
+def test_accelerating_root_loads_the_blade_like_its_weight() -> None:
+    """Rigid-body root motion: a root accelerating at a along b3 (V̂⁰ = a t e3, rate a e3) is,
+    once the vibration has died out, the static blade under the inertial load −μ a per unit
+    length (the steady solver with w = −μ a Δl e3 per element)."""
+    blade = load_blade("table1")
+    disc = discretize(blade, 6)
+    rest = solve_steady(disc, blade.motion)
+    acc = 0.5
+
+    def root_motion(t: float) -> tuple[np.ndarray, np.ndarray]:
+        return (np.array([0.0, 0.0, acc * t, 0.0, 0.0, 0.0]),
+                np.array([0.0, 0.0, acc, 0.0, 0.0, 0.0]))
+
+    plant = NonlinearPlant(disc, blade.motion, 0.02, initial=rest, root_motion=root_motion,
+                           damping=StructuralDamping(2 * 0.3 / 2.25))
+    simulate(plant, 1000)
+    w = np.zeros((6, 6))
+    w[:, 2] = -0.75 * acc * disc.dl
+    static = solve_steady(disc, blade.motion, Loads(w=w))
+    # flap shear F3 and bending moment M2 (the steady solver's w is a follower load, the
+    # inertial load a dead one: they differ at O(slope) ~ 1e-2 in the small F1)
+    got, want = plant.nodal[:, [2, 4]], static.nodal[:, [2, 4]]
+    np.testing.assert_allclose(got, want, atol=1e-3 * np.abs(want).max())
+    assert np.abs(plant.nodal[:, 0]).max() < 2e-3 * np.abs(want).max()
