@@ -34,6 +34,21 @@ below ``theta_refactor`` (measured in ``bench/bench_timeint.py``).
 Inputs are evaluated at t_{n+αf}: element loads w (N, 6), actuator voltages ua and rates u̇a
 (n_act,), root values (V̂⁰, Ω̂⁰) and their rates. The plants hold inputs as the sim loop
 applies them, zero-order hold over each step: w and u̇a constant, ua integrated (linear).
+A held input that jumps at t_n makes ż jump too (R is linear in ż), so
+:class:`NonlinearPlant` restarts the rate history there, ``ż_n ← ż_n − J_Ẋ⁻¹ ΔR_input``;
+without that a scheme that carries ż across the jump is only first-order accurate.
+
+Energy: :func:`energy` gives kinetic + strain energy (Eqs. 10-11, element-barred values). A
+root driven at constant ω does work on the blade, so T + U is not conserved in rotation; the
+conserved quantity (v = 0) is :func:`jacobi_integral`, ``T + U − ω·h``.
+
+Use from the sim loop (one control period Δt):
+
+* nonlinear: ``plant = NonlinearPlant(disc, motion, dt, damping=...)``, then per period
+  ``plant.step(ua_dot, w)``; state ``plant.x`` (12N,), ``plant.ua``, ``plant.nodal``.
+* linear: ``plant, system = linear_plant(lin, dt, damping=...)`` (Eq. 19, exact ZOH), or
+  ``LinearPlant(zoh(modal.system, dt))`` for the modal form (Eq. 20); per period
+  ``plant.step(np.concatenate([ua_dot, w.ravel()]))``.
 
 Time series convention (README): arrays of shape (n_samples, n_channels), sample k at
 t = k·dt.
