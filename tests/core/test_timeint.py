@@ -362,3 +362,25 @@ def test_accelerating_root_loads_the_blade_like_its_weight() -> None:
     got, want = plant.nodal[:, [2, 4]], static.nodal[:, [2, 4]]
     np.testing.assert_allclose(got, want, atol=1e-3 * np.abs(want).max())
     assert np.abs(plant.nodal[:, 0]).max() < 2e-3 * np.abs(want).max()
+
+
+def test_modal_form_zoh_plant_reproduces_the_full_zoh_plant() -> None:
+    """The sim node's linear plant: ZOH of the real modal form (Eq. 20, all modes, no pole
+    correction) stepped with the same inputs gives the full Eq. (19) ZOH state via Θ_R z."""
+    from blade_model.modal import compute_modes, modal_reduction
+    from blade_model.timeint import LinearPlant
+
+    _, _, ss = _table1(4, 3.189)
+    lin = linearize(ss)
+    full, _ = linear_plant(lin, 1e-3)
+    modal = modal_reduction(lin, compute_modes(lin), pole_correction=False)
+    red = LinearPlant(zoh(modal.system, 1e-3))
+    w = np.zeros((4, 6))
+    w[:, 2] = 0.3
+    w[1, 4] = -0.1
+    for _ in range(200):
+        full.step(w.ravel())
+        red.step(w.ravel())
+    x_full = full.s[: lin.n_x]
+    np.testing.assert_allclose(modal.basis @ red.s[: modal.basis.shape[1]], x_full,
+                               atol=1e-6 * np.abs(x_full).max())
