@@ -6,6 +6,8 @@
   the full :class:`~blade_model.control.Design` is at hand, every pole of the compensator
   closed around the full-order plant (what a recording of the simulated loop contains);
 - the estimator poles eig((I − M C) Ad);
+- the plant modes above the Nyquist frequency as the sampled loop sees them (aliases: the
+  identification finds them, folded, with a raised damping ratio);
 - mode shapes at the sensors ``SM θ`` (the design's sensor matrix times the mode's X̂
   eigenvector, complex, unit norm) for MAC labelling;
 - a Campbell diagram: modes over rotor speed, tracked by MAC.
@@ -79,6 +81,17 @@ class Predictions:
     full_closed_poles: ComplexArray | None
     design_digest: str
     blade_digest: str
+    aliases: tuple[tuple[str, float, float, float], ...] = ()
+
+    def alias_near(self, frequency_hz: float, damping_ratio: float, tol: float = 0.01
+                   ) -> tuple[str, float] | None:
+        """(class, true frequency Hz) of a plant mode above Nyquist whose sampled pole
+        ``ln(exp(λ dt))/dt`` lies within ``tol`` in frequency and 30 % in ζ, if any."""
+        for cls, f_true, f_a, z_a in self.aliases:
+            if abs(f_a - frequency_hz) < tol * frequency_hz and abs(
+                    z_a - damping_ratio) < 0.3 * z_a:
+                return cls, f_true
+        return None
 
     def open_of(self, label: str) -> tuple[float, float]:
         """(frequency Hz, ζ) of a plant mode in open loop."""
@@ -157,6 +170,7 @@ def predictions(plant: Plant, des: Design | DesignFile | None, n_modes: int = 16
         acl = closed_loop_matrix(des, ap, bp, model.system.C)
         full = _osc(continuous_poles(np.linalg.eigvals(acl).astype(complex), des.params.dt))
     return Predictions(
+        aliases=_aliases(plant, zs, des.params.dt if des is not None else None),
         classes=modes.classes,
         open_frequency_hz=wn / (2 * np.pi),
         open_damping_ratio=np.full(k, zs),
@@ -170,6 +184,31 @@ def predictions(plant: Plant, des: Design | DesignFile | None, n_modes: int = 16
         design_digest=ddig,
         blade_digest=bdig,
     )
+
+
+def _aliases(plant: Plant, zs: float, dt: float | None
+             ) -> tuple[tuple[str, float, float, float], ...]:
+    """Plant modes above the Nyquist frequency as the sampled loop sees them.
+
+    A mode λ = −ζs ω + iω√(1−ζs²) sampled at dt has the discrete pole exp(λ dt), i.e. the
+    apparent continuous pole ln(exp(λ dt))/dt: folded frequency, damping ratio raised by
+    the fold (the real part is kept). Returns (class, true Hz, apparent Hz, apparent ζ).
+    """
+    if dt is None:
+        return ()
+    wn = plant.modes.frequency_rad_s
+    out = []
+    for cls, w in zip(plant.modes.classes, wn, strict=True):
+        if w * dt <= np.pi or zs * w * dt > 30:  # below Nyquist, or decays within a sample
+            continue
+        lam = -zs * w + 1j * w * np.sqrt(1 - zs**2)
+        sa = np.log(np.exp(lam * dt)) / dt
+        if abs(sa.imag) < 1e-9:
+            continue
+        sa = complex(sa.real, abs(sa.imag))
+        out.append((cls, float(w / (2 * np.pi)), float(abs(sa) / (2 * np.pi)),
+                    float(-sa.real / abs(sa))))
+    return tuple(out)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -169,7 +169,8 @@ def mode_rows(an: Analysis, key: str) -> list[dict[str, Any]]:
     damping_ratio_std, predicted_frequency_hz, predicted_damping_ratio (closed loop: the
     design's eig(Ad − Bd K) for kept modes, else ζs; open loop: the pole-corrected plant
     with ζs), method, mac, full_plant_frequency_hz / full_plant_damping_ratio (the
-    compensator around the full plant), paper_table4, near_estimator_pole.
+    compensator around the full plant), paper_table4, near_estimator_pole, alias_of (a
+    plant mode above Nyquist whose folded sampled pole this is).
     """
     res = an.identified.get(key)
     if res is None:
@@ -193,6 +194,9 @@ def mode_rows(an: Analysis, key: str) -> list[dict[str, Any]]:
                 row["predicted_frequency_hz"], row["predicted_damping_ratio"] = fp, zp
                 if closed:
                     row["paper_table4"] = t4.get(m.label)
+            alias = pred.alias_near(m.frequency_hz, m.damping_ratio)
+            if m.label is None and alias is not None:
+                row["alias_of"] = f"{alias[0]} ({alias[1]:.0f} Hz)"
             if closed:
                 near = pred.full_closed_near(m.frequency_hz)
                 row["full_plant_frequency_hz"] = near[0] if near else None
@@ -220,7 +224,7 @@ def json_summary(an: Analysis) -> dict[str, Any]:
         return [{k: r[k] for k in keep} for r in rows if r["class"] is not None]
 
     def others(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        return [{k: r.get(k) for k in (*keep, "near_estimator_pole")}
+        return [{k: r.get(k) for k in (*keep, "near_estimator_pole", "alias_of")}
                 for r in rows if r["class"] is None]
 
     doc: dict[str, Any] = {
@@ -256,8 +260,7 @@ def _pct(a: Any, b: Any) -> str:
 
 def _table(rows: list[dict[str, Any]], closed: bool) -> str:
     head = ["class", "f pred [Hz]", "f id [Hz]", "Δf", "ζ pred", "ζ id ± σ", "Δζ", "MAC"]
-    if closed:
-        head += ["ζ full plant", "paper Table 4", "note"]
+    head += ["ζ full plant", "paper Table 4", "note"] if closed else ["note"]
     out = ["<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>"]
     for r in rows:
         cells = [
@@ -268,11 +271,15 @@ def _table(rows: list[dict[str, Any]], closed: bool) -> str:
             f"{_num(r['damping_ratio'], '.4f')} ± {_num(r['damping_ratio_std'], '.4f')}",
             _pct(r["damping_ratio"], r["predicted_damping_ratio"]), _num(r["mac"], ".2f"),
         ]
+        note = ""
+        if r["class"] is None and r.get("alias_of"):
+            note = f"alias of {r['alias_of']} (above Nyquist)"
+        elif r["class"] is None and r.get("near_estimator_pole"):
+            note = "estimator pole?"
         if closed:
-            note = "estimator pole?" if r.get("near_estimator_pole") and r["class"] is None \
-                else ""
             cells += [_num(r.get("full_plant_damping_ratio"), ".4f"),
-                      _num(r.get("paper_table4"), ".4f"), note]
+                      _num(r.get("paper_table4"), ".4f")]
+        cells.append(html.escape(note))
         out.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
     out.append("</table>")
     return "\n".join(out)
