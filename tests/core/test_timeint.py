@@ -384,3 +384,38 @@ def test_modal_form_zoh_plant_reproduces_the_full_zoh_plant() -> None:
     x_full = full.s[: lin.n_x]
     np.testing.assert_allclose(modal.basis @ red.s[: modal.basis.shape[1]], x_full,
                                atol=1e-6 * np.abs(x_full).max())
+
+
+@pytest.mark.parametrize("rho", [0.5, 1.0])
+def test_nonlinear_beam_second_order(rho: float) -> None:
+    """Acceptance 1: the nonlinear rotating beam under a smooth load pulse (sin², 0.1 s, large
+    enough to bend the tip by ~2 % of the span), error of the state at t = 0.2 s against
+    Δt/16 drops ~4× per halving of Δt (energy norm of the deviation from the steady state)."""
+    from blade_model.steady import root_values
+
+    _, disc, ss = _table1(6, 3.189)
+    w0 = np.zeros((6, 6))
+    w0[:, 2] = 2.0 * disc.dl
+    root = root_values(ss.motion)
+
+    def exc(t: float) -> Excitation:
+        s = np.sin(np.pi * t / 0.1) ** 2 if t < 0.1 else 0.0
+        return Excitation(s * w0, np.zeros(0), np.zeros(0), root, np.zeros(6))
+
+    prob = BladeProblem(disc, exc)
+
+    def run(h: float) -> np.ndarray:
+        integ = GeneralizedAlpha(prob, h, ss.x, rho_inf=rho, tol=1e-12)
+        for _ in range(round(0.2 / h)):
+            integ.step()
+        return integ.z
+
+    def norm(dx: np.ndarray) -> float:
+        return float(np.sqrt(sum(energy(disc, prob.nodal(dx, np.zeros(6))))))
+
+    hs = (4e-3, 2e-3, 1e-3)
+    ref = run(hs[-1] / 16)
+    errs = np.array([norm(run(h) - ref) for h in hs])
+    assert norm(ref - ss.x) > 30 * errs[0]  # a real response, resolved
+    orders = np.log2(errs[:-1] / errs[1:])
+    assert np.all((orders > 1.8) & (orders < 2.3)), orders
