@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 from blade_model import __version__
 from blade_model.blade import Blade
 from blade_model.control import Design, controllability
+from blade_model.control import design as make_design
 from blade_model.designfile import DesignFile
 from blade_model.loop import LoopResult
 from blade_model.plant import Plant, build_plant
@@ -128,6 +129,10 @@ def analyze(run: RunData, baseline: RunData | None = None, *, plant: Plant | Non
                    f"{plant.blade.name!r} has {plant.linear.SM.shape[0]}")
             raise AnalysisError(msg)
         progress("predictions", 0.0)
+        if isinstance(des, DesignFile):  # recompute (cheap) to close it around the full plant
+            again = make_design(plant, des.params)
+            if again.digest == des.digest:
+                des = again
         pred = predictions(plant, des)
         progress("predictions", 1.0)
     identified = _identify(run, "closed" if run.open_loop is not True else "open", st,
@@ -135,8 +140,11 @@ def analyze(run: RunData, baseline: RunData | None = None, *, plant: Plant | Non
     if baseline is not None:
         identified.update(_identify(baseline, "open", st, progress))
     if pred is not None:
+        p = pred
         identified = {k: dataclasses.replace(v, modes=label_modes(
-            v.modes, pred.open_frequency_hz, pred.shapes, pred.classes))
+            v.modes, p.open_frequency_hz, p.shapes, p.classes,
+            exclude=[p.alias_near(m.frequency_hz, m.damping_ratio) is not None
+                     for m in v.modes]))
             for k, v in identified.items()}
     prov = {
         "recording": run.source,

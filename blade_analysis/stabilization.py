@@ -260,12 +260,15 @@ def segment_spread(modes: Sequence[IdentifiedMode], segments: Sequence[Diagram],
 
 def label_modes(modes: Sequence[IdentifiedMode], frequency_hz: FloatArray,
                 shapes: ComplexArray, classes: Sequence[str], *, mac_min: float = 0.5,
-                frequency_tol: float = 0.1) -> list[IdentifiedMode]:
+                frequency_tol: float = 0.1, exclude: Sequence[bool] | None = None
+                ) -> list[IdentifiedMode]:
     """Label identified modes with the predicted mode classes by MAC (one to one).
 
     Candidates must lie within ``frequency_tol`` (relative) of the predicted frequency; the
-    pairing maximizes the total MAC (assignment problem); a pair is accepted when its MAC
-    exceeds ``mac_min``.
+    pairing maximizes the total of ``MAC − 2 |Δf/f|`` (assignment problem, so that of two
+    similar shapes the one at the predicted frequency wins); a pair is accepted when its MAC
+    exceeds ``mac_min``. ``exclude`` marks identified modes already explained otherwise
+    (e.g. aliases of modes above Nyquist): they stay unlabelled.
 
     Args:
         modes: identified modes (shapes at the sensors).
@@ -277,12 +280,15 @@ def label_modes(modes: Sequence[IdentifiedMode], frequency_hz: FloatArray,
     ident = np.stack([m.shape for m in modes], axis=1)
     macs = mac(ident, shapes)
     f_id = np.array([m.frequency_hz for m in modes])
-    near = np.abs(f_id[:, None] / frequency_hz[None, :] - 1.0) < frequency_tol
-    score = np.where(near, macs, 0.0)
+    rel = np.abs(f_id[:, None] / frequency_hz[None, :] - 1.0)
+    near = rel < frequency_tol
+    if exclude is not None:
+        near &= ~np.asarray(exclude, dtype=bool)[:, None]
+    score = np.where(near, np.maximum(macs - 2.0 * rel, 0.0), 0.0)
     rows, cols = linear_sum_assignment(-score)
     out = [m.replace(label=None, label_mac=float(np.max(macs[i]) if macs.shape[1] else 0.0))
            for i, m in enumerate(modes)]
     for r, c in zip(rows, cols, strict=True):
-        if score[r, c] > mac_min:
+        if score[r, c] > 0 and macs[r, c] > mac_min:
             out[r] = out[r].replace(label=classes[c], label_mac=float(macs[r, c]))
     return out
