@@ -390,9 +390,12 @@ def _attached(attachments: dict[str, tuple[str, bytes]], path: Path
                 f = Path(tmp) / name
                 f.write_bytes(data)
                 try:
-                    design = load_design(f)
+                    loaded = load_design(f)
                 except DesignFileError:
-                    design = None
+                    continue
+            where = f"{path}:{name}"  # name the recording, not the temporary copy
+            design = dataclasses.replace(
+                loaded, path=where, blade=blade_from_dict(loaded.meta["blade"], where))
     return blade, design
 
 
