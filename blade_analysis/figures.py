@@ -236,12 +236,14 @@ def controllability_figure(ctrl: Controllability, ctrl0: Controllability | None 
     ax.grid(alpha=0.3, which="both", axis="y")
     ax.legend(fontsize=8)
     st = np.arange(1, ctrl.per_station.shape[1] + 1)
-    for c in show:
+    for j, c in enumerate(show):
+        col = f"C{j}"
         if c in ctrl.classes:
-            bx.plot(st, ctrl.per_station[ctrl.classes.index(c)], "o-", label=f"{c} (nominal)")
+            bx.plot(st, ctrl.per_station[ctrl.classes.index(c)], "o-", color=col,
+                    label=f"{c} (nominal)")
         if ctrl0 is not None and c in ctrl0.classes:
             bx.plot(st, ctrl0.per_station[ctrl0.classes.index(c)], "o--", alpha=0.6,
-                    label=f"{c} (0 rad/s)")
+                    color=col, label=f"{c} (0 rad/s)")
     bx.set_xlabel("actuator station (root → tip)")
     bx.set_ylabel("per-station measure [√J]")
     bx.set_yscale("log")

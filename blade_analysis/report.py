@@ -347,9 +347,10 @@ def write_report(an: Analysis, out_dir: str | Path, *, campbell_speeds: int = 13
         plant = an.plant
         if plant.blade.actuators is not None:
             ctrl = controllability(plant, 12)
+            ctrl0 = controllability(build_plant(plant.blade, np.zeros(3)), 12)
             figs.append(("controllability.png", "PBH controllability per mode and per "
-                         "actuator station (Fig. 8).",
-                         lambda: figures.controllability_figure(ctrl)))
+                         "actuator station, at the nominal speed and at rest (Fig. 8).",
+                         lambda: figures.controllability_figure(ctrl, ctrl0)))
         figs.append(("steady_state.png", "Steady state along the span (Fig. 5).",
                      lambda: figures.steady_state_figure(plant)))
         figs.append(("mode_shapes.png", "Mode shapes as deformed reference lines (Fig. 6).",
