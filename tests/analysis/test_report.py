@@ -171,3 +171,20 @@ def test_two_runs_in_one_recording_are_refused(tmp_path: Path,
     out.close()
     with pytest.raises(AnalysisError, match="20 duplicate step indices"):
         read_recording(tmp_path / "two.mcap")
+
+
+def test_predicted_aliases_of_modes_above_nyquist(atr_plant: Plant, atr_design: Design
+                                                  ) -> None:
+    """A mode above 500 Hz sampled at 1 kHz folds into the band with a raised ζ; the
+    full-plant closed loop (discrete) holds the same pole."""
+    from blade_analysis.predict import predictions
+
+    pred = predictions(atr_plant, atr_design)
+    cls, f_true, f_a, z_a = next(a for a in pred.aliases if a[0] == "tors7")
+    assert f_true > 500.0
+    assert f_a == pytest.approx(abs(1000.0 - f_true), rel=0.05)
+    assert z_a == pytest.approx(0.008 * f_true / f_a, rel=0.05)  # same real part
+    assert pred.alias_near(f_a, z_a) == (cls, f_true)
+    near = pred.full_closed_near(f_a)
+    assert near is not None
+    assert near[1] == pytest.approx(z_a, rel=0.01)
