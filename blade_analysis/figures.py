@@ -365,7 +365,9 @@ def campbell_diagram(c: Campbell, nominal_omega: float, blades: int = 4,
         ax.text(x_end, min(n * x_end / (2 * np.pi), top), f"{n}/rev", fontsize=8,
                 color=style["color"], ha="right", va="bottom")
     for j, lab in enumerate(c.labels):
-        ax.plot(om, c.frequency_hz[:, j], "o-", ms=3, label=lab)
+        was = c.first_labels[j] if j < len(c.first_labels) else lab
+        text = lab if was == lab else f"{lab} ({was} at {om[0]:g} rad/s)"
+        ax.plot(om, c.frequency_hz[:, j], "o-", ms=3, label=text)
     ax.axvline(nominal_omega, color="k", lw=1)
     ax.text(nominal_omega, top * 0.98, " nominal", ha="right", va="top", rotation=90)
     ax.set_xlim(om[0], om[-1] * 1.02)

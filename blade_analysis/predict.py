@@ -220,12 +220,15 @@ class Campbell:
         frequency_hz: (n_speeds, n_modes) tracked frequencies (column j = one mode).
         labels: (n_modes,) class labels at the last speed (the nominal one).
         track_mac: (n_speeds − 1, n_modes) MAC between consecutive speeds.
+        first_labels: (n_modes,) class labels of the same tracked modes at the first speed
+            (differ from ``labels`` where modes veer and swap character).
     """
 
     omega: FloatArray
     frequency_hz: FloatArray
     labels: tuple[str, ...]
     track_mac: FloatArray
+    first_labels: tuple[str, ...] = ()
 
 
 def campbell(blade: Blade, omegas: Sequence[float] | FloatArray, n_modes: int = 10,
@@ -243,6 +246,7 @@ def campbell(blade: Blade, omegas: Sequence[float] | FloatArray, n_modes: int = 
     prev_vec: ComplexArray | None = None
     idx = np.arange(n_modes)
     labels: tuple[str, ...] = ()
+    first: tuple[str, ...] = ()
     for j, w in enumerate(om):
         progress("Campbell diagram", j / om.size)
         md = blade_modes(blade, n_el, float(w), 0.0, count=extra)
@@ -259,5 +263,7 @@ def campbell(blade: Blade, omegas: Sequence[float] | FloatArray, n_modes: int = 
         freq[j] = md.frequency_hz[idx]
         prev_vec = vec[:, idx]
         labels = tuple(md.classes[i] for i in idx)
+        if j == 0:
+            first = labels
     progress("Campbell diagram", 1.0)
-    return Campbell(om, freq, labels, macs)
+    return Campbell(om, freq, labels, macs, first)
