@@ -50,9 +50,9 @@ def _fmt_ratio(r: dict[str, float]) -> str:
 
 
 def lockstep(design: Path, steps: int, tmp: Path) -> dict[str, float]:
+    from blade_model.designfile import load_design
     from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
-    from blade_sim_node.common import read_design
     from blade_sim_node.runner import LoopConfig, run_in_process, run_processes
 
     out: dict[str, float] = {}
@@ -75,7 +75,7 @@ def lockstep(design: Path, steps: int, tmp: Path) -> dict[str, float]:
     s = run_in_process(LoopConfig(str(design), duration=dur, parameter_services=False))
     out["in-process"] = float(s.sim["steps_per_s"])
     print(f"  {out['in-process']:.0f} steps/s", flush=True)
-    df = read_design(design)
+    df = load_design(design)
     plant = build_plant(df.blade)
     t = time.perf_counter()
     run_direct(plant, df, steps, 0, noise=NoiseSpec(*NOISE_ARGS))
@@ -87,12 +87,12 @@ def lockstep(design: Path, steps: int, tmp: Path) -> dict[str, float]:
 
 
 def realtime(design: Path, seconds: float, tmp: Path) -> None:
+    from blade_model.designfile import load_design
     from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
-    from blade_sim_node.common import read_design
     from blade_sim_node.runner import LoopConfig, run_processes
 
-    df = read_design(design)
+    df = load_design(design)
     d = df.params.delay_steps
     print(f"realtime, 3 processes + recorder, {seconds:g} s at {df.params.rate_hz:g} Hz, "
           f"delay-aware design d = {d}, zeta_s = {df.params.structural_damping:g} ... "
@@ -141,11 +141,11 @@ def profile(design: Path, steps: int) -> None:
 
 
 def scan(design: Path) -> None:
+    from blade_model.designfile import load_design
     from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
-    from blade_sim_node.common import read_design
 
-    df = read_design(design)
+    df = load_design(design)
     plant = build_plant(df.blade)
     print("acceptance-1 scan (run_direct, 1 s, seed 0, zeta_s = 0): RMS node 6 open/closed")
     for bw, el, dirs in itertools.product((None, 20.0, 100.0), (None, (12,), (10, 11, 12)),

@@ -39,17 +39,23 @@ def positive_int(text: str) -> int:
 
 
 def print_json(data: Any) -> None:
-    """Write ``data`` as JSON to stdout (numpy arrays and scalars converted)."""
+    """Write ``data`` as strict JSON to stdout: numpy arrays and scalars converted, and
+    non-finite numbers (NaN, ±inf, e.g. a latency that was not measured) written as null."""
 
-    def default(obj: Any) -> Any:
+    def clean(obj: Any) -> Any:
+        if isinstance(obj, dict):
+            return {k: clean(v) for k, v in obj.items()}
+        if isinstance(obj, list | tuple):
+            return [clean(v) for v in obj]
         if isinstance(obj, np.ndarray):
-            return obj.tolist()
+            return clean(obj.tolist())
         if isinstance(obj, np.generic):
-            return obj.item()
-        msg = f"not JSON serializable: {type(obj).__name__}"
-        raise TypeError(msg)
+            return clean(obj.item())
+        if isinstance(obj, float) and not np.isfinite(obj):
+            return None
+        return obj
 
-    json.dump(data, sys.stdout, indent=2, default=default)
+    json.dump(clean(data), sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
 
 

@@ -94,9 +94,9 @@ def _design_file(args: argparse.Namespace) -> str:
     from blade_sim_node.common import design_for
 
     if args.design is not None:
-        from blade_sim_node.common import read_design
+        from blade_model.designfile import load_design
 
-        df = read_design(args.design)
+        df = load_design(args.design)
         checks = {"rate": (args.rate, df.params.rate_hz),
                   "structural-damping": (args.structural_damping,
                                          df.params.structural_damping),

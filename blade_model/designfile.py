@@ -118,14 +118,15 @@ def load_design(path: str | Path) -> DesignFile:
     params = DesignParameters(**raw)
     blade = blade_from_dict(meta["blade"], f"{src}:blade")
     arrays = {k: np.asarray(v) for k, v in content.items()}
-    n_x = arrays["Ad"].shape[0]
-    shapes = {"Bd": n_x, "M": n_x, "K": None}
-    for key, rows in shapes.items():
-        if rows is not None and arrays[key].shape[0] != rows:
-            msg = f"{src}: array '{key}' has {arrays[key].shape[0]} rows, expected {rows}"
+    n_x, n_act = arrays["Ad"].shape[0], arrays["Bd"].shape[1]
+    for key in ("Bd", "M"):
+        if arrays[key].shape[0] != n_x:
+            msg = f"{src}: array '{key}' has {arrays[key].shape[0]} rows, expected {n_x}"
             raise DesignFileError(msg)
-    if arrays["K"].shape[1] != n_x:
-        msg = f"{src}: array 'K' has {arrays['K'].shape[1]} columns, expected {n_x}"
+    expected = n_x + params.delay_steps * n_act  # K also acts on the commands in flight
+    if arrays["K"].shape != (n_act, expected):
+        msg = (f"{src}: array 'K' has shape {arrays['K'].shape}, expected ({n_act}, {expected})"
+               f" (n_x {n_x} + delay_steps {params.delay_steps} x {n_act} actuators)")
         raise DesignFileError(msg)
     return DesignFile(src, params, meta["digest"], meta["blade_digest"], blade,
                       tuple(meta["classes"]), arrays, meta)

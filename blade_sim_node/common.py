@@ -234,45 +234,6 @@ def design_parameters(values: Mapping[str, Any],
     return params
 
 
-def read_design(path: str | Path) -> Any:
-    """:func:`blade_model.designfile.load_design`, also for delay-aware designs.
-
-    The core's loader checks that K has n_x columns, but a design with ``delay_steps = d``
-    has n_x + d n_act (K also acts on the commands in flight); for such a file the entries are
-    read here the same way and K is checked against n_x + d n_act.
-
-    Raises:
-        DesignFileError: as load_design.
-    """
-    from blade_model.blade import blade_from_dict
-    from blade_model.control import DesignParameters
-    from blade_model.designfile import DesignFile, DesignFileError, load_design
-
-    try:
-        return load_design(path)
-    except DesignFileError as exc:
-        if "array 'K' has" not in str(exc):
-            raise
-    src = str(path)
-    with np.load(src, allow_pickle=False) as data:
-        content = {k: np.asarray(data[k]) for k in data.files}
-    meta = json.loads(str(content.pop("meta")))
-    raw = dict(meta["params"])
-    for key in ("omega", "modal_weights"):
-        if raw.get(key) is not None:
-            raw[key] = tuple(raw[key])
-    params = DesignParameters(**raw)
-    n_x, n_act = content["Ad"].shape[0], content["Bd"].shape[1]
-    expected = n_x + params.delay_steps * n_act
-    if content["K"].shape[1] != expected:
-        msg = (f"{src}: array 'K' has {content['K'].shape[1]} columns, expected {expected} "
-               f"(n_x {n_x} + delay_steps {params.delay_steps} x {n_act} actuators)")
-        raise DesignFileError(msg)
-    blade = blade_from_dict(meta["blade"], f"{src}:blade")
-    return DesignFile(src, params, meta["digest"], meta["blade_digest"], blade,
-                      tuple(meta["classes"]), content, meta)
-
-
 def design_cache_dir() -> Path:
     """Where computed designs are cached: ``$BLADE_DESIGN_CACHE`` or the user cache."""
     env = os.environ.get("BLADE_DESIGN_CACHE")
@@ -291,7 +252,7 @@ def design_for(blade_name: str, params: DesignParameters, cache: Path | None = N
     """
     from blade_model.blade import load_blade
     from blade_model.control import design, digest
-    from blade_model.designfile import DesignFileError, save_design
+    from blade_model.designfile import DesignFileError, load_design, save_design
     from blade_model.plant import build_plant
 
     blade = load_blade(blade_name)
@@ -300,7 +261,7 @@ def design_for(blade_name: str, params: DesignParameters, cache: Path | None = N
     path = folder / f"{dig}.npz"
     if path.is_file():
         try:
-            if read_design(path).digest == dig:
+            if load_design(path).digest == dig:
                 return path
         except DesignFileError:
             pass  # a damaged cache entry is recomputed below
@@ -323,14 +284,14 @@ def load_node_design(values: Mapping[str, Any], need_arrays: bool) -> NodeDesign
     """
     from blade_model.blade import load_blade
     from blade_model.control import design, digest
-    from blade_model.designfile import DesignFileError
+    from blade_model.designfile import DesignFileError, load_design
     from blade_model.errors import BladeError
     from blade_model.plant import build_plant
 
     path = str(values["design_file"])
     if path:
         try:
-            df = read_design(path)
+            df = load_design(path)
         except DesignFileError as exc:
             raise NodeConfigError(f"parameter design_file: {exc}") from None
         params = design_parameters(values, df.params)
