@@ -188,3 +188,31 @@ def test_predicted_aliases_of_modes_above_nyquist(atr_plant: Plant, atr_design: 
     near = pred.full_closed_near(f_a)
     assert near is not None
     assert near[1] == pytest.approx(z_a, rel=0.01)
+
+
+@pytest.mark.slow
+def test_a_blade_loop_recording_is_analysed(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """End to end on the node set's own recording (`blade loop --record`, 3 s, in-process,
+    isolated ROS domain): the attached design labels the modes."""
+    import os
+    import subprocess
+    import sys
+
+    blade = Path(sys.prefix) / "bin" / "blade"
+    out = tmp_path / "loop.mcap"
+    env = {**os.environ, "ROS_DOMAIN_ID": str(101 + os.getpid() % 100),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    res = subprocess.run([str(blade), "loop", "--in-process", "--duration", "3",
+                          "--structural-damping", "0.008", "--record", str(out)],
+                         capture_output=True, text=True, timeout=900, env=env, check=False)
+    if res.returncode != 0 and "rclpy" in res.stderr:
+        pytest.skip(f"ROS 2 not usable here: {res.stderr[-300:]}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert main(["analyze", str(out), "--json", "--quiet", "--segments", "2"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    labels = {m["class"] for m in doc["modes"]}
+    assert {"bc1", "tors1", "bc2"} <= labels
+    for m in doc["modes"]:
+        if m["class"] in ("bc1", "tors1", "bc2"):
+            assert m["frequency_hz"] == pytest.approx(m["predicted_frequency_hz"], rel=0.01)
