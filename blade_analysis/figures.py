@@ -94,6 +94,12 @@ def pole_map(pred: Predictions, identified: Mapping[str, Identification],
     zo = pred.open_damping_ratio
     put(-zo * wn + 1j * wn * np.sqrt(1 - zo**2), {"marker": "o", "mfc": "none", "color": "0.4"},
         f"open loop (ζs = {pred.structural_damping:g})")
+    if pred.aliases:
+        fa = 2 * np.pi * np.array([a[2] for a in pred.aliases])
+        za = np.array([a[3] for a in pred.aliases])
+        put(-za * fa + 1j * fa * np.sqrt(np.clip(1 - za**2, 0, 1)),
+            {"marker": "d", "mfc": "none", "color": "0.6", "ms": 6},
+            "open loop, modes above Nyquist as sampled (aliases)")
     wc = 2 * np.pi * pred.closed_frequency_hz
     zc = pred.closed_damping_ratio
     put(-zc * wc + 1j * wc * np.sqrt(1 - zc**2), {"marker": "s", "mfc": "none", "color": "C0",
