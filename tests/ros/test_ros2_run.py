@@ -10,10 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from blade_ros.ament_layout import EXIT_NOT_IMPLEMENTED, PACKAGES
+from blade_ros.ament_layout import PACKAGES
 from blade_ros.mcap_read import Recording
-
-NODE_STUBS = [p for p in PACKAGES if p.name != "blade_recorder"]
 
 
 def ros2_run_lookup(package: str, executable: str) -> Path:
@@ -40,27 +38,6 @@ def test_packages_are_in_the_ament_index(pkg: object) -> None:
     for exe in pkg.executables:  # type: ignore[attr-defined]
         path = ros2_run_lookup(name, exe.name)
         assert path.read_text().splitlines()[0] == f"#!{sys.prefix}/bin/python"
-
-
-@pytest.mark.parametrize("pkg", NODE_STUBS, ids=lambda p: p.name)
-def test_node_stubs_say_not_implemented(pkg: object, tmp_path: Path) -> None:
-    params = tmp_path / "p.yaml"
-    params.write_text("/**:\n  ros__parameters:\n    rate_hz: 1000.0\n")
-    for exe in pkg.executables:  # type: ignore[attr-defined]
-        path = ros2_run_lookup(pkg.name, exe.name)  # type: ignore[attr-defined]
-        module = exe.target.split(":")[0]
-        try:
-            __import__(module)
-        except ModuleNotFoundError:
-            pass
-        else:
-            pytest.skip(f"{module} exists now; the nodes' own tests cover it")
-        res = subprocess.run(
-            [str(path), "--ros-args", "-p", "x:=1", "-r", "__node:=foo", "--params-file",
-             str(params)], capture_output=True, text=True, timeout=30, check=False,
-        )
-        assert res.returncode == EXIT_NOT_IMPLEMENTED, res.stderr
-        assert "not yet implemented" in res.stderr
 
 
 @pytest.mark.multiprocess
