@@ -1,13 +1,14 @@
 """`blade main-job`: the project's main job, one command.
 
 Designs the controller for the packaged ATR-equivalent blade, runs the loop open and closed
-(lockstep, the three ROS 2 nodes as separate processes, recorded to MCAP), identifies the
-modal damping of both recordings and writes the report. Each step is the public `blade`
+(lockstep; the three ROS 2 nodes and the recorder talk over DDS, on one executor in one
+process for speed — `--processes` runs them as separate processes), identifies the modal
+damping of both recordings and writes the report. Each step is the public `blade`
 subcommand, run as a child process, so the job is exactly what a user can do by hand:
 
     blade design --structural-damping Z -o OUT/design.npz
-    blade loop --design OUT/design.npz --open-loop --duration S --record OUT/open.mcap
-    blade loop --design OUT/design.npz --duration S --record OUT/closed.mcap
+    blade loop --design OUT/design.npz --open-loop --duration S --record OUT/open.mcap --in-process
+    blade loop --design OUT/design.npz --duration S --record OUT/closed.mcap --in-process
     blade analyze OUT/closed.mcap --baseline OUT/open.mcap --design OUT/design.npz -o OUT/report
 """
 
@@ -36,8 +37,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                        "ATR, damping identification and the report (the README's main job)")
     p.add_argument("-o", "--output", default="out", metavar="DIR",
                    help="output folder (default ./out)")
-    p.add_argument("--duration", type=_float, default=60.0, metavar="S",
-                   help="simulated seconds of each run (default 60)")
+    p.add_argument("--duration", type=_float, default=30.0, metavar="S",
+                   help="simulated seconds of each run (default 30; 60 for the tighter "
+                   "damping estimates of the analysis acceptance)")
+    p.add_argument("--processes", action="store_true",
+                   help="run the nodes as separate processes (slower on 2 cores)")
     p.add_argument("--structural-damping", type=_float, default=0.008, metavar="Z",
                    help="structural damping of plant and design (default 0.008, realistic)")
     p.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
@@ -55,15 +59,16 @@ def cmd_main_job(args: argparse.Namespace) -> int:
     except OSError as exc:
         return error(f"cannot create output folder {out}: {exc.strerror}")
     design = out / "design.npz"
+    where = [] if args.processes else ["--in-process"]
     steps = [
         ("design", _blade("design", "--structural-damping", str(args.structural_damping),
                           "-o", str(design))),
         ("open-loop run", _blade("loop", "--design", str(design), "--open-loop", "--duration",
                                  str(args.duration), "--seed", str(args.seed), "--record",
-                                 str(out / "open.mcap"), "--force")),
+                                 str(out / "open.mcap"), "--force", *where)),
         ("closed-loop run", _blade("loop", "--design", str(design), "--duration",
                                    str(args.duration), "--seed", str(args.seed), "--record",
-                                   str(out / "closed.mcap"), "--force")),
+                                   str(out / "closed.mcap"), "--force", *where)),
         ("analysis", _blade("analyze", str(out / "closed.mcap"), "--baseline",
                             str(out / "open.mcap"), "--design", str(design), "-o",
                             str(out / "report"))),
