@@ -41,7 +41,7 @@ def _table(doc: dict[str, object]) -> str:
             def fmt(v: object, spec: str) -> str:
                 if isinstance(v, (int, float)):
                     return format(v, spec)
-                return "–".rjust(int(spec.split(".")[0]))
+                return "–".rjust(int(spec.split(".", maxsplit=1)[0]))
             lines.append(f"{m['class']!s:7s} {fmt(m['frequency_hz'], '9.3f')} "
                          f"{fmt(m['damping_ratio'], '8.4f')} {fmt(m['damping_ratio_std'], '8.4f')} "
                          f"{fmt(m['predicted_frequency_hz'], '9.3f')} "
