@@ -15,6 +15,7 @@ subcommand, run as a child process, so the job is exactly what a user can do by 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
@@ -73,11 +74,16 @@ def cmd_main_job(args: argparse.Namespace) -> int:
                             str(out / "open.mcap"), "--design", str(design), "-o",
                             str(out / "report"))),
     ]
+    # A private DDS domain on loopback: another loop running on this machine must not leak
+    # into the recordings (a mixed recording is refused by the analysis).
+    env = dict(os.environ)
+    env.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     t0 = time.perf_counter()
     for i, (name, cmd) in enumerate(steps, 1):
         print(f"[{i}/{len(steps)}] {name}: {' '.join(cmd[2:])}", flush=True)
         t = time.perf_counter()
-        res = subprocess.run(cmd, check=False)
+        res = subprocess.run(cmd, check=False, env=env)
         if res.returncode != 0:
             return error(f"main job stopped: step '{name}' exited with {res.returncode}",
                          res.returncode)
