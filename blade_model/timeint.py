@@ -968,12 +968,10 @@ def zoh(system: StateSpace, dt: float) -> DiscreteStateSpace:
     Eq. (19) the stiff extension/shear modes make ‖A Δt‖ large, which expm handles by more
     squarings (accuracy checked against the eigen-decomposition in the tests).
     """
-    n, m = system.B.shape
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n] = system.A * dt
-    aug[:n, n:] = system.B * dt
-    e = sla.expm(aug)
-    return DiscreteStateSpace(e[:n, :n], e[:n, n:], system.C, float(dt))
+    from .control import zoh as zoh_matrices  # the one implementation (lazy: control is heavy)
+
+    ad, bd = zoh_matrices(system.A, system.B, dt)
+    return DiscreteStateSpace(ad, bd, system.C, float(dt))
 
 
 class LinearPlant:
