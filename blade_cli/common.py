@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -23,6 +24,51 @@ def vector3(text: str) -> NDArray[np.float64]:
         msg = f"expected three finite comma-separated numbers, got {text!r}"
         raise argparse.ArgumentTypeError(msg)
     return np.array(values)
+
+
+def bounded_float(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
+                  hi_open: bool = False) -> Callable[[str], float]:
+    """An argparse type: a finite number within [lo, hi] (open ends where asked)."""
+    left = "(" if lo_open or lo is None else "["
+    right = ")" if hi_open or hi is None else "]"
+    low = "-inf" if lo is None else f"{lo:g}"
+    high = "inf" if hi is None else f"{hi:g}"
+    span = f"{left}{low}, {high}{right}"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        ok = np.isfinite(value)
+        if lo is not None:
+            ok = ok and (value > lo if lo_open else value >= lo)
+        if hi is not None:
+            ok = ok and (value < hi if hi_open else value <= hi)
+        if not ok:
+            msg = f"expected a number in {span}, got {text!r}"
+            raise argparse.ArgumentTypeError(msg)
+        return value
+
+    return parse
+
+
+POSITIVE = bounded_float(0.0, lo_open=True)  # e.g. durations, rates, standard deviations
+UNIT = bounded_float(0.0, 1.0)  # e.g. the spectral radius rho_inf
+DAMPING_RATIO = bounded_float(0.0, 1.0, hi_open=True)  # structural damping ratio in [0, 1)
+
+
+def nonneg_int(text: str) -> int:
+    """Parse an integer >= 0 (argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        msg = f"expected an integer >= 0, got {text!r}"
+        raise argparse.ArgumentTypeError(msg) from None
+    if value < 0:
+        msg = f"expected an integer >= 0, got {value}"
+        raise argparse.ArgumentTypeError(msg)
+    return value
 
 
 def positive_int(text: str) -> int:

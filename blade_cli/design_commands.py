@@ -20,7 +20,7 @@ from blade_model.errors import BladeError
 from blade_model.plant import build_plant
 from blade_model.validation import table4_paper
 
-from .common import error, positive_int, print_json, vector3
+from .common import DAMPING_RATIO, error, positive_int, print_json, vector3
 
 
 def _sweep(text: str) -> np.ndarray[Any, Any]:
@@ -36,18 +36,6 @@ def _sweep(text: str) -> np.ndarray[Any, Any]:
     return values
 
 
-def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        msg = f"expected a number, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if not 0 <= v < 1:
-        msg = f"expected 0 <= value < 1, got {v}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
-
-
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add `design` and `controllability`."""
     p = sub.add_parser("design", help="LQR + Kalman design on the reduced modal model; "
@@ -59,7 +47,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="loop rate of the discrete design (default 1000)")
     p.add_argument("--omega", type=vector3, metavar="WX,WY,WZ",
                    help="rotor angular velocity (rad/s); default: the blade file's")
-    p.add_argument("--structural-damping", type=_nonneg_float, default=0.0, metavar="Z",
+    p.add_argument("--structural-damping", type=DAMPING_RATIO, default=0.0, metavar="Z",
                    help="modal damping ratio of the plant/design model after pole correction "
                    "(default 0 as the paper; 0.008 is a realistic preset)")
     p.add_argument("--json", action="store_true", help="print JSON")

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .common import error, print_json
+from .common import POSITIVE, error, nonneg_int, print_json
 
 __all__ = ["REALTIME_DELAY_STEPS", "register"]
 
@@ -19,30 +19,6 @@ __all__ = ["REALTIME_DELAY_STEPS", "register"]
 #: the project's 2-core machines is about one period, so a command computed from step k is
 #: applied over [k+2, k+3) (see bench/bench_loop.py for the fraction that arrives in time).
 REALTIME_DELAY_STEPS = 2
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        msg = f"expected a number, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if not value > 0:
-        msg = f"expected a positive number, got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return value
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        msg = f"expected an integer >= 0, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if value < 0:
-        msg = f"expected an integer >= 0, got {value}"
-        raise argparse.ArgumentTypeError(msg)
-    return value
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -56,16 +32,16 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: deterministic, as fast as possible, sim time on /clock; "
                    "realtime: wall-clock steps at the loop rate (default lockstep)")
-    p.add_argument("--rate", type=_positive_float, default=None, metavar="HZ",
+    p.add_argument("--rate", type=POSITIVE, default=None, metavar="HZ",
                    help="loop rate (default 1000, or the design file's)")
-    p.add_argument("--duration", type=_positive_float, default=1.0, metavar="S",
+    p.add_argument("--duration", type=POSITIVE, default=1.0, metavar="S",
                    help="simulated seconds (default 1)")
     p.add_argument("--open-loop", action="store_true",
                    help="zero voltage rate: only the plant node runs")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
                    help="record every loop topic to FILE.mcap (rosbag2 layout)")
     p.add_argument("--force", action="store_true", help="overwrite the --record file")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="noise seed (default 0)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="noise seed (default 0)")
     p.add_argument("--in-process", action="store_true",
                    help="all nodes in this process on one SingleThreadedExecutor")
     p.add_argument("--json", action="store_true",
@@ -76,15 +52,15 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--blade", default="atr", help="blade for the computed design (atr)")
     g.add_argument("--structural-damping", type=float, default=None, metavar="Z",
                    help="zeta_s of plant and design (default 0 as in the paper)")
-    g.add_argument("--delay-steps", type=_nonneg_int, default=None, metavar="D",
+    g.add_argument("--delay-steps", type=nonneg_int, default=None, metavar="D",
                    help=f"loop delay the design compensates (default: 0 lockstep, "
                    f"{REALTIME_DELAY_STEPS} realtime)")
     g.add_argument("--disturbance-std", type=float, default=None, metavar="N",
                    help="white disturbance std per sample on f2, f3, m1 of every element "
                    "(default 0.01 N, N m)")
-    g.add_argument("--disturbance-bandwidth", type=_positive_float, default=None,
+    g.add_argument("--disturbance-bandwidth", type=POSITIVE, default=None,
                    metavar="HZ", help="low-pass corner of the disturbance (default: white)")
-    g.add_argument("--timeout", type=_positive_float, default=None, metavar="S",
+    g.add_argument("--timeout", type=POSITIVE, default=None, metavar="S",
                    help="wall-clock limit of the run (default 120 + 60 x duration)")
     p.set_defaults(func=cmd_loop)
 

@@ -21,15 +21,7 @@ import sys
 import time
 from pathlib import Path
 
-from .common import error
-
-
-def _float(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        msg = f"expected a number, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
+from .common import DAMPING_RATIO, POSITIVE, error
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -38,12 +30,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                        "ATR, damping identification and the report (the README's main job)")
     p.add_argument("-o", "--output", default="out", metavar="DIR",
                    help="output folder (default ./out)")
-    p.add_argument("--duration", type=_float, default=30.0, metavar="S",
+    p.add_argument("--duration", type=POSITIVE, default=30.0, metavar="S",
                    help="simulated seconds of each run (default 30; 60 for the tighter "
                    "damping estimates of the analysis acceptance)")
     p.add_argument("--processes", action="store_true",
                    help="run the nodes as separate processes (slower on 2 cores)")
-    p.add_argument("--structural-damping", type=_float, default=0.008, metavar="Z",
+    p.add_argument("--structural-damping", type=DAMPING_RATIO, default=0.008, metavar="Z",
                    help="structural damping of plant and design (default 0.008, realistic)")
     p.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
     p.set_defaults(func=cmd_main_job)

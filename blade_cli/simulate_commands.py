@@ -18,7 +18,7 @@ from blade_model.linear import linearize
 from blade_model.steady import Loads, SteadyState, solve_steady
 from blade_model.timeint import NonlinearPlant, deformed_line, energy, linear_plant
 
-from .common import error, positive_int, print_json, vector3
+from .common import POSITIVE, UNIT, error, positive_int, print_json, vector3
 
 FloatArray = NDArray[np.float64]
 
@@ -26,30 +26,6 @@ FloatArray = NDArray[np.float64]
 def default_blade() -> str:
     """``atr`` once it is packaged, else ``table1``."""
     return "atr" if "atr" in packaged_blades() else "table1"
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        msg = f"expected a positive number, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if not np.isfinite(v) or v <= 0:
-        msg = f"expected a positive number, got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
-
-
-def _unit_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        msg = f"expected a number in [0, 1], got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if not 0.0 <= v <= 1.0:
-        msg = f"expected a number in [0, 1], got {text!r}"
-        raise argparse.ArgumentTypeError(msg)
-    return v
 
 
 def _anchors(text: str) -> tuple[int | str, ...]:
@@ -74,11 +50,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "damping (blade_model.damping).")
     p.add_argument("blade", metavar="BLADE", nargs="?", default=None,
                    help=f"blade YAML file or packaged name (default: {default_blade()})")
-    p.add_argument("--duration", type=_positive_float, default=1.0, metavar="S",
+    p.add_argument("--duration", type=POSITIVE, default=1.0, metavar="S",
                    help="simulated time (s, default 1)")
-    p.add_argument("--dt", type=_positive_float, default=1e-3, metavar="DT",
+    p.add_argument("--dt", type=POSITIVE, default=1e-3, metavar="DT",
                    help="time step (s, default 0.001)")
-    p.add_argument("--rho-inf", type=_unit_float, default=0.5, metavar="R",
+    p.add_argument("--rho-inf", type=UNIT, default=0.5, metavar="R",
                    help="generalized-alpha spectral radius at infinity, 0..1 (1 = trapezoidal "
                    "rule; default 0.5)")
     p.add_argument("--plant", choices=("nonlinear", "linear"), default="nonlinear")
