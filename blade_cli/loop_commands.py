@@ -55,6 +55,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--delay-steps", type=nonneg_int, default=None, metavar="D",
                    help=f"loop delay the design compensates (default: 0 lockstep, "
                    f"{REALTIME_DELAY_STEPS} realtime)")
+    g.add_argument("--plant", choices=("linear", "nonlinear"), default="linear",
+                   help="simulated plant: the full-order linear model (exact ZOH, default) or "
+                   "the full nonlinear intrinsic equations (generalized-alpha)")
     g.add_argument("--disturbance-std", type=float, default=None, metavar="N",
                    help="white disturbance std per sample on f2, f3, m1 of every element "
                    "(default 0.01 N, N m)")
@@ -121,7 +124,7 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
         run_processes,
     )
 
-    sim: dict[str, Any] = {}
+    sim: dict[str, Any] = {"plant": args.plant}
     if args.disturbance_std is not None:
         sim["disturbance_std"] = args.disturbance_std
     if args.disturbance_bandwidth is not None:

@@ -79,28 +79,21 @@ class NoiseSpec:
                    des.params.command_noise_std, sensor_std)
 
 
-class LinearBladePlant:
-    """The full-order linear plant: all 12 N X̂ states (every mode, pole-corrected, with
-    structural damping ζs) plus the ua states, discretized exactly (ZOH) at dt.
+class _SimulatedPlant:
+    """What both plants share: seeded noise, the disturbance draw and the exact ua clamp.
 
-    ``ua`` is clamped to ±V_max *exactly*: the applied rate is limited so that ua (linear
-    within a period) ends inside the limits; every limited channel-step is counted.
+    Subclasses set ``_ua`` (property ``ua``) and implement ``_step(applied, w)``,
+    ``_sensors()`` (noise-free us) and ``node_states()``.
     """
 
-    def __init__(self, plant: Plant, dt: float, structural_damping: float, noise: NoiseSpec,
-                 seed: int, observe_nodes: Sequence[int] = (6,)) -> None:
+    def __init__(self, plant: Plant, dt: float, noise: NoiseSpec, seed: int,
+                 observe_nodes: Sequence[int]) -> None:
         self.plant = plant
         self.dt = float(dt)
         self.noise = noise
         self.rng = np.random.default_rng(seed)
-        model = plant.modal_model(None, structural_damping=structural_damping)
         self.n_act = plant.layout.n_actuators
         self.n_el = plant.disc.n_elements
-        self.Ad, self.Bd = zoh(model.system.A, model.system.B, self.dt)
-        self.C = model.system.C
-        self.basis = model.basis
-        self.n_modal = model.basis.shape[1]
-        self.s = np.zeros(self.Ad.shape[0])
         self.k = 0
         self.v_max = plant.layout.max_voltage
         self.clamp_count = 0
@@ -119,12 +112,21 @@ class LinearBladePlant:
 
     @property
     def ua(self) -> FloatArray:
-        out: FloatArray = self.s[self.n_modal:]
-        return out
+        raise NotImplementedError
+
+    def _sensors(self) -> FloatArray:
+        raise NotImplementedError
+
+    def _step(self, applied: FloatArray, w: FloatArray) -> None:
+        raise NotImplementedError
+
+    def node_states(self) -> FloatArray:
+        """(len(observe_nodes), 12) true (F, M, V, Ω) perturbation at the observed nodes."""
+        raise NotImplementedError
 
     def measure(self) -> FloatArray:
         """Sensor voltages ``us_k`` (with sensor noise) of the current state."""
-        us: FloatArray = self.C @ self.s
+        us = self._sensors()
         if self.noise.sensor_std:
             us = us + self.rng.normal(0.0, self.noise.sensor_std, us.shape)
         return us
@@ -149,16 +151,88 @@ class LinearBladePlant:
         hi = (self.v_max - self.ua) / self.dt
         applied: FloatArray = np.clip(rate, lo, hi)
         self.clamp_count += int(np.count_nonzero(applied != rate))
-        u = np.concatenate([applied, np.asarray(w, dtype=float).reshape(-1)])
-        self.s = self.Ad @ self.s + self.Bd @ u
+        self._step(applied, np.asarray(w, dtype=float))
         self.k += 1
         return applied
 
+
+class LinearBladePlant(_SimulatedPlant):
+    """The full-order linear plant: all 12 N X̂ states (every mode, pole-corrected, with
+    structural damping ζs) plus the ua states, discretized exactly (ZOH) at dt.
+
+    ``ua`` is clamped to ±V_max *exactly*: the applied rate is limited so that ua (linear
+    within a period) ends inside the limits; every limited channel-step is counted.
+    """
+
+    def __init__(self, plant: Plant, dt: float, structural_damping: float, noise: NoiseSpec,
+                 seed: int, observe_nodes: Sequence[int] = (6,)) -> None:
+        super().__init__(plant, dt, noise, seed, observe_nodes)
+        model = plant.modal_model(None, structural_damping=structural_damping)
+        self.Ad, self.Bd = zoh(model.system.A, model.system.B, self.dt)
+        self.C = model.system.C
+        self.basis = model.basis
+        self.n_modal = model.basis.shape[1]
+        self.s = np.zeros(self.Ad.shape[0])
+
+    @property
+    def ua(self) -> FloatArray:
+        out: FloatArray = self.s[self.n_modal:]
+        return out
+
+    def _sensors(self) -> FloatArray:
+        us: FloatArray = self.C @ self.s
+        return us
+
+    def _step(self, applied: FloatArray, w: FloatArray) -> None:
+        u = np.concatenate([applied, w.reshape(-1)])
+        self.s = self.Ad @ self.s + self.Bd @ u
+
     def node_states(self) -> FloatArray:
-        """(len(observe_nodes), 12) true (F, M, V, Ω) perturbation at the observed nodes."""
         x = self.basis @ self.s[: self.n_modal]
         xn = nodal_values(self.plant.disc, x, np.zeros(6), np.zeros(6))
         out: FloatArray = xn[[n - 1 for n in self.observe_nodes]]
+        return out
+
+
+class NonlinearBladePlant(_SimulatedPlant):
+    """The full nonlinear intrinsic equations (Eq. 15), integrated by generalized-α
+    (:class:`blade_model.timeint.NonlinearPlant`, ρ∞ = 0.5) from the steady state.
+
+    Structural damping: the Kelvin-Voigt + relative-velocity model of
+    :mod:`blade_model.damping`, tuned to ζs on the first and fourth modes (the linear plant
+    instead gives every mode ζs modally). Sensors: ``SM (X̂ − X̂_ss) + SA ua`` (Eq. 18,
+    AC-coupled like the linear plant's); ``w`` acts in the B frame (follower).
+    """
+
+    def __init__(self, plant: Plant, dt: float, structural_damping: float, noise: NoiseSpec,
+                 seed: int, observe_nodes: Sequence[int] = (6,), rho_inf: float = 0.5) -> None:
+        from .damping import NONE, tune
+        from .timeint import NonlinearPlant
+
+        super().__init__(plant, dt, noise, seed, observe_nodes)
+        ss = plant.steady
+        damping = tune(plant.linear, structural_damping, (0, 3)) if structural_damping \
+            else NONE
+        self.sim = NonlinearPlant(plant.disc, ss.motion, self.dt, initial=ss, damping=damping,
+                                  rho_inf=rho_inf)
+        self._x_ss = ss.x.copy()
+        self._nodal_ss = ss.nodal.copy()
+
+    @property
+    def ua(self) -> FloatArray:
+        return np.asarray(self.sim.ua, dtype=float)
+
+    def _sensors(self) -> FloatArray:
+        lin = self.plant.linear
+        us: FloatArray = lin.SM @ (self.sim.x - self._x_ss) + lin.SA @ self.ua
+        return us
+
+    def _step(self, applied: FloatArray, w: FloatArray) -> None:
+        self.sim.step(applied, w)
+
+    def node_states(self) -> FloatArray:
+        d = self.sim.nodal - self._nodal_ss
+        out: FloatArray = d[[n - 1 for n in self.observe_nodes]]
         return out
 
 
@@ -295,17 +369,18 @@ class LoopResult:
 
 def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: bool = False,
                noise: NoiseSpec | None = None, observe_nodes: Sequence[int] = (6,),
-               rate_max: float = 1.0e6) -> LoopResult:
-    """The loop as direct function calls (no DDS): same classes as the nodes."""
+               rate_max: float = 1.0e6, nonlinear: bool = False) -> LoopResult:
+    """The loop as direct function calls (no DDS): same classes as the nodes
+    (``nonlinear``: the plant is :class:`NonlinearBladePlant`, as ``plant:=nonlinear``)."""
     nz = NoiseSpec.from_design(des, plant.sensors.noise_std) if noise is None else noise
-    sim = LinearBladePlant(plant, des.params.dt, des.params.structural_damping, nz, seed,
-                           observe_nodes)
+    cls = NonlinearBladePlant if nonlinear else LinearBladePlant
+    sim = cls(plant, des.params.dt, des.params.structural_damping, nz, seed, observe_nodes)
     est = KalmanEstimator.from_design(des)
     d = des.params.delay_steps
     ctl = LqrController(des.K, des.params.dt, plant.layout.max_voltage, rate_max,
                         delay_steps=d)
     in_flight = [np.zeros(plant.layout.n_actuators) for _ in range(d)]
-    n_s, n_a = sim.C.shape[0], sim.n_act
+    n_s, n_a = plant.linear.SM.shape[0], sim.n_act
     us_h = np.zeros((steps, n_s))
     ua_h = np.zeros((steps, n_a))
     rate_h = np.zeros((steps, n_a))

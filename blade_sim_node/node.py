@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 
-from blade_model.loop import DIRECTIONS, LinearBladePlant, NoiseSpec
+from blade_model.loop import DIRECTIONS, LinearBladePlant, NoiseSpec, NonlinearBladePlant
 from blade_ros import topics
 
 from .common import (
@@ -48,6 +48,8 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "duration": ParamSpec(1.0, "simulated seconds to run, then stop (0: until stopped)"),
     "seed": ParamSpec(0, "seed of the disturbance, command and sensor noise"),
     "open_loop": ParamSpec(False, "apply zero voltage rate and ignore commands"),
+    "plant": ParamSpec("linear", "linear: the full-order linear plant, exact ZOH; nonlinear: "
+                       "the full intrinsic equations integrated by generalized-alpha"),
     "disturbance_std": ParamSpec(0.01, "std of the white disturbance w per sample and "
                                  "component (N, N m)"),
     "disturbance_bandwidth_hz": ParamSpec(0.0, "0: w white per sample; else first-order "
@@ -121,9 +123,14 @@ class BladeSimNode(LoopNode, Node):
         observe = tuple(dict.fromkeys([self.rms_node, *state_nodes]))
         self.state_rows = [observe.index(n) for n in state_nodes]
         self.state_nodes = state_nodes
+        kind = str(v["plant"])
+        if kind not in ("linear", "nonlinear"):
+            msg = f"parameter plant={kind!r}: expected 'linear' or 'nonlinear'"
+            raise NodeConfigError(msg)
+        cls = LinearBladePlant if kind == "linear" else NonlinearBladePlant
         try:
-            self.plant = LinearBladePlant(plant, self.dt, zs, noise, int(v["seed"]), observe)
-        except ValueError as exc:
+            self.plant = cls(plant, self.dt, zs, noise, int(v["seed"]), observe)
+        except (ValueError, BladeError) as exc:
             raise NodeConfigError(str(exc)) from None
         if self.mode == "realtime" and self.d < 1 and not self.open_loop:
             self.log.warning(

@@ -174,3 +174,26 @@ def test_realtime_mode_counts_deadlines_and_latency(design_d1: Path) -> None:
     assert 0 < s["realtime_factor"] <= 1.01
     assert out.lqr is not None
     assert out.lqr["commands"] > 0
+
+
+def test_nonlinear_plant_closes_the_loop_like_run_direct(design0: Path, plant: Any,
+                                                        design0_loaded: Any) -> None:
+    """`plant:=nonlinear`: the nodes around the nonlinear plant reproduce the direct-call
+    loop with the same plant bit for bit."""
+    probes: list[Probe] = []
+
+    def probe(ctx: Any) -> Any:
+        probes.append(Probe(ctx))
+        return probes[-1].node
+
+    steps = 150
+    cfg = LoopConfig(str(design0), duration=steps / 1000, seed=4,
+                     sim={"expected_subscribers": 3, "plant": "nonlinear"},
+                     parameter_services=False)
+    out = _run(cfg, probe)
+    ref = run_direct(plant, design0_loaded, steps, 4, noise=DEFAULT_NOISE, nonlinear=True)
+    p = probes[0]
+    np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
+    np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
+    assert out.sim["steps"] == steps
+    assert np.all(np.isfinite(ref.node_states))
