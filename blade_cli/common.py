@@ -58,30 +58,24 @@ UNIT = bounded_float(0.0, 1.0)  # e.g. the spectral radius rho_inf
 DAMPING_RATIO = bounded_float(0.0, 1.0, hi_open=True)  # structural damping ratio in [0, 1)
 
 
-def nonneg_int(text: str) -> int:
-    """Parse an integer >= 0 (argparse type)."""
-    try:
-        value = int(text)
-    except ValueError:
-        msg = f"expected an integer >= 0, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if value < 0:
-        msg = f"expected an integer >= 0, got {value}"
-        raise argparse.ArgumentTypeError(msg)
-    return value
+def integer_at_least(lo: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``lo``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = lo - 1
+        if value < lo:
+            msg = f"expected an integer >= {lo}, got {text!r}"
+            raise argparse.ArgumentTypeError(msg)
+        return value
+
+    return parse
 
 
-def positive_int(text: str) -> int:
-    """Parse a positive integer (argparse type)."""
-    try:
-        value = int(text)
-    except ValueError:
-        msg = f"expected a positive integer, got {text!r}"
-        raise argparse.ArgumentTypeError(msg) from None
-    if value < 1:
-        msg = f"expected a positive integer, got {value}"
-        raise argparse.ArgumentTypeError(msg)
-    return value
+nonneg_int = integer_at_least(0)
+positive_int = integer_at_least(1)
 
 
 def print_json(data: Any) -> None:
