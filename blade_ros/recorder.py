@@ -25,7 +25,6 @@ from __future__ import annotations
 import hashlib
 import json
 import platform
-import signal
 import subprocess
 import sys
 import time
@@ -33,7 +32,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 from blade_ros import topics as topic_table
@@ -472,23 +470,14 @@ def run_recorder(
         Exit code: 0 on a finalized file, `EXIT_ERROR` when recording or finalizing failed,
         `EXIT_USAGE` for a bad configuration.
     """
-    import rclpy
-    from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
+
+    from blade_ros.session import ros_session
 
     args = list(sys.argv if argv is None else argv)
-    context = Context()
-    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    stop = {"signal": 0}
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop["signal"] = signum
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
-    try:
+    with ros_session(args) as (context, stop):
         from rclpy.node import Node
 
         params = [Parameter(k, value=v)  # type: ignore[no-untyped-call]
@@ -532,11 +521,6 @@ def run_recorder(
                   + (f"; step gaps: {lost}" if lost else ""), file=sys.stderr)
         executor.shutdown()
         node.destroy_node()  # type: ignore[no-untyped-call]
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        if context.ok():
-            rclpy.shutdown(context=context)
     return code
 
 

@@ -18,14 +18,12 @@
 from __future__ import annotations
 
 import gc
-import signal
 import statistics
 import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from blade_ros import topics as topic_table
@@ -145,11 +143,10 @@ def replay(
     Raises:
         ReplayError: Bad rate, unknown topic, or unreadable recording.
     """
-    import rclpy
-    from rclpy.context import Context
     from rclpy.duration import Duration
     from rclpy.node import Node
-    from rclpy.signals import SignalHandlerOptions
+
+    from blade_ros.session import ros_session
 
     if not rate > 0:
         msg = f"rate must be positive, got {rate}"
@@ -163,16 +160,7 @@ def replay(
     # schedule is the receive time line; file order can differ slightly across topics.
     messages = sorted(rec.messages(list(selected)), key=lambda m: m.log_time)
     stats = ReplayStats()
-    context = Context()
-    rclpy.init(args=["blade_replay", *ros_args], context=context,
-               signal_handler_options=SignalHandlerOptions.NO)
-    stop = {"signal": 0}
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop["signal"] = signum
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with ros_session(["blade_replay", *ros_args]) as (context, stop):
         node = Node("blade_replay", context=context)
         pubs: dict[str, Any] = {}
         for name, topic in selected.items():
@@ -235,11 +223,6 @@ def replay(
         ):
             pass
         node.destroy_node()  # type: ignore[no-untyped-call]
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        if context.ok():
-            rclpy.shutdown(context=context)
     return stats
 
 

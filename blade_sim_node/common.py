@@ -28,12 +28,10 @@ import dataclasses
 import json
 import math
 import os
-import signal
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -521,23 +519,14 @@ def run_main(name: str, factory: Callable[[Context], Any],
     Exit codes: 0 (clean), `EXIT_CONFIG` (bad parameters), `EXIT_DESIGN_MISMATCH`,
     `EXIT_ERROR` (anything else the node reported).
     """
-    import rclpy
-    from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+
+    from blade_ros.session import ros_session
 
     args = list(sys.argv if argv is None else argv)
-    context = Context()
-    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-    stop = {"signal": 0}
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop["signal"] = signum
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
     node: Any = None
-    try:
+    with ros_session(args) as (context, stop):
         try:
             node = factory(context)
         except NodeConfigError as exc:
@@ -561,9 +550,4 @@ def run_main(name: str, factory: Callable[[Context], Any],
             code = EXIT_ERROR
         executor.shutdown()
         node.destroy_node()
-    finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
-        if context.ok():
-            rclpy.shutdown(context=context)
     return code
