@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import array
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -15,16 +14,6 @@ from blade_ros import topics
 #: The nodes' default noise (blade_sim parameters): 0.01 N white on f2, f3, m1 of every
 #: element, 10 V/s command noise, the blade's 1 mV sensor noise.
 DEFAULT_NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
-
-
-def wait_until(pred: Callable[[], bool], timeout: float, what: str, step: float = 0.05) -> None:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return
-        time.sleep(step)
-    msg = f"timed out after {timeout} s waiting for {what}"
-    raise AssertionError(msg)
 
 
 class Probe:

@@ -18,7 +18,8 @@ import pytest
 
 from blade_ros.mcap_read import Recording
 
-from .helpers import SpinThread, reference_in_child, wait_until
+from ..ros.helpers import wait_until
+from .helpers import SpinThread, reference_in_child
 
 BLADE = str(Path(sys.prefix) / "bin" / "blade")
 LOOP_TOPICS = ("/sensor_voltages", "/disturbance", "/modal_estimate", "/actuator_command",
