@@ -106,6 +106,29 @@ class _BudgetError(Exception):
     pass
 
 
+def _ivp_functions(prob: Any, ss: SteadyState, constant_e: bool, budget: float,
+                   wall0: float) -> tuple[Callable[..., np.ndarray], Callable[..., np.ndarray]]:
+    """Right-hand side ẋ = −E(x)⁻¹ f(x, 0, t) and its Jacobian for solve_ivp (E factored once
+    when it is constant); the right-hand side stops the run past ``budget`` wall seconds."""
+    z0 = np.zeros(prob.size)
+    e_lu = sla.lu_factor(prob.rate_matrix(ss.x, 0.0))
+
+    def rate_lu(x: np.ndarray) -> Any:
+        return e_lu if constant_e else sla.lu_factor(prob.rate_matrix(x, 0.0))
+
+    def f(t: float, x: np.ndarray) -> np.ndarray:
+        if time.perf_counter() - wall0 > budget:
+            raise _BudgetError
+        out: np.ndarray = -sla.lu_solve(rate_lu(x), prob.residual(x, z0, t))
+        return out
+
+    def jac(t: float, x: np.ndarray) -> np.ndarray:
+        out: np.ndarray = -sla.lu_solve(rate_lu(x), prob.state_matrix(x, z0, t))
+        return out
+
+    return f, jac
+
+
 def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, label: str,
                      budget: float, dt: float = 1e-3, duration: float = 0.3) -> None:
     disc = ss.disc
@@ -154,8 +177,6 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
           f" error {e_ga:.3e}")
     scale = prob.scale(ss.x)
     constant_e = not damp.time_constant > 0
-    e_lu = sla.lu_factor(prob.rate_matrix(ss.x, 0.0))
-    z0 = np.zeros(prob.size)
     t_eval = np.arange(samples + 1) * dt
     for method in ("BDF", "Radau"):
         found = False
@@ -163,18 +184,7 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
             start = time.process_time()
             wall0 = time.perf_counter()
 
-            def rate_lu(x: np.ndarray) -> Any:
-                return e_lu if constant_e else sla.lu_factor(prob.rate_matrix(x, 0.0))
-
-            def f(t: float, x: np.ndarray, _s: float = wall0) -> np.ndarray:
-                if time.perf_counter() - _s > budget:
-                    raise _BudgetError
-                out: np.ndarray = -sla.lu_solve(rate_lu(x), prob.residual(x, z0, t))
-                return out
-
-            def jac(t: float, x: np.ndarray) -> np.ndarray:
-                out: np.ndarray = -sla.lu_solve(rate_lu(x), prob.state_matrix(x, z0, t))
-                return out
+            f, jac = _ivp_functions(prob, ss, constant_e, budget, wall0)
 
             try:
                 sol = solve_ivp(f, (0.0, duration), ss.x, method=method, jac=jac, rtol=rtol,
@@ -316,9 +326,7 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
           f"{duration:g} s, reference generalized-alpha dt/32 ({wall_ref:.1f} s)")
     print(f"generalized-alpha dt = {dt * 1e3:g} ms: {wall_ga:.3f} s cpu, error {e_ga:.3e}")
     scale = prob.scale(ss.x)
-    z0 = np.zeros(prob.size)
     constant_e = not damping.time_constant > 0
-    e_lu = sla.lu_factor(prob.rate_matrix(ss.x, 0.0))
     root = root_values(ss.motion)
     for method in ("BDF", "Radau"):
         found = False
@@ -336,18 +344,7 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
                             None, ua_k + (t - t_k) * uad, uad, root, zero6))
                     prob.excitation = plant._excitation
 
-                    def rate_lu(x_: np.ndarray) -> Any:
-                        return e_lu if constant_e else sla.lu_factor(prob.rate_matrix(x_, 0.0))
-
-                    def f(t: float, x_: np.ndarray, _s: float = wall0) -> np.ndarray:
-                        if time.perf_counter() - _s > budget:
-                            raise _BudgetError
-                        out: np.ndarray = -sla.lu_solve(rate_lu(x_), prob.residual(x_, z0, t))
-                        return out
-
-                    def jac(t: float, x_: np.ndarray) -> np.ndarray:
-                        out: np.ndarray = -sla.lu_solve(rate_lu(x_), prob.state_matrix(x_, z0, t))
-                        return out
+                    f, jac = _ivp_functions(prob, ss, constant_e, budget, wall0)
 
                     sol = solve_ivp(f, (t_k, t_k + dt), x, method=method, jac=jac, rtol=rtol,
                                     atol=rtol * scale)
