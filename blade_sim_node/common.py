@@ -430,6 +430,7 @@ class LoopNode:
         self.design = load_node_design(self.values, need_arrays)
         self.log: Any = node.get_logger()
         self.burst = BurstLog(self.log.warning, float(self.values["burst_quiet"]))
+        self.max_jump = int(self.values["max_step_jump"])
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 
         from blade_ros import topics
@@ -459,6 +460,20 @@ class LoopNode:
         node: Any = self
         return {"use_sim_time": bool(node.get_parameter("use_sim_time").value),
                 "node_time_ns": int(node.get_clock().now().nanoseconds)}
+
+    def step_in_order(self, topic: str, k: int, last: int | None) -> bool:
+        """Whether step ``k`` on ``topic`` may follow ``last``: a step not after ``last`` is
+        rejected as ``stale_step``, a jump beyond ``max_step_jump`` as ``step_jump`` (both
+        counted and logged once per burst)."""
+        if last is None:
+            return True
+        if k <= last:
+            self.burst.reject("stale_step", f"{topic} k={k}: not after step {last}")
+            return False
+        if k - last > self.max_jump:
+            self.burst.reject("step_jump", f"{topic} k={k}: jumps {k - last} steps after {last}")
+            return False
+        return True
 
     def check_digest(self, frame_digest: str, topic: str) -> None:
         """Refuse a message of another design: raises :class:`DesignMismatchError`."""

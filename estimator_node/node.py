@@ -73,7 +73,6 @@ class EstimatorNode(LoopNode, Node):
         self.n_s, self.n_act, self.n_x = c.shape[0], bd.shape[1], ad.shape[0]
         self.d = des.params.delay_steps
         self.command_wait = float(self.values["command_wait"])
-        self.max_jump = int(self.values["max_step_jump"])
         self.msg_cls = ModalEstimate
         self.pub = self.create_publisher(ModalEstimate, topics.MODAL_ESTIMATE.name,
                                          topics.qos_profile(topics.MODAL_ESTIMATE.qos),
@@ -114,15 +113,8 @@ class EstimatorNode(LoopNode, Node):
             self.burst.reject("malformed_frame", f"sensor_voltages k={k}: frame_id without "
                               "the applied command index")
             return
-        if self.last_seen is not None:
-            if k <= self.last_seen:
-                self.burst.reject("stale_step", f"sensor_voltages k={k}: not after step "
-                                  f"{self.last_seen}")
-                return
-            if k - self.last_seen > self.max_jump:
-                self.burst.reject("step_jump", f"sensor_voltages k={k}: jumps "
-                                  f"{k - self.last_seen} steps after {self.last_seen}")
-                return
+        if not self.step_in_order("sensor_voltages", k, self.last_seen):
+            return
         self.last_seen = k
         self.pending.append(_Pending(k, us, applied, msg.header.stamp))
         self._process()
@@ -134,15 +126,8 @@ class EstimatorNode(LoopNode, Node):
         if rate is None:
             self.burst.reject(reason, f"actuator_command k={k}: {detail}")
             return
-        if self.last_cmd is not None:
-            if k <= self.last_cmd:
-                self.burst.reject("stale_step", f"actuator_command k={k}: not after step "
-                                  f"{self.last_cmd}")
-                return
-            if k - self.last_cmd > self.max_jump:
-                self.burst.reject("step_jump", f"actuator_command k={k}: jumps "
-                                  f"{k - self.last_cmd} steps after {self.last_cmd}")
-                return
+        if not self.step_in_order("actuator_command", k, self.last_cmd):
+            return
         self.last_cmd = k
         self.cmds[k] = rate
         self._process()

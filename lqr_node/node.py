@@ -91,7 +91,6 @@ class LqrNode(LoopNode, Node):
         self.ctl = LqrController(gain, des.dt, des.blade.actuators.max_voltage,
                                  float(v["rate_limit"]), self.watchdog, delay_steps=self.d)
         self.timeout = float(v["estimate_timeout"])
-        self.max_jump = int(v["max_step_jump"])
         self.msg_cls = ActuatorCommand
         self.pub = self.create_publisher(ActuatorCommand, topics.ACTUATOR_COMMAND.name,
                                          topics.qos_profile(topics.ACTUATOR_COMMAND.qos),
@@ -129,16 +128,9 @@ class LqrNode(LoopNode, Node):
             self.burst.reject("malformed_frame", f"sensor_voltages: {exc}")
             return
         self.check_digest(digest, topics.SENSOR_VOLTAGES.name)
-        if self.last_sensor is not None:
-            if k <= self.last_sensor:
-                self.burst.reject("stale_step", f"sensor_voltages k={k}: not after step "
-                                  f"{self.last_sensor}")
-                return
-            if k - self.last_sensor > self.max_jump:
-                self.burst.reject("step_jump", f"sensor_voltages k={k}: jumps "
-                                  f"{k - self.last_sensor} steps after {self.last_sensor}")
-                return
-        else:
+        if not self.step_in_order("sensor_voltages", k, self.last_sensor):
+            return
+        if self.last_sensor is None:
             self.first_sensor = k
         self.last_sensor = k
         if k <= self.decided:
@@ -166,15 +158,8 @@ class LqrNode(LoopNode, Node):
         if x is None:
             self.burst.reject(reason, f"modal_estimate k={k}: {detail}")
             return
-        if self.last_est is not None:
-            if k <= self.last_est:
-                self.burst.reject("stale_step", f"modal_estimate k={k}: not after step "
-                                  f"{self.last_est}")
-                return
-            if k - self.last_est > self.max_jump:
-                self.burst.reject("step_jump", f"modal_estimate k={k}: jumps "
-                                  f"{k - self.last_est} steps after {self.last_est}")
-                return
+        if not self.step_in_order("modal_estimate", k, self.last_est):
+            return
         self.last_est = k
         self.last_x = x
         if k <= self.decided:
