@@ -137,9 +137,11 @@ def test_acceptance3_killed_estimator_trips_the_watchdog_and_restart_resumes(
         wait_until(lambda: p.newest(p.ua_dot) > 300, 120, "300 closed-loop steps")
         est.kill()
         est.wait()
-        last_estimate = max(p.estimate_steps)
         wait_until(lambda: any(n.startswith("lqr") and "WATCHDOG" in msg
                                for n, _, msg, _ in p.diag), 60, "the watchdog on diagnostics")
+        # Read the dead estimator's last step only now: every estimate it sent has reached the
+        # probe by the time the watchdog tripped (read at the kill, the probe could lag).
+        last_estimate = max(p.estimate_steps)
         wait_until(lambda: p.newest(p.ua_dot) > last_estimate + periods + 60, 60,
                    "the plant to keep stepping")
         trip = [(lvl, msg) for n, lvl, msg, _ in p.diag if n.startswith("lqr")
