@@ -50,6 +50,7 @@ from blade_model.timeint import (
     BladeProblem,
     Excitation,
     GeneralizedAlpha,
+    LinearCorrection,
     NonlinearPlant,
     energy,
     jacobi_integral,
@@ -249,33 +250,36 @@ def energy_trend(blade: Blade, ss: SteadyState, duration: float, dt: float) -> N
     loaded = solve_steady(disc, ss.motion, Loads(tip_force=np.array([0.0, 0.0, tip])))
     e_ss = sum(energy(disc, ss.nodal))
     j_ss = jacobi_integral(disc, ss.nodal, ss.motion)
+    corrected = LinearCorrection.pole_correction(linearize(ss))
     print(f"\n4. free vibration after releasing a {tip:.3g} N flap tip load: {duration:g} s, "
           f"dt = {dt * 1e3:g} ms, no structural damping (energies relative to the steady "
-          "state, J)")
-    print(f"{'rho_inf':>7} {'T+U first s (mean)':>19} {'T+U last s (mean)':>18} "
+          "state, J); Eq. 15 as discretized, and with the pole correction (LinearCorrection)")
+    print(f"{'equations':>10} {'rho_inf':>7} {'T+U first s':>12} {'T+U last s':>11} "
           f"{'J first s (mean)':>17} {'J last s (mean)':>16} {'J change %':>11} "
           f"{'J slope %/s':>12}")
-    for rho in (1.0, 0.9, 0.5):
-        plant = NonlinearPlant(disc, ss.motion, dt, initial=loaded, rho_inf=rho)
-        es, js, ts = [], [], []
-        failed = ""
-        for k in range(round(duration / dt)):
-            try:
-                plant.step()
-            except ConvergenceError:
-                failed = f"  Newton failed at t = {plant.t:.3f} s (the run stops there)"
-                break
-            if k % 5 == 0:
-                ts.append(plant.t)
-                es.append(sum(energy(disc, plant.nodal)) - e_ss)
-                js.append(jacobi_integral(disc, plant.nodal, ss.motion, plant.ua) - j_ss)
-        e, j, t = np.asarray(es), np.asarray(js), np.asarray(ts)
-        first, last = t <= t[0] + 1.0, t >= t[-1] - 1.0
-        slope = np.polyfit(t, j, 1)[0]
-        print(f"{rho:>7.2f} {e[first].mean():>19.6g} {e[last].mean():>18.6g} "
-              f"{j[first].mean():>17.6g} {j[last].mean():>16.6g} "
-              f"{100 * (j[last].mean() / j[first].mean() - 1):>11.3f} "
-              f"{100 * slope / j[first].mean():>12.4f}{failed}")
+    for label, corr in (("Eq. 15", None), ("corrected", corrected)):
+        for rho in (1.0, 0.9, 0.5):
+            plant = NonlinearPlant(disc, ss.motion, dt, initial=loaded, rho_inf=rho,
+                                   correction=corr)
+            es, js, ts = [], [], []
+            failed = ""
+            for k in range(round(duration / dt)):
+                try:
+                    plant.step()
+                except ConvergenceError:
+                    failed = f"  Newton failed at t = {plant.t:.3f} s (the run stops there)"
+                    break
+                if k % 5 == 0:
+                    ts.append(plant.t)
+                    es.append(sum(energy(disc, plant.nodal)) - e_ss)
+                    js.append(jacobi_integral(disc, plant.nodal, ss.motion, plant.ua) - j_ss)
+            e, j, t = np.asarray(es), np.asarray(js), np.asarray(ts)
+            first, last = t <= t[0] + 1.0, t >= t[-1] - 1.0
+            slope = np.polyfit(t, j, 1)[0]
+            print(f"{label:>10} {rho:>7.2f} {e[first].mean():>12.6g} {e[last].mean():>11.6g} "
+                  f"{j[first].mean():>17.6g} {j[last].mean():>16.6g} "
+                  f"{100 * (j[last].mean() / j[first].mean() - 1):>11.3f} "
+                  f"{100 * slope / j[first].mean():>12.4f}{failed}")
 
 
 def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,

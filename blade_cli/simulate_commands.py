@@ -16,7 +16,13 @@ from blade_model.errors import BladeError, BladeFileError, ConvergenceError
 from blade_model.fe import Discretization, discretize
 from blade_model.linear import linearize
 from blade_model.steady import Loads, SteadyState, solve_steady
-from blade_model.timeint import NonlinearPlant, deformed_line, energy, linear_plant
+from blade_model.timeint import (
+    LinearCorrection,
+    NonlinearPlant,
+    deformed_line,
+    energy,
+    linear_plant,
+)
 
 from .common import POSITIVE, UNIT, error, positive_int, print_json, vector3
 
@@ -46,8 +52,9 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         description="Simulate the blade from its rotating steady state. A tip load is applied "
         "suddenly at t = 0 (dead load, b frame), or released at t = 0 with --release. "
         "The nonlinear plant integrates Eq. (15) with generalized-alpha; the linear plant "
-        "steps the exact ZOH discretization of Eq. (19). Both carry the same structural "
-        "damping (blade_model.damping).")
+        "steps the exact ZOH discretization of Eq. (19). Both carry the same damping: "
+        "Kelvin-Voigt (blade_model.damping, --zeta on the anchor modes) or modal (pole "
+        "correction, --zeta on every mode: the sim loop's plants).")
     p.add_argument("blade", metavar="BLADE", nargs="?", default=None,
                    help=f"blade YAML file or packaged name (default: {default_blade()})")
     p.add_argument("--duration", type=POSITIVE, default=1.0, metavar="S",
@@ -71,7 +78,14 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--release", action="store_true",
                    help="start from the steady state under the tip load and remove it at t = 0")
     p.add_argument("--zeta", type=float, default=0.008,
-                   help="structural damping ratio on the anchor modes (default 0.008; 0: none)")
+                   help="structural damping ratio on the anchor modes (kelvin-voigt) or on "
+                   "every mode (modal); default 0.008; 0: none")
+    p.add_argument("--damping", choices=("kelvin-voigt", "modal"), default="kelvin-voigt",
+                   help="kelvin-voigt: strain-rate damping tuned on --damping-anchors (Eq. 15 "
+                   "as discretized otherwise); modal: every pole of the linearization moved "
+                   "to the imaginary axis and then to --zeta, in the nonlinear equations too "
+                   "(timeint.LinearCorrection; no growth from the discretization's damping "
+                   "errors even with --zeta 0 and --rho-inf 0.9)")
     p.add_argument("--damping-anchors", type=_anchors, default=(0, 3), metavar="I[,J]",
                    help="modes that get exactly --zeta: one (Kelvin-Voigt only) or two "
                    "(Rayleigh-like), indices in frequency order or labels (default 0,3)")
@@ -135,8 +149,13 @@ def _simulate(args: argparse.Namespace) -> int:
     lin = linearize(ss)
     if args.zeta < 0 or args.zeta >= 1:
         return error(f"--zeta must be in [0, 1), got {args.zeta}")
-    damping = tune(lin, args.zeta, args.damping_anchors) if args.zeta > 0 \
-        else StructuralDamping()
+    correction = None
+    if args.damping == "modal":
+        damping = StructuralDamping()
+        correction = LinearCorrection.pole_correction(lin, args.zeta)
+    else:
+        damping = tune(lin, args.zeta, args.damping_anchors) if args.zeta > 0 \
+            else StructuralDamping()
     start = solve_steady(disc, motion, loads) if args.release else ss
     steps = max(1, round(args.duration / args.dt))
     progress = _Progress(not args.no_progress, steps * args.dt)
@@ -160,7 +179,8 @@ def _simulate(args: argparse.Namespace) -> int:
         tip_f = None if args.release else args.tip_force
         tip_m = None if args.release else args.tip_moment
         plant = NonlinearPlant(disc, motion, args.dt, initial=start, tip_force=tip_f,
-                               tip_moment=tip_m, damping=damping, rho_inf=args.rho_inf)
+                               tip_moment=tip_m, damping=damping, rho_inf=args.rho_inf,
+                               correction=correction)
         record(0, plant.x, plant.nodal)
         wall0 = time.perf_counter()
         for k in range(steps):
@@ -169,7 +189,8 @@ def _simulate(args: argparse.Namespace) -> int:
             record(k + 1, plant.x, plant.nodal)
             progress(k + 1, steps, (k + 1) * args.dt, time.perf_counter() - wall0)
     else:
-        lp, _ = linear_plant(lin, args.dt, damping=damping, tip_load_inputs=True)
+        lp, _ = linear_plant(lin, args.dt, damping=damping, tip_load_inputs=True,
+                             correction=correction)
         n_in = lp.system.Bd.shape[1]
         u = np.zeros(n_in)
         if not args.release:
@@ -225,7 +246,9 @@ def _print_summary(blade: Blade, ss: SteadyState, args: argparse.Namespace,
     print(f"{blade.name}: {ss.disc.n_elements} elements, omega = ({om[0]:g}, {om[1]:g}, "
           f"{om[2]:g}) rad/s, {args.plant} plant, dt = {args.dt:g} s, rho_inf = "
           f"{args.rho_inf:g}")
-    if damping.enabled:
+    if args.damping == "modal":
+        print(f"damping: modal, pole-corrected, zeta = {args.zeta:g} on every mode")
+    elif damping.enabled:
         print(f"damping: zeta = {args.zeta:g} on {', '.join(damping.anchors)} (Kelvin-Voigt "
               f"beta = {damping.time_constant:.4g} s, relative-velocity alpha = "
               f"{damping.mass_coefficient:.4g} 1/s)")

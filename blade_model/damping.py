@@ -30,9 +30,12 @@ become overdamped (ζ ≫ 1): physically right for a viscous law and harmless fo
 integrator.
 
 Relation to the linear modal plant. :func:`blade_model.modal.modal_blocks` applies one ratio
-ζs to every kept mode after pole correction. Both plants agree on the reference mode; the
-other modes of the nonlinear (and of the damped full linear, :func:`damped_linear_model`)
-plant have the ratios :func:`damping_ratios` reports instead of ζs.
+ζs to every kept mode after pole correction. With this model both plants agree on the
+reference mode; the other modes of the nonlinear (and of the damped full linear,
+:func:`damped_linear_model`) plant have the ratios :func:`damping_ratios` reports instead
+of ζs. The alternative that makes the nonlinear plant's linearization *equal* the linear
+modal plant's (every mode at ζs, pole-corrected) is
+:class:`blade_model.timeint.LinearCorrection`; the sim loop's nonlinear plant uses that.
 """
 
 from __future__ import annotations

@@ -198,23 +198,24 @@ class NonlinearBladePlant(_SimulatedPlant):
     """The full nonlinear intrinsic equations (Eq. 15), integrated by generalized-α
     (:class:`blade_model.timeint.NonlinearPlant`, ρ∞ = 0.5) from the steady state.
 
-    Structural damping: the Kelvin-Voigt + relative-velocity model of
-    :mod:`blade_model.damping`, tuned to ζs on the first and fourth modes (the linear plant
-    instead gives every mode ζs modally). Sensors: ``SM (X̂ − X̂_ss) + SA ua`` (Eq. 18,
-    AC-coupled like the linear plant's); ``w`` acts in the B frame (follower).
+    Damping: the same as the linear plant's — every pole of the linearization moved onto the
+    imaginary axis and then to ζs (pole correction carried into the nonlinear equations,
+    :class:`blade_model.timeint.LinearCorrection`), so the two plants differ only by the
+    nonlinear terms. Without it the discretized equations' own damping errors (ζ down to
+    −1.4e-3 on the ATR) would make an undamped blade gain energy (issue 6, acceptance 5).
+    Sensors: ``SM (X̂ − X̂_ss) + SA ua`` (Eq. 18, AC-coupled like the linear plant's); ``w``
+    acts in the B frame (follower).
     """
 
     def __init__(self, plant: Plant, dt: float, structural_damping: float, noise: NoiseSpec,
                  seed: int, observe_nodes: Sequence[int] = (6,), rho_inf: float = 0.5) -> None:
-        from .damping import NONE, tune
-        from .timeint import NonlinearPlant
+        from .timeint import LinearCorrection, NonlinearPlant
 
         super().__init__(plant, dt, noise, seed, observe_nodes)
         ss = plant.steady
-        damping = tune(plant.linear, structural_damping, (0, 3)) if structural_damping \
-            else NONE
-        self.sim = NonlinearPlant(plant.disc, ss.motion, self.dt, initial=ss, damping=damping,
-                                  rho_inf=rho_inf)
+        correction = LinearCorrection.pole_correction(plant.linear, structural_damping)
+        self.sim = NonlinearPlant(plant.disc, ss.motion, self.dt, initial=ss,
+                                  correction=correction, rho_inf=rho_inf)
         self._x_ss = ss.x.copy()
         self._nodal_ss = ss.nodal.copy()
 

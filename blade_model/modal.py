@@ -309,6 +309,30 @@ def modal_blocks(eigenvalues: ComplexArray, *, pole_correction: bool,
     return a
 
 
+def modal_correction(lin: LinearModel, *, structural_damping: float = 0.0) -> FloatArray:
+    """(12N, 12N) K such that ``ẋ = (A + K) x`` has the pole-corrected spectrum of Eq. 20.
+
+    ``A + K = Θ_R blocks(λ, corrected, ζs) W`` over *all* modes, i.e. every pole moved onto
+    the imaginary axis at its own |λ| (Section 3.2: the discretized intrinsic equations'
+    damping errors, ζ from −1.4e-3 to +1.5e-3 on the ATR) and then, with ``structural_damping``
+    ζs > 0, to ``σ = −ζs |λ|`` — the full-order linear plant of the sim loop. Added to the
+    nonlinear equations as ``R − J_Ẋ K (x − x_ss)`` (:class:`blade_model.timeint.BladeProblem`
+    ``correction``) it gives the nonlinear plant exactly that linearization at the steady
+    state. Needs a complete set of oscillatory modes (dense eigen-solve, left vectors).
+    """
+    modes = compute_modes(lin, sparse=False)
+    if 2 * len(modes) != lin.n_x:
+        msg = (f"modal correction needs {lin.n_x // 2} oscillatory modes, the linearization "
+               f"has {len(modes)} (real eigenvalues: rigid or overdamped directions)")
+        raise ValueError(msg)
+    basis, proj = real_modal_basis(modes)
+    lam = modes.eigenvalues
+    delta = (modal_blocks(lam, pole_correction=True, structural_damping=structural_damping)
+             - modal_blocks(lam, pole_correction=False))
+    k: FloatArray = basis @ delta @ proj
+    return k
+
+
 def modal_reduction(lin: LinearModel, modes: Modes, *, pole_correction: bool = True,
                     structural_damping: float = 0.0) -> ModalModel:
     """Reduce Eq. (19) to the given modes plus the ua states, in real modal form (Eq. 20)."""

@@ -40,7 +40,19 @@ without that a scheme that carries ż across the jump is only first-order accura
 
 Energy: :func:`energy` gives kinetic + strain energy (Eqs. 10-11, element-barred values). A
 root driven at constant ω does work on the blade, so T + U is not conserved in rotation; the
-conserved quantity (v = 0) is :func:`jacobi_integral`, ``T + U − ω·h``.
+conserved quantity (v = 0) is :func:`jacobi_integral`, ``T + U − ω·h``. The discretized
+equations themselves are not conservative: their linearization has damping errors of both
+signs (the paper's Section 3.2; ATR at 12 elements: ζ from −1.4e-3 to +1.5e-3, e.g. bf3 at
+394 rad/s −6.8e-5, shrinking ~1/N²). Numerical dissipation out-damps the negative ones only
+where it is strong enough: ρ∞ = 0.5 at Δt = 1 ms does, ρ∞ = 0.9 (dissipation ~1e-6 per step
+at ωΔt = 0.4) does not and the energy of an undamped rotating ATR grows. The remedy is the
+paper's own, carried into the nonlinear equations: :class:`LinearCorrection` (pole
+correction; then ρ∞ = 0.9 and 0.5 lose energy and ρ∞ = 1 keeps it; ``bench_timeint`` part 4).
+
+Damping, and how the two plants relate: either the physical Kelvin-Voigt model of
+:mod:`blade_model.damping` (ζs on chosen modes, ζ rising with frequency; the raw Eq. 15
+model, which it out-damps), or modal damping through :class:`LinearCorrection` with ζs —
+the full-order linear plant of the sim loop exactly, at the linearization (tested).
 
 Use from the sim loop (one control period Δt):
 
@@ -91,6 +103,7 @@ __all__ = [
     "DiscreteStateSpace",
     "Excitation",
     "GeneralizedAlpha",
+    "LinearCorrection",
     "LinearPlant",
     "LinearProblem",
     "NonlinearPlant",
@@ -469,6 +482,36 @@ def constant_excitation(disc: Discretization, motion: Motion, w: FloatArray | No
     return lambda _t: exc
 
 
+@dataclasses.dataclass(frozen=True)
+class LinearCorrection:
+    """A constant linear term ``−G (x − x_ref)`` added to the residual of Eq. (15).
+
+    :meth:`pole_correction` builds the paper's pole correction (Section 3.2) for the
+    nonlinear plant: ``G = J_Ẋ K`` with K from :func:`blade_model.modal.modal_correction`,
+    so that the corrected equations, linearized at the steady state ``x_ref``, have every
+    pole on the imaginary axis (then at ζs) — the full-order linear plant of the sim loop.
+    The discretized equations' damping errors (the ATR's ζ from −1.4e-3 to +1.5e-3 at
+    12 elements, shrinking ~1/N²) are what make an undamped rotating blade gain energy
+    under a scheme of little dissipation (ρ∞ = 0.9 or 1, see ``bench/bench_timeint.py``
+    part 4). The term is dense (12N × 12N); it enters the dense Newton matrix and is left
+    out of the banded/sparse ones (simplified Newton: |K| ~ 1e-4 |A| on the ATR).
+
+    Attributes:
+        gain: G (12N, 12N); reference: x_ref (12N,).
+    """
+
+    gain: FloatArray
+    reference: FloatArray
+
+    @classmethod
+    def pole_correction(cls, lin: LinearModel, structural_damping: float = 0.0
+                        ) -> LinearCorrection:
+        from .modal import modal_correction
+
+        k = modal_correction(lin, structural_damping=structural_damping)
+        return cls(np.asarray(lin.JXdot @ k), np.array(lin.steady.x, dtype=float))
+
+
 class BladeProblem:
     """Eq. (15) for all elements as a first-order implicit system (module docstring).
 
@@ -478,14 +521,21 @@ class BladeProblem:
         tip_force, tip_moment: (3,) dead tip loads, b frame (constant); zero: free tip.
         damping: structural damping (:mod:`blade_model.damping`).
         solver: 'dense', 'banded', 'sparse' or 'auto' (dense up to DENSE_LIMIT unknowns).
+        correction: a constant linear term (:class:`LinearCorrection`), e.g. pole correction.
     """
 
     def __init__(self, disc: Discretization, excitation: ExcitationFn, *,
                  tip_force: FloatArray | None = None, tip_moment: FloatArray | None = None,
-                 damping: StructuralDamping = NONE, solver: str = "auto") -> None:
+                 damping: StructuralDamping = NONE, solver: str = "auto",
+                 correction: LinearCorrection | None = None) -> None:
         self.disc = disc
         self.excitation = excitation
         self.damping = damping
+        if correction is not None and correction.gain.shape != (disc.n_unknowns,) * 2:
+            msg = (f"correction gain has shape {correction.gain.shape}, the discretization "
+                   f"needs ({disc.n_unknowns}, {disc.n_unknowns})")
+            raise ValueError(msg)
+        self.correction = correction
         self.loads = Loads(tip_force=np.zeros(3) if tip_force is None else
                            np.asarray(tip_force, dtype=float),
                            tip_moment=np.zeros(3) if tip_moment is None else
@@ -622,6 +672,8 @@ class BladeProblem:
         xn = self.nodal(z, exc.root)
         xd = self.nodal(zdot, exc.root_dot, np.zeros(6))
         f = self.element_residual(xn, xd, exc).reshape(-1)
+        if self.correction is not None:
+            f -= self.correction.gain @ (z[: self.n_x] - self.correction.reference)
         if not self.dead:
             return f
         return np.concatenate([f, z[self.n_x:] - self._dead_tip_values(xn, exc.ua)])
@@ -691,6 +743,7 @@ class BladeProblem:
             mat[rows, cols] = vals
             for r_i, c_i, v in extra:
                 mat[r_i, c_i] = v
+            self._add_correction(mat, c_z)
             return _Dense(mat)
         all_r = np.concatenate([rows, *(e[0] for e in extra)])
         all_c = np.concatenate([cols, *(e[1] for e in extra)])
@@ -716,7 +769,12 @@ class BladeProblem:
             dcx, dct = dead_load_columns(self.disc, dtl)
             mat[self.n_x:, :self.n_x] = -c_z * dcx
             mat[self.n_x:, self.n_x:] = c_z * (np.eye(6) - dct)
+        self._add_correction(mat, c_z)
         return mat
+
+    def _add_correction(self, mat: FloatArray, c_z: float) -> None:
+        if self.correction is not None and c_z:
+            mat[: self.n_x, : self.n_x] -= c_z * self.correction.gain
 
     def scale(self, z: FloatArray) -> FloatArray:
         """Per-group magnitudes (F, M, V, Ω), each at least _CROSS times its partner group
@@ -857,8 +915,8 @@ class NonlinearPlant:
             tip load, so a given tip load is applied suddenly at t0).
         ua0: initial actuator voltages (n_act,).
         tip_force, tip_moment: dead tip loads (b frame), applied from t0.
-        damping: structural damping; rho_inf: ρ∞; tol, reuse_jacobian, solver: see
-            :class:`GeneralizedAlpha` and :class:`BladeProblem`.
+        damping: structural damping; rho_inf: ρ∞; tol, reuse_jacobian, solver, correction:
+            see :class:`GeneralizedAlpha` and :class:`BladeProblem`.
     """
 
     def __init__(self, disc: Discretization, motion: Motion, dt: float, *,
@@ -867,7 +925,7 @@ class NonlinearPlant:
                  damping: StructuralDamping = NONE, rho_inf: float = 0.5,
                  root_motion: Callable[[float], tuple[FloatArray, FloatArray]] | None = None,
                  tol: float = 1e-10, reuse_jacobian: bool = True, solver: str = "auto",
-                 t0: float = 0.0) -> None:
+                 t0: float = 0.0, correction: LinearCorrection | None = None) -> None:
         na = disc.n_actuators
         self.disc = disc
         self.motion = motion
@@ -884,7 +942,8 @@ class NonlinearPlant:
         if damping.mass_coefficient > 0:
             damping = damping.with_reference(initial.nodal)
         self.problem = BladeProblem(disc, self._excitation, tip_force=tip_force,
-                                    tip_moment=tip_moment, damping=damping, solver=solver)
+                                    tip_moment=tip_moment, damping=damping, solver=solver,
+                                    correction=correction)
         x0 = np.asarray(initial.x, dtype=float)
         z0 = np.concatenate([x0, self.problem.consistent_tip(x0, t0)]) if self.problem.dead \
             else x0
@@ -1007,7 +1066,8 @@ class LinearPlant:
 
 
 def linear_plant(lin: LinearModel, dt: float, *, damping: StructuralDamping = NONE,
-                 tip_load_inputs: bool = False) -> tuple[LinearPlant, StateSpace]:
+                 tip_load_inputs: bool = False, correction: LinearCorrection | None = None
+                 ) -> tuple[LinearPlant, StateSpace]:
     """The exact ZOH plant of the (damped) Eq. (19) model about ``lin.steady``.
 
     Args:
@@ -1016,6 +1076,8 @@ def linear_plant(lin: LinearModel, dt: float, *, damping: StructuralDamping = NO
         damping: structural damping (only J_Ẋ changes, :func:`damping.damped_linear_model`).
         tip_load_inputs: append 6 inputs: a dead tip force/moment perturbation (b frame),
             entering as ``δ(F̂ᴺ, M̂ᴺ) = Cᴺ δ(P_b, Q_b)`` through ∂f/∂(tip values).
+        correction: the nonlinear plant's constant linear term (:class:`LinearCorrection`),
+            linearized the same way (``J_X → J_X − G``).
 
     Returns:
         The plant and the continuous system it discretizes.
@@ -1024,6 +1086,10 @@ def linear_plant(lin: LinearModel, dt: float, *, damping: StructuralDamping = NO
 
     lin_d = damped_linear_model(lin, damping)
     system = lin_d.state_space()
+    if correction is not None:
+        a = system.A.copy()
+        a[: lin.n_x, : lin.n_x] += sla.solve(lin_d.JXdot.toarray(), correction.gain)
+        system = StateSpace(a, system.B, system.C)
     if tip_load_inputs:
         ss = lin.steady
         c_tip = ss.reference_line().rotation[-1]

@@ -17,12 +17,13 @@ from blade_model.blade import Blade, load_blade
 from blade_model.damping import StructuralDamping, damped_linear_model, damping_ratios, tune
 from blade_model.fe import Discretization, discretize, element_residual
 from blade_model.linear import linearize
-from blade_model.steady import Loads, SteadyState, solve_steady
+from blade_model.steady import Loads, SteadyState, root_values, solve_steady
 from blade_model.timeint import (
     AlphaParameters,
     BladeProblem,
     Excitation,
     GeneralizedAlpha,
+    LinearCorrection,
     LinearProblem,
     NonlinearPlant,
     deformed_line,
@@ -243,8 +244,10 @@ def test_zoh_of_a_modal_block_is_a_damped_rotation() -> None:
                                atol=1e-14)
 
 
-def test_small_amplitude_response_matches_the_linear_zoh_plant() -> None:
-    """Acceptance 3 (fast version: Table 1 blade, 6 elements, 3.189 rad/s, damped).
+@pytest.mark.parametrize("model", ["kelvin-voigt", "modal"])
+def test_small_amplitude_response_matches_the_linear_zoh_plant(model: str) -> None:
+    """Acceptance 3 (fast version: Table 1 blade, 6 elements, 3.189 rad/s, damped by the
+    Kelvin-Voigt model or modally through the pole correction).
 
     A step of a distributed flap load (1e-3 of the blade weight) from t = 0: both plants
     hold it as a ZOH input; the nonlinear response minus the steady state matches the exact
@@ -252,10 +255,13 @@ def test_small_amplitude_response_matches_the_linear_zoh_plant() -> None:
     """
     _, disc, ss = _table1(6, 3.189)
     lin = linearize(ss)
-    damping = tune(lin, 0.008, (0, 3))
+    if model == "modal":
+        damping, corr = StructuralDamping(), LinearCorrection.pole_correction(lin, 0.008)
+    else:
+        damping, corr = tune(lin, 0.008, (0, 3)), None
     dt = 1e-3
-    lp, _ = linear_plant(lin, dt, damping=damping)
-    plant = NonlinearPlant(disc, ss.motion, dt, initial=ss, damping=damping)
+    lp, _ = linear_plant(lin, dt, damping=damping, correction=corr)
+    plant = NonlinearPlant(disc, ss.motion, dt, initial=ss, damping=damping, correction=corr)
     w = np.zeros((6, 6))
     w[:, 2] = 1e-3 * 0.75 * 9.81 * disc.dl
     err, ref = 0.0, 0.0
@@ -419,3 +425,63 @@ def test_nonlinear_beam_second_order(rho: float) -> None:
     assert norm(ref - ss.x) > 30 * errs[0]  # a real response, resolved
     orders = np.log2(errs[:-1] / errs[1:])
     assert np.all((orders > 1.8) & (orders < 2.3)), orders
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.008])
+def test_pole_correction_puts_every_pole_on_the_axis_then_at_zeta(zeta: float) -> None:
+    """The corrected residual's Jacobians at the steady state (ATR, 12 elements, 72 rad/s,
+    ζ of Eq. 19 from −1.4e-3 to +1.5e-3) have the uncorrected poles' |λ| and ζ = ζs exactly
+    (eigenvalues of −(∂R/∂ż)⁻¹ ∂R/∂z by numpy, independent of the modal code)."""
+    blade = load_blade("atr")
+    assert blade.actuators is not None
+    disc = discretize(blade, 12, actuation=blade.actuators.actuation_matrices(12))
+    ss = solve_steady(disc, blade.motion)
+    lin = linearize(ss)
+    root = root_values(blade.motion)
+    exc = Excitation(None, np.zeros(24), np.zeros(24), root, np.zeros(6))
+    lam = {}
+    for label, corr in (("raw", None), ("corrected",
+                                         LinearCorrection.pole_correction(lin, zeta))):
+        prob = BladeProblem(disc, lambda _t: exc, correction=corr)
+        np.testing.assert_allclose(prob.residual(ss.x, np.zeros(prob.size), 0.0), 0.0,
+                                   atol=1e-8)
+        a = -np.linalg.solve(prob.rate_matrix(ss.x, 0.0),
+                             prob.state_matrix(ss.x, np.zeros(prob.size), 0.0))
+        ev = np.linalg.eigvals(a)
+        lam[label] = ev[np.argsort(np.abs(ev))]
+    raw_zeta = -lam["raw"].real / np.abs(lam["raw"])
+    assert raw_zeta.min() < -1e-3
+    assert raw_zeta.max() > 1e-3
+    np.testing.assert_allclose(np.abs(lam["corrected"]), np.abs(lam["raw"]), rtol=1e-9)
+    corrected_zeta = -lam["corrected"].real / np.abs(lam["corrected"])
+    np.testing.assert_allclose(corrected_zeta, zeta, atol=1e-9)
+
+
+def test_corrected_linear_plant_is_the_sim_loops_full_order_plant() -> None:
+    """How the plants' damping relate: Eq. (19) with the pole correction at ζs (FE states,
+    ``linear_plant(correction=...)``) and the sim loop's linear plant (all modes in real
+    modal form, pole-corrected, ζs) give the same sensor voltages for the same inputs."""
+    from blade_model.actuators import PATTERN
+    from blade_model.loop import LinearBladePlant, NoiseSpec
+    from blade_model.plant import build_plant
+
+    plant = build_plant(load_blade("atr"))
+    lin = plant.linear
+    quiet = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
+    loop_plant = LinearBladePlant(plant, 1e-3, 0.008, quiet, seed=0)
+    fe_plant, _ = linear_plant(lin, 1e-3, correction=LinearCorrection.pole_correction(
+        lin, 0.008))
+    rate = np.zeros(24)
+    rate[8:12] = 200.0 * PATTERN[1]
+    w = np.zeros((12, 6))
+    w[:, 2] = 0.5
+    a, b = [], []
+    for k in range(300):
+        r = rate if k < 50 else np.zeros(24)
+        loop_plant.advance(r, w)
+        fe_plant.step(np.concatenate([r, w.ravel()]))
+        a.append(loop_plant.measure())
+        b.append(lin.SM @ fe_plant.s[: lin.n_x] + lin.SA @ fe_plant.s[lin.n_x:])
+    ya, yb = np.asarray(a), np.asarray(b)
+    assert np.abs(yb).max() > 1e-3
+    np.testing.assert_allclose(ya, yb, atol=1e-7 * np.abs(yb).max())

@@ -14,7 +14,13 @@ from blade_model.damping import StructuralDamping, tune
 from blade_model.fe import Discretization, discretize
 from blade_model.linear import linearize
 from blade_model.steady import Loads, SteadyState, solve_steady
-from blade_model.timeint import NonlinearPlant, deformed_line, jacobi_integral, linear_plant
+from blade_model.timeint import (
+    LinearCorrection,
+    NonlinearPlant,
+    deformed_line,
+    jacobi_integral,
+    linear_plant,
+)
 
 EI, L = 2.0e4, 16.0
 
@@ -52,10 +58,12 @@ def test_sudden_dead_tip_load_settles_on_the_elastica() -> None:
 
 
 def _free_vibration_jacobi(disc: Discretization, ss: SteadyState, tip: float, rho: float,
-                           duration: float, dt: float = 1e-3) -> np.ndarray:
+                           duration: float, dt: float = 1e-3,
+                           correction: LinearCorrection | None = None) -> np.ndarray:
     """J − J_ss sampled every 10 steps after releasing a flap tip load at t = 0."""
     loaded = solve_steady(disc, ss.motion, Loads(tip_force=np.array([0.0, 0.0, tip])))
-    plant = NonlinearPlant(disc, ss.motion, dt, initial=loaded, rho_inf=rho)
+    plant = NonlinearPlant(disc, ss.motion, dt, initial=loaded, rho_inf=rho,
+                           correction=correction)
     j_ss = jacobi_integral(disc, ss.nodal, ss.motion)
     out = []
     for k in range(round(duration / dt)):
@@ -79,29 +87,52 @@ def test_free_vibration_energy_does_not_grow_table1(rho: float) -> None:
     assert j[-m:].mean() > 0.9 * j[:m].mean()  # and it is not wiped out either
 
 
-@pytest.mark.slow
-def test_free_vibration_energy_does_not_grow_atr() -> None:
-    """Acceptance 5: the ATR at 72 rad/s, 10 s after releasing a 2 N flap tip load, no
-    structural damping, Δt = 1 ms, ρ∞ = 0.5: T + U − ω·h does not grow (last second vs
-    first).
+def _grows(j: np.ndarray) -> bool:
+    m = len(j) // 10
+    return bool(j[-m:].mean() > j[:m].mean())
 
-    Only ρ∞ = 0.5 of the issue's list passes on the ATR: its linearization has spuriously
-    negative-damped torsion modes (the paper's Fig. 7 effect; min ζ ≈ −1.4e-3 on tors5 at
-    ~3.5e3 rad/s, checked below), which ρ∞ = 0.9 at Δt = 1 ms damps too little and the
-    trapezoidal rule (ρ∞ = 1) not at all (bench_timeint part 4 prints the trend)."""
+
+@pytest.mark.parametrize("rho", [0.5, 0.9])
+def test_free_vibration_energy_does_not_grow_atr_corrected(rho: float) -> None:
+    """Acceptance 5 (fast version, 2 s): the ATR at 72 rad/s with the pole correction and no
+    structural damping, Δt = 1 ms: T + U − ω·h does not grow (last 0.2 s vs first)."""
+    _, disc, ss = _atr()
+    corr = LinearCorrection.pole_correction(linearize(ss))
+    assert not _grows(_free_vibration_jacobi(disc, ss, 2.0, rho, 2.0, correction=corr))
+
+
+@pytest.mark.slow
+def test_free_vibration_energy_atr_10s() -> None:
+    """Acceptance 5: the ATR at 72 rad/s, 10 s after releasing a 2 N flap tip load, no
+    structural damping, Δt = 1 ms.
+
+    Eq. 15 as discretized has spuriously negative-damped modes (the paper's Section 3.2
+    effect; ζ down to −1.4e-3 here, checked below, bf3 at 394 rad/s −6.8e-5): ρ∞ = 0.5
+    out-damps them at Δt = 1 ms, ρ∞ = 0.9 does not (no second-order scheme with that ρ∞ can:
+    its dissipation at ωΔt = 0.4 is ~1e-6 per step) — the energy grows. With the pole
+    correction (the paper's remedy carried into the nonlinear equations) it does not grow
+    for ρ∞ = 0.9 or 0.5, and ρ∞ = 1 keeps it (bench_timeint part 4 prints the trends)."""
     from blade_model.modal import compute_modes
 
     _, disc, ss = _atr()
-    assert compute_modes(linearize(ss)).damping_ratio.min() < -1e-3
-    j = _free_vibration_jacobi(disc, ss, 2.0, 0.5, 10.0)
+    lin = linearize(ss)
+    assert compute_modes(lin).damping_ratio.min() < -1e-3
+    assert not _grows(_free_vibration_jacobi(disc, ss, 2.0, 0.5, 10.0))
+    assert _grows(_free_vibration_jacobi(disc, ss, 2.0, 0.9, 10.0))
+    corr = LinearCorrection.pole_correction(lin)
+    for rho in (0.9, 0.5):
+        assert not _grows(_free_vibration_jacobi(disc, ss, 2.0, rho, 10.0, correction=corr))
+    j = _free_vibration_jacobi(disc, ss, 2.0, 1.0, 10.0, correction=corr)
     m = len(j) // 10
-    assert j[-m:].mean() <= j[:m].mean()
+    assert j[-m:].mean() == pytest.approx(j[:m].mean(), rel=1e-3)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["disturbance", "actuation"])
-def test_atr_small_amplitude_matches_linear_zoh(kind: str) -> None:
-    """Acceptance 3 on the ATR (72 rad/s, default damping ζ = 0.008 on modes 1 and 4):
+@pytest.mark.parametrize("model", ["kelvin-voigt", "modal"])
+def test_atr_small_amplitude_matches_linear_zoh(kind: str, model: str) -> None:
+    """Acceptance 3 on the ATR (72 rad/s; damping ζ = 0.008 on modes 1 and 4 by the
+    Kelvin-Voigt model, or on every mode by the pole correction — the sim loop's plants):
     every significant sensor channel (Eq. 18, RMS > 1 % of the largest) of the nonlinear
     plant matches the exact ZOH response of Eq. (19) within 1 % RMS over 1 s (Δt = 50 µs)."""
     from blade_model.actuators import sensor_matrices
@@ -110,10 +141,13 @@ def test_atr_small_amplitude_matches_linear_zoh(kind: str) -> None:
     assert blade.actuators is not None
     assert blade.sensors is not None
     lin = linearize(ss)
-    damping = tune(lin, 0.008, (0, 3))
+    if model == "modal":
+        damping, corr = StructuralDamping(), LinearCorrection.pole_correction(lin, 0.008)
+    else:
+        damping, corr = tune(lin, 0.008, (0, 3)), None
     dt = 5e-5
-    lp, _ = linear_plant(lin, dt, damping=damping)
-    plant = NonlinearPlant(disc, ss.motion, dt, initial=ss, damping=damping)
+    lp, _ = linear_plant(lin, dt, damping=damping, correction=corr)
+    plant = NonlinearPlant(disc, ss.motion, dt, initial=ss, damping=damping, correction=corr)
     sm, _ = sensor_matrices(disc, blade.actuators, blade.sensors)
     n, na = disc.n_elements, disc.n_actuators
     w = np.zeros((n, 6))

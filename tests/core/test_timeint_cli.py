@@ -76,3 +76,22 @@ def test_impossible_damping_is_an_error(capsys: pytest.CaptureFixture[str]) -> N
                  "--damping-anchors", "0,5", "--duration", "0.01", "--no-progress"])
     assert code == 2
     assert "Rayleigh" in capsys.readouterr().err
+
+
+def test_modal_damping_option(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--damping modal: pole correction, then --zeta on every mode. Released ATR tip load,
+    0.3 s: with ζ = 0.05 the tip swing of the last 0.1 s is well below the undamped one
+    (bf1, 76 rad/s: e^(−0.05·76·0.25) ≈ 0.39), and the summary names the model."""
+    if "atr" not in packaged_blades():
+        pytest.skip("no packaged ATR blade")
+    swing = {}
+    for zeta in ("0", "0.05"):
+        out = tmp_path / f"z{zeta}.npz"
+        assert main(["simulate", "atr", "--duration", "0.3", "--tip-force", "0,0,2",
+                     "--release", "--zeta", zeta, "--damping", "modal", "-o", str(out),
+                     "--no-progress"]) == 0
+        w = np.load(out)["tip_displacement"][:, 2]
+        swing[zeta] = float(np.ptp(w[-100:]))
+    assert "damping: modal, pole-corrected, zeta = 0.05 on every mode" in \
+        capsys.readouterr().out
+    assert 0.2 < swing["0.05"] / swing["0"] < 0.6
