@@ -10,10 +10,15 @@ Run on one core (the script sets OPENBLAS_NUM_THREADS=1 before importing numpy):
 2. Against scipy ``solve_ivp`` (BDF, Radau) on the same equations written as the ODE
    ẋ = −J_Ẋ(x)⁻¹ R(x, 0, t) with the analytic Jacobian: a smooth flap-load pulse (sin², 50 ms)
    from the steady state, 0.3 s. Errors (energy norm of the deviation from the steady
-   state, RMS over 1 ms samples) against a generalized-α reference at Δt/32; solve_ivp's
-   rtol is tightened until it is at least as accurate as generalized-α at Δt = 1 ms, and that
-   run's CPU time is compared. Undamped and with the default damping; a run that exceeds
-   the budget is aborted and reported as such.
+   state, RMS over 1 ms samples) against a generalized-α reference at Δt/32 (generalized-α
+   also at Δt/2 and Δt/4: its work-precision line); solve_ivp's rtol is tightened from 1e-2
+   until it is at least as accurate as generalized-α at Δt = 1 ms, and its CPU time at that
+   error is interpolated log-log between the bracketing tolerances (a bound when its
+   loosest run is already more accurate: Radau's steps are capped at 5 ms, a tenth of the
+   pulse). Undamped and with the default damping; a run that exceeds the budget is aborted
+   and reported as such.
+2b. The sim-node use: a new u̇a held every Δt, so solve_ivp restarts on every interval; same
+   error measure and matching.
 3. Cost per step vs number of elements (dense vs banded LU).
 Times are CPU seconds of this process (time.process_time, one BLAS thread), so that other
 load on a shared machine does not distort them; the real-time factor is simulated time over
@@ -179,9 +184,13 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
     scale = prob.scale(ss.x)
     constant_e = not damp.time_constant > 0
     t_eval = np.arange(samples + 1) * dt
+    for h in (dt / 2, dt / 4):
+        x_h, wall_h, _ = ga(h)
+        print(f"generalized-alpha dt = {h * 1e3:g} ms: {wall_h:.3f} s cpu, error "
+              f"{err(x_h):.3e}")
     for method in ("BDF", "Radau"):
-        found = False
-        for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8):
+        runs: list[tuple[float, float]] = []
+        for rtol in (1e-2, 3e-3, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8):
             start = time.process_time()
             wall0 = time.perf_counter()
 
@@ -197,14 +206,32 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
             e = err(sol.y.T) if sol.status == 0 else float("nan")
             print(f"  {method:<6} rtol {rtol:.0e}: {wall:8.3f} s cpu, {sol.nfev:7d} f, "
                   f"{sol.nlu:6d} LU, error {e:.3e}")
+            runs.append((e, wall))
             if e <= e_ga:
-                print(f"  -> {method} matches generalized-alpha's accuracy at rtol {rtol:.0e}: "
-                      f"{wall / wall_ga:.1f}x slower (goal >= 10x)")
-                found = True
                 break
-        if not found:
-            print(f"  -> {method} did not reach generalized-alpha's error {e_ga:.3e} within the "
-                  f"tolerances/budget tried (so more than the ratios above)")
+        print(f"  -> {method}: {_matched(runs, e_ga, wall_ga)}")
+
+
+def _matched(runs: list[tuple[float, float]], e_target: float, cpu_target: float) -> str:
+    """solve_ivp's CPU time at the target error, interpolated (log-log) between the two runs
+    that bracket it, as a ratio to generalized-alpha's; a bound when nothing brackets it."""
+    ok = [(e, c) for e, c in runs if math.isfinite(e)]
+    below = [r for r in ok if r[0] <= e_target]
+    above = [r for r in ok if r[0] > e_target]
+    if not below:
+        worst = max((c for _, c in ok), default=0.0)
+        return (f"never reached generalized-alpha's error {e_target:.3e} "
+                f"(> {worst / cpu_target:.1f}x its CPU time; goal >= 10x)")
+    e1, c1 = below[0]
+    if not above:
+        return (f"already below generalized-alpha's error at the loosest tolerance "
+                f"({e1:.3e}): at most {c1 / cpu_target:.1f}x its CPU time at matched accuracy "
+                "(goal >= 10x)")
+    e0, c0 = above[-1]
+    w = math.log(e_target / e0) / math.log(e1 / e0)
+    c = math.exp((1 - w) * math.log(c0) + w * math.log(c1))
+    return (f"at generalized-alpha's error {e_target:.3e}: {c:.3f} s cpu (log-log between "
+            f"the bracketing tolerances) = {c / cpu_target:.1f}x slower (goal >= 10x)")
 
 
 # --------------------------------------------------------------------------- 3. cost vs N
@@ -333,8 +360,8 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
     constant_e = not damping.time_constant > 0
     root = root_values(ss.motion)
     for method in ("BDF", "Radau"):
-        found = False
-        for rtol in (1e-3, 1e-4, 1e-5, 1e-6, 1e-7):
+        runs: list[tuple[float, float]] = []
+        for rtol in (1e-2, 3e-3, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7):
             start = time.process_time()
             wall0 = time.perf_counter()
             x = ss.x.copy()
@@ -361,14 +388,10 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
             wall = time.process_time() - start
             e = err(np.asarray(xs))
             print(f"  {method:<6} rtol {rtol:.0e}: {wall:8.3f} s cpu, error {e:.3e}")
+            runs.append((e, wall))
             if e <= e_ga:
-                print(f"  -> {method} matches generalized-alpha's accuracy at rtol {rtol:.0e}: "
-                      f"{wall / wall_ga:.1f}x slower (goal >= 10x)")
-                found = True
                 break
-        if not found:
-            print(f"  -> {method} did not reach generalized-alpha's error {e_ga:.3e} within the "
-                  "tolerances/budget tried")
+        print(f"  -> {method}: {_matched(runs, e_ga, wall_ga)}")
 
 
 def _part2(blade: Blade, ss: SteadyState, damping: StructuralDamping, budget: float,

@@ -1,0 +1,90 @@
+"""Where node 6's internal forces come from (issue 5, acceptance 1): RMS ratios and spectra.
+
+Acceptance 1 asks the closed loop to lower the RMS of node 6's |F| and |M| 3x against the
+open loop over 1 s at ζs = 0 (the paper's Fig. 10). This script prints, for designs keeping
+13 modes (the paper's) and more, over several seeds:
+
+1. the open/closed RMS ratios of |F| and |M| at node 6 (``run_direct``: the same classes and
+   numbers as the in-process nodes, bit for bit) and the design's spillover on the full
+   plant (worst damping ratio, spectral radius of the discrete closed loop);
+2. for seed 1, the share of each component's open-loop power per frequency band, open and
+   closed (closed as a share of the open-loop total), and the plant modes above the loop's
+   Nyquist frequency with the frequency they alias to at the loop rate.
+
+    python bench/bench_node6.py [--modes 13,20,24] [--seeds 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+from blade_model.blade import load_blade
+from blade_model.control import DesignParameters, design, spillover
+from blade_model.loop import NoiseSpec, run_direct
+from blade_model.modal import compute_modes
+from blade_model.plant import build_plant
+
+#: the plant node's default noise (blade_sim_node parameters)
+NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
+BANDS_HZ = ((0, 40), (40, 70), (70, 150), (150, 200), (200, 300), (300, 400), (400, 501))
+COMPONENTS = ("F1", "F2", "F3", "M1", "M2", "M3")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--modes", default="13,20,24", help="design mode counts (comma list)")
+    ap.add_argument("--seeds", type=int, default=5)
+    args = ap.parse_args()
+    plant = build_plant(load_blade("atr"))
+    steps, seeds = 1000, range(1, args.seeds + 1)
+    print(f"1. node-6 RMS ratio open/closed, 1 s, zeta_s = 0, noise {NOISE}")
+    spectra = {}
+    for n_modes in (int(m) for m in args.modes.split(",")):
+        des = design(plant, DesignParameters(structural_damping=0.0, modes=n_modes))
+        sp = spillover(des, plant)
+        ratios = []
+        for seed in seeds:
+            o = run_direct(plant, des, steps, seed, open_loop=True, noise=NOISE)
+            c = run_direct(plant, des, steps, seed, noise=NOISE)
+            ro, rc = o.rms_node(), c.rms_node()
+            ratios.append([float(np.linalg.norm(ro[k]) / np.linalg.norm(rc[k]))
+                           for k in ("F", "M")])
+            if seed == 1:
+                spectra[n_modes] = (o.node_states[:, 0, :6], c.node_states[:, 0, :6])
+        r = np.asarray(ratios)
+        print(f"  {n_modes:>2} modes: |F| " + " ".join(f"{v:.2f}" for v in r[:, 0])
+              + f" (min {r[:, 0].min():.2f})   |M| " + " ".join(f"{v:.2f}" for v in r[:, 1])
+              + f" (min {r[:, 1].min():.2f})   spillover worst zeta "
+              f"{sp.worst_damping_ratio:.2e} at {sp.worst_frequency_hz:.1f} Hz, spectral radius "
+              f"{sp.max_abs_pole:.6f}")
+    f = np.fft.rfftfreq(steps, 1e-3)
+    print("\n2. share of the open-loop power per band (Hz), seed 1: open / closed")
+    for n_modes, (xo, xc) in spectra.items():
+        print(f"  {n_modes} modes")
+        for j, name in enumerate(COMPONENTS):
+            po, pc = np.abs(np.fft.rfft(xo[:, j])) ** 2, np.abs(np.fft.rfft(xc[:, j])) ** 2
+            cells = []
+            for lo, hi in BANDS_HZ:
+                band = (f >= lo) & (f < hi)
+                cells.append(f"{lo}-{hi}: {po[band].sum() / po.sum():.3f}/"
+                             f"{pc[band].sum() / po.sum():.3f}")
+            print(f"    {name} (RMS {xo[:, j].std():.3g} -> {xc[:, j].std():.3g}): "
+                  + "  ".join(cells))
+    modes = compute_modes(plant.linear, 30)
+    nyq = 500.0
+    print(f"\n   plant modes above the {nyq:g} Hz Nyquist frequency (first 30 modes) and their "
+          "alias at 1 kHz:")
+    for cls, fhz, z in zip(modes.classes, modes.frequency_hz, modes.damping_ratio, strict=True):
+        if nyq < fhz < 1500:
+            alias = abs(fhz - 1000.0 * round(fhz / 1000.0))
+            print(f"    {cls:<6} {fhz:7.1f} Hz -> {alias:6.1f} Hz (uncorrected zeta {z:.1e})")
+
+
+if __name__ == "__main__":
+    main()
