@@ -489,12 +489,10 @@ class LinearCorrection:
     :meth:`pole_correction` builds the paper's pole correction (Section 3.2) for the
     nonlinear plant: ``G = J_Ẋ K`` with K from :func:`blade_model.modal.modal_correction`,
     so that the corrected equations, linearized at the steady state ``x_ref``, have every
-    pole on the imaginary axis (then at ζs) — the full-order linear plant of the sim loop.
-    The discretized equations' damping errors (the ATR's ζ from −1.4e-3 to +1.5e-3 at
-    12 elements, shrinking ~1/N²) are what make an undamped rotating blade gain energy
-    under a scheme of little dissipation (ρ∞ = 0.9 or 1, see ``bench/bench_timeint.py``
-    part 4). The term is dense (12N × 12N); it enters the dense Newton matrix and is left
-    out of the banded/sparse ones (simplified Newton: |K| ~ 1e-4 |A| on the ATR).
+    pole on the imaginary axis (then at ζs) — the full-order linear plant of the sim loop
+    (why: the module docstring's "Energy"). The term is dense (12N × 12N); it enters the
+    dense Newton matrix and is left out of the banded/sparse ones (simplified Newton:
+    |K| ~ 5e-5 |A| on the ATR; Newton iterations per step unchanged at 24 elements).
 
     Attributes:
         gain: G (12N, 12N); reference: x_ref (12N,).
