@@ -491,8 +491,8 @@ class LinearCorrection:
     so that the corrected equations, linearized at the steady state ``x_ref``, have every
     pole on the imaginary axis (then at ζs) — the full-order linear plant of the sim loop
     (why: the module docstring's "Energy"). The term is dense (12N × 12N); it enters the
-    dense Newton matrix and is left out of the banded/sparse ones (simplified Newton:
-    |K| ~ 5e-5 |A| on the ATR; Newton iterations per step unchanged at 24 elements).
+    dense Newton matrix and is left out of the banded/sparse ones (simplified Newton; K is
+    of the size of the damping errors, tiny next to A).
 
     Attributes:
         gain: G (12N, 12N); reference: x_ref (12N,).
