@@ -5,8 +5,9 @@ open loop over 1 s at ζs = 0 (the paper's Fig. 10). This script prints, for des
 13 modes (the paper's) and more, over several seeds:
 
 1. the open/closed RMS ratios of |F| and |M| at node 6 (``run_direct``: the same classes and
-   numbers as the in-process nodes, bit for bit) and the design's spillover on the full
-   plant (worst damping ratio, spectral radius of the discrete closed loop);
+   numbers as the in-process nodes, bit for bit) on the full-order plant, with the design's
+   spillover on it (worst damping ratio, spectral radius of the discrete closed loop), and on
+   the reduced plant (the design's own modes: ``plant:=reduced``, the paper's Fig. 10 setup);
 2. for seed 1, the share of each component's open-loop power per frequency band, open and
    closed (closed as a share of the open-loop total), and the plant modes above the loop's
    Nyquist frequency with the frequency they alias to at the loop rate.
@@ -48,21 +49,26 @@ def main() -> None:
     for n_modes in (int(m) for m in args.modes.split(",")):
         des = design(plant, DesignParameters(structural_damping=0.0, modes=n_modes))
         sp = spillover(des, plant)
-        ratios = []
-        for seed in seeds:
-            o = run_direct(plant, des, steps, seed, open_loop=True, noise=NOISE)
-            c = run_direct(plant, des, steps, seed, noise=NOISE)
-            ro, rc = o.rms_node(), c.rms_node()
-            ratios.append([float(np.linalg.norm(ro[k]) / np.linalg.norm(rc[k]))
-                           for k in ("F", "M")])
-            if seed == 1:
-                spectra[n_modes] = (o.node_states[:, 0, :6], c.node_states[:, 0, :6])
-        r = np.asarray(ratios)
-        print(f"  {n_modes:>2} modes: |F| " + " ".join(f"{v:.2f}" for v in r[:, 0])
-              + f" (min {r[:, 0].min():.2f})   |M| " + " ".join(f"{v:.2f}" for v in r[:, 1])
-              + f" (min {r[:, 1].min():.2f})   spillover worst zeta "
-              f"{sp.worst_damping_ratio:.2e} at {sp.worst_frequency_hz:.1f} Hz, spectral radius "
-              f"{sp.max_abs_pole:.6f}")
+        for kind in ("linear", "reduced"):
+            ratios = []
+            for seed in seeds:
+                o = run_direct(plant, des, steps, seed, open_loop=True, noise=NOISE,
+                               plant_kind=kind)
+                c = run_direct(plant, des, steps, seed, noise=NOISE, plant_kind=kind)
+                ro, rc = o.rms_node(), c.rms_node()
+                ratios.append([float(np.linalg.norm(ro[k]) / np.linalg.norm(rc[k]))
+                               for k in ("F", "M")])
+                if seed == 1 and kind == "linear":
+                    spectra[n_modes] = (o.node_states[:, 0, :6], c.node_states[:, 0, :6])
+            r = np.asarray(ratios)
+            tail = (f"   spillover worst zeta {sp.worst_damping_ratio:.2e} at "
+                    f"{sp.worst_frequency_hz:.1f} Hz, spectral radius {sp.max_abs_pole:.6f}"
+                    if kind == "linear" else "")
+            label = "full-order plant" if kind == "linear" else "reduced plant"
+            print(f"  {n_modes:>2} modes, {label:<16}: |F| "
+                  + " ".join(f"{v:.2f}" for v in r[:, 0]) + f" (min {r[:, 0].min():.2f})   |M| "
+                  + " ".join(f"{v:.2f}" for v in r[:, 1]) + f" (min {r[:, 1].min():.2f})"
+                  + tail)
     f = np.fft.rfftfreq(steps, 1e-3)
     print("\n2. share of the open-loop power per band (Hz), seed 1: open / closed")
     for n_modes, (xo, xc) in spectra.items():

@@ -160,14 +160,21 @@ class LinearBladePlant(_SimulatedPlant):
     """The full-order linear plant: all 12 N X̂ states (every mode, pole-corrected, with
     structural damping ζs) plus the ua states, discretized exactly (ZOH) at dt.
 
+    With ``modes`` = n only the first n modes are kept: the design model itself as the plant
+    (``plant:=reduced``) — what the paper's Fig. 10 simulation evidently used (on it the
+    closed loop lowers node 6's |F| and |M| by the figure's factors, ~5-8x, while on the
+    full-order plant undamped modes above the loop's Nyquist frequency, which no 1 kHz
+    reduced-order controller touches, dominate |F|; ``bench/bench_node6.py``).
+
     ``ua`` is clamped to ±V_max *exactly*: the applied rate is limited so that ua (linear
     within a period) ends inside the limits; every limited channel-step is counted.
     """
 
     def __init__(self, plant: Plant, dt: float, structural_damping: float, noise: NoiseSpec,
-                 seed: int, observe_nodes: Sequence[int] = (6,)) -> None:
+                 seed: int, observe_nodes: Sequence[int] = (6,), modes: int | None = None
+                 ) -> None:
         super().__init__(plant, dt, noise, seed, observe_nodes)
-        model = plant.modal_model(None, structural_damping=structural_damping)
+        model = plant.modal_model(modes, structural_damping=structural_damping)
         self.Ad, self.Bd = zoh(model.system.A, model.system.B, self.dt)
         self.C = model.system.C
         self.basis = model.basis
@@ -368,14 +375,36 @@ class LoopResult:
         return {"F": rms[0:3], "M": rms[3:6], "V": rms[6:9], "Omega": rms[9:12]}
 
 
+PLANT_KINDS = ("linear", "reduced", "nonlinear")
+
+
+def simulated_plant(kind: str, plant: Plant, des: Design, structural_damping: float,
+                    noise: NoiseSpec, seed: int, observe_nodes: Sequence[int] = (6,)
+                    ) -> LinearBladePlant | NonlinearBladePlant:
+    """The sim loop's plant of a kind (the sim node's ``plant`` parameter): ``linear`` the
+    full-order ZOH plant, ``reduced`` the design's modes only (paper Fig. 10), ``nonlinear``
+    Eq. (15) integrated."""
+    if kind == "linear":
+        return LinearBladePlant(plant, des.params.dt, structural_damping, noise, seed,
+                                observe_nodes)
+    if kind == "reduced":
+        return LinearBladePlant(plant, des.params.dt, structural_damping, noise, seed,
+                                observe_nodes, modes=des.params.modes)
+    if kind == "nonlinear":
+        return NonlinearBladePlant(plant, des.params.dt, structural_damping, noise, seed,
+                                   observe_nodes)
+    msg = f"plant kind {kind!r}: expected one of {', '.join(PLANT_KINDS)}"
+    raise ValueError(msg)
+
+
 def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: bool = False,
                noise: NoiseSpec | None = None, observe_nodes: Sequence[int] = (6,),
-               rate_max: float = 1.0e6, nonlinear: bool = False) -> LoopResult:
-    """The loop as direct function calls (no DDS): same classes as the nodes
-    (``nonlinear``: the plant is :class:`NonlinearBladePlant`, as ``plant:=nonlinear``)."""
+               rate_max: float = 1.0e6, plant_kind: str = "linear") -> LoopResult:
+    """The loop as direct function calls (no DDS): same classes as the nodes, the plant of
+    :func:`simulated_plant` (``plant_kind``, as the sim node's ``plant`` parameter)."""
     nz = NoiseSpec.from_design(des, plant.sensors.noise_std) if noise is None else noise
-    cls = NonlinearBladePlant if nonlinear else LinearBladePlant
-    sim = cls(plant, des.params.dt, des.params.structural_damping, nz, seed, observe_nodes)
+    sim = simulated_plant(plant_kind, plant, des, des.params.structural_damping, nz, seed,
+                          observe_nodes)
     est = KalmanEstimator.from_design(des)
     d = des.params.delay_steps
     ctl = LqrController(des.K, des.params.dt, plant.layout.max_voltage, rate_max,

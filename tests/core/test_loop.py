@@ -15,6 +15,7 @@ from blade_model.loop import (
     NoiseSpec,
     Watchdog,
     run_direct,
+    simulated_plant,
 )
 from blade_model.plant import Plant, build_plant
 
@@ -38,6 +39,24 @@ def test_plant_is_the_exact_zoh_of_the_modal_model(plant: Plant) -> None:
                            method="zoh")
     np.testing.assert_allclose(sim.Ad, ref[0], atol=1e-9)
     np.testing.assert_allclose(sim.Bd, ref[1], atol=1e-9 * np.abs(ref[1]).max())
+
+
+def test_reduced_plant_is_the_design_model(plant: Plant, des: Design) -> None:
+    """plant:=reduced keeps the design's 13 modes: its ZOH matrices are the design model's
+    (control.design discretizes the same modal form independently), the full plant has all
+    72; an unknown kind is refused by name."""
+    red = simulated_plant("reduced", plant, des, 0.008, QUIET, 0)
+    full = simulated_plant("linear", plant, des, 0.008, QUIET, 0)
+    assert isinstance(red, LinearBladePlant)
+    assert isinstance(full, LinearBladePlant)
+    assert red.n_modal == 2 * des.params.modes
+    assert full.n_modal == 2 * 72
+    np.testing.assert_allclose(red.Ad, des.Ad, atol=1e-9)
+    na = des.Bd.shape[1]  # the plant also has the disturbance inputs after u̇a
+    np.testing.assert_allclose(red.Bd[:, :na], des.Bd, atol=1e-9 * np.abs(des.Bd).max())
+    np.testing.assert_allclose(red.C, des.C, atol=1e-12 * np.abs(des.C).max())
+    with pytest.raises(ValueError, match="plant kind 'modal'"):
+        simulated_plant("modal", plant, des, 0.008, QUIET, 0)
 
 
 def test_voltage_clamp_is_exact_and_counted(plant: Plant) -> None:

@@ -191,7 +191,8 @@ def test_nonlinear_plant_closes_the_loop_like_run_direct(design0: Path, plant: A
                      sim={"expected_subscribers": 3, "plant": "nonlinear"},
                      parameter_services=False)
     out = _run(cfg, probe)
-    ref = run_direct(plant, design0_loaded, steps, 4, noise=DEFAULT_NOISE, nonlinear=True)
+    ref = run_direct(plant, design0_loaded, steps, 4, noise=DEFAULT_NOISE,
+                     plant_kind="nonlinear")
     p = probes[0]
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
     np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
