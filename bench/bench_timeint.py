@@ -184,10 +184,12 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
     scale = prob.scale(ss.x)
     constant_e = not damp.time_constant > 0
     t_eval = np.arange(samples + 1) * dt
+    line = [(e_ga, wall_ga)]
     for h in (dt / 2, dt / 4):
         x_h, wall_h, _ = ga(h)
+        line.append((err(x_h), wall_h))
         print(f"generalized-alpha dt = {h * 1e3:g} ms: {wall_h:.3f} s cpu, error "
-              f"{err(x_h):.3e}")
+              f"{line[-1][0]:.3e}")
     for method in ("BDF", "Radau"):
         runs: list[tuple[float, float]] = []
         for rtol in (1e-2, 3e-3, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8):
@@ -210,6 +212,24 @@ def versus_solve_ivp(blade: Blade, ss: SteadyState, damping: StructuralDamping, 
             if e <= e_ga:
                 break
         print(f"  -> {method}: {_matched(runs, e_ga, wall_ga)}")
+        print(f"     {_at_their_error(runs, line)}")
+
+
+def _at_their_error(runs: list[tuple[float, float]], line: list[tuple[float, float]]) -> str:
+    """The other way round: generalized-α's CPU time at the error of solve_ivp's most
+    accurate run (the one that matched, or the best it reached), from generalized-α's
+    work-precision line (log-log, extrapolated past its ends)."""
+    ok = [(e, c) for e, c in runs if math.isfinite(e)]
+    if not ok:
+        return "no finite solve_ivp run"
+    e_t, c_t = min(ok)
+    (e0, c0), (e1, c1) = line[-2], line[-1]
+    if e_t >= line[0][0]:
+        (e0, c0), (e1, c1) = line[0], line[1]
+    slope = math.log(c1 / c0) / math.log(e1 / e0)
+    c = c0 * (e_t / e0) ** slope
+    return (f"at that run's error {e_t:.3e}, generalized-alpha would need {c:.3f} s cpu "
+            f"(its dt/1, dt/2, dt/4 line): {c_t / c:.1f}x")
 
 
 def _matched(runs: list[tuple[float, float]], e_target: float, cpu_target: float) -> str:
@@ -341,6 +361,8 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
 
     x_ref, wall_ref = plant_run(dt / 32)
     x_ga, wall_ga = plant_run(dt)
+    x_h2, wall_h2 = plant_run(dt / 2)
+    x_h4, wall_h4 = plant_run(dt / 4)
     plant = NonlinearPlant(disc, ss.motion, dt, initial=ss, damping=damping)
     prob = plant.problem
 
@@ -353,9 +375,11 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
         return math.sqrt(float(np.mean(en(x - x_ref)))) / ref_norm
 
     e_ga = err(x_ga)
+    line = [(e_ga, wall_ga), (err(x_h2), wall_h2), (err(x_h4), wall_h4)]
     print(f"\n2b. control-loop inputs ({label}): 1/rev + 2/rev ua_dot held every {dt * 1e3:g} ms, "
           f"{duration:g} s, reference generalized-alpha dt/32 ({wall_ref:.1f} s)")
-    print(f"generalized-alpha dt = {dt * 1e3:g} ms: {wall_ga:.3f} s cpu, error {e_ga:.3e}")
+    for (e_h, c_h), h in zip(line, (dt, dt / 2, dt / 4), strict=True):
+        print(f"generalized-alpha dt = {h * 1e3:g} ms: {c_h:.3f} s cpu, error {e_h:.3e}")
     scale = prob.scale(ss.x)
     constant_e = not damping.time_constant > 0
     root = root_values(ss.motion)
@@ -392,6 +416,7 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
             if e <= e_ga:
                 break
         print(f"  -> {method}: {_matched(runs, e_ga, wall_ga)}")
+        print(f"     {_at_their_error(runs, line)}")
 
 
 def _part2(blade: Blade, ss: SteadyState, damping: StructuralDamping, budget: float,
