@@ -592,6 +592,10 @@ class BladeProblem:
             for g in range(4):
                 ids = idx[j, 3 * g:3 * g + 3]
                 self._group[ids[ids >= 0]] = g
+        # unknowns sorted by group, and where each group starts: one reduceat per scale()
+        self._group_order = np.argsort(self._group, kind="stable")
+        self._group_starts = np.searchsorted(self._group[self._group_order], np.arange(4))
+        self._group_present = np.isin(np.arange(4), self._group)
 
     @property
     def size(self) -> int:
@@ -778,7 +782,9 @@ class BladeProblem:
         """Per-group magnitudes (F, M, V, Ω), each at least _CROSS times its partner group
         converted by the span (M ≥ _CROSS F L, F ≥ _CROSS M / L, likewise V and Ω): round-off
         in one group shows up in the other, and the step test must not chase it."""
-        mags = np.array([np.abs(z[self._group == g]).max(initial=0.0) for g in range(4)])
+        mags = np.maximum.reduceat(np.abs(z[self._group_order]),
+                                   np.minimum(self._group_starts, z.size - 1))
+        mags[~self._group_present] = 0.0
         span = float(self.disc.s[-1])
         cross = _CROSS * np.array([mags[1] / span, mags[0] * span, mags[3] * span,
                                    mags[2] / span])
