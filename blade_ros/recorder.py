@@ -65,6 +65,9 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "flush_period": (1.0, "seconds after which an open chunk is closed and flushed (SIGKILL loss)"),
     "diagnostics_period": (1.0, "seconds between diagnostics messages"),
     "depth": (10000, "history depth of the recorder's subscriptions"),
+    "batch_period": (0.005, "seconds the recorder sleeps after a wake-up that took messages, "
+                     "so it takes them in batches from its subscriptions' history (one "
+                     "wake-up per batch, not per message; 0: wake up for every message)"),
     "overwrite": (False, "replace an existing output file"),
     "metadata": ([""], "run metadata entries KEY=VALUE stored in the blade_run record"),
     "attachments": ([""], "files attached to the recording (blade file, design file)"),
@@ -470,9 +473,9 @@ def run_recorder(
         Exit code: 0 on a finalized file, `EXIT_ERROR` when recording or finalizing failed,
         `EXIT_USAGE` for a bad configuration.
     """
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
+    from blade_ros.executor import make_executor
     from blade_ros.session import ros_session
 
     args = list(sys.argv if argv is None else argv)
@@ -489,7 +492,7 @@ def run_recorder(
         except (RecorderError, ValueError, ImportError, FileNotFoundError) as exc:
             print(f"blade record: {exc}", file=sys.stderr)
             return EXIT_USAGE
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context)
         executor.add_node(node)
         rec.executor = executor
         print(
@@ -497,9 +500,15 @@ def run_recorder(
             f"to {rec.writer.path}", file=sys.stderr, flush=True,
         )
         end = None if duration is None else time.monotonic() + duration
+        # Batching: a wake-up of this process costs ~0.15-0.2 ms of CPU (the loop's 6 topics
+        # woke it 6 times per step, the 2 cores the loop runs on paid ~1 ms per step); after
+        # a 5 ms nap it takes ~30 queued messages in one wake-up. Measured with
+        # bench/bench_loop.py (lockstep, 3 processes + recorder): see the commit message.
+        batch = float(rec.params["batch_period"])
         while not stop["signal"] and (end is None or time.monotonic() < end):
             try:
-                executor.spin_once(timeout_sec=0.05)
+                if executor.spin_once(timeout_sec=0.05) and batch > 0:
+                    time.sleep(batch)
             except RecorderError as exc:
                 rec.error = exc
                 print(f"blade record: {exc}", file=sys.stderr)

@@ -529,13 +529,13 @@ def _json_default(obj: Any) -> Any:
 # -- process entry point -------------------------------------------------------------------
 def run_main(name: str, factory: Callable[[Context], Any],
              argv: Sequence[str] | None = None) -> int:
-    """Run one node in its own process until SIGINT/SIGTERM or until it finishes.
+    """Run one node in its own process until SIGINT/SIGTERM or until it finishes, on the
+    executor `blade_ros.executor.make_executor` gives (the lean `LoopExecutor` by default).
 
     Exit codes: 0 (clean), `EXIT_CONFIG` (bad parameters), `EXIT_DESIGN_MISMATCH`,
     `EXIT_ERROR` (anything else the node reported).
     """
-    from rclpy.executors import SingleThreadedExecutor
-
+    from blade_ros.executor import make_executor
     from blade_ros.session import ros_session
 
     args = list(sys.argv if argv is None else argv)
@@ -547,7 +547,7 @@ def run_main(name: str, factory: Callable[[Context], Any],
         except NodeConfigError as exc:
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             return EXIT_CONFIG
-        executor = SingleThreadedExecutor(context=context)
+        executor = make_executor(context)
         executor.add_node(node)
         try:
             while not stop["signal"] and not (node.finished and not getattr(node, "linger",

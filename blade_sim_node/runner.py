@@ -1,5 +1,8 @@
 """Run the node set without ``launch``: three processes (+ the recorder), or all nodes in one
-process on one SingleThreadedExecutor. What ``blade loop`` and ``bench/bench_loop.py`` call.
+process on one executor. What ``blade loop`` and ``bench/bench_loop.py`` call.
+
+Every process spins the lean `blade_ros.executor.LoopExecutor` unless ``LoopConfig.executor``
+is ``rclpy`` (rclpy's SingleThreadedExecutor, kept for comparisons and tests).
 
 Multi-process: every node is ``python -m <pkg>.main --ros-args --params-file RUN.yaml`` in its
 own process group, with ``PR_SET_PDEATHSIG`` so it gets SIGTERM if this process dies (no
@@ -49,12 +52,14 @@ class LoopConfig:
         seed: noise seed.
         record: MCAP output file (None: no recording).
         overwrite: replace an existing recording.
-        sim, estimator, lqr: extra ROS parameters of each node.
+        sim, estimator, lqr, recorder: extra ROS parameters of each node.
         timeout: wall-clock limit in seconds (None: 120 + 60 x duration).
         parameter_services: give the nodes their ROS parameter services (in-process runs
             leave them out by default: each service is one more entity per executor wake-up).
         metadata: KEY=VALUE entries stored in the recording.
         log_level: ROS log level of in-process nodes (the processes log to files).
+        executor: ``loop`` (`blade_ros.executor.LoopExecutor`) or ``rclpy``
+            (SingleThreadedExecutor), in every process of the run.
     """
 
     design_file: str
@@ -67,10 +72,12 @@ class LoopConfig:
     sim: dict[str, Any] = dataclasses.field(default_factory=dict)
     estimator: dict[str, Any] = dataclasses.field(default_factory=dict)
     lqr: dict[str, Any] = dataclasses.field(default_factory=dict)
+    recorder: dict[str, Any] = dataclasses.field(default_factory=dict)
     timeout: float | None = None
     parameter_services: bool = True
     metadata: dict[str, str] = dataclasses.field(default_factory=dict)
     log_level: str = "info"
+    executor: str = "loop"
 
     def wall_limit(self) -> float:
         return self.timeout if self.timeout is not None else 120.0 + 60.0 * self.duration
@@ -98,7 +105,7 @@ class LoopConfig:
         return {"output": str(self.record), "overwrite": self.overwrite,
                 "node_parameters": self.parameter_services,
                 "metadata": [f"{k}={v}" for k, v in meta.items()],
-                "attachments": [self.design_file]}
+                "attachments": [self.design_file], **self.recorder}
 
 
 @dataclasses.dataclass
@@ -189,7 +196,7 @@ def _signals_to_flag() -> Iterator[dict[str, int]]:
 
 def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
                    context: Any = None) -> LoopSummary:
-    """All nodes (+ the recorder) in this process on one SingleThreadedExecutor.
+    """All nodes (+ the recorder) in this process on one executor (``cfg.executor``).
 
     Args:
         cfg: the run.
@@ -201,9 +208,9 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
     """
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    from blade_ros.executor import make_executor
     from estimator_node.node import EstimatorNode
     from lqr_node.node import LqrNode
 
@@ -224,7 +231,7 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
                 nodes.append(kinds[name](ctx, parameter_overrides=_overrides(values),
                                          start_parameter_services=cfg.parameter_services))
             sim = nodes[0]
-            executor = SingleThreadedExecutor(context=ctx)
+            executor = make_executor(ctx, cfg.executor)
             for n in nodes:
                 executor.add_node(n)
             extras = [f(ctx) for f in extra_nodes]
@@ -319,16 +326,20 @@ class _Child:
         return "\n".join(f"    {line}" for line in text[-lines:])
 
 
-def child_environment() -> dict[str, str]:
-    """The node processes' environment: this one with single-threaded BLAS (unless set).
+def child_environment(executor: str = "loop") -> dict[str, str]:
+    """The node processes' environment: this one with single-threaded BLAS (unless set) and
+    ``$BLADE_EXECUTOR`` = ``executor``.
 
     OpenBLAS results depend on its thread count (the split of each product), and idle BLAS
     threads spin on the cores the other loop processes need; one thread per node process
     makes runs reproducible across environments and faster.
     """
+    from blade_ros.executor import EXECUTOR_ENV
+
     env = dict(os.environ)
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
         env.setdefault(var, "1")
+    env[EXECUTOR_ENV] = executor
     return env
 
 
@@ -341,10 +352,11 @@ def _cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _start(name: str, cmd: list[str], workdir: Path) -> _Child:
+def _start(name: str, cmd: list[str], workdir: Path, executor: str) -> _Child:
     log = workdir / f"{name}.log"
     with log.open("wb") as fh:
-        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=fh, env=child_environment(),
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=fh,
+                                env=child_environment(executor),
                                 stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,  # noqa: PLW1509
                                 process_group=0)
     return _Child(name, proc, log)
@@ -403,10 +415,14 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
                     cmd.append("--force")
                 if not cfg.parameter_services:
                     cmd.append("--no-node-parameters")
-                recorder = _start("recorder", cmd, wd)
+                if cfg.recorder:
+                    cmd += ["--ros-args"] + [a for k, v in cfg.recorder.items()
+                                             for a in ("-p", f"{k}:={json.dumps(v)}")]
+                recorder = _start("recorder", cmd, wd, cfg.executor)
             for name in params:
                 nodes.append(_start(name, [py, "-m", _MODULES[name], "--ros-args",
-                                           "--params-file", str(param_file)], wd))
+                                           "--params-file", str(param_file)], wd,
+                                       cfg.executor))
             sim = nodes[0]
             others = nodes[1:] + ([recorder] if recorder is not None else [])
             end = time.monotonic() + cfg.wall_limit()

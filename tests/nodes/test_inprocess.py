@@ -1,4 +1,7 @@
-"""The three nodes in one process (Context + SingleThreadedExecutor, no launch), lockstep.
+"""The three nodes in one process (Context + one executor, no launch), lockstep.
+
+The executor is the lean `blade_ros.executor.LoopExecutor` unless a test names rclpy's
+SingleThreadedExecutor (``executor="rclpy"``).
 
 The reference is :func:`blade_model.loop.run_direct` — the same loop as direct calls with the
 same seed: the nodes' sensor stream and commands must equal it bit for bit.
@@ -22,8 +25,11 @@ def _run(cfg: LoopConfig, *extra: Any) -> LoopSummary:
     return run_in_process(cfg, extra_nodes=extra)
 
 
-def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any,
-                                           design0_loaded: Any) -> None:
+@pytest.mark.parametrize("executor", ["loop", "rclpy"])
+def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_loaded: Any,
+                                           executor: str) -> None:
+    """Both executors (the lean LoopExecutor, rclpy's SingleThreadedExecutor) give run_direct's
+    numbers bit for bit."""
     probes: list[Probe] = []
 
     def probe(ctx: Any) -> Any:
@@ -33,7 +39,7 @@ def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any,
     steps = 300
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=11,
                      sim={"expected_subscribers": 3}, estimator={"use_sim_time": True},
-                     parameter_services=False)
+                     parameter_services=False, executor=executor)
     out = _run(cfg, probe)
     ref = run_direct(plant, design0_loaded, steps, 11, noise=DEFAULT_NOISE)
     p = probes[0]
@@ -68,9 +74,10 @@ def test_acceptance1_closed_loop_lowers_node6_rms(design0: Path, plant: Any,
     the report in bench/bench_loop.py for the analysis of why |F| barely drops.
     """
     seed, steps = 0, 1000
-    closed = _run(LoopConfig(str(design0), duration=1.0, seed=seed, parameter_services=False))
+    closed = _run(LoopConfig(str(design0), duration=1.0, seed=seed, parameter_services=False,
+                             executor="rclpy"))  # the acceptance names SingleThreadedExecutor
     opened = _run(LoopConfig(str(design0), duration=1.0, seed=seed, open_loop=True,
-                             parameter_services=False))
+                             parameter_services=False, executor="rclpy"))
     r = _ratios(closed.sim["rms"], opened.sim["rms"])
     print(f"\nacceptance 1 (lockstep, in-process, 1 s, seed {seed}, zeta_s = 0): RMS node 6 "
           f"open/closed: |F| {r['F']:.3f}x  |M| {r['M']:.3f}x  |V| {r['V']:.3f}x  "
