@@ -1,17 +1,22 @@
 """Benchmark of the closed loop (issue 5, acceptance 5); every figure it reports is printed here.
 
 1. lockstep throughput, ATR design at 1 kHz: three node processes + the recorder, three
-   processes without it, all nodes in one process (one SingleThreadedExecutor), and the same
-   loop as direct function calls (`blade_model.loop.run_direct`, no DDS) -> overhead ratios;
-2. realtime run at 1 kHz with the delay-aware design (d periods): fraction of the commands that
-   arrive within d periods, latency sensor publish -> command received p50/p99/max, and the
-   closed-loop RMS reduction at node 6 against the open loop (acceptance 1's measure);
-3. a profile of the in-process loop (where the time goes);
+   processes without it, all nodes in one process (one executor), each with rclpy's
+   SingleThreadedExecutor (the old path) and `blade_ros.executor.LoopExecutor` side by side
+   (alternating, ``--reps`` times, medians), and the same loop as direct function calls
+   (`blade_model.loop.run_direct`, no DDS) -> overhead ratios;
+2. realtime run at 1 kHz with the delay-aware design (d periods), 3 processes + recorder, per
+   executor (``--realtime-in-process``: also all nodes in one process): fraction of the
+   commands that arrive within d periods, latency sensor publish -> command received
+   p50/p99/max, and the closed-loop RMS reduction at node 6 against the open loop
+   (acceptance 1's measure);
+3. a profile: every process of a lockstep run under cProfile (own time per step of the top
+   functions of each node), and the in-process loop;
 4. ``--scan``: the acceptance-1 ratio for several disturbance placements and bandwidths.
 
 The machine's load average is printed with the figures: these are shared 2-core VMs.
 
-    python bench/bench_loop.py [--steps 2000] [--realtime-seconds 60] [--delay-steps 2]
+    python bench/bench_loop.py [--steps 2000] [--reps 3] [--realtime-seconds 60] [--delay-steps 2]
 """
 
 from __future__ import annotations
@@ -49,85 +54,167 @@ def _fmt_ratio(r: dict[str, float]) -> str:
     return "  ".join(f"|{k}| {v:.2f}x" for k, v in r.items())
 
 
-def lockstep(design: Path, steps: int, tmp: Path) -> dict[str, float]:
+EXECUTORS = ("rclpy", "loop")  # old path first: rclpy's SingleThreadedExecutor, then LoopExecutor
+
+
+def _median(values: list[float]) -> float:
+    return float(np.median(values))
+
+
+def lockstep(design: Path, steps: int, tmp: Path, reps: int) -> dict[str, float]:
+    """Each case with both executors, alternating, ``reps`` times; medians."""
     from blade_model.designfile import load_design
     from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
     from blade_sim_node.runner import LoopConfig, run_in_process, run_processes
 
-    out: dict[str, float] = {}
     dur = steps / 1000.0
     cases: list[tuple[str, dict[str, Any]]] = [
         ("3 processes + recorder", {"record": str(tmp / "bench.mcap"), "overwrite": True}),
-        ("3 processes", {})]
-    for name, extra in cases:
-        print(f"lockstep, {name}, {steps} steps ... ({_load()})", flush=True)
-        s = run_processes(LoopConfig(str(design), duration=dur, **extra))
-        out[name] = float(s.sim["steps_per_s"])
-        lat = s.sim["latency_us"]
-        print(f"  {out[name]:.0f} steps/s (x{out[name] / 1000:.2f} real time); latency p50 "
-              f"{lat['p50']:.0f} us, p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us; "
-              f"total with start-up {s.wall_time_s:.1f} s", flush=True)
-        cpu = ", ".join(f"{k} {v:.2f}" for k, v in s.cpu_ms_per_step.items())
-        print(f"  CPU per step (ms, user + system, whole process): {cpu}; sum "
-              f"{sum(s.cpu_ms_per_step.values()):.2f} ms on 2 cores", flush=True)
-    print(f"lockstep, in-process (one executor), {steps} steps ... ({_load()})", flush=True)
-    s = run_in_process(LoopConfig(str(design), duration=dur, parameter_services=False))
-    out["in-process"] = float(s.sim["steps_per_s"])
-    print(f"  {out['in-process']:.0f} steps/s", flush=True)
+        ("3 processes", {}),
+        ("in-process", {"parameter_services": False})]
+    runs: dict[tuple[str, str], list[float]] = {}
+    cpus: dict[tuple[str, str], list[dict[str, float]]] = {}
+    for rep in range(reps):
+        for name, extra in cases:
+            for ex in EXECUTORS:
+                cfg = LoopConfig(str(design), duration=dur, executor=ex, **extra)
+                load = _load()
+                s = run_in_process(cfg) if name == "in-process" else run_processes(cfg)
+                rate = float(s.sim["steps_per_s"])
+                runs.setdefault((name, ex), []).append(rate)
+                cpus.setdefault((name, ex), []).append(s.cpu_ms_per_step)
+                lat = s.sim["latency_us"]
+                cpu = ", ".join(f"{k} {v:.2f}" for k, v in s.cpu_ms_per_step.items())
+                print(f"  rep {rep} lockstep {name:<22} executor {ex:<5}: {rate:5.0f} steps/s; "
+                      f"latency p50 {lat['p50']:.0f} us, p99 {lat['p99']:.0f} us, max "
+                      f"{lat['max']:.0f} us" + (f"; CPU/step (ms) {cpu}, sum "
+                                                f"{sum(s.cpu_ms_per_step.values()):.2f}"
+                                                if cpu else "") + f" ({load})", flush=True)
     df = load_design(design)
     plant = build_plant(df.blade)
-    t = time.perf_counter()
-    run_direct(plant, df, steps, 0, noise=NoiseSpec(*NOISE_ARGS))
-    out["direct calls"] = steps / (time.perf_counter() - t)
-    print(f"direct calls (run_direct, no DDS): {out['direct calls']:.0f} steps/s")
-    for name in ("3 processes + recorder", "3 processes", "in-process"):
-        print(f"  overhead {name}: {out['direct calls'] / out[name]:.1f}x the direct loop")
+    direct = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        run_direct(plant, df, steps, 0, noise=NoiseSpec(*NOISE_ARGS))
+        direct.append(steps / (time.perf_counter() - t))
+    out = {"direct calls": _median(direct)}
+    print(f"lockstep throughput, {steps} steps, medians of {reps} (steps/s; CPU per step in "
+          f"ms, user + system of each whole process, on 2 cores):")
+    print(f"  {'case':<24}{'rclpy executor (old)':>22}{'LoopExecutor (new)':>22}   speed-up")
+    for name, _ in cases:
+        old, new = _median(runs[(name, "rclpy")]), _median(runs[(name, "loop")])
+        out[name] = new
+        out[name + " (rclpy executor)"] = old
+        print(f"  {name:<24}{old:>22.0f}{new:>22.0f}   x{new / old:.2f}")
+        if name != "in-process":
+            for ex in EXECUTORS:
+                c = cpus[(name, ex)]
+                med = {k: _median([d[k] for d in c if k in d]) for k in c[0]}
+                print(f"    CPU/step, executor {ex:<5}: " + ", ".join(
+                    f"{k} {v:.2f}" for k, v in med.items()) + f"; sum {sum(med.values()):.2f}")
+    print(f"  direct calls (run_direct, no DDS): {out['direct calls']:.0f} steps/s")
+    for name, _ in cases:
+        print(f"  overhead {name}: {out['direct calls'] / out[name]:.1f}x the direct loop "
+              f"(rclpy executor: {out['direct calls'] / out[name + ' (rclpy executor)']:.1f}x)")
     return out
 
 
-def realtime(design: Path, seconds: float, tmp: Path) -> None:
+def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
+             in_process: bool) -> None:
     from blade_model.designfile import load_design
     from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
-    from blade_sim_node.runner import LoopConfig, run_processes
+    from blade_sim_node.runner import LoopConfig, run_in_process, run_processes
 
     df = load_design(design)
     d = df.params.delay_steps
-    print(f"realtime, 3 processes + recorder, {seconds:g} s at {df.params.rate_hz:g} Hz, "
-          f"delay-aware design d = {d}, zeta_s = {df.params.structural_damping:g} ... "
-          f"({_load()})", flush=True)
-    s = run_processes(LoopConfig(str(design), mode="realtime", duration=seconds,
-                                 record=str(tmp / "rt.mcap"), overwrite=True))
-    sim = s.sim
-    frac = sim["on_time_fraction"]
-    lat = sim["latency_us"]
-    print(f"  steps {sim['steps']}, realtime factor {sim['realtime_factor']:.3f}, plant steps "
-          f"run late to catch up {sim['tick_overruns']}, skipped periods "
-          f"{sim['skipped_periods']}")
-    print(f"  commands within d = {d} periods: {100 * (frac or 0.0):.3f} % "
-          f"({sim['deadline_misses']} deadline misses of {sim['due_steps']})")
-    print(f"  latency sensor publish -> command received: p50 {lat['p50']:.0f} us, p99 "
-          f"{lat['p99']:.0f} us, max {lat['max']:.0f} us")
-    lqr = s.lqr or {}
-    print(f"  plant ua clamps {sim['clamp_count']}, lqr rate-limited "
-          f"{lqr.get('rate_limited')}, voltage-limited {lqr.get('voltage_limited')}, "
-          f"watchdog trips {lqr.get('watchdog_trips')}")
-    opened = run_direct(build_plant(df.blade), df, int(sim["steps"]), 0,
-                        noise=NoiseSpec(*NOISE_ARGS), open_loop=True).rms_node()
-    r = _ratio(sim["rms"], {k: v.tolist() for k, v in opened.items()})
-    print(f"  RMS node 6 open/closed: {_fmt_ratio(r)}")
+    opened_cache: dict[int, dict[str, Any]] = {}
+    variants = [(ex, False) for ex in executors] + ([("loop", True)] if in_process else [])
+    for ex, inproc in variants:
+        where = "in-process + recorder" if inproc else "3 processes + recorder"
+        print(f"realtime, {where}, executor {ex}, {seconds:g} s at {df.params.rate_hz:g} Hz, "
+              f"delay-aware design d = {d}, zeta_s = {df.params.structural_damping:g} ... "
+              f"({_load()})", flush=True)
+        cfg = LoopConfig(str(design), mode="realtime", duration=seconds, executor=ex,
+                         record=str(tmp / "rt.mcap"), overwrite=True)
+        if inproc:
+            cfg.parameter_services = False
+        s = run_in_process(cfg) if inproc else run_processes(cfg)
+        sim = s.sim
+        frac = sim["on_time_fraction"]
+        lat = sim["latency_us"]
+        print(f"  steps {sim['steps']}, realtime factor {sim['realtime_factor']:.3f}, plant "
+              f"steps run late to catch up {sim['tick_overruns']}, skipped periods "
+              f"{sim['skipped_periods']}")
+        print(f"  commands within d = {d} periods: {100 * (frac or 0.0):.3f} % "
+              f"({sim['deadline_misses']} deadline misses of {sim['due_steps']})")
+        print(f"  latency sensor publish -> command received: p50 {lat['p50']:.0f} us, p99 "
+              f"{lat['p99']:.0f} us, max {lat['max']:.0f} us")
+        if s.cpu_ms_per_step:
+            print("  CPU per step (ms): " + ", ".join(
+                f"{k} {v:.2f}" for k, v in s.cpu_ms_per_step.items())
+                + f"; sum {sum(s.cpu_ms_per_step.values()):.2f}")
+        lqr = s.lqr or {}
+        print(f"  plant ua clamps {sim['clamp_count']}, lqr rate-limited "
+              f"{lqr.get('rate_limited')}, voltage-limited {lqr.get('voltage_limited')}, "
+              f"watchdog trips {lqr.get('watchdog_trips')}")
+        n = int(sim["steps"])
+        if n not in opened_cache:
+            opened_cache[n] = {k: v.tolist() for k, v in run_direct(
+                build_plant(df.blade), df, n, 0, noise=NoiseSpec(*NOISE_ARGS),
+                open_loop=True).rms_node().items()}
+        opened = opened_cache[n]
+        print(f"  RMS node 6 open/closed: {_fmt_ratio(_ratio(sim['rms'], opened))}")
+    n = max(opened_cache) if opened_cache else int(seconds * df.params.rate_hz)
+    closed = run_direct(build_plant(df.blade), df, n, 0, noise=NoiseSpec(*NOISE_ARGS)).rms_node()
+    opened = opened_cache.get(n) or {k: v.tolist() for k, v in run_direct(
+        build_plant(df.blade), df, n, 0, noise=NoiseSpec(*NOISE_ARGS),
+        open_loop=True).rms_node().items()}
     print("  reference: the same design and steps as direct calls with exactly d periods of "
           "delay (run_direct), RMS node 6 open/closed:")
-    closed = run_direct(build_plant(df.blade), df, int(sim["steps"]), 0,
-                        noise=NoiseSpec(*NOISE_ARGS)).rms_node()
     print(f"    {_fmt_ratio(_ratio({k: v.tolist() for k, v in closed.items()}, opened))}")
 
 
-def profile(design: Path, steps: int) -> None:
-    from blade_sim_node.runner import LoopConfig, run_in_process
+def _top(stats: pstats.Stats, per: float, n: int) -> list[str]:
+    """The ``n`` functions with the most own time (µs per step), idle waits left out."""
+    raw: Any = stats.stats  # type: ignore[attr-defined]
+    rows = sorted(((tt, nc, f) for f, (_cc, nc, tt, _ct, _callers) in raw.items()),
+                  reverse=True)
+    out = []
+    for tt, nc, (file, line, func) in rows:
+        if func in ("<built-in method rclpy._rclpy_pybind11.wait>",
+                    "<built-in method time.sleep>"):
+            continue
+        where = func if file == "~" else f"{Path(file).name}:{line}({func})"
+        out.append(f"{1e6 * tt / per:7.1f} us/step {nc / per:6.2f} calls/step  {where}")
+        if len(out) == n:
+            break
+    return out
 
-    print(f"profile of the in-process lockstep loop, {steps} steps (cProfile, tottime):")
+
+def profile(design: Path, steps: int, tmp: Path) -> None:
+    from blade_sim_node.runner import LoopConfig, run_in_process, run_processes
+
+    prof_dir = tmp / "prof"
+    prof_dir.mkdir()
+    print(f"profile, 3 processes + recorder, LoopExecutor, lockstep {steps} steps, every process "
+          f"spin loop under cProfile (own time per loop step; the profiler slows the loop; "
+          f"idle waits left out) ({_load()}):")
+    s = run_processes(LoopConfig(str(design), duration=steps / 1000.0, profile_dir=str(prof_dir),
+                                 record=str(tmp / "prof.mcap"), overwrite=True))
+    print(f"  {s.sim['steps_per_s']:.0f} steps/s under the profiler; CPU/step (ms) " + ", ".join(
+        f"{k} {v:.2f}" for k, v in s.cpu_ms_per_step.items()))
+    for name in ("blade_sim", "estimator", "lqr", "recorder"):
+        path = prof_dir / f"{name}.prof"
+        if not path.is_file():
+            print(f"  {name}: no profile written")
+            continue
+        print(f"  {name}:")
+        for line in _top(pstats.Stats(str(path)), float(steps), 8):
+            print("    " + line)
+    print(f"profile of the in-process lockstep loop, LoopExecutor, {steps} steps (cProfile, "
+          "tottime):")
     prof = cProfile.Profile()
     prof.enable()
     run_in_process(LoopConfig(str(design), duration=steps / 1000.0, parameter_services=False))
@@ -163,6 +250,12 @@ def scan(design: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=2000, help="lockstep steps per case")
+    ap.add_argument("--reps", type=int, default=3,
+                    help="lockstep repetitions of each case and executor (medians)")
+    ap.add_argument("--realtime-executors", default="rclpy,loop",
+                    help="executors of the realtime runs (3 processes), comma-separated")
+    ap.add_argument("--realtime-in-process", action="store_true",
+                    help="also a realtime run with every node in one process (LoopExecutor)")
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--delay-steps", type=int, default=2, help="d of the realtime design")
     ap.add_argument("--realtime-structural-damping", type=float, default=0.008,
@@ -183,14 +276,16 @@ def main() -> int:
     print(f"ATR design, 13 modes, 1 kHz, zeta_s = 0: {d0.name[:12]}; {_load()}")
     with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
         if not args.skip_lockstep:
-            lockstep(d0, args.steps, Path(tmp))
+            lockstep(d0, args.steps, Path(tmp), args.reps)
         if not args.skip_realtime:
             dd = design_for("atr", DesignParameters(
                 delay_steps=args.delay_steps,
                 structural_damping=args.realtime_structural_damping), log=log)
-            realtime(dd, args.realtime_seconds, Path(tmp))
-    if not args.skip_profile:
-        profile(d0, min(args.steps, 1000))
+            realtime(dd, args.realtime_seconds, Path(tmp),
+                     [e for e in args.realtime_executors.split(",") if e],
+                     args.realtime_in_process)
+        if not args.skip_profile:
+            profile(d0, args.steps, Path(tmp))
     if args.scan:
         scan(d0)
     return 0

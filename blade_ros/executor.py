@@ -6,9 +6,9 @@ and a coroutine per callback, and it runs at most one callback per wait. Profile
 (cProfile, 3 loop processes + recorder, lockstep): that machinery took about as much CPU as
 the nodes' own work.
 
-`LoopExecutor` keeps one ``_rclpy.WaitSet`` (re-created only when the number of entities
-changes), re-reads each node's entity lists at every `spin_once` (so timers, subscriptions
-... created or destroyed in a callback take effect at the next wait, as with rclpy), waits
+`LoopExecutor` keeps one ``_rclpy.WaitSet`` and the nodes' entity lists, read again whenever
+rclpy reports a change (`wake`: timers, subscriptions ... created or destroyed in a callback
+take effect at the next wait, as with rclpy), waits
 with the timeout given to rcl directly, and then runs **every** ready callback of that wait:
 timers, subscriptions (each drained of what is already queued, at most `DRAIN_LIMIT`
 messages), guard conditions, clients (futures are completed), services (requests answered)
@@ -23,15 +23,25 @@ callbacks that await (``async def`` callbacks that finish without suspending do 
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Coroutine
+from collections.abc import Coroutine, Iterator
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from rclpy.context import Context
     from rclpy.node import Node
 
-__all__ = ["DRAIN_LIMIT", "EXECUTORS", "EXECUTOR_ENV", "LoopExecutor", "make_executor"]
+__all__ = [
+    "DRAIN_LIMIT",
+    "EXECUTORS",
+    "EXECUTOR_ENV",
+    "PROFILE_ENV",
+    "LoopExecutor",
+    "make_executor",
+    "profiled",
+    "take_queued",
+]
 
 #: Most messages one subscription hands over per wake-up (the others keep their turn).
 DRAIN_LIMIT = 100
@@ -213,28 +223,15 @@ class LoopExecutor:
     @staticmethod
     def _subscriptions(subs: list[Any], ready: set[int]) -> int:
         from rclpy.exceptions import InvalidHandle
-        from rclpy.subscription import Subscription
 
-        with_info = Subscription.CallbackType.WithMessageInfo
         ran = 0
         for s in subs:
-            handle = s.handle
             try:
-                if handle.pointer not in ready:
+                if s.handle.pointer not in ready:
                     continue
             except InvalidHandle:
                 continue
-            info = s._callback_type is with_info
-            for _ in range(DRAIN_LIMIT):
-                try:
-                    with handle:
-                        taken = handle.take_message(s.msg_type, s.raw)
-                except InvalidHandle:
-                    break
-                if taken is None:
-                    break
-                _run_to_end(s.callback(*taken) if info else s.callback(taken[0]))
-                ran += 1
+            ran += take_queued(s)
         return ran
 
     @staticmethod
@@ -280,6 +277,51 @@ class LoopExecutor:
             ran += 1
         return ran
 
+
+
+def take_queued(sub: Any, limit: int = DRAIN_LIMIT) -> int:
+    """Run ``sub``'s callback on each message already queued on it (at most ``limit``);
+    returns how many (what the executor does for a ready subscription)."""
+    from rclpy.exceptions import InvalidHandle
+    from rclpy.subscription import Subscription
+
+    handle = sub.handle
+    info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
+    ran = 0
+    for _ in range(limit):
+        try:
+            with handle:
+                taken = handle.take_message(sub.msg_type, sub.raw)
+        except InvalidHandle:  # destroyed by an earlier callback
+            break
+        if taken is None:
+            break
+        _run_to_end(sub.callback(*taken) if info else sub.callback(taken[0]))
+        ran += 1
+    return ran
+
+
+#: Environment variable naming a directory: `profiled` spin loops write ``<name>.prof`` there.
+PROFILE_ENV = "BLADE_PROFILE_DIR"
+
+
+@contextlib.contextmanager
+def profiled(name: str) -> Iterator[None]:
+    """Run the block under cProfile if ``$BLADE_PROFILE_DIR`` is set (the spin loop of a
+    process, not its start-up), writing ``$BLADE_PROFILE_DIR/<name>.prof``."""
+    folder = os.environ.get(PROFILE_ENV)
+    if not folder:
+        yield
+        return
+    import cProfile
+
+    prof = cProfile.Profile()
+    prof.enable()
+    try:
+        yield
+    finally:
+        prof.disable()
+        prof.dump_stats(os.path.join(folder, f"{name}.prof"))
 
 
 #: Environment variable choosing the executor of the loop processes: ``loop`` (default,

@@ -475,7 +475,7 @@ def run_recorder(
     """
     from rclpy.parameter import Parameter
 
-    from blade_ros.executor import make_executor
+    from blade_ros.executor import make_executor, profiled
     from blade_ros.session import ros_session
 
     args = list(sys.argv if argv is None else argv)
@@ -505,15 +505,16 @@ def run_recorder(
         # a 5 ms nap it takes ~30 queued messages in one wake-up. Measured with
         # bench/bench_loop.py (lockstep, 3 processes + recorder): see the commit message.
         batch = float(rec.params["batch_period"])
-        while not stop["signal"] and (end is None or time.monotonic() < end):
-            try:
-                if executor.spin_once(timeout_sec=0.05) and batch > 0:
-                    time.sleep(batch)
-            except RecorderError as exc:
-                rec.error = exc
-                print(f"blade record: {exc}", file=sys.stderr)
-                code = EXIT_ERROR
-                break
+        with profiled("recorder"):
+            while not stop["signal"] and (end is None or time.monotonic() < end):
+                try:
+                    if executor.spin_once(timeout_sec=0.05) and batch > 0:
+                        time.sleep(batch)
+                except RecorderError as exc:
+                    rec.error = exc
+                    print(f"blade record: {exc}", file=sys.stderr)
+                    code = EXIT_ERROR
+                    break
         if code == 0:
             _drain(executor, rec)
         try:

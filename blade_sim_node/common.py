@@ -535,7 +535,7 @@ def run_main(name: str, factory: Callable[[Context], Any],
     Exit codes: 0 (clean), `EXIT_CONFIG` (bad parameters), `EXIT_DESIGN_MISMATCH`,
     `EXIT_ERROR` (anything else the node reported).
     """
-    from blade_ros.executor import make_executor
+    from blade_ros.executor import make_executor, profiled
     from blade_ros.session import ros_session
 
     args = list(sys.argv if argv is None else argv)
@@ -550,9 +550,10 @@ def run_main(name: str, factory: Callable[[Context], Any],
         executor = make_executor(context)
         executor.add_node(node)
         try:
-            while not stop["signal"] and not (node.finished and not getattr(node, "linger",
-                                                                               False)):
-                executor.spin_once(timeout_sec=0.1)
+            with profiled(name):
+                while not stop["signal"] and not (node.finished and not getattr(node, "linger",
+                                                                                   False)):
+                    executor.spin_once(timeout_sec=0.1)
         except DesignMismatchError as exc:
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             code = EXIT_DESIGN_MISMATCH

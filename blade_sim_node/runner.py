@@ -60,6 +60,8 @@ class LoopConfig:
         log_level: ROS log level of in-process nodes (the processes log to files).
         executor: ``loop`` (`blade_ros.executor.LoopExecutor`) or ``rclpy``
             (SingleThreadedExecutor), in every process of the run.
+        profile_dir: profile the spin loop of every process (cProfile), writing
+            ``<name>.prof`` there (multi-process runs; `blade_ros.executor.profiled`).
     """
 
     design_file: str
@@ -78,6 +80,7 @@ class LoopConfig:
     metadata: dict[str, str] = dataclasses.field(default_factory=dict)
     log_level: str = "info"
     executor: str = "loop"
+    profile_dir: str | None = None
 
     def wall_limit(self) -> float:
         return self.timeout if self.timeout is not None else 120.0 + 60.0 * self.duration
@@ -352,11 +355,16 @@ def _cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _start(name: str, cmd: list[str], workdir: Path, executor: str) -> _Child:
+def _start(name: str, cmd: list[str], workdir: Path, cfg: LoopConfig) -> _Child:
     log = workdir / f"{name}.log"
+    env = child_environment(cfg.executor)
+    if cfg.profile_dir is not None:
+        from blade_ros.executor import PROFILE_ENV
+
+        env[PROFILE_ENV] = cfg.profile_dir
     with log.open("wb") as fh:
         proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=fh,
-                                env=child_environment(executor),
+                                env=env,
                                 stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,  # noqa: PLW1509
                                 process_group=0)
     return _Child(name, proc, log)
@@ -418,11 +426,10 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
                 if cfg.recorder:
                     cmd += ["--ros-args"] + [a for k, v in cfg.recorder.items()
                                              for a in ("-p", f"{k}:={json.dumps(v)}")]
-                recorder = _start("recorder", cmd, wd, cfg.executor)
+                recorder = _start("recorder", cmd, wd, cfg)
             for name in params:
                 nodes.append(_start(name, [py, "-m", _MODULES[name], "--ros-args",
-                                           "--params-file", str(param_file)], wd,
-                                       cfg.executor))
+                                           "--params-file", str(param_file)], wd, cfg))
             sim = nodes[0]
             others = nodes[1:] + ([recorder] if recorder is not None else [])
             end = time.monotonic() + cfg.wall_limit()
