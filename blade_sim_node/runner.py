@@ -336,6 +336,16 @@ def child_environment(executor: str = "loop") -> dict[str, str]:
     OpenBLAS results depend on its thread count (the split of each product), and idle BLAS
     threads spin on the cores the other loop processes need; one thread per node process
     makes runs reproducible across environments and faster.
+
+    No Fast DDS setting is changed: none measured here helped (lockstep, 2000 steps, medians
+    of 3 alternating runs, steps/s). LoopExecutor, 3 processes + recorder: default transports
+    594, ``FASTDDS_BUILTIN_TRANSPORTS=SHM`` 542, ``=UDPv4`` 581, an XML profile
+    (``FASTRTPS_DEFAULT_PROFILES_FILE``) disabling heartbeat piggyback and positive ACKs 542,
+    all within the run-to-run spread (463-672). rclpy executor, 3 processes: default 382,
+    ``RMW_FASTRTPS_PUBLICATION_MODE=SYNCHRONOUS`` 352, ``ASYNCHRONOUS`` 229 (worse: one more
+    thread hop per message), SHM 374, UDPv4 442 (spread 313-498). A publish to one matched
+    reader costs ~50-130 us whatever the transport, reliability (best effort: the same) or
+    history depth (10: the same): the cost is the cross-process wake-up, not the protocol.
     """
     from blade_ros.executor import EXECUTOR_ENV
 
