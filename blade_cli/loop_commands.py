@@ -13,6 +13,10 @@ from typing import Any
 
 from .common import POSITIVE, error, nonneg_int, print_json
 
+#: blade_model.loop.PLANT_KINDS, spelled out so that building the parser imports no numerics
+#: (tests/cli checks they agree)
+PLANT_CHOICES = ("linear", "reduced", "nonlinear")
+
 __all__ = ["REALTIME_DELAY_STEPS", "register"]
 
 #: Loop delay (control periods) of the default realtime design: the measured ring latency on
@@ -43,7 +47,8 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--force", action="store_true", help="overwrite the --record file")
     p.add_argument("--seed", type=nonneg_int, default=0, help="noise seed (default 0)")
     p.add_argument("--in-process", action="store_true",
-                   help="all nodes in this process on one SingleThreadedExecutor")
+                   help="all nodes in this process on one executor (blade_ros.executor."
+                   "LoopExecutor; BLADE_EXECUTOR=rclpy: rclpy's SingleThreadedExecutor)")
     p.add_argument("--json", action="store_true",
                    help="print steps, deadline_misses, latency_us, rms_node6 as JSON")
     g = p.add_argument_group("design and plant")
@@ -55,9 +60,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--delay-steps", type=nonneg_int, default=None, metavar="D",
                    help=f"loop delay the design compensates (default: 0 lockstep, "
                    f"{REALTIME_DELAY_STEPS} realtime)")
-    g.add_argument("--plant", choices=("linear", "nonlinear"), default="linear",
-                   help="simulated plant: the full-order linear model (exact ZOH, default) or "
-                   "the full nonlinear intrinsic equations (generalized-alpha)")
+    g.add_argument("--plant", choices=PLANT_CHOICES, default="linear",
+                   help="simulated plant: the full-order linear model (exact ZOH, default), "
+                   "reduced (the design's modes only, the paper's Fig. 10 setup) or the full "
+                   "nonlinear intrinsic equations (generalized-alpha)")
     g.add_argument("--disturbance-std", type=float, default=None, metavar="N",
                    help="white disturbance std per sample on f2, f3, m1 of every element "
                    "(default 0.01 N, N m)")

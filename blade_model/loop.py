@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .control import Design, zoh
+from .control import Design, DesignParameters, zoh
 from .fe import nodal_values
 from .plant import Plant
 
@@ -378,20 +378,21 @@ class LoopResult:
 PLANT_KINDS = ("linear", "reduced", "nonlinear")
 
 
-def simulated_plant(kind: str, plant: Plant, des: Design, structural_damping: float,
-                    noise: NoiseSpec, seed: int, observe_nodes: Sequence[int] = (6,)
+def simulated_plant(kind: str, plant: Plant, params: DesignParameters,
+                    structural_damping: float, noise: NoiseSpec, seed: int,
+                    observe_nodes: Sequence[int] = (6,)
                     ) -> LinearBladePlant | NonlinearBladePlant:
-    """The sim loop's plant of a kind (the sim node's ``plant`` parameter): ``linear`` the
-    full-order ZOH plant, ``reduced`` the design's modes only (paper Fig. 10), ``nonlinear``
-    Eq. (15) integrated."""
+    """The sim loop's plant of a kind (the sim node's ``plant`` parameter) at the design's
+    rate: ``linear`` the full-order ZOH plant, ``reduced`` the design's modes only (paper
+    Fig. 10), ``nonlinear`` Eq. (15) integrated."""
     if kind == "linear":
-        return LinearBladePlant(plant, des.params.dt, structural_damping, noise, seed,
+        return LinearBladePlant(plant, params.dt, structural_damping, noise, seed,
                                 observe_nodes)
     if kind == "reduced":
-        return LinearBladePlant(plant, des.params.dt, structural_damping, noise, seed,
-                                observe_nodes, modes=des.params.modes)
+        return LinearBladePlant(plant, params.dt, structural_damping, noise, seed,
+                                observe_nodes, modes=params.modes)
     if kind == "nonlinear":
-        return NonlinearBladePlant(plant, des.params.dt, structural_damping, noise, seed,
+        return NonlinearBladePlant(plant, params.dt, structural_damping, noise, seed,
                                    observe_nodes)
     msg = f"plant kind {kind!r}: expected one of {', '.join(PLANT_KINDS)}"
     raise ValueError(msg)
@@ -403,8 +404,8 @@ def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: b
     """The loop as direct function calls (no DDS): same classes as the nodes, the plant of
     :func:`simulated_plant` (``plant_kind``, as the sim node's ``plant`` parameter)."""
     nz = NoiseSpec.from_design(des, plant.sensors.noise_std) if noise is None else noise
-    sim = simulated_plant(plant_kind, plant, des, des.params.structural_damping, nz, seed,
-                          observe_nodes)
+    sim = simulated_plant(plant_kind, plant, des.params, des.params.structural_damping, nz,
+                          seed, observe_nodes)
     est = KalmanEstimator.from_design(des)
     d = des.params.delay_steps
     ctl = LqrController(des.K, des.params.dt, plant.layout.max_voltage, rate_max,

@@ -1,5 +1,5 @@
-"""The plant node: the ATR's full-order linear plant (:class:`blade_model.loop.LinearBladePlant`)
-behind the loop topics.
+"""The plant node: the ATR plant of :func:`blade_model.loop.simulated_plant` (full-order linear
+by default) behind the loop topics.
 
 Per control step k it publishes ``/clock`` (t = k dt), ``sensor_voltages`` (us_k, noisy),
 ``disturbance`` (w_k it applies over [k, k+1)) and optionally ``plant_state`` (the true F, M,
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 
-from blade_model.loop import DIRECTIONS, LinearBladePlant, NoiseSpec, NonlinearBladePlant
+from blade_model.loop import DIRECTIONS, PLANT_KINDS, NoiseSpec, simulated_plant
 from blade_ros import topics
 
 from .common import (
@@ -48,8 +48,9 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "duration": ParamSpec(1.0, "simulated seconds to run, then stop (0: until stopped)"),
     "seed": ParamSpec(0, "seed of the disturbance, command and sensor noise"),
     "open_loop": ParamSpec(False, "apply zero voltage rate and ignore commands"),
-    "plant": ParamSpec("linear", "linear: the full-order linear plant, exact ZOH; nonlinear: "
-                       "the full intrinsic equations integrated by generalized-alpha"),
+    "plant": ParamSpec("linear", "linear: the full-order linear plant, exact ZOH; reduced: "
+                       "the design's modes only (the paper's Fig. 10 setup); nonlinear: the "
+                       "full intrinsic equations integrated by generalized-alpha"),
     "disturbance_std": ParamSpec(0.01, "std of the white disturbance w per sample and "
                                  "component (N, N m)"),
     "disturbance_bandwidth_hz": ParamSpec(0.0, "0: w white per sample; else first-order "
@@ -124,12 +125,12 @@ class BladeSimNode(LoopNode, Node):
         self.state_rows = [observe.index(n) for n in state_nodes]
         self.state_nodes = state_nodes
         kind = str(v["plant"])
-        if kind not in ("linear", "nonlinear"):
-            msg = f"parameter plant={kind!r}: expected 'linear' or 'nonlinear'"
+        if kind not in PLANT_KINDS:
+            msg = f"parameter plant={kind!r}: expected one of {', '.join(PLANT_KINDS)}"
             raise NodeConfigError(msg)
-        cls = LinearBladePlant if kind == "linear" else NonlinearBladePlant
         try:
-            self.plant = cls(plant, self.dt, zs, noise, int(v["seed"]), observe)
+            self.plant = simulated_plant(kind, plant, des.params, zs, noise, int(v["seed"]),
+                                         observe)
         except (ValueError, BladeError) as exc:
             raise NodeConfigError(str(exc)) from None
         if self.mode == "realtime" and self.d < 1 and not self.open_loop:

@@ -59,3 +59,10 @@ def test_validate_has_tables_3_and_4(capsys: pytest.CaptureFixture[str]) -> None
     data = _json(capsys, "validate", "--converged-elements", "20")
     assert len(data["table3"]) == 22
     assert len(data["table4"]) == 13
+
+
+def test_loop_plant_choices_are_the_loops_plant_kinds() -> None:
+    from blade_cli.loop_commands import PLANT_CHOICES
+    from blade_model.loop import PLANT_KINDS
+
+    assert PLANT_CHOICES == PLANT_KINDS

@@ -45,8 +45,8 @@ def test_reduced_plant_is_the_design_model(plant: Plant, des: Design) -> None:
     """plant:=reduced keeps the design's 13 modes: its ZOH matrices are the design model's
     (control.design discretizes the same modal form independently), the full plant has all
     72; an unknown kind is refused by name."""
-    red = simulated_plant("reduced", plant, des, 0.008, QUIET, 0)
-    full = simulated_plant("linear", plant, des, 0.008, QUIET, 0)
+    red = simulated_plant("reduced", plant, des.params, 0.008, QUIET, 0)
+    full = simulated_plant("linear", plant, des.params, 0.008, QUIET, 0)
     assert isinstance(red, LinearBladePlant)
     assert isinstance(full, LinearBladePlant)
     assert red.n_modal == 2 * des.params.modes
@@ -56,7 +56,7 @@ def test_reduced_plant_is_the_design_model(plant: Plant, des: Design) -> None:
     np.testing.assert_allclose(red.Bd[:, :na], des.Bd, atol=1e-9 * np.abs(des.Bd).max())
     np.testing.assert_allclose(red.C, des.C, atol=1e-12 * np.abs(des.C).max())
     with pytest.raises(ValueError, match="plant kind 'modal'"):
-        simulated_plant("modal", plant, des, 0.008, QUIET, 0)
+        simulated_plant("modal", plant, des.params, 0.008, QUIET, 0)
 
 
 def test_voltage_clamp_is_exact_and_counted(plant: Plant) -> None:

@@ -65,32 +65,43 @@ def _ratios(closed: dict[str, list[float]], opened: dict[str, list[float]]) -> d
     return {k: float(np.linalg.norm(opened[k]) / np.linalg.norm(closed[k])) for k in closed}
 
 
+@pytest.mark.parametrize("plant_kind", ["reduced", "linear"])
 def test_acceptance1_closed_loop_lowers_node6_rms(design0: Path, plant: Any,
-                                                  design0_loaded: Any) -> None:
-    """Issue 5, acceptance 1: 1 s of sim time, same seed, zeta_s = 0, lockstep, in process.
+                                                  design0_loaded: Any, plant_kind: str) -> None:
+    """Issue 5, acceptance 1: 1 s of sim time, same seed, zeta_s = 0, lockstep, in process
+    (rclpy's SingleThreadedExecutor, as the acceptance names it); the ratios open/closed of
+    the RMS of |F|, |M|, |V|, |Omega| at node 6 are printed and equal run_direct's.
 
-    The ratio open/closed of the RMS of |F| and |M| at node 6 is printed. The goal was 3x;
-    what this plant and design physically reach is asserted (and equals run_direct's): see
-    the report in bench/bench_loop.py for the analysis of why |F| barely drops.
+    ``plant:=reduced`` (the design's 13 modes as the plant, what the paper's Fig. 10
+    evidently simulated): >= 3x on |F| and |M| (bench_node6: 5-8x over five seeds).
+    ``plant:=linear`` (full order): not reached — node 6's |F| is dominated by undamped
+    modes above the loop's Nyquist frequency (bf8 at 549 Hz: 90 % of F3's power) that the
+    13-mode controller cannot touch; what is reached is asserted (bench/bench_node6.py).
     """
     seed, steps = 0, 1000
-    closed = _run(LoopConfig(str(design0), duration=1.0, seed=seed, parameter_services=False,
-                             executor="rclpy"))  # the acceptance names SingleThreadedExecutor
-    opened = _run(LoopConfig(str(design0), duration=1.0, seed=seed, open_loop=True,
-                             parameter_services=False, executor="rclpy"))
+    common: dict[str, Any] = {"duration": 1.0, "seed": seed, "parameter_services": False,
+                              "executor": "rclpy", "sim": {"plant": plant_kind}}
+    closed = _run(LoopConfig(str(design0), **common))
+    opened = _run(LoopConfig(str(design0), open_loop=True, **common))
     r = _ratios(closed.sim["rms"], opened.sim["rms"])
-    print(f"\nacceptance 1 (lockstep, in-process, 1 s, seed {seed}, zeta_s = 0): RMS node 6 "
-          f"open/closed: |F| {r['F']:.3f}x  |M| {r['M']:.3f}x  |V| {r['V']:.3f}x  "
-          f"|Omega| {r['Omega']:.3f}x")
-    ref_c = run_direct(plant, design0_loaded, steps, seed, noise=DEFAULT_NOISE)
-    ref_o = run_direct(plant, design0_loaded, steps, seed, noise=DEFAULT_NOISE, open_loop=True)
+    print(f"\nacceptance 1 (plant:={plant_kind}, lockstep, in-process, 1 s, seed {seed}, "
+          f"zeta_s = 0): RMS node 6 open/closed: |F| {r['F']:.3f}x  |M| {r['M']:.3f}x  "
+          f"|V| {r['V']:.3f}x  |Omega| {r['Omega']:.3f}x")
+    ref_c = run_direct(plant, design0_loaded, steps, seed, noise=DEFAULT_NOISE,
+                       plant_kind=plant_kind)
+    ref_o = run_direct(plant, design0_loaded, steps, seed, noise=DEFAULT_NOISE, open_loop=True,
+                       plant_kind=plant_kind)
     ref = _ratios({k: v.tolist() for k, v in ref_c.rms_node().items()},
                   {k: v.tolist() for k, v in ref_o.rms_node().items()})
     for k in r:
         assert r[k] == pytest.approx(ref[k], rel=1e-12)
     assert closed.sim["clamp_count"] == 0  # the actuators stay inside +-1500 V
-    assert r["M"] > 2.0  # what is achieved (goal 3x: not reached, see the docstring)
-    assert r["F"] > 1.0
+    if plant_kind == "reduced":
+        assert r["F"] >= 3.0
+        assert r["M"] >= 3.0
+    else:  # what the full-order plant reaches (goal 3x: not reached, see the docstring)
+        assert r["M"] > 2.0
+        assert r["F"] > 1.0
 
 
 def test_bad_input_is_rejected_and_the_loop_is_unaffected(
