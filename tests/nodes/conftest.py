@@ -8,34 +8,20 @@ cached by digest in pytest's cache directory, so only the first session pays for
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-# Before rclpy is imported (children inherit it). 120..219: apart from tests/ros (1..100).
-os.environ["ROS_DOMAIN_ID"] = str(120 + os.getpid() % 100)
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+from ..rosenv import configure, require
 
-try:
-    import rclpy  # noqa: F401
-
-    from msgs_schema.msg import SensorVoltages  # type: ignore[attr-defined]  # noqa: F401
-except ImportError as exc:  # pragma: no cover - set-up problem, reported clearly
-    _SETUP_ERROR: str | None = (
-        f"the ROS 2 interfaces are not installed in {sys.prefix} ({exc}); "
-        f"run tools/setup_ros.sh {sys.prefix} (./run test does this)"
-    )
-else:
-    _SETUP_ERROR = None
+# Before rclpy is imported. Domains 120..219: apart from tests/ros (1..100).
+_SETUP_ERROR = configure(120)
 
 
 @pytest.fixture(autouse=True)
 def _ros_installed() -> None:
-    if _SETUP_ERROR is not None:
-        pytest.fail(_SETUP_ERROR)
+    require(_SETUP_ERROR)
 
 
 @pytest.fixture(scope="session")

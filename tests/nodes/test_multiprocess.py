@@ -129,8 +129,11 @@ def test_acceptance3_killed_estimator_trips_the_watchdog_and_restart_resumes(
     p = probe.probe
     sim = _node("blade_sim_node.main", tmp_path, "blade_sim", duration=600.0, **common,
                 expected_subscribers=3)  # estimator, lqr, probe
+    # estimate_timeout 0.2 s: a spurious trip needs a 1 s stall of the estimator (five
+    # consecutive stale steps); with 0.05 s this VM's 0.1-0.3 s scheduling stalls under a
+    # full test run tripped it about once in a few runs (watchdog_trips == 2)
     lqr = _node("lqr_node.main", tmp_path, "lqr", watchdog_periods=periods,
-                estimate_timeout=0.05, **common)
+                estimate_timeout=0.2, **common)
     est = _node("estimator_node.main", tmp_path, "estimator", **common)
     procs = [sim, lqr, est]
     try:
