@@ -121,26 +121,33 @@ def lockstep(design: Path, steps: int, tmp: Path, reps: int) -> dict[str, float]
 
 
 def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
-             in_process: bool) -> None:
+             in_process: bool, priorities: list[int], plant_kind: str) -> None:
     from blade_model.designfile import load_design
     from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
-    from blade_sim_node.runner import LoopConfig, run_in_process, run_processes
+    from blade_sim_node.runner import LoopConfig, LoopError, run_in_process, run_processes
 
     df = load_design(design)
     d = df.params.delay_steps
     opened_cache: dict[int, dict[str, Any]] = {}
-    variants = [(ex, False) for ex in executors] + ([("loop", True)] if in_process else [])
-    for ex, inproc in variants:
+    variants = [(ex, False, prio) for prio in priorities for ex in executors]
+    variants += [("loop", True, prio) for prio in priorities] if in_process else []
+    for ex, inproc, prio in variants:
         where = "in-process + recorder" if inproc else "3 processes + recorder"
-        print(f"realtime, {where}, executor {ex}, {seconds:g} s at {df.params.rate_hz:g} Hz, "
-              f"delay-aware design d = {d}, zeta_s = {df.params.structural_damping:g} ... "
-              f"({_load()})", flush=True)
+        sched = f"SCHED_FIFO {prio}" if prio else "default scheduler"
+        print(f"realtime, {where}, executor {ex}, {sched}, plant {plant_kind}, {seconds:g} s "
+              f"at {df.params.rate_hz:g} Hz, delay-aware design d = {d}, zeta_s = "
+              f"{df.params.structural_damping:g} ... ({_load()})", flush=True)
         cfg = LoopConfig(str(design), mode="realtime", duration=seconds, executor=ex,
-                         record=str(tmp / "rt.mcap"), overwrite=True)
+                         record=str(tmp / "rt.mcap"), overwrite=True, rt_priority=prio,
+                         sim={"plant": plant_kind})
         if inproc:
             cfg.parameter_services = False
-        s = run_in_process(cfg) if inproc else run_processes(cfg)
+        try:
+            s = run_in_process(cfg) if inproc else run_processes(cfg)
+        except LoopError as exc:
+            print(f"  not run: {exc}")
+            continue
         sim = s.sim
         frac = sim["on_time_fraction"]
         lat = sim["latency_us"]
@@ -163,14 +170,15 @@ def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
         if n not in opened_cache:
             opened_cache[n] = {k: v.tolist() for k, v in run_direct(
                 build_plant(df.blade), df, n, 0, noise=NoiseSpec(*NOISE_ARGS),
-                open_loop=True).rms_node().items()}
+                open_loop=True, plant_kind=plant_kind).rms_node().items()}
         opened = opened_cache[n]
         print(f"  RMS node 6 open/closed: {_fmt_ratio(_ratio(sim['rms'], opened))}")
     n = max(opened_cache) if opened_cache else int(seconds * df.params.rate_hz)
-    closed = run_direct(build_plant(df.blade), df, n, 0, noise=NoiseSpec(*NOISE_ARGS)).rms_node()
+    closed = run_direct(build_plant(df.blade), df, n, 0, noise=NoiseSpec(*NOISE_ARGS),
+                        plant_kind=plant_kind).rms_node()
     opened = opened_cache.get(n) or {k: v.tolist() for k, v in run_direct(
         build_plant(df.blade), df, n, 0, noise=NoiseSpec(*NOISE_ARGS),
-        open_loop=True).rms_node().items()}
+        open_loop=True, plant_kind=plant_kind).rms_node().items()}
     print("  reference: the same design and steps as direct calls with exactly d periods of "
           "delay (run_direct), RMS node 6 open/closed:")
     print(f"    {_fmt_ratio(_ratio({k: v.tolist() for k, v in closed.items()}, opened))}")
@@ -256,6 +264,12 @@ def main() -> int:
                     help="executors of the realtime runs (3 processes), comma-separated")
     ap.add_argument("--realtime-in-process", action="store_true",
                     help="also a realtime run with every node in one process (LoopExecutor)")
+    ap.add_argument("--realtime-priorities", default="0,50",
+                    help="SCHED_FIFO priorities of the realtime runs' nodes, comma-separated "
+                    "(0: the default scheduler)")
+    ap.add_argument("--realtime-plant", choices=("linear", "reduced"), default="linear",
+                    help="plant of the realtime runs: the full-order linear model (default) "
+                    "or the design's modes only (acceptance 1's paper setup)")
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--delay-steps", type=int, default=2, help="d of the realtime design")
     ap.add_argument("--realtime-structural-damping", type=float, default=0.008,
@@ -283,7 +297,9 @@ def main() -> int:
                 structural_damping=args.realtime_structural_damping), log=log)
             realtime(dd, args.realtime_seconds, Path(tmp),
                      [e for e in args.realtime_executors.split(",") if e],
-                     args.realtime_in_process)
+                     args.realtime_in_process,
+                     [int(p) for p in args.realtime_priorities.split(",") if p],
+                     args.realtime_plant)
         if not args.skip_profile:
             profile(d0, args.steps, Path(tmp))
     if args.scan:

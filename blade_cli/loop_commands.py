@@ -51,6 +51,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    "LoopExecutor; BLADE_EXECUTOR=rclpy: rclpy's SingleThreadedExecutor)")
     p.add_argument("--json", action="store_true",
                    help="print steps, deadline_misses, latency_us, rms_node6 as JSON")
+    p.add_argument("--rt-priority", type=nonneg_int, default=0, metavar="P",
+                   help="run the nodes under SCHED_FIFO at priority P (1-99; needs "
+                   "CAP_SYS_NICE or ulimit -r >= P; the recorder keeps the default "
+                   "scheduler); realtime mode only (default 0: off)")
     g = p.add_argument_group("design and plant")
     g.add_argument("--design", type=Path, default=None, metavar="DESIGN_FILE",
                    help="design file from `blade design -o` (default: computed and cached)")
@@ -135,11 +139,15 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
         sim["disturbance_std"] = args.disturbance_std
     if args.disturbance_bandwidth is not None:
         sim["disturbance_bandwidth_hz"] = args.disturbance_bandwidth
-    cfg = LoopConfig(design_file, mode=args.mode, duration=args.duration,
-                     open_loop=args.open_loop, seed=args.seed,
-                     record=None if args.record is None else str(args.record),
-                     overwrite=args.force, sim=sim, timeout=args.timeout,
-                     parameter_services=not args.in_process, log_level="warn")
+    try:
+        cfg = LoopConfig(design_file, mode=args.mode, duration=args.duration,
+                         open_loop=args.open_loop, seed=args.seed,
+                         record=None if args.record is None else str(args.record),
+                         overwrite=args.force, sim=sim, timeout=args.timeout,
+                         parameter_services=not args.in_process, log_level="warn",
+                         rt_priority=args.rt_priority)
+    except ValueError as exc:
+        return error(str(exc))
     try:
         summary = run_in_process(cfg) if args.in_process else run_processes(cfg)
     except (LoopError, DesignMismatchError, NodeConfigError) as exc:

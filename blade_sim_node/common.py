@@ -455,11 +455,15 @@ class LoopNode:
         """(level 0 OK / 1 WARN / 2 ERROR, message)."""
         raise NotImplementedError
 
-    def clock_counters(self) -> dict[str, Any]:
-        """Whether the node follows /clock, and its clock's time now (ns)."""
+    def runtime_counters(self) -> dict[str, Any]:
+        """Whether the node follows /clock, its clock's time now (ns), and the SCHED_FIFO
+        priority of the thread spinning it (0: the default scheduler)."""
+        from blade_ros.rtsched import current_priority
+
         node: Any = self
         return {"use_sim_time": bool(node.get_parameter("use_sim_time").value),
-                "node_time_ns": int(node.get_clock().now().nanoseconds)}
+                "node_time_ns": int(node.get_clock().now().nanoseconds),
+                "rt_priority": current_priority()}
 
     def step_in_order(self, topic: str, k: int, last: int | None) -> bool:
         """Whether step ``k`` on ``topic`` may follow ``last``: a step not after ``last`` is
@@ -532,13 +536,26 @@ def run_main(name: str, factory: Callable[[Context], Any],
     """Run one node in its own process until SIGINT/SIGTERM or until it finishes, on the
     executor `blade_ros.executor.make_executor` gives (the lean `LoopExecutor` by default).
 
-    Exit codes: 0 (clean), `EXIT_CONFIG` (bad parameters), `EXIT_DESIGN_MISMATCH`,
-    `EXIT_ERROR` (anything else the node reported).
+    ``$BLADE_RT_PRIORITY`` (`blade_ros.rtsched`) > 0 runs the process under SCHED_FIFO at that
+    priority, set before rclpy starts its DDS threads (they inherit it).
+
+    Exit codes: 0 (clean), `EXIT_CONFIG` (bad parameters, a refused real-time priority),
+    `EXIT_DESIGN_MISMATCH`, `EXIT_ERROR` (anything else the node reported).
     """
+    from blade_ros.rtsched import SchedulingError, realtime_priority
+
+    try:
+        with realtime_priority():
+            return _run_node(name, factory, list(sys.argv if argv is None else argv))
+    except SchedulingError as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        return EXIT_CONFIG
+
+
+def _run_node(name: str, factory: Callable[[Context], Any], args: list[str]) -> int:
     from blade_ros.executor import make_executor, profiled
     from blade_ros.session import ros_session
 
-    args = list(sys.argv if argv is None else argv)
     code = 0
     node: Any = None
     with ros_session(args) as (context, stop):

@@ -11,8 +11,9 @@ the command of step k - d for a design with loop delay d — plus command noise,
   advances and publishes step k+1 at once; deterministic for a seed (the same numbers as
   :func:`blade_model.loop.run_direct`), as fast as the loop allows.
 - **realtime**: a wall-clock timer steps at the loop rate; the command due (step k - d) is
-  applied if it has arrived, else the newest one received before it (a **deadline miss**,
-  counted; the realtime design needs d >= 1). Latency = sensor publish → command received.
+  applied if it has arrived (commands already queued on the subscription are taken first),
+  else the newest one received before it (a **deadline miss**, counted; the realtime design
+  needs d >= 1). Latency = sensor publish → command received.
 
 The RMS of the ``rms_node`` (paper node 6) F, M, V, Ω over the run and every counter go to
 ``diagnostics``, to the summary file and to `counters`.
@@ -29,6 +30,7 @@ from rclpy.node import Node
 
 from blade_model.loop import DIRECTIONS, PLANT_KINDS, NoiseSpec, simulated_plant
 from blade_ros import topics
+from blade_ros.executor import take_queued
 
 from .common import (
     LoopNode,
@@ -411,6 +413,10 @@ class BladeSimNode(LoopNode, Node):
         if self.open_loop:
             rate, index = np.zeros(self.n_act), -1
         else:
+            # A command that arrived before this step is on time even when the executor has
+            # not handed it over yet (a tick and a command in the same wake-up: timers run
+            # first; catch-up steps run back to back inside one tick).
+            take_queued(self.cmd_sub)
             due = k - self.d
             if due >= 0:
                 self.due_steps += 1
@@ -450,7 +456,7 @@ class BladeSimNode(LoopNode, Node):
             "clamp_count": self.plant.clamp_count, "rms_node": self.rms_node,
             "rms": self.rms(), "rejected": dict(self.burst.counts),
             "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
-            "error": self.error, **self.clock_counters(),
+            "error": self.error, **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:

@@ -62,6 +62,11 @@ class LoopConfig:
             (SingleThreadedExecutor), in every process of the run.
         profile_dir: profile the spin loop of every process (cProfile), writing
             ``<name>.prof`` there (multi-process runs; `blade_ros.executor.profiled`).
+        rt_priority: realtime mode only (ValueError otherwise): SCHED_FIFO priority of the
+            loop nodes (`blade_ros.rtsched`; 0: the
+            default scheduler): the three node processes (the recorder, off the loop's
+            critical path, keeps the default scheduler), or this process for an in-process
+            run while it lasts.
     """
 
     design_file: str
@@ -81,6 +86,14 @@ class LoopConfig:
     log_level: str = "info"
     executor: str = "loop"
     profile_dir: str | None = None
+    rt_priority: int = 0
+
+    def __post_init__(self) -> None:
+        if self.rt_priority and self.mode != "realtime":
+            msg = (f"rt_priority {self.rt_priority} applies to the realtime mode only: a "
+                   f"{self.mode} loop runs flat out and under SCHED_FIFO would starve every "
+                   f"other process of the machine")
+            raise ValueError(msg)
 
     def wall_limit(self) -> float:
         return self.timeout if self.timeout is not None else 120.0 + 60.0 * self.duration
@@ -135,7 +148,9 @@ class LoopSummary:
         loop = "open loop" if s["open_loop"] else "closed loop"
         rate = s.get("steps_per_s") or 0.0
         lines = [f"blade loop: {s['mode']}, {loop}, {s['steps']} steps, seed {s['seed']}, "
-                 f"design {s['design'][:12]} (delay_steps {s['delay_steps']}); loop "
+                 f"design {s['design'][:12]} (delay_steps {s['delay_steps']}"
+                 + (f", SCHED_FIFO {s['rt_priority']}" if s.get("rt_priority") else "")
+                 + "); loop "
                  f"{s.get('wall_time_s') or 0.0:.2f} s wall ({rate:.0f} steps/s), total "
                  f"{self.wall_time_s:.1f} s"]
         if s["mode"] == "realtime":
@@ -207,8 +222,20 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
         context: an initialised rclpy Context to use (default: a new one, shut down after).
 
     Raises:
-        DesignMismatchError, NodeConfigError: from the nodes; LoopError: timeout.
+        DesignMismatchError, NodeConfigError: from the nodes; LoopError: timeout, a refused
+        ``cfg.rt_priority``.
     """
+    from blade_ros.rtsched import SchedulingError, realtime_priority
+
+    try:
+        with realtime_priority(cfg.rt_priority):
+            return _run_in_process(cfg, extra_nodes, context)
+    except SchedulingError as exc:
+        raise LoopError(str(exc)) from None
+
+
+def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
+                    ) -> LoopSummary:
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
@@ -365,9 +392,13 @@ def _cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _start(name: str, cmd: list[str], workdir: Path, cfg: LoopConfig) -> _Child:
+def _start(name: str, cmd: list[str], workdir: Path, cfg: LoopConfig,
+           rt_priority: int = 0) -> _Child:
+    from blade_ros.rtsched import RT_PRIORITY_ENV
+
     log = workdir / f"{name}.log"
     env = child_environment(cfg.executor)
+    env[RT_PRIORITY_ENV] = str(rt_priority)
     if cfg.profile_dir is not None:
         from blade_ros.executor import PROFILE_ENV
 
@@ -439,7 +470,8 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
                 recorder = _start("recorder", cmd, wd, cfg)
             for name in params:
                 nodes.append(_start(name, [py, "-m", _MODULES[name], "--ros-args",
-                                           "--params-file", str(param_file)], wd, cfg))
+                                           "--params-file", str(param_file)], wd, cfg,
+                                    cfg.rt_priority))
             sim = nodes[0]
             others = nodes[1:] + ([recorder] if recorder is not None else [])
             end = time.monotonic() + cfg.wall_limit()

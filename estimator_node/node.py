@@ -185,7 +185,7 @@ class EstimatorNode(LoopNode, Node):
             "estimates": self.estimates, "last_step": self.last_k,
             "predict_only": self.kf.predict_only, "command_unknown": self.command_unknown,
             "pending": len(self.pending), "innovation_norm": self.kf.innovation_norm,
-            "rejected": dict(self.burst.counts), **self.clock_counters(),
+            "rejected": dict(self.burst.counts), **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:

@@ -248,7 +248,7 @@ class LqrNode(LoopNode, Node):
             "late_estimates": self.late_estimates, "rate_limited": self.ctl.rate_limited,
             "voltage_limited": self.ctl.voltage_limited,
             "max_abs_ua": float(np.abs(self.ctl.ua).max()),
-            "rejected": dict(self.burst.counts), **self.clock_counters(),
+            "rejected": dict(self.burst.counts), **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:

@@ -35,3 +35,14 @@ def require(setup_error: str | None) -> None:
     """Fail (not skip) a ROS test when the interfaces are not built."""
     if setup_error is not None:
         pytest.fail(setup_error)
+
+
+def fifo_allowed() -> bool:
+    """Whether this process may use SCHED_FIFO (tests of it skip or run at priority 0 if not)."""
+    from blade_ros.rtsched import SchedulingError, realtime_priority
+
+    try:
+        with realtime_priority(1):
+            return True
+    except SchedulingError:
+        return False

@@ -57,3 +57,13 @@ def design0_loaded(design0: Path) -> Any:
     from blade_model.designfile import load_design
 
     return load_design(design0)
+
+
+@pytest.fixture(scope="session")
+def design_d1(design_cache: Path) -> Path:
+    """A delay-aware design (d = 1, zeta_s = 0.008) for realtime runs."""
+    from blade_model.control import DesignParameters
+    from blade_sim_node.common import design_for
+
+    return design_for("atr", DesignParameters(delay_steps=1, structural_damping=0.008),
+                      design_cache)

@@ -18,6 +18,7 @@ import pytest
 from blade_model.loop import run_direct
 from blade_sim_node.runner import LoopConfig, LoopSummary, run_in_process
 
+from ..rosenv import fifo_allowed
 from .helpers import DEFAULT_NOISE, Probe, Saboteur
 
 
@@ -165,22 +166,19 @@ def test_design_mismatch_is_refused(design0: Path) -> None:
     assert "1000 Hz" in text
 
 
-@pytest.fixture(scope="module")
-def design_d1(design_cache: Path) -> Path:
-    """A delay-aware design (d = 1, zeta_s = 0.008) for realtime runs."""
-    from blade_model.control import DesignParameters
-    from blade_sim_node.common import design_for
-
-    return design_for("atr", DesignParameters(delay_steps=1, structural_damping=0.008),
-                      design_cache)
-
-
 def test_realtime_mode_counts_deadlines_and_latency(design_d1: Path) -> None:
     """Realtime, in process: wall-clock steps; every due command is either on time or a
-    counted deadline miss; latency statistics come from every command received."""
+    counted deadline miss; latency statistics come from every command received. Under
+    SCHED_FIFO where this process may use it (the nodes report it; the previous policy is
+    restored afterwards)."""
+    from blade_ros.rtsched import current_priority
+
+    prio = 11 if fifo_allowed() else 0
     out = _run(LoopConfig(str(design_d1), mode="realtime", duration=0.5,
-                          parameter_services=False))
+                          parameter_services=False, rt_priority=prio))
     s = out.sim
+    assert [c["rt_priority"] for c in (s, out.estimator, out.lqr) if c] == [prio] * 3
+    assert current_priority() == 0
     print(f"\nrealtime in-process 0.5 s, d = 1: deadline misses {s['deadline_misses']} of "
           f"{s['due_steps']}, late {s['late_commands']}, latency {s['latency_us']}, realtime "
           f"factor {s['realtime_factor']:.3f}, catch-up steps {s['tick_overruns']}")

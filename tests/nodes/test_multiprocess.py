@@ -3,6 +3,7 @@ is killed, clean shutdown without orphans, and the `ros2 run` executables."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -19,6 +20,7 @@ import pytest
 from blade_ros.mcap_read import Recording
 
 from ..ros.helpers import wait_until
+from ..rosenv import fifo_allowed
 from .helpers import SpinThread, reference_in_child
 
 BLADE = str(Path(sys.prefix) / "bin" / "blade")
@@ -196,19 +198,34 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def _start_long_loop(design0: Path) -> subprocess.Popen[str]:
-    return subprocess.Popen([BLADE, "loop", "--duration", "600", "--design", str(design0)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ))
+def _start_long_loop(design: Path, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([BLADE, "loop", "--duration", "600", "--design", str(design),
+                             *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ))
+
+
+def _threads_sched(pid: int) -> set[tuple[int, int]]:
+    """(policy, priority) of every thread of a process (rclpy's and Fast DDS's included)."""
+    out = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(ProcessLookupError):
+            tid = int(task.name)
+            out.add((os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority))
+    return out
 
 
 @pytest.mark.multiprocess
-def test_blade_loop_sigint_stops_every_process(design0: Path, probe: SpinThread) -> None:
-    loop = _start_long_loop(design0)
+def test_blade_loop_sigint_stops_every_process(design_d1: Path, probe: SpinThread) -> None:
+    """A realtime loop, its nodes under SCHED_FIFO (every thread of theirs) where this
+    machine allows it; SIGINT stops them all."""
+    prio = 13 if fifo_allowed() else 0
+    loop = _start_long_loop(design_d1, "--mode", "realtime", "--rt-priority", str(prio))
     try:
         wait_until(lambda: probe.probe.newest(probe.probe.us) > 100, 120, "the loop to run")
         kids = _children(loop.pid)
         assert len(kids) == 3, kids
+        policy = os.SCHED_FIFO if prio else os.SCHED_OTHER
+        assert [_threads_sched(k) for k in kids] == [{(policy, prio)}] * 3
         loop.send_signal(signal.SIGINT)
         out, err = loop.communicate(timeout=60)
     finally:
