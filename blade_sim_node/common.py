@@ -536,8 +536,8 @@ def run_main(name: str, factory: Callable[[Context], Any],
     """Run one node in its own process until SIGINT/SIGTERM or until it finishes, on the
     executor `blade_ros.executor.make_executor` gives (the lean `LoopExecutor` by default).
 
-    ``$BLADE_RT_PRIORITY`` (`blade_ros.rtsched`) > 0 runs the process under SCHED_FIFO at that
-    priority, set before rclpy starts its DDS threads (they inherit it).
+    ``$BLADE_RT_PRIORITY`` (`blade_ros.rtsched`) > 0 runs every thread of the process under
+    SCHED_FIFO at that priority, set before rclpy starts its DDS threads (they inherit it).
 
     Exit codes: 0 (clean), `EXIT_CONFIG` (bad parameters, a refused real-time priority),
     `EXIT_DESIGN_MISMATCH`, `EXIT_ERROR` (anything else the node reported).

@@ -62,11 +62,10 @@ class LoopConfig:
             (SingleThreadedExecutor), in every process of the run.
         profile_dir: profile the spin loop of every process (cProfile), writing
             ``<name>.prof`` there (multi-process runs; `blade_ros.executor.profiled`).
-        rt_priority: realtime mode only (ValueError otherwise): SCHED_FIFO priority of the
-            loop nodes (`blade_ros.rtsched`; 0: the
-            default scheduler): the three node processes (the recorder, off the loop's
-            critical path, keeps the default scheduler), or this process for an in-process
-            run while it lasts.
+        rt_priority: SCHED_FIFO priority of the loop nodes (`blade_ros.rtsched`; 0: the
+            default scheduler), realtime mode only (ValueError otherwise): every thread of
+            the three node processes (the recorder, off the loop's critical path, keeps the
+            default scheduler), or of this process while an in-process run lasts.
     """
 
     design_file: str
