@@ -121,7 +121,7 @@ def lockstep(design: Path, steps: int, tmp: Path, reps: int) -> dict[str, float]
 
 
 def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
-             in_process: bool, priorities: list[int], plant_kind: str) -> None:
+             in_process: bool, priorities: list[int], plant_kind: str, reps: int) -> None:
     from blade_model.designfile import load_design
     from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
@@ -132,7 +132,9 @@ def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
     opened_cache: dict[int, dict[str, Any]] = {}
     variants = [(ex, False, prio) for prio in priorities for ex in executors]
     variants += [("loop", True, prio) for prio in priorities] if in_process else []
-    for ex, inproc, prio in variants:
+    runs: dict[tuple[str, bool, int], list[tuple[float, ...]]] = {}
+    # repetitions alternate the variants, so slow phases of the machine hit all of them
+    for ex, inproc, prio in [v for _ in range(reps) for v in variants]:
         where = "in-process + recorder" if inproc else "3 processes + recorder"
         sched = f"SCHED_FIFO {prio}" if prio else "default scheduler"
         print(f"realtime, {where}, executor {ex}, {sched}, plant {plant_kind}, {seconds:g} s "
@@ -172,7 +174,19 @@ def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
                 build_plant(df.blade), df, n, 0, noise=NoiseSpec(*NOISE_ARGS),
                 open_loop=True, plant_kind=plant_kind).rms_node().items()}
         opened = opened_cache[n]
-        print(f"  RMS node 6 open/closed: {_fmt_ratio(_ratio(sim['rms'], opened))}")
+        ratio = _ratio(sim["rms"], opened)
+        print(f"  RMS node 6 open/closed: {_fmt_ratio(ratio)}")
+        runs.setdefault((ex, inproc, prio), []).append(
+            (100 * (frac or 0.0), lat["p50"], lat["p99"], lat["max"], ratio["F"], ratio["M"]))
+    if reps > 1:
+        print(f"realtime medians of {reps} alternating runs:")
+        for (ex, inproc, prio), rows in runs.items():
+            med = [_median([r[i] for r in rows]) for i in range(6)]
+            print(f"  {'in-process' if inproc else '3 processes'}, executor {ex}, "
+                  f"{f'SCHED_FIFO {prio}' if prio else 'default scheduler'}: within d "
+                  f"{med[0]:.3f} % (runs {', '.join(f'{r[0]:.3f}' for r in rows)}), latency "
+                  f"p50 {med[1]:.0f} us, p99 {med[2]:.0f} us, max {med[3]:.0f} us, RMS "
+                  f"open/closed |F| {med[4]:.2f}x |M| {med[5]:.2f}x")
     n = max(opened_cache) if opened_cache else int(seconds * df.params.rate_hz)
     closed = run_direct(build_plant(df.blade), df, n, 0, noise=NoiseSpec(*NOISE_ARGS),
                         plant_kind=plant_kind).rms_node()
@@ -271,6 +285,8 @@ def main() -> int:
                     help="plant of the realtime runs: the full-order linear model (default) "
                     "or the design's modes only (acceptance 1's paper setup)")
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
+    ap.add_argument("--realtime-reps", type=int, default=1,
+                    help="repetitions of every realtime variant, alternating (medians)")
     ap.add_argument("--delay-steps", type=int, default=2, help="d of the realtime design")
     ap.add_argument("--realtime-structural-damping", type=float, default=0.008,
                     help="zeta_s of the realtime run (default 0.008: with zeta_s = 0 the "
@@ -299,7 +315,7 @@ def main() -> int:
                      [e for e in args.realtime_executors.split(",") if e],
                      args.realtime_in_process,
                      [int(p) for p in args.realtime_priorities.split(",") if p],
-                     args.realtime_plant)
+                     args.realtime_plant, args.realtime_reps)
         if not args.skip_profile:
             profile(d0, args.steps, Path(tmp))
     if args.scan:
