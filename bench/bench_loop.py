@@ -120,6 +120,10 @@ def lockstep(design: Path, steps: int, tmp: Path, reps: int) -> dict[str, float]
     return out
 
 
+def _sched(priority: int) -> str:
+    return f"SCHED_FIFO {priority}" if priority else "default scheduler"
+
+
 def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
              in_process: bool, priorities: list[int], plant_kind: str, reps: int) -> None:
     from blade_model.designfile import load_design
@@ -136,9 +140,8 @@ def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
     # repetitions alternate the variants, so slow phases of the machine hit all of them
     for ex, inproc, prio in [v for _ in range(reps) for v in variants]:
         where = "in-process + recorder" if inproc else "3 processes + recorder"
-        sched = f"SCHED_FIFO {prio}" if prio else "default scheduler"
-        print(f"realtime, {where}, executor {ex}, {sched}, plant {plant_kind}, {seconds:g} s "
-              f"at {df.params.rate_hz:g} Hz, delay-aware design d = {d}, zeta_s = "
+        print(f"realtime, {where}, executor {ex}, {_sched(prio)}, plant {plant_kind}, "
+              f"{seconds:g} s at {df.params.rate_hz:g} Hz, delay-aware design d = {d}, zeta_s = "
               f"{df.params.structural_damping:g} ... ({_load()})", flush=True)
         cfg = LoopConfig(str(design), mode="realtime", duration=seconds, executor=ex,
                          record=str(tmp / "rt.mcap"), overwrite=True, rt_priority=prio,
@@ -183,7 +186,7 @@ def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
         for (ex, inproc, prio), rows in runs.items():
             med = [_median([r[i] for r in rows]) for i in range(6)]
             print(f"  {'in-process' if inproc else '3 processes'}, executor {ex}, "
-                  f"{f'SCHED_FIFO {prio}' if prio else 'default scheduler'}: within d "
+                  f"{_sched(prio)}: within d "
                   f"{med[0]:.3f} % (runs {', '.join(f'{r[0]:.3f}' for r in rows)}), latency "
                   f"p50 {med[1]:.0f} us, p99 {med[2]:.0f} us, max {med[3]:.0f} us, RMS "
                   f"open/closed |F| {med[4]:.2f}x |M| {med[5]:.2f}x")
