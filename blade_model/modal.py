@@ -186,7 +186,11 @@ def compute_modes(lin: LinearModel, count: int | None = None, *,
 
         op = spla.LinearOperator((n, n), matvec=matvec, dtype=float)
         k = min(2 * count + 4, n - 2)
-        nu, vecs = spla.eigs(op, k=k, which="LM", tol=1e-12)
+        # A fixed start vector: scipy's default is a fresh OS-entropy random one, which made
+        # the result (and, for an unlucky vector, ARPACK's convergence within its default
+        # 10 n iterations) differ from run to run.
+        v0 = np.random.default_rng(0).uniform(-1.0, 1.0, n)
+        nu, vecs = spla.eigs(op, k=k, which="LM", tol=1e-12, v0=v0)
         lam = sigma + 1.0 / nu
         return _build(disc, lam, vecs, None, count)
     lam, vl, vr = _two_sided_eig(lin)
