@@ -139,7 +139,10 @@ def test_acceptance3_killed_estimator_trips_the_watchdog_and_restart_resumes(
     est = _node("estimator_node.main", tmp_path, "estimator", **common)
     procs = [sim, lqr, est]
     try:
-        wait_until(lambda: p.newest(p.ua_dot) > 300, 120, "300 closed-loop steps")
+        # Also wait for the probe to have estimates: the estimator waits only for the lqr,
+        # so the probe's subscription can match it late (once it had none by step 300)
+        wait_until(lambda: p.newest(p.ua_dot) > 300 and bool(p.estimate_steps), 120,
+                   "300 closed-loop steps")
         est.kill()
         est.wait()
         wait_until(lambda: any(n.startswith("lqr") and "WATCHDOG" in msg
