@@ -1,4 +1,4 @@
-"""Analysis timing (issue 7 goal: a 60 s, 1 kHz, 24-channel recording analysed in < 30 s).
+"""Analysis timing (required: a 60 s, 1 kHz, 24-channel recording analysed in < 30 s).
 
 Writes a 60 s closed-loop recording of the ATR (direct-call loop, ζs = 0.008, the loop
 topics at 1 kHz) unless one is given, then times reading it, the input–output and the

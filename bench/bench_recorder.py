@@ -1,4 +1,4 @@
-"""Recorder benchmark (issue 4, acceptance 4).
+"""Recorder benchmark: every message of the loop at 1 kHz recorded, and the maximum rate.
 
 1. The loop's topic set (sensor_voltages, disturbance, modal_estimate, actuator_command,
    plant_state, /clock: 6 messages per step) at 1 kHz for ``--seconds`` (default 60): the

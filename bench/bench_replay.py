@@ -1,4 +1,4 @@
-"""Replay benchmark (issue 4, acceptance 5): count, order and timing of a replayed stream.
+"""Replay benchmark: count, order and timing (1 ms required) of a replayed stream.
 
 Writes a recording of the loop topic set at 1 kHz (every step k exactly at k ms, the six
 messages of a step 20 us apart), replays it at ``--rate`` while `blade record` records the

@@ -10,22 +10,24 @@ from the ``user.loop.open_loop`` entry of ``blade_run``.
 
 Time series: (n_samples, n_channels), sample k at t = k·dt; node states
 (n_samples, n_nodes, 12) = [F, M, V, Ω] (B frame) per node.
+
+Files are opened, decoded and written by :mod:`blade_ros` only (:class:`blade_ros.mcap_read.
+Recording`, :func:`blade_ros.bag.write_loop_series`); this module turns their messages into a
+:class:`RunData` and back.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import struct
 import tempfile
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable
 from pathlib import Path
-from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from blade_model import __version__
+from blade_model import provenance
 from blade_model.blade import Blade, blade_from_dict, parse_yaml
 from blade_model.designfile import DesignFile, DesignFileError, load_design
 
@@ -34,7 +36,6 @@ from .ident import FloatArray
 
 if TYPE_CHECKING:
     from blade_model.loop import LoopResult
-    from blade_ros.mcap_read import Recording
 
 __all__ = ["RunData", "read_recording", "write_recording"]
 
@@ -97,152 +98,6 @@ class RunData:
                    nodes, {}, blade, None, open_loop)
 
 
-_SCALAR = {"uint32": ("<I", 4), "float64": ("<d", 8), "uint64": ("<Q", 8), "int32": ("<i", 4)}
-_ARRAY = {"float64[]": ("<f8", 8), "uint32[]": ("<u4", 4)}
-
-
-def _root_fields(definition: str) -> list[tuple[str, str]]:
-    """(type, name) of the root message's fields (constants and comments skipped)."""
-    out = []
-    for line in definition.split("\n" + "=" * 80, maxsplit=1)[0].splitlines():
-        text = line.split("#", 1)[0].strip()
-        if not text:
-            continue
-        parts = text.split()
-        if len(parts) >= 2 and "=" not in parts[1]:
-            out.append((parts[0], parts[1]))
-    return out
-
-
-def fast_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
-    """A vectorized decoder for the loop's flat messages, from the schema in the file.
-
-    Handles a root message of ``std_msgs/Header header``, ``uint64 k`` and then scalars
-    (uint32, int32, uint64, float64) and arrays (float64[], uint32[]) in little-endian plain
-    CDR; returns None for any other layout (the caller then uses mcap_ros2).
-    """
-    fields = _root_fields(definition)
-    if fields[:2] != [("std_msgs/Header", "header"), ("uint64", "k")] or not all(
-            t in _SCALAR or t in _ARRAY for t, _ in fields[2:]):
-        return None
-    rest = fields[2:]
-
-    def decode(data: bytes) -> SimpleNamespace:
-        if data[:2] != b"\x00\x01":
-            msg = "not little-endian plain CDR"
-            raise ValueError(msg)
-        sec, nanosec, slen = struct.unpack_from("<iII", data, 4)
-        pos = 16 + slen
-
-        def align(p: int, n: int) -> int:
-            return 4 + ((p - 4 + n - 1) & ~(n - 1))
-
-        pos = align(pos, 8)
-        (k,) = struct.unpack_from("<Q", data, pos)
-        pos += 8
-        vals: dict[str, Any] = {}
-        for typ, name in rest:
-            if typ in _SCALAR:
-                fmt, size = _SCALAR[typ]
-                pos = align(pos, size)
-                (vals[name],) = struct.unpack_from(fmt, data, pos)
-                pos += size
-            else:
-                dtype, size = _ARRAY[typ]
-                pos = align(pos, 4)
-                (count,) = struct.unpack_from("<I", data, pos)
-                pos += 4
-                if count:
-                    pos = align(pos, size)
-                vals[name] = np.frombuffer(data, dtype=dtype, count=count, offset=pos)
-                pos += size * count
-        stamp = SimpleNamespace(sec=sec, nanosec=nanosec)
-        return SimpleNamespace(header=SimpleNamespace(stamp=stamp), k=k, **vals)
-
-    return decode
-
-
-def _decoded(rec: Recording, topics: list[str]) -> Iterator[tuple[str, Any]]:
-    """(topic, message) with the fast decoder where the schema allows, else mcap_ros2."""
-    info = rec.topics()
-    fast = {t: fast_decoder(info[t].definition) for t in topics}
-    slow = [t for t in topics if fast[t] is None]
-    for m in rec.messages(topics):
-        dec = fast[m.topic]
-        if dec is not None:
-            try:
-                yield m.topic, dec(m.data)
-                continue
-            except (ValueError, struct.error):
-                slow.append(m.topic)
-                fast[m.topic] = None
-        from mcap_ros2._dynamic import generate_dynamic
-
-        t = info[m.topic]
-        yield m.topic, generate_dynamic(t.type_name, t.definition)[t.type_name](m.data)
-
-
-class _Indexed:
-    """One pass over a complete (summarized) recording through mcap's indexed reader: the
-    topics and definitions from the summary, metadata and attachments by their indexes.
-    (:class:`blade_ros.mcap_read.Recording` scans the whole file for each of these.)"""
-
-    def __init__(self, path: Path, summary: Any) -> None:
-        self.path = path
-        self.summary = summary
-        self.topics: dict[str, tuple[str, str]] = {}
-        for ch in summary.channels.values():
-            sc = summary.schemas.get(ch.schema_id)
-            if sc is not None:
-                self.topics.setdefault(ch.topic, (sc.name, sc.data.decode()))
-
-    def decoded(self, topics: list[str]) -> Iterator[tuple[str, Any]]:
-        from mcap.reader import SeekingReader
-        from mcap_ros2._dynamic import generate_dynamic
-
-        fast = {t: fast_decoder(self.topics[t][1]) for t in topics}
-        slow: dict[str, Any] = {}
-        with self.path.open("rb") as f:
-            reader = SeekingReader(f)
-            for _, ch, m in reader.iter_messages(topics=topics, log_time_order=False):
-                dec = fast.get(ch.topic)
-                if dec is not None:
-                    try:
-                        yield ch.topic, dec(m.data)
-                        continue
-                    except (ValueError, struct.error):
-                        fast[ch.topic] = None
-                if ch.topic not in slow:
-                    name, text = self.topics[ch.topic]
-                    slow[ch.topic] = generate_dynamic(name, text)[name]
-                yield ch.topic, slow[ch.topic](m.data)
-
-    def metadata(self) -> dict[str, dict[str, str]]:
-        from mcap.reader import SeekingReader
-
-        with self.path.open("rb") as f:
-            return {r.name: dict(r.metadata) for r in SeekingReader(f).iter_metadata()}
-
-    def attachments(self) -> dict[str, tuple[str, bytes]]:
-        from mcap.reader import SeekingReader
-
-        with self.path.open("rb") as f:
-            return {r.name: (r.media_type, r.data)
-                    for r in SeekingReader(f).iter_attachments()}
-
-
-def _indexed(path: Path) -> _Indexed | None:
-    from mcap.exceptions import McapError
-    from mcap.reader import SeekingReader
-
-    try:
-        with path.open("rb") as f:
-            summary = SeekingReader(f).get_summary()
-    except (McapError, EOFError, ValueError):
-        return None
-    return None if summary is None else _Indexed(path, summary)
-
-
 def _match(topic: str, name: str) -> bool:
     return topic == name or topic.endswith("/" + name)
 
@@ -273,11 +128,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
     p = Path(path)
     try:
         rec = Recording(p)
-    except McapReadError as exc:
-        raise AnalysisError(str(exc)) from None
-    fast = _indexed(p) if rec.complete else None
-    try:
-        names = list(fast.topics) if fast is not None else list(rec.topics())
+        names = list(rec.topics())
     except McapReadError as exc:
         raise AnalysisError(str(exc)) from None
     wanted = {}
@@ -293,8 +144,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
     rows: dict[str, list[tuple[int, Any]]] = {b: [] for b in wanted.values()}
     stamps: list[tuple[int, int]] = []
     try:
-        stream = fast.decoded(list(wanted)) if fast is not None else _decoded(rec, list(wanted))
-        for topic, msg in stream:
+        for topic, msg in rec.values(list(wanted)):
             base = wanted[topic]
             k = int(msg.k)
             if base == SENSOR:
@@ -309,8 +159,8 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
                 block = np.concatenate([np.asarray(getattr(msg, f), dtype=float).reshape(-1, 3)
                                         for f in ("f", "m", "v", "omega")], axis=1)
                 rows[base].append((k, (tuple(int(x) for x in msg.nodes), block)))
-        metadata = fast.metadata() if fast is not None else rec.metadata()
-        attachments = fast.attachments() if fast is not None else rec.attachments()
+        metadata = rec.metadata()
+        attachments = rec.attachments()
     except McapReadError as exc:
         raise AnalysisError(str(exc)) from None
     us_rows = _ordered(rows[SENSOR], SENSOR, p)
@@ -401,82 +251,24 @@ def _attached(attachments: dict[str, tuple[str, bytes]], path: Path
 
 # --- writing (tests, the bench, and direct-call runs saved for the report) ----------------
 
-def _definitions() -> dict[str, str]:
-    from blade_ros.msgdefs import full_definition
-
-    types = ("SensorVoltages", "Disturbance", "ActuatorCommand", "PlantState")
-    return {t: full_definition(f"msgs_schema/msg/{t}") for t in types}
-
-
 def write_recording(path: str | Path, run: RunData, *, metadata: dict[str, str] | None = None,
                     attachments: dict[str, bytes] | None = None) -> Path:
     """Write ``run`` as a rosbag2-layout MCAP of the loop topics (one message per step).
 
     Header stamps are k·dt (sim time); a ``blade_run`` metadata record holds ``rate_hz``,
     ``mode``, the software version and ``metadata``. Needs the installed msgs_schema
-    definitions (tools/setup_ros.sh).
+    definitions (tools/setup_ros.sh). The writing is :func:`blade_ros.bag.write_loop_series`.
     """
-    from mcap_ros2._dynamic import serialize_dynamic
+    from blade_ros.bag import write_loop_series
 
-    from blade_ros import topics
-    from blade_ros.bag import BagWriter
-
-    defs = _definitions()
-    enc = {t: serialize_dynamic(f"msgs_schema/msg/{t}", d)[f"msgs_schema/msg/{t}"]
-           for t, d in defs.items()}
-    out = BagWriter(Path(path), overwrite=True, library="blade_analysis")
-    qos = [topics.qos_settings(topics.QosKind.LOOP)]
-    try:
-        chans = {
-            "SensorVoltages": out.add_topic("/sensor_voltages", "msgs_schema/msg/SensorVoltages",
-                                            qos, definition=defs["SensorVoltages"],
-                                            topic_type_hash=""),
-        }
-        if run.w is not None:
-            chans["Disturbance"] = out.add_topic(
-                "/disturbance", "msgs_schema/msg/Disturbance", qos,
-                definition=defs["Disturbance"], topic_type_hash="")
-        if run.ua is not None:
-            chans["ActuatorCommand"] = out.add_topic(
-                "/actuator_command", "msgs_schema/msg/ActuatorCommand", qos,
-                definition=defs["ActuatorCommand"], topic_type_hash="")
-        if run.node_states is not None:
-            chans["PlantState"] = out.add_topic(
-                "/plant_state", "msgs_schema/msg/PlantState", qos,
-                definition=defs["PlantState"], topic_type_hash="")
-        run_meta = {"software_version": __version__, "rate_hz": repr(1.0 / run.dt),
-                    "source": run.source, **(metadata or {})}
-        if run.open_loop is not None:
-            run_meta["user.loop.open_loop"] = str(run.open_loop).lower()
-        out.add_metadata("blade_run", run_meta)
-        for name, data in (attachments or {}).items():
-            out.add_attachment(name, data, "application/octet-stream", 0)
-        n_el = 0 if run.w is None else run.w.shape[1] // 6
-        for k in range(run.n_samples):
-            t_ns = round(k * run.dt * 1e9)
-            header = {"stamp": {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000},
-                      "frame_id": ""}
-            out.write(chans["SensorVoltages"],
-                      enc["SensorVoltages"]({"header": header, "k": k,
-                                             "us": run.us[k].tolist()}), t_ns, t_ns)
-            if run.w is not None:
-                out.write(chans["Disturbance"], enc["Disturbance"](
-                    {"header": header, "k": k, "n_elements": n_el, "w": run.w[k].tolist()}),
-                    t_ns, t_ns)
-            if run.ua is not None:
-                out.write(chans["ActuatorCommand"], enc["ActuatorCommand"](
-                    {"header": header, "k": k, "ua_dot": [0.0] * run.ua.shape[1],
-                     "ua": run.ua[k].tolist()}), t_ns, t_ns)
-            if run.node_states is not None:
-                x = run.node_states[k]
-                out.write(chans["PlantState"], enc["PlantState"](
-                    {"header": header, "k": k, "nodes": list(run.nodes),
-                     "f": x[:, 0:3].ravel().tolist(), "m": x[:, 3:6].ravel().tolist(),
-                     "v": x[:, 6:9].ravel().tolist(), "omega": x[:, 9:12].ravel().tolist()}),
-                    t_ns, t_ns)
-    finally:
-        out.close()
-    return Path(path)
+    run_meta = {"software_version": provenance.version(), "rate_hz": repr(1.0 / run.dt),
+                "source": run.source, **(metadata or {})}
+    if run.open_loop is not None:
+        run_meta["user.loop.open_loop"] = str(run.open_loop).lower()
+    return write_loop_series(
+        Path(path), run.dt, run.us, w=run.w, ua=run.ua, node_states=run.node_states,
+        nodes=run.nodes, run_metadata=run_meta, attachments=attachments,
+        library="blade_analysis")
 
 
 def blade_attachment(blade: Blade) -> bytes:

@@ -14,7 +14,6 @@ import datetime as _dt
 import html
 import json
 import math
-import subprocess
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from blade_model import __version__
+from blade_model import provenance
 from blade_model.blade import Blade
 from blade_model.control import Design, controllability
 from blade_model.control import design as make_design
@@ -73,13 +72,8 @@ class Analysis:
 
 
 def _software_version() -> str:
-    try:
-        rev = subprocess.run(["git", "-C", str(PROJECT), "rev-parse", "--short", "HEAD"],
-                             capture_output=True, text=True, timeout=5, check=False)
-    except OSError:
-        return __version__
-    commit = rev.stdout.strip()
-    return f"{__version__} (git {commit})" if rev.returncode == 0 and commit else __version__
+    git = provenance.git_commit(short=True)
+    return provenance.version() if git is None else f"{provenance.version()} (git {git[0]})"
 
 
 def _plant_for(run: RunData, design: Design | DesignFile | None, blade: Blade | None

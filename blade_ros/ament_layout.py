@@ -89,8 +89,8 @@ PACKAGES: tuple[RosPackage, ...] = (
         "blade_recorder",
         "blade_ros/packaging/blade_recorder/package.xml",
         (
-            Executable("record", "blade_ros.recorder:main"),
-            Executable("replay", "blade_ros.replay:main"),
+            Executable("record", "blade_ros.cli:record_main"),
+            Executable("replay", "blade_ros.cli:replay_main"),
         ),
     ),
 )

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import errno
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -32,10 +33,13 @@ __all__ = [
     "COMPRESSIONS",
     "DEFAULT_CHUNK_SIZE",
     "INFINITE_DURATION",
+    "LOOP_SERIES_TOPICS",
     "BagWriter",
     "ChannelStats",
+    "loop_definitions",
     "qos_yaml",
     "rosbag2_metadata_yaml",
+    "write_loop_series",
 ]
 
 #: rosbag2's default MCAP chunk size (bytes).
@@ -355,3 +359,111 @@ class BagWriter:
                     self._failed = f"closing {self.path} failed: {exc.strerror or exc}"
         if self._failed is not None:
             raise RecorderError(self._failed)
+
+
+#: The loop topics `write_loop_series` writes: (topic, type), in channel order.
+LOOP_SERIES_TOPICS = (
+    ("/sensor_voltages", "msgs_schema/msg/SensorVoltages"),
+    ("/disturbance", "msgs_schema/msg/Disturbance"),
+    ("/actuator_command", "msgs_schema/msg/ActuatorCommand"),
+    ("/plant_state", "msgs_schema/msg/PlantState"),
+)
+
+
+def loop_definitions() -> dict[str, str]:
+    """The installed definitions of the `LOOP_SERIES_TOPICS` types, by short type name
+    (``SensorVoltages`` ...).
+
+    Raises:
+        FileNotFoundError: The msgs_schema definitions are not installed (tools/setup_ros.sh).
+    """
+    return {t.rsplit("/", 1)[1]: full_definition(t) for _, t in LOOP_SERIES_TOPICS}
+
+
+def write_loop_series(
+    path: Path,
+    dt: float,
+    us: Any,
+    *,
+    w: Any = None,
+    ua: Any = None,
+    node_states: Any = None,
+    nodes: Sequence[int] = (),
+    run_metadata: Mapping[str, str] | None = None,
+    attachments: Mapping[str, bytes] | None = None,
+    library: str = "blade_ros",
+) -> Path:
+    """Write time series of the loop topics as a rosbag2-layout MCAP, one message per step.
+
+    For recordings that no ROS graph produced (direct-call loop runs, synthetic data, tests):
+    step k is published at sim time k·dt (header stamp, log and publish time); the messages
+    are encoded by `blade_ros.cdr.flat_encoder` from the installed definitions. The file is
+    replaced if it exists.
+
+    Args:
+        path: Output file.
+        dt: Sampling period (s).
+        us: (n, n_sensors) sensor voltages -> ``/sensor_voltages``.
+        w: (n, 6 n_elements) disturbance -> ``/disturbance`` (None: topic not written).
+        ua: (n, n_actuators) actuator voltages -> ``/actuator_command`` (``ua_dot`` zero).
+        node_states: (n, len(nodes), 12) [F, M, V, Omega] per node -> ``/plant_state``.
+        nodes: The FE node numbers of ``node_states``.
+        run_metadata: The ``blade_run`` metadata record.
+        attachments: Files to attach, name -> content.
+        library: Library string of the MCAP header.
+
+    Returns:
+        ``path``.
+
+    Raises:
+        FileNotFoundError: The msgs_schema definitions are not installed (tools/setup_ros.sh).
+        RecorderError: The file cannot be written.
+    """
+    import numpy as np
+
+    from blade_ros import topics
+    from blade_ros.cdr import flat_encoder
+
+    series = {"SensorVoltages": us, "Disturbance": w, "ActuatorCommand": ua,
+              "PlantState": node_states}
+    defs = loop_definitions()
+    enc: dict[str, Any] = {name: flat_encoder(d) for name, d in defs.items()}
+    odd = [name for name, e in enc.items() if e is None]
+    if odd:
+        msg = f"installed definitions of {', '.join(odd)} do not have the flat layout"
+        raise ValueError(msg)
+    out = BagWriter(Path(path), overwrite=True, library=library)
+    qos = [topics.qos_settings(topics.QosKind.LOOP)]
+    try:
+        chans = {}
+        for topic, type_name in LOOP_SERIES_TOPICS:
+            name = type_name.rsplit("/", 1)[1]
+            if series[name] is not None:
+                chans[name] = out.add_topic(topic, type_name, qos, definition=defs[name],
+                                            topic_type_hash="")
+        out.add_metadata("blade_run", dict(run_metadata or {}))
+        for att_name, data in (attachments or {}).items():
+            out.add_attachment(att_name, data, "application/octet-stream", 0)
+        n_el = 0 if w is None else w.shape[1] // 6
+        ua_dot = None if ua is None else np.zeros(ua.shape[1])
+        node_list = list(nodes)
+        for k in range(us.shape[0]):
+            t_ns = round(k * dt * 1e9)
+            header = {"stamp": {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000},
+                      "frame_id": ""}
+            out.write(chans["SensorVoltages"],
+                      enc["SensorVoltages"]({"header": header, "k": k, "us": us[k]}), t_ns, t_ns)
+            if w is not None:
+                out.write(chans["Disturbance"], enc["Disturbance"](
+                    {"header": header, "k": k, "n_elements": n_el, "w": w[k]}), t_ns, t_ns)
+            if ua is not None:
+                out.write(chans["ActuatorCommand"], enc["ActuatorCommand"](
+                    {"header": header, "k": k, "ua_dot": ua_dot, "ua": ua[k]}), t_ns, t_ns)
+            if node_states is not None:
+                x = node_states[k]
+                out.write(chans["PlantState"], enc["PlantState"](
+                    {"header": header, "k": k, "nodes": node_list, "f": x[:, 0:3],
+                     "m": x[:, 3:6], "v": x[:, 6:9], "omega": x[:, 9:12]}), t_ns, t_ns)
+    finally:
+        out.close()
+    return Path(path)

@@ -1,21 +1,38 @@
-"""Read the header stamp and step index of a serialized loop message without decoding it.
+"""CDR of the loop messages: the step index without decoding, and the flat-layout codec.
 
 Every ``msgs_schema`` message starts with ``std_msgs/Header header`` and ``uint64 k``. In plain
 CDR (XCDR1, the ROS 2 wire format) that is: 4-byte encapsulation header, ``int32 sec``,
 ``uint32 nanosec``, ``uint32`` string length L (including the NUL) and L bytes of frame_id, then
 ``uint64 k`` aligned to 8 bytes relative to the end of the encapsulation header.
+
+The loop messages continue with scalars and arrays of numbers only (the *flat layout*);
+`flat_decoder` and `flat_encoder` build a codec for such a root message from its ``ros2msg``
+schema text (the definition a recording stores). Any other type goes through mcap_ros2 (reading,
+`blade_ros.mcap_read`) or rclpy (publishing). This module is the project's only struct-level
+CDR code.
 """
 
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable, Mapping
+from types import SimpleNamespace
+from typing import Any
 
-__all__ = ["CdrError", "stamp_and_step"]
+import numpy as np
+
+__all__ = ["CdrError", "flat_decoder", "flat_encoder", "flat_fields", "stamp_and_step"]
 
 _LE = struct.Struct("<iII")
 _BE = struct.Struct(">iII")
 _U64_LE = struct.Struct("<Q")
 _U64_BE = struct.Struct(">Q")
+
+#: Scalar field types of the flat layout: struct format (little-endian) and size.
+_SCALAR = {"uint32": ("<I", 4), "float64": ("<d", 8), "uint64": ("<Q", 8), "int32": ("<i", 4)}
+#: Array (sequence) field types of the flat layout: numpy dtype and element size.
+_ARRAY = {"float64[]": ("<f8", 8), "uint32[]": ("<u4", 4)}
+_HEAD = [("std_msgs/Header", "header"), ("uint64", "k")]
 
 
 class CdrError(ValueError):
@@ -50,3 +67,129 @@ def stamp_and_step(data: bytes) -> tuple[int, int]:
         raise CdrError(msg)
     (k,) = u64.unpack_from(data, pos)
     return sec * 1_000_000_000 + nanosec, int(k)
+
+
+def _root_fields(definition: str) -> list[tuple[str, str]]:
+    """(type, name) of the root message's fields (constants and comments skipped)."""
+    out = []
+    for line in definition.split("\n" + "=" * 80, maxsplit=1)[0].splitlines():
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        parts = text.split()
+        if len(parts) >= 2 and "=" not in parts[1]:
+            out.append((parts[0], parts[1]))
+    return out
+
+
+def flat_fields(definition: str) -> list[tuple[str, str]] | None:
+    """The fields after ``header`` and ``k`` of a flat-layout root message, else None.
+
+    Flat layout: ``std_msgs/Header header``, ``uint64 k``, then scalars (uint32, int32,
+    uint64, float64) and arrays (float64[], uint32[]) only — every msgs_schema type.
+
+    Args:
+        definition: The ``ros2msg`` schema text (root definition first).
+
+    Returns:
+        ``[(type, name), ...]`` in wire order, or None for any other layout.
+    """
+    fields = _root_fields(definition)
+    if fields[:2] != _HEAD or not all(t in _SCALAR or t in _ARRAY for t, _ in fields[2:]):
+        return None
+    return fields[2:]
+
+
+def _align(pos: int, n: int) -> int:
+    return 4 + ((pos - 4 + n - 1) & ~(n - 1))
+
+
+def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
+    """A vectorized decoder of a flat-layout message (see `flat_fields`), else None.
+
+    The decoded value has attribute access like mcap_ros2's (``msg.header.stamp.sec``,
+    ``msg.k``, ``msg.us``); arrays are read-only numpy views of the bytes. The decoder
+    raises ValueError (or struct.error) for bytes that are not little-endian plain CDR of
+    the layout — the caller then falls back to mcap_ros2.
+    """
+    # bench/bench_decode.py: read_recording 0.27 s vs 0.63-0.77 s with mcap_ros2 (5 s loop run)
+    rest = flat_fields(definition)
+    if rest is None:
+        return None
+
+    def decode(data: bytes) -> SimpleNamespace:
+        if data[:2] != b"\x00\x01":
+            msg = "not little-endian plain CDR"
+            raise ValueError(msg)
+        sec, nanosec, slen = struct.unpack_from("<iII", data, 4)
+        pos = _align(16 + slen, 8)
+        (k,) = struct.unpack_from("<Q", data, pos)
+        pos += 8
+        vals: dict[str, Any] = {}
+        for typ, name in rest:
+            if typ in _SCALAR:
+                fmt, size = _SCALAR[typ]
+                pos = _align(pos, size)
+                (vals[name],) = struct.unpack_from(fmt, data, pos)
+                pos += size
+            else:
+                dtype, size = _ARRAY[typ]
+                pos = _align(pos, 4)
+                (count,) = struct.unpack_from("<I", data, pos)
+                pos += 4
+                if count:
+                    pos = _align(pos, size)
+                vals[name] = np.frombuffer(data, dtype=dtype, count=count, offset=pos)
+                pos += size * count
+        stamp = SimpleNamespace(sec=sec, nanosec=nanosec)
+        return SimpleNamespace(header=SimpleNamespace(stamp=stamp), k=k, **vals)
+
+    return decode
+
+
+def flat_encoder(definition: str) -> Callable[[Mapping[str, Any]], bytes] | None:
+    """An encoder of a flat-layout message (see `flat_fields`) into little-endian plain CDR,
+    else None.
+
+    The message is a mapping: ``header`` = ``{"stamp": {"sec", "nanosec"}, "frame_id"}``,
+    ``k``, and every other field (scalars; arrays as sequences or numpy arrays). Padding
+    bytes are zero, so equal messages give equal bytes (the bytes mcap_ros2's writer gives;
+    rclpy's serialization leaves its padding bytes uninitialised).
+
+    Raises (from the encoder): KeyError for a missing field, ValueError / struct.error for a
+    value that does not fit its type.
+    """
+    rest = flat_fields(definition)
+    if rest is None:
+        return None
+
+    def encode(msg: Mapping[str, Any]) -> bytes:
+        header = msg["header"]
+        stamp = header["stamp"]
+        frame = str(header.get("frame_id", "")).encode() + b"\0"
+        buf = bytearray(b"\x00\x01\x00\x00")
+        buf += struct.pack("<iII", int(stamp["sec"]), int(stamp["nanosec"]), len(frame))
+        buf += frame
+
+        def pad(n: int) -> None:
+            buf.extend(bytes(_align(len(buf), n) - len(buf)))
+
+        pad(8)
+        buf += struct.pack("<Q", int(msg["k"]))
+        for typ, name in rest:
+            if typ in _SCALAR:
+                fmt, size = _SCALAR[typ]
+                pad(size)
+                value = msg[name]
+                buf += struct.pack(fmt, float(value) if fmt == "<d" else int(value))
+            else:
+                dtype, size = _ARRAY[typ]
+                arr = np.ascontiguousarray(msg[name], dtype=dtype).ravel()
+                pad(4)
+                buf += struct.pack("<I", arr.size)
+                if arr.size:
+                    pad(size)
+                    buf += arr.tobytes()
+        return bytes(buf)
+
+    return encode

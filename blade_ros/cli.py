@@ -1,7 +1,9 @@
 """Command-line options of ``blade record`` / ``blade replay`` and their ``ros2 run`` twins.
 
-Only the standard library is imported here; rclpy, mcap and the recorder load when a command
-runs, so ``blade --help`` stays fast.
+`record_main` and `replay_main` are the process entry points of ``ros2 run blade_recorder
+record|replay`` (`blade_ros.ament_layout`). Only the standard library is imported at module
+level; rclpy, mcap, `blade_ros.recorder` and `blade_ros.replay` load when a command runs (so
+``blade --help`` stays fast), and they import nothing of this module.
 """
 
 from __future__ import annotations
@@ -130,15 +132,17 @@ def replay_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def record_main(argv: Sequence[str]) -> int:
-    """``ros2 run blade_recorder record [options] [--ros-args ...]``."""
+def record_main(argv: Sequence[str] | None = None) -> int:
+    """``ros2 run blade_recorder record [options] [--ros-args ...]`` (options as ``blade
+    record``; ``argv`` default: ``sys.argv[1:]``)."""
     parser = argparse.ArgumentParser(prog="record", description="Record the loop topics.")
     add_record_arguments(parser)
-    return record_command(parser.parse_args(list(argv)))
+    return record_command(parser.parse_args(sys.argv[1:] if argv is None else list(argv)))
 
 
-def replay_main(argv: Sequence[str]) -> int:
-    """``ros2 run blade_recorder replay FILE [options] [--ros-args ...]``."""
+def replay_main(argv: Sequence[str] | None = None) -> int:
+    """``ros2 run blade_recorder replay FILE [options] [--ros-args ...]`` (options as ``blade
+    replay``; ``argv`` default: ``sys.argv[1:]``)."""
     parser = argparse.ArgumentParser(prog="replay", description="Replay a recording.")
     add_replay_arguments(parser)
-    return replay_command(parser.parse_args(list(argv)))
+    return replay_command(parser.parse_args(sys.argv[1:] if argv is None else list(argv)))

@@ -2,7 +2,11 @@
 
 Message definitions come from the file itself (its ``ros2msg`` schemas), so a recording made
 by another build, by ``ros2 bag record`` or by this project's recorder reads the same way, and no
-ROS installation is needed: decoding uses ``mcap_ros2``.
+ROS installation is needed: decoding uses ``mcap_ros2`` (its public ``DecoderFactory``), or, in
+`Recording.values`, the flat-layout decoder of `blade_ros.cdr` for the loop messages.
+
+A complete file (with a summary) is read through its indexes (``mcap.reader.SeekingReader``):
+topics from the summary, messages chunk by chunk, metadata and attachments by their index.
 
 A file whose writer was killed (SIGKILL, power loss) has no summary; `Recording` then reads it
 as a stream and stops at the first incomplete record, so every completed chunk is returned
@@ -14,6 +18,8 @@ Example (offline analysis)::
     rec = Recording("run.mcap")
     for m, msg in rec.decoded(["/sensor_voltages"]):
         print(m.log_time, msg.k, list(msg.us))
+
+This module and `blade_ros.bag` are the only ones that open MCAP files.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ from __future__ import annotations
 import json
 import re
 import struct
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -32,7 +38,9 @@ from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Metadata, Schema
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import StreamReader
+from mcap.well_known import MessageEncoding, SchemaEncoding
 
+from blade_ros.cdr import flat_decoder
 from blade_ros.errors import McapReadError
 
 if TYPE_CHECKING:
@@ -51,6 +59,7 @@ class RecordedTopic:
         definition: The schema text (concatenated ``.msg`` definitions).
         type_hash: ``topic_type_hash`` channel metadata ("" if absent).
         qos_profiles: ``offered_qos_profiles`` parsed (empty if absent).
+        message_encoding: The channel's message encoding (``cdr`` for ROS 2).
     """
 
     topic: str
@@ -58,6 +67,7 @@ class RecordedTopic:
     definition: str
     type_hash: str
     qos_profiles: list[dict[str, Any]]
+    message_encoding: str = "cdr"
 
 
 @dataclass(frozen=True)
@@ -148,6 +158,7 @@ class Recording:
             definition=schema.data.decode(),
             type_hash=channel.metadata.get("topic_type_hash", ""),
             qos_profiles=list(qos or []),
+            message_encoding=channel.message_encoding,
         )
 
     def _scan(self) -> Iterator[tuple[Any, dict[int, RecordedTopic]]]:
@@ -174,8 +185,26 @@ class Recording:
             self._topics = found
         return dict(self._topics)
 
-    def messages(self, topics: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
-        """The messages in file (= receive) order, optionally only of ``topics``."""
+    def _indexed(self, topics: Iterable[str] | None
+                 ) -> Iterator[tuple[RecordedTopic, McapMessage]]:
+        """(topic, message record) of a complete file, chunk by chunk in file order."""
+        assert self._summary is not None
+        by_id = {cid: self._topic(ch, self._summary.schemas)
+                 for cid, ch in self._summary.channels.items()}
+        wanted = None if topics is None else list(topics)
+        try:
+            with self.path.open("rb") as f:
+                reader = SeekingReader(f)
+                for _, channel, record in reader.iter_messages(topics=wanted,
+                                                               log_time_order=False):
+                    yield by_id[channel.id], record
+        except (McapError, EOFError, ValueError, struct.error, KeyError) as exc:
+            msg = f"{self.path} is corrupt: {type(exc).__name__}: {exc}"
+            raise McapReadError(msg) from None
+
+    def _streamed(self, topics: Iterable[str] | None
+                  ) -> Iterator[tuple[RecordedTopic, McapMessage]]:
+        """(topic, message record) of any file, read as a stream (stops at a truncation)."""
         wanted = None if topics is None else set(topics)
         for record, channels in self._scan():
             if not isinstance(record, McapMessage):
@@ -186,9 +215,31 @@ class Recording:
                 raise McapReadError(msg)
             if wanted is not None and ch.topic not in wanted:
                 continue
+            yield ch, record
+
+    def _records_of(self, topics: Iterable[str] | None
+                    ) -> Iterator[tuple[RecordedTopic, McapMessage]]:
+        return self._indexed(topics) if self._summary is not None else self._streamed(topics)
+
+    def messages(self, topics: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
+        """The messages in file (= receive) order, optionally only of ``topics``."""
+        for ch, record in self._records_of(topics):
             yield RecordedMessage(
                 ch.topic, ch.type_name, record.log_time, record.publish_time, record.data
             )
+
+    def _decoder(self, topic: RecordedTopic) -> Callable[[bytes], Any]:
+        """mcap_ros2's decoder of ``topic``'s type, from the definition in the file."""
+        from mcap_ros2.decoder import DecoderFactory
+
+        schema = Schema(id=0, name=topic.type_name, encoding=SchemaEncoding.ROS2,
+                        data=topic.definition.encode())
+        decoder = DecoderFactory().decoder_for(topic.message_encoding, schema)
+        if decoder is None:
+            msg = (f"{self.path}: topic {topic.topic} has message encoding "
+                   f"{topic.message_encoding!r}, not {MessageEncoding.CDR!r}")
+            raise McapReadError(msg)
+        return decoder
 
     def decoded(
         self, topics: Iterable[str] | None = None
@@ -197,19 +248,42 @@ class Recording:
 
         Decoding uses mcap_ros2 with the definitions stored in the file.
         """
-        from mcap_ros2._dynamic import generate_dynamic
-
-        decoders: dict[str, Any] = {}
-        topic_info = None
+        decoders: dict[str, Callable[[bytes], Any]] = {}
         for m in self.messages(topics):
             dec = decoders.get(m.type_name)
             if dec is None:
-                if topic_info is None:
-                    topic_info = self.topics()
-                t = topic_info[m.topic]
-                dec = generate_dynamic(t.type_name, t.definition)[t.type_name]
-                decoders[m.type_name] = dec
+                dec = decoders[m.type_name] = self._decoder(self.topics()[m.topic])
             yield m, dec(m.data)
+
+    def values(self, topics: Iterable[str], *, flat: bool = True) -> Iterator[tuple[str, Any]]:
+        """(topic, decoded message) in file order: the fast path of the offline analysis.
+
+        A topic whose definition has the flat layout of the loop messages
+        (`blade_ros.cdr.flat_fields`) is decoded by `blade_ros.cdr.flat_decoder` (arrays as
+        numpy arrays), any other topic — or a message the flat decoder refuses — by mcap_ros2.
+
+        Args:
+            topics: The topics to read.
+            flat: Use the flat decoder where it applies (False: mcap_ros2 for every message;
+                bench/bench_decode.py compares the two).
+        """
+        wanted = list(topics)
+        info = self.topics()
+        fast: dict[str, Callable[[bytes], Any] | None] = {
+            t: flat_decoder(info[t].definition) if flat and t in info else None for t in wanted}
+        slow: dict[str, Callable[[bytes], Any]] = {}
+        for ch, record in self._records_of(wanted):
+            dec = fast.get(ch.topic)
+            if dec is not None:
+                try:
+                    yield ch.topic, dec(record.data)
+                    continue
+                except (ValueError, struct.error):
+                    fast[ch.topic] = None
+            ros2 = slow.get(ch.topic)
+            if ros2 is None:
+                ros2 = slow[ch.topic] = self._decoder(ch)
+            yield ch.topic, ros2(record.data)
 
     def series(self, topic: str) -> dict[str, np.ndarray[Any, Any]]:
         """One topic as arrays over its messages (the project's time-series convention).
@@ -263,12 +337,27 @@ class Recording:
             out[field] = arr
         return out
 
+    def _by_index(self, what: str) -> list[Any]:
+        """The metadata or attachment records of a complete file, through their indexes."""
+        try:
+            with self.path.open("rb") as f:
+                reader = SeekingReader(f)
+                return list(reader.iter_metadata() if what == "metadata"
+                            else reader.iter_attachments())
+        except (McapError, EOFError, ValueError, struct.error) as exc:
+            msg = f"{self.path} is corrupt: {type(exc).__name__}: {exc}"
+            raise McapReadError(msg) from None
+
     def metadata(self) -> dict[str, dict[str, str]]:
         """Metadata records by name (a later record of the same name wins)."""
+        if self._summary is not None:
+            return {r.name: dict(r.metadata) for r in self._by_index("metadata")}
         return {r.name: dict(r.metadata) for r, _ in self._scan() if isinstance(r, Metadata)}
 
     def attachments(self) -> dict[str, tuple[str, bytes]]:
         """Attachments by name: (media type, data)."""
+        if self._summary is not None:
+            return {r.name: (r.media_type, r.data) for r in self._by_index("attachments")}
         return {
             r.name: (r.media_type, r.data) for r, _ in self._scan() if isinstance(r, Attachment)
         }
@@ -304,7 +393,7 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> dic
     """
     from blade_ros.bag import BagWriter
     from blade_ros.cdr import CdrError, stamp_and_step
-    from blade_ros.recorder import TopicCounter
+    from blade_ros.counters import TopicCounter
 
     rec = Recording(src)
     out = BagWriter(Path(dst), overwrite=overwrite, library="blade_ros.recover")

@@ -1,15 +1,24 @@
 """Recorder node: raw (serialized CDR) subscriptions to the loop topics -> rosbag2-layout MCAP.
 
-Run it as ``blade record -o FILE.mcap [--topics ...]`` or ``ros2 run blade_recorder record
---ros-args -p output:=FILE.mcap`` (every option is a ROS parameter, see `PARAMETERS`).
+Run it as ``blade record -o FILE.mcap [--topics ...]``, ``ros2 run blade_recorder record
+[options] [--ros-args ...]`` (the options of ``blade record``), or as a plain ROS process
+``python -m blade_ros.recorder --ros-args -p output:=FILE.mcap [--params-file FILE]`` (node
+``blade_recorder``: a parameters file configures it in its ``blade_recorder:`` section). Every
+option is a ROS parameter, see `PARAMETERS`. Exit codes: 0 the file is finalized,
+`EXIT_ERROR` (1) recording or finalizing failed, `EXIT_USAGE` (2) bad configuration (no
+output, unknown topic, unwritable path, stray arguments).
+
+Inside another process (``blade loop --in-process``): `create_recorder` gives a `Recorder`
+whose ``node`` goes on that process's executor; after the run, `Recorder.drain` and
+`Recorder.finalize`.
 
 - Every message is written as received (no decoding); log time = receive time (rmw reception
   timestamp), publish time = send time (rmw source timestamp; the header stamp if the RMW gives
   none).
 - Counters: per topic the messages received and, from the step index ``k`` every msgs_schema
-  message carries, the number of missing steps (gaps) and of repeated / out-of-order steps.
-  They are published on ``diagnostics`` every ``diagnostics_period`` and stored in the file's
-  ``blade_recorder`` metadata record at the end.
+  message carries, the number of missing steps (gaps) and of repeated / out-of-order steps
+  (`blade_ros.counters.TopicCounter`). They are published on ``diagnostics`` every
+  ``diagnostics_period`` and stored in the file's ``blade_recorder`` metadata record at the end.
 - Self-describing file: a ``blade_run`` metadata record (software version, git commit, command
   line, recorder parameters, user ``metadata`` entries, attachment hashes) and the
   ``attachments`` (e.g. the blade file) are written at start; the parameters of the other
@@ -25,28 +34,32 @@ from __future__ import annotations
 import hashlib
 import json
 import platform
-import subprocess
 import sys
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from blade_model import provenance
 from blade_ros import topics as topic_table
 from blade_ros.bag import DEFAULT_CHUNK_SIZE, INFINITE_DURATION, BagWriter, ChannelStats
 from blade_ros.cdr import CdrError, stamp_and_step
+from blade_ros.counters import TopicCounter
 from blade_ros.errors import RecorderError
+from blade_ros.params import ParamSpec, declare
 
 if TYPE_CHECKING:
+    from rclpy.context import Context
     from rclpy.node import Node
 
 __all__ = [
     "EXIT_ERROR",
     "EXIT_USAGE",
+    "NODE_NAME",
     "PARAMETERS",
-    "TopicCounter",
+    "Recorder",
+    "create_recorder",
     "main",
     "run_recorder",
     "software_info",
@@ -54,89 +67,50 @@ __all__ = [
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
+#: The recorder's node name (the section of a parameters file it reads).
+NODE_NAME = "blade_recorder"
 _DRAIN_LIMIT = 200
 
-#: The recorder's ROS parameters: name -> (default, description).
-PARAMETERS: dict[str, tuple[Any, str]] = {
-    "output": ("", "output file FILE.mcap (required)"),
-    "topics": ([""], "topics to record, table names (default: every topic of the table)"),
-    "compression": ("none", "chunk compression: none | zstd | lz4"),
-    "chunk_size": (DEFAULT_CHUNK_SIZE, "uncompressed bytes that close a chunk"),
-    "flush_period": (1.0, "seconds after which an open chunk is closed and flushed (SIGKILL loss)"),
-    "diagnostics_period": (1.0, "seconds between diagnostics messages"),
-    "depth": (10000, "history depth of the recorder's subscriptions"),
-    "batch_period": (0.005, "seconds the recorder sleeps after a wake-up that took messages, "
-                     "so it takes them in batches from its subscriptions' history (one "
-                     "wake-up per batch, not per message; 0: wake up for every message)"),
-    "overwrite": (False, "replace an existing output file"),
-    "metadata": ([""], "run metadata entries KEY=VALUE stored in the blade_run record"),
-    "attachments": ([""], "files attached to the recording (blade file, design file)"),
-    "node_parameters": (True, "store the parameters of the other nodes at the end"),
+#: The recorder's ROS parameters.
+PARAMETERS: dict[str, ParamSpec] = {
+    "output": ParamSpec("", "output file FILE.mcap (required)"),
+    "topics": ParamSpec([""], "topics to record, table names (default: every topic of the "
+                        "table)"),
+    "compression": ParamSpec("none", "chunk compression: none | zstd | lz4"),
+    "chunk_size": ParamSpec(DEFAULT_CHUNK_SIZE, "uncompressed bytes that close a chunk"),
+    "flush_period": ParamSpec(1.0, "seconds after which an open chunk is closed and flushed "
+                              "(SIGKILL loss)"),
+    "diagnostics_period": ParamSpec(1.0, "seconds between diagnostics messages"),
+    "depth": ParamSpec(10000, "history depth of the recorder's subscriptions"),
+    "batch_period": ParamSpec(0.005, "seconds the recorder sleeps after a wake-up that took "
+                              "messages, so it takes them in batches from its subscriptions' "
+                              "history (one wake-up per batch, not per message; 0: wake up "
+                              "for every message)"),
+    "overwrite": ParamSpec(False, "replace an existing output file"),
+    "metadata": ParamSpec([""], "run metadata entries KEY=VALUE stored in the blade_run "
+                          "record"),
+    "attachments": ParamSpec([""], "files attached to the recording (blade file, design "
+                             "file)"),
+    "node_parameters": ParamSpec(True, "store the parameters of the other nodes at the end"),
 }
 
 
-@dataclass
-class TopicCounter:
-    """Receive counters of one topic.
-
-    Attributes:
-        received: Messages received (and written).
-        gaps: Control steps missing between consecutive received step indices.
-        out_of_order: Messages whose step index was not larger than the previous one.
-        undecodable: Messages whose header / step index could not be read.
-        last_k: Last step index seen, -1 before the first.
-    """
-
-    received: int = 0
-    gaps: int = 0
-    out_of_order: int = 0
-    undecodable: int = 0
-    last_k: int = -1
-
-    def step(self, k: int) -> None:
-        """Account for step index ``k``."""
-        if self.last_k >= 0:
-            if k > self.last_k + 1:
-                self.gaps += k - self.last_k - 1
-            elif k <= self.last_k:
-                self.out_of_order += 1
-                return
-        self.last_k = k
-
-    def as_dict(self) -> dict[str, int]:
-        """The counters as a plain dict."""
-        return {
-            "received": self.received,
-            "gaps": self.gaps,
-            "out_of_order": self.out_of_order,
-            "undecodable": self.undecodable,
-        }
-
-
 def software_info() -> dict[str, str]:
-    """Versions of this software and of its ROS stack, and the git commit if available."""
-    info = {"python": platform.python_version(), "host": platform.node()}
-    for dist in ("active-blade-loop", "ros-jazzy-rclpy", "mcap"):
+    """Versions of this software and of its ROS stack, and the git commit if available
+    (`blade_model.provenance`)."""
+    info = {"python": platform.python_version(), "host": platform.node(),
+            f"version.{provenance.DISTRIBUTION}": provenance.version()}
+    for dist in ("ros-jazzy-rclpy", "mcap"):
         try:
             info[f"version.{dist}"] = importlib_metadata.version(dist)
         except importlib_metadata.PackageNotFoundError:
             info[f"version.{dist}"] = "not installed"
-    repo = Path(__file__).resolve().parents[1]
-    if (repo / ".git").exists():
-        try:
-            out = subprocess.run(
-                ["git", "-C", str(repo), "rev-parse", "HEAD"],
-                capture_output=True, text=True, timeout=5, check=False,
-            )
-            dirty = subprocess.run(
-                ["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
-                capture_output=True, text=True, timeout=5, check=False,
-            )
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            info["git.commit"] = f"unknown ({exc})"
-        else:
-            info["git.commit"] = out.stdout.strip() or "unknown"
-            info["git.dirty"] = "true" if dirty.stdout.strip() else "false"
+    git = provenance.git_commit()
+    if git is None:
+        info["git.commit"] = "unknown"
+    else:
+        info["git.commit"] = git[0]
+        info["git.dirty"] = "true" if git[1] else "false"
     return info
 
 
@@ -164,7 +138,7 @@ class _TopicSink:
     counter: TopicCounter
     sub: Any  # the rclpy subscription, set right after it is created
 
-    def __init__(self, rec: _Recorder, spec: topic_table.TopicSpec) -> None:
+    def __init__(self, rec: Recorder, spec: topic_table.TopicSpec) -> None:
         self.rec = rec
         self.spec = spec
         self.step_index = spec.has_step_index
@@ -209,14 +183,30 @@ class _TopicSink:
                 self.write(taken[0], taken[1])
 
 
-class _Recorder:
-    """The recorder's state around its rclpy node (built by `run_recorder`)."""
+class Recorder:
+    """The recorder around its rclpy node: subscriptions, output file, timers, counters.
+
+    Args:
+        node: The node to record with; the recorder declares `PARAMETERS` on it (their
+            values: the node's parameter overrides and ROS arguments).
+
+    Attributes:
+        node: The rclpy node (add it to an executor and spin that).
+        params: The parameter values in use.
+        writer: The output file.
+
+    Raises:
+        RecorderError: A bad configuration (no output, unknown topic, bad metadata entry,
+            missing attachment) or an output file that cannot be created.
+        ValueError: A bad compression or chunk size.
+        ImportError: A topic's message package is not installed.
+    """
 
     def __init__(self, node: Node) -> None:
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 
         self.node = node
-        self.params = {name: node.get_parameter(name).value for name in PARAMETERS}
+        self.params = declare(node, PARAMETERS)
         output = str(self.params["output"])
         if not output:
             msg = "no output file: pass -o FILE.mcap (or --ros-args -p output:=FILE.mcap)"
@@ -250,7 +240,7 @@ class _Recorder:
         )
         self.counters: dict[str, TopicCounter] = {}
         self.incompatible: dict[str, int] = {}
-        self.executor: Any = None  # the executor spinning self.node (set by run_recorder)
+        self.executor: Any = None  # the executor spinning self.node (set by drain())
         self.error: RecorderError | None = None
         self._write_run_metadata()
         depth = int(self.params["depth"])
@@ -415,13 +405,38 @@ class _Recorder:
             self.executor.spin_once(timeout_sec=0.02)
         return future.result() if future.done() else None
 
+    def drain(self, executor: Any, quiet: float = 0.2, limit: float = 5.0) -> None:
+        """After a stop request, spin ``executor`` (which has `node`) and write what is still
+        queued, until ``quiet`` seconds pass without a message or ``limit`` seconds in all.
+
+        A write error ends the drain; `finalize` then reports it.
+        """
+        if self.executor is None:
+            self.executor = executor
+        end = time.monotonic() + limit
+        last_count = self.writer.message_count
+        last_change = time.monotonic()
+        while time.monotonic() < end and time.monotonic() - last_change < quiet:
+            try:
+                executor.spin_once(timeout_sec=0.02)
+            except RecorderError as exc:
+                self.error = exc
+                return
+            if self.writer.message_count != last_count:
+                last_count = self.writer.message_count
+                last_change = time.monotonic()
+
     def finalize(self) -> None:
         """Store counters and node parameters, then write the summary and close the file.
+
+        The node parameters (parameter ``node_parameters``) are queried by spinning the
+        executor given to `drain` (none given: not queried).
 
         Raises:
             RecorderError: The file could not be finalized.
         """
-        if self.error is None and bool(self.params["node_parameters"]):
+        if (self.error is None and bool(self.params["node_parameters"])
+                and self.executor is not None):
             for fqn, values in self.snapshot_node_parameters(timeout=2.0).items():
                 self.writer.add_metadata(f"node_parameters:{fqn}", values)
         counters = {"counters": json.dumps(self.counter_summary()),
@@ -433,27 +448,29 @@ class _Recorder:
         self.writer.close(custom_data={"blade.recorder_counters": counters["counters"]})
 
 
-def _drain(executor: Any, rec: _Recorder, quiet: float = 0.2, limit: float = 5.0) -> None:
-    """After a stop request, write what is still queued until ``quiet`` s pass without any."""
-    end = time.monotonic() + limit
-    last_count = rec.writer.message_count
-    last_change = time.monotonic()
-    while time.monotonic() < end and time.monotonic() - last_change < quiet:
-        try:
-            executor.spin_once(timeout_sec=0.02)
-        except RecorderError as exc:
-            rec.error = exc
-            return
-        if rec.writer.message_count != last_count:
-            last_count = rec.writer.message_count
-            last_change = time.monotonic()
+def create_recorder(context: Context, parameters: Mapping[str, Any], *,
+                    name: str = NODE_NAME) -> Recorder:
+    """A `Recorder` on a new node ``name`` of ``context`` (for a process's own executor).
 
+    Args:
+        context: The rclpy context.
+        parameters: Parameter values (`PARAMETERS` names); they win over the ROS arguments.
+        name: The node name.
 
-def _declare(node: Node) -> None:
-    from rcl_interfaces.msg import ParameterDescriptor  # type: ignore[import-untyped]
+    Raises:
+        The errors of `Recorder` (the node is destroyed then).
+    """
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
 
-    for name, (default, description) in PARAMETERS.items():
-        node.declare_parameter(name, default, ParameterDescriptor(description=description))
+    overrides = [Parameter(k, value=v)  # type: ignore[no-untyped-call]
+                 for k, v in parameters.items()]
+    node = Node(name, context=context, parameter_overrides=overrides)
+    try:
+        return Recorder(node)
+    except BaseException:
+        node.destroy_node()  # type: ignore[no-untyped-call]
+        raise
 
 
 def run_recorder(
@@ -473,25 +490,18 @@ def run_recorder(
         Exit code: 0 on a finalized file, `EXIT_ERROR` when recording or finalizing failed,
         `EXIT_USAGE` for a bad configuration.
     """
-    from rclpy.parameter import Parameter
-
     from blade_ros.executor import make_executor, profiled
     from blade_ros.session import ros_session
 
     args = list(sys.argv if argv is None else argv)
     code = 0
     with ros_session(args) as (context, stop):
-        from rclpy.node import Node
-
-        params = [Parameter(k, value=v)  # type: ignore[no-untyped-call]
-                  for k, v in (overrides or {}).items()]
-        node = Node("blade_recorder", context=context, parameter_overrides=params)
-        _declare(node)
         try:
-            rec = _Recorder(node)
+            rec = create_recorder(context, overrides or {})
         except (RecorderError, ValueError, ImportError, FileNotFoundError) as exc:
             print(f"blade record: {exc}", file=sys.stderr)
             return EXIT_USAGE
+        node = rec.node
         executor = make_executor(context)
         executor.add_node(node)
         rec.executor = executor
@@ -516,7 +526,7 @@ def run_recorder(
                     code = EXIT_ERROR
                     break
         if code == 0:
-            _drain(executor, rec)
+            rec.drain(executor)
         try:
             rec.finalize()
         except RecorderError as exc:
@@ -534,8 +544,28 @@ def run_recorder(
     return code
 
 
-def main() -> int:
-    """Entry point of ``ros2 run blade_recorder record`` (options as ``blade record``)."""
-    from blade_ros.cli import record_main
+def main(argv: Sequence[str] | None = None) -> int:
+    """Process entry point: ``python -m blade_ros.recorder --ros-args ...`` (plain ROS
+    arguments only: ``-p name:=value``, ``--params-file FILE``, remaps; node `NODE_NAME`).
 
-    return record_main(sys.argv[1:])
+    Records until SIGINT/SIGTERM. Returns the exit code of `run_recorder` (0, `EXIT_ERROR`,
+    `EXIT_USAGE`); `EXIT_USAGE` also for arguments outside ``--ros-args``.
+    """
+    from rclpy.utilities import remove_ros_args
+
+    args = list(sys.argv if argv is None else argv)
+    try:
+        stray = remove_ros_args(args)[1:]
+    except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError
+        print(f"blade_ros.recorder: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    if stray:
+        print(f"blade_ros.recorder: unexpected arguments {stray} (usage: python -m "
+              "blade_ros.recorder --ros-args -p output:=FILE.mcap [--params-file FILE]; "
+              "the options of `blade record` are for `blade record`)", file=sys.stderr)
+        return EXIT_USAGE
+    return run_recorder(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,7 +1,8 @@
 """Replay a recording: publish its messages back with their original timing (scaled).
 
 ``blade replay FILE.mcap [--rate R | --fast] [--topics ...] [--remap FROM:=TO] [--clock]``, or
-``ros2 run blade_recorder replay FILE.mcap ...`` (same options).
+``ros2 run blade_recorder replay FILE.mcap ...`` (same options; entry point
+`blade_ros.cli.replay_main`).
 
 - Messages are published raw (the recorded CDR bytes) in receive-time (log time) order; the
   selected messages are read into memory before the first publish. Message i is due at
@@ -30,7 +31,7 @@ from blade_ros import topics as topic_table
 from blade_ros.errors import ReplayError
 from blade_ros.mcap_read import RecordedTopic, Recording
 
-__all__ = ["ReplayStats", "main", "parse_remaps", "replay"]
+__all__ = ["ReplayStats", "parse_remaps", "replay"]
 
 _SPIN_NS = 400_000  # busy-wait the last 0.4 ms before a message is due
 
@@ -225,9 +226,3 @@ def replay(
         node.destroy_node()  # type: ignore[no-untyped-call]
     return stats
 
-
-def main() -> int:
-    """Entry point of ``ros2 run blade_recorder replay`` (options as ``blade replay``)."""
-    from blade_ros.cli import replay_main
-
-    return replay_main(sys.argv[1:])

@@ -282,9 +282,7 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
             if sim.fatal is not None:
                 raise LoopError(str(sim.fatal))
             if rec is not None:
-                from blade_ros import recorder as recorder_module
-
-                recorder_module._drain(executor, rec)
+                rec.drain(executor)
                 rec.finalize()
             for n in nodes:
                 n.close()
@@ -313,19 +311,10 @@ def _settle(executor: Any, quiet: float = 0.1, limit: float = 2.0) -> None:
 
 
 def _in_process_recorder(ctx: Any, cfg: LoopConfig) -> Any:
-    """The recorder on this process's executor.
+    """The recorder on this process's executor (`blade_ros.recorder.create_recorder`)."""
+    from blade_ros.recorder import create_recorder
 
-    ``blade_ros.recorder`` offers only a process entry point (`run_recorder`); this builds its
-    node the same way through the module's internals (``_declare``, ``_Recorder``).
-    """
-    from rclpy.node import Node
-
-    from blade_ros import recorder as recorder_module
-
-    params = {**cfg.recorder_parameters(), "node_parameters": False}
-    node = Node("blade_recorder", context=ctx, parameter_overrides=_overrides(params))
-    recorder_module._declare(node)
-    return recorder_module._Recorder(node)
+    return create_recorder(ctx, {**cfg.recorder_parameters(), "node_parameters": False})
 
 
 # -- multi-process -------------------------------------------------------------------------
@@ -443,8 +432,12 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     for name, values in params.items():
         values["summary_file"] = str(wd / f"{name}.json")
     param_file = wd / "run_params.yaml"
-    param_file.write_text(yaml.safe_dump(
-        {name: {"ros__parameters": values} for name, values in params.items()}))
+    sections = {name: {"ros__parameters": values} for name, values in params.items()}
+    if cfg.record:  # the recorder process reads its own section of the file
+        from blade_ros.recorder import NODE_NAME
+
+        sections[NODE_NAME] = {"ros__parameters": cfg.recorder_parameters()}
+    param_file.write_text(yaml.safe_dump(sections))
     py = sys.executable
     nodes: list[_Child] = []
     recorder: _Child | None = None
@@ -454,18 +447,8 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     with _signals_to_flag() as stop:
         try:
             if cfg.record:
-                rp = cfg.recorder_parameters()
-                cmd = [py, "-m", "blade_cli.main", "record", "-o", rp["output"],
-                       "--attach", cfg.design_file]
-                for entry in rp["metadata"]:
-                    cmd += ["--meta", entry]
-                if cfg.overwrite:
-                    cmd.append("--force")
-                if not cfg.parameter_services:
-                    cmd.append("--no-node-parameters")
-                if cfg.recorder:
-                    cmd += ["--ros-args"] + [a for k, v in cfg.recorder.items()
-                                             for a in ("-p", f"{k}:={json.dumps(v)}")]
+                cmd = [py, "-m", "blade_ros.recorder", "--ros-args", "--params-file",
+                       str(param_file)]
                 recorder = _start("recorder", cmd, wd, cfg)
             for name in params:
                 nodes.append(_start(name, [py, "-m", _MODULES[name], "--ros-args",

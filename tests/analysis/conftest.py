@@ -13,7 +13,7 @@ from blade_model.control import Design, DesignParameters, design
 from blade_model.loop import LoopResult, NoiseSpec, run_direct
 from blade_model.plant import Plant, build_plant
 
-#: The disturbance of the acceptance runs: white w (0.01 N, N m per sample) on f2, f3, m1 of
+#: The disturbance of the 60 s ATR runs: white w (0.01 N, N m per sample) on f2, f3, m1 of
 #: every element, 10 V/s command noise, 1 mV sensor noise; keeps ua well inside ±1500 V.
 NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
 

@@ -1,5 +1,6 @@
-"""Issue 7, acceptance 2: a 60 s closed-loop run of the ATR (linear plant, ζs = 0.008) and a
-60 s open-loop baseline, identified input–output (w → us) and compared with the design.
+"""The ATR's identified damping against the design: a 60 s closed-loop run of the ATR (linear
+plant, ζs = 0.008) and a 60 s open-loop baseline, identified input–output (w → us) and
+compared with the design.
 
 Direct-call loop (the same plant, estimator and LQR classes the nodes run); the ROS
 recording path is covered by test_report.py and `blade analyze` on `blade loop --record`.

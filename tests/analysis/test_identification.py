@@ -1,4 +1,5 @@
-"""Identification on known linear systems (issue 7, acceptance 1) and the numerical pieces."""
+"""Identification on known linear systems (the frequencies within 0.5 %, the damping ratios
+within 10 % input–output and 20 % output-only) and the numerical pieces."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from blade_analysis.stabilization import (
 )
 from blade_analysis.synthetic import modal_truth, simulate
 
-# Modes 12-250 Hz including ζ = 0.008 and 0.05 (issue 7, acceptance 1).
+# Modes 12-250 Hz including ζ = 0.008 and 0.05: the range the identification must cover.
 FREQ = (12.0, 31.0, 75.0, 140.0, 250.0)
 ZETA = (0.008, 0.05, 0.02, 0.008, 0.05)
 TRUTH = modal_truth(FREQ, ZETA, n_out=8, n_in=4, dt=1e-3, seed=0)
@@ -45,7 +46,7 @@ def _check(modes: list[IdentifiedMode], f_tol: float, z_tol: float) -> list[tupl
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_io_identification_60s(seed: int) -> None:
-    """Acceptance 1 (IO, 60 s at 1 kHz): frequencies within 0.5 %, ζ within 10 %."""
+    """Input–output, 60 s at 1 kHz: frequencies within 0.5 %, ζ within 10 %."""
     run = simulate(TRUTH, 60.0, seed=seed)
     res = identify_io(run.y, run.u, run.dt, IO_SETTINGS)
     rows = _check(res.modes, 0.005, 0.10)
@@ -57,7 +58,7 @@ def test_io_identification_60s(seed: int) -> None:
 
 
 def test_output_only_identification_300s() -> None:
-    """Acceptance 1 (output-only, 300 s): frequencies within 0.5 %, ζ within 20 %."""
+    """Output-only, 300 s: frequencies within 0.5 %, ζ within 20 %."""
     run = simulate(TRUTH, 300.0, seed=11)
     res = identify_output_only(run.y, run.dt, OO_SETTINGS)
     _check(res.modes, 0.005, 0.20)

@@ -1,4 +1,5 @@
-"""Report, figures, recordings and the CLI on short runs (issue 7, acceptance 3)."""
+"""Report, figures, recordings and the CLI on short runs: a recorded run is analysed into a
+report directory (HTML page, analysis.json, every figure) from the recording alone."""
 
 from __future__ import annotations
 
@@ -65,7 +66,7 @@ def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResu
                                       atr_plant: Plant, atr_design: Design,
                                       capsys: pytest.CaptureFixture[str]) -> None:
     try:
-        from blade_analysis.recording import _definitions
+        from blade_ros.bag import loop_definitions as _definitions
 
         _definitions()
     except FileNotFoundError as exc:
@@ -121,9 +122,10 @@ def test_json_without_a_design(short_runs: tuple[LoopResult, LoopResult]) -> Non
 
 def test_fast_decoder_matches_mcap_ros2() -> None:
     """The schema-driven CDR fast path decodes exactly what mcap_ros2 decodes."""
-    from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
-
-    from blade_analysis.recording import _definitions, fast_decoder
+    from blade_ros.bag import loop_definitions as _definitions
+    from blade_ros.cdr import flat_decoder as fast_decoder
+    from blade_ros.cdr import flat_encoder
+    from tests.ros.helpers import mcap_ros2_decoder as generate_dynamic
 
     try:
         defs = _definitions()
@@ -133,8 +135,10 @@ def test_fast_decoder_matches_mcap_ros2() -> None:
            "nodes": [6, 9], "f": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "m": [], "v": [0.5] * 6,
            "omega": [-1.0] * 6}
     name = "msgs_schema/msg/PlantState"
-    data = serialize_dynamic(name, defs["PlantState"])[name](msg)
-    ref = generate_dynamic(name, defs["PlantState"])[name](data)
+    enc = flat_encoder(defs["PlantState"])
+    assert enc is not None
+    data = enc(msg)
+    ref = generate_dynamic(name, defs["PlantState"])(data)
     dec = fast_decoder(defs["PlantState"])
     assert dec is not None
     got = dec(data)
@@ -147,19 +151,19 @@ def test_fast_decoder_matches_mcap_ros2() -> None:
 def test_two_runs_in_one_recording_are_refused(tmp_path: Path,
                                                short_runs: tuple[LoopResult, LoopResult]
                                                ) -> None:
-    from mcap_ros2._dynamic import serialize_dynamic
-
     from blade_analysis.errors import AnalysisError
-    from blade_analysis.recording import _definitions
     from blade_ros import topics
     from blade_ros.bag import BagWriter
+    from blade_ros.bag import loop_definitions as _definitions
+    from blade_ros.cdr import flat_encoder
 
     try:
         defs = _definitions()
     except FileNotFoundError as exc:
         pytest.skip(f"msgs_schema definitions not installed: {exc}")
     name = "msgs_schema/msg/SensorVoltages"
-    enc = serialize_dynamic(name, defs["SensorVoltages"])[name]
+    enc = flat_encoder(defs["SensorVoltages"])
+    assert enc is not None
     out = BagWriter(tmp_path / "two.mcap", library="test")
     ch = out.add_topic("/sensor_voltages", name, [topics.qos_settings(topics.QosKind.LOOP)],
                        definition=defs["SensorVoltages"], topic_type_hash="")

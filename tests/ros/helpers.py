@@ -87,6 +87,18 @@ def plain(value: Any) -> Any:
     return value
 
 
+def mcap_ros2_decoder(type_name: str, definition: str) -> Callable[[bytes], Any]:
+    """mcap_ros2's decoder of ``type_name`` from its ``ros2msg`` definition (the public
+    ``DecoderFactory``): the reference the project's own CDR code is checked against."""
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    schema = Schema(id=1, name=type_name, encoding="ros2msg", data=definition.encode())
+    decoder = DecoderFactory().decoder_for("cdr", schema)
+    assert decoder is not None
+    return decoder
+
+
 def wait_until(pred: Callable[[], bool], timeout: float, what: str, step: float = 0.02) -> None:
     """Poll ``pred`` until it holds or fail with ``what``."""
     end = time.monotonic() + timeout

@@ -96,3 +96,64 @@ def test_series_gives_arrays_in_the_table_layout(tmp_path: Path) -> None:
     assert sv["log_time"].dtype.name == "int64"
     with pytest.raises(McapReadError, match="has no topic /nope"):
         rec.series("/nope")
+
+
+def _fields(value: object) -> dict[str, object]:
+    """A decoded flat message as plain values (header as the stamp only)."""
+    out: dict[str, object] = {}
+    for name, v in vars(value).items():
+        if name == "header":
+            out[name] = (v.stamp.sec, v.stamp.nanosec)
+        else:
+            out[name] = v.tolist() if hasattr(v, "tolist") else v
+    return out
+
+
+@pytest.mark.parametrize("spec", topic_table.TOPICS, ids=lambda s: s.name)
+def test_flat_codec_matches_rclpy_serialization(spec: topic_table.TopicSpec) -> None:
+    """The project's own CDR code (blade_ros.cdr) against rclpy's, both directions."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from blade_ros.cdr import flat_decoder, flat_encoder
+    from blade_ros.msgdefs import full_definition
+
+    definition = full_definition(spec.type_name)
+    dec, enc = flat_decoder(definition), flat_encoder(definition)
+    if not spec.has_step_index:
+        assert dec is None
+        assert enc is None  # not the flat layout: mcap_ros2 / rclpy handle it
+        return
+    assert dec is not None
+    assert enc is not None
+    for k in range(6):  # frame_id lengths 0..4: every alignment of k and the arrays
+        msg = sample(spec.type_name, k)
+        want = plain(msg)
+        got = _fields(dec(serialize_message(msg)))
+        assert got.pop("header") == (want["header"]["stamp"]["sec"],
+                                     want["header"]["stamp"]["nanosec"])
+        assert got == {f: v for f, v in want.items() if f != "header"}
+        back = deserialize_message(enc(want), topic_table.message_class(spec.type_name))
+        assert plain(back) == want
+
+
+def test_values_flat_and_mcap_ros2_agree_on_complete_and_cut_files(tmp_path: Path) -> None:
+    full = tmp_path / "full.mcap"
+    _write(full, 60, chunk_size=1024)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full.read_bytes()[: full.stat().st_size * 2 // 3])
+    topics = ["/sensor_voltages", "/plant_state", "/diagnostics"]
+    for path in (full, cut):
+        rec = Recording(path)
+        fast = list(rec.values(topics))
+        slow = list(rec.values(topics, flat=False))
+        assert [t for t, _ in fast] == [t for t, _ in slow]
+        assert len(fast) == (3 * 60 if path is full else len(list(rec.messages(topics))))
+        for (topic, a), (_, b) in zip(fast, slow, strict=True):
+            if topic == "/diagnostics":  # not flat: mcap_ros2 both times
+                assert plain(a) == plain(b)
+                continue
+            assert (a.k, a.header.stamp.sec, a.header.stamp.nanosec) == (
+                b.k, b.header.stamp.sec, b.header.stamp.nanosec)
+            for f in ("us",) if topic == "/sensor_voltages" else ("nodes", "f", "m", "v",
+                                                                  "omega"):
+                assert list(getattr(a, f)) == list(getattr(b, f))

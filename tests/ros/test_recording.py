@@ -1,4 +1,5 @@
-"""Acceptance 2 and 3: recordings read back by rosbags and mcap_ros2; SIGINT / SIGTERM / SIGKILL."""
+"""Recordings read back by rosbags and mcap_ros2 with every field, types from the file; SIGINT /
+SIGTERM leave a complete file, SIGKILL every completed chunk (and --recover the rest)."""
 
 from __future__ import annotations
 
@@ -271,3 +272,40 @@ def test_run_metadata_attachments_node_parameters_and_incompatible_qos(
     params = meta["node_parameters:/sim_params"]
     assert json.loads(params["dt"]) == 0.001
     assert json.loads(params["mode"]) == "lockstep"
+
+
+def test_the_recorder_runs_on_another_process_executor(ros_context: Any, tmp_path: Path) -> None:
+    """The public in-process API: `create_recorder`, its node on the caller's executor,
+    `Recorder.drain` and `Recorder.finalize` (what `blade loop --in-process --record` does)."""
+    from blade_ros.errors import RecorderError
+    from blade_ros.executor import make_executor
+    from blade_ros.recorder import create_recorder
+
+    with pytest.raises(RecorderError, match="unknown topic 'nope'"):
+        create_recorder(ros_context, {"output": str(tmp_path / "bad.mcap"), "topics": ["nope"]})
+    out = tmp_path / "inproc.mcap"
+    rec = create_recorder(ros_context, {"output": str(out), "topics": ["sensor_voltages"],
+                                        "node_parameters": False, "metadata": ["run=inproc"]})
+    assert rec.node.get_name() == "blade_recorder"
+    executor = make_executor(ros_context)
+    executor.add_node(rec.node)
+    pubs = Publishers(ros_context, [topic_table.SENSOR_VOLTAGES])
+    try:
+        wait_until(lambda: pubs.pubs["sensor_voltages"].get_subscription_count() > 0, 15,
+                   "the recorder's subscription")
+        time.sleep(0.5)
+        for k in range(30):
+            pubs.publish("sensor_voltages", sample(topic_table.SENSOR_VOLTAGES.type_name, k))
+            executor.spin_once(timeout_sec=0.01)
+        rec.drain(executor, quiet=0.5)
+        rec.finalize()
+    finally:
+        pubs.close()
+        executor.shutdown()
+        rec.node.destroy_node()
+    recording = Recording(out)
+    assert recording.complete
+    assert [msg.k for _, msg in recording.decoded()] == list(range(30))
+    assert recording.counters()["/sensor_voltages"] == {
+        "received": 30, "gaps": 0, "out_of_order": 0, "undecodable": 0}
+    assert recording.metadata()["blade_run"]["user.run"] == "inproc"

@@ -1,4 +1,5 @@
-"""Acceptance 5: replay reproduces the recorded stream (count, order, timing); remap, /clock."""
+"""Replay reproduces the recorded stream: every message, in order, each within 1 ms of its
+recorded time (scaled by the rate); remap, /clock."""
 
 from __future__ import annotations
 
@@ -40,8 +41,9 @@ def write_loop_recording(path: Path, steps: int, dt_ns: int = 1_000_000) -> None
 
 
 def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
-    # Acceptance 5 asks for 1 ms on a quiet machine; on a loaded one (other jobs on the two
-    # cores) the bound is loosened and the test says so. bench/bench_replay.py reports figures.
+    # The requirement is a timing error within 1 ms on a quiet machine; on a loaded one (other
+    # jobs on the two cores) the bound is loosened and the test says so. bench/bench_replay.py
+    # reports figures.
     load = os.getloadavg()[0]
     quiet = load < 1.0
     bound_ns = 1_000_000 if quiet else 50_000_000

@@ -87,3 +87,40 @@ def test_blade_help_lists_record_and_replay() -> None:
         capture_output=True, text=True, timeout=30, check=False,
     )
     assert res.stdout.strip() == "False", res.stderr
+
+
+@pytest.mark.multiprocess
+def test_recorder_module_is_a_plain_ros_process(tmp_path: Path) -> None:
+    """``python -m blade_ros.recorder --ros-args --params-file F``: node blade_recorder, its
+    section of the file; exit 0 after SIGINT, 2 for a bad configuration or stray arguments."""
+    import json
+
+    out = tmp_path / "m.mcap"
+    params = tmp_path / "run.yaml"
+    params.write_text(
+        "blade_sim:\n  ros__parameters:\n    compression: lz4\n"
+        f"blade_recorder:\n  ros__parameters:\n    output: {out}\n    compression: zstd\n"
+        "    node_parameters: false\n    metadata: [loop.mode=lockstep]\n"
+    )
+    cmd = [sys.executable, "-m", "blade_ros.recorder", "--ros-args", "--params-file",
+           str(params)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        from tests.ros.helpers import wait_until
+
+        wait_until(out.exists, 30, "the recorder to create its file")
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    run = Recording(out).metadata()["blade_run"]
+    assert run["recorder.node"] == "/blade_recorder"
+    used = json.loads(run["recorder.parameters"])
+    assert used["compression"] == "zstd"
+    assert used["node_parameters"] is False
+    assert run["user.loop.mode"] == "lockstep"
+    for args, says in (([], "no output file"), (["-o", str(out)], "unexpected arguments")):
+        res = subprocess.run([sys.executable, "-m", "blade_ros.recorder", *args],
+                             capture_output=True, text=True, timeout=60, check=False)
+        assert res.returncode == 2, res.stderr
+        assert says in res.stderr
