@@ -1,4 +1,4 @@
-"""Nonlinear plant performance (issue 6): real-time factor, Jacobian reuse, solve_ivp, cost vs N.
+"""Nonlinear stepper performance: real-time factor, Jacobian reuse, solve_ivp, cost vs N.
 
 Run on one core (the script sets OPENBLAS_NUM_THREADS=1 before importing numpy):
 
@@ -47,19 +47,13 @@ from scipy.integrate import solve_ivp
 
 from blade_model.blade import Blade, load_blade, packaged_blades
 from blade_model.damping import StructuralDamping, tune
+from blade_model.energy import energy, jacobi_integral
 from blade_model.errors import ConvergenceError
 from blade_model.fe import Discretization, discretize
+from blade_model.genalpha import GeneralizedAlpha
 from blade_model.linear import linearize
+from blade_model.nonlinear import BladeProblem, Excitation, LinearCorrection, NonlinearStepper
 from blade_model.steady import Loads, SteadyState, root_values, solve_steady
-from blade_model.timeint import (
-    BladeProblem,
-    Excitation,
-    GeneralizedAlpha,
-    LinearCorrection,
-    NonlinearPlant,
-    energy,
-    jacobi_integral,
-)
 
 
 def _disc(blade: Blade, n: int) -> Discretization:
@@ -91,8 +85,8 @@ def real_time(blade: Blade, ss: SteadyState, damping: StructuralDamping, dt: flo
     for case in ("at rest", "released tip load", "loop: new random ua_dot each step"):
         for reuse in (True, False):
             start = loaded if case == "released tip load" else ss
-            plant = NonlinearPlant(disc, ss.motion, dt, initial=start, damping=damping,
-                                   reuse_jacobian=reuse)
+            plant = NonlinearStepper(disc, ss.motion, dt, initial=start, damping=damping,
+                                     reuse_jacobian=reuse)
             cmds = 20.0 * rng.standard_normal((steps, na)) if na and case.startswith("loop") \
                 else None
             its = 0
@@ -269,7 +263,7 @@ def cost_vs_n(blade: Blade, sizes: tuple[int, ...], dt: float, steps: int) -> No
         loaded = solve_steady(disc, blade.motion,
                               Loads(tip_force=np.array([0.0, 0.0, _tip_load(blade)])))
         for solver in ("dense", "banded"):
-            plant = NonlinearPlant(disc, blade.motion, dt, initial=loaded, solver=solver)
+            plant = NonlinearStepper(disc, blade.motion, dt, initial=loaded, solver=solver)
             its = 0
             t0 = time.process_time()
             for _ in range(steps):
@@ -306,8 +300,8 @@ def energy_trend(blade: Blade, ss: SteadyState, duration: float, dt: float) -> N
           f"{'J slope %/s':>12}")
     for label, corr in (("Eq. 15", None), ("corrected", corrected)):
         for rho in (1.0, 0.9, 0.5):
-            plant = NonlinearPlant(disc, ss.motion, dt, initial=loaded, rho_inf=rho,
-                                   correction=corr)
+            plant = NonlinearStepper(disc, ss.motion, dt, initial=loaded, rho_inf=rho,
+                                     correction=corr)
             es, js, ts = [], [], []
             failed = ""
             for k in range(round(duration / dt)):
@@ -349,7 +343,7 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
     zero6 = np.zeros(6)
 
     def plant_run(h: float) -> tuple[np.ndarray, float]:
-        plant = NonlinearPlant(disc, ss.motion, h, initial=ss, damping=damping)
+        plant = NonlinearStepper(disc, ss.motion, h, initial=ss, damping=damping)
         sub = round(dt / h)
         out = [plant.x.copy()]
         t0 = time.process_time()
@@ -363,7 +357,7 @@ def versus_solve_ivp_loop(ss: SteadyState, damping: StructuralDamping,
     x_ga, wall_ga = plant_run(dt)
     x_h2, wall_h2 = plant_run(dt / 2)
     x_h4, wall_h4 = plant_run(dt / 4)
-    plant = NonlinearPlant(disc, ss.motion, dt, initial=ss, damping=damping)
+    plant = NonlinearStepper(disc, ss.motion, dt, initial=ss, damping=damping)
     prob = plant.problem
 
     def en(d: np.ndarray) -> np.ndarray:

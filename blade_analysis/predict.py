@@ -26,9 +26,9 @@ from blade_model.control import (
     Design,
     closed_loop_matrix,
     continuous_poles,
-    zoh,
 )
 from blade_model.designfile import DesignFile
+from blade_model.discrete import zoh
 from blade_model.plant import Plant
 from blade_model.validation import blade_modes
 

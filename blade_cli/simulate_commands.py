@@ -12,17 +12,13 @@ from numpy.typing import NDArray
 
 from blade_model.blade import Blade, load_blade, packaged_blades
 from blade_model.damping import StructuralDamping, tune
+from blade_model.discrete import linear_stepper
+from blade_model.energy import deformed_line, energy
 from blade_model.errors import BladeError, BladeFileError, ConvergenceError
 from blade_model.fe import Discretization, discretize
 from blade_model.linear import linearize
+from blade_model.nonlinear import LinearCorrection, NonlinearStepper
 from blade_model.steady import Loads, SteadyState, solve_steady
-from blade_model.timeint import (
-    LinearCorrection,
-    NonlinearPlant,
-    deformed_line,
-    energy,
-    linear_plant,
-)
 
 from .common import POSITIVE, UNIT, error, positive_int, print_json, vector3
 
@@ -84,7 +80,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
                    help="kelvin-voigt: strain-rate damping tuned on --damping-anchors (Eq. 15 "
                    "as discretized otherwise); modal: every pole of the linearization moved "
                    "to the imaginary axis and then to --zeta, in the nonlinear equations too "
-                   "(timeint.LinearCorrection; no growth from the discretization's damping "
+                   "(nonlinear.LinearCorrection; no growth from the discretization's damping "
                    "errors even with --zeta 0 and --rho-inf 0.9)")
     p.add_argument("--damping-anchors", type=_anchors, default=(0, 3), metavar="I[,J]",
                    help="modes that get exactly --zeta: one (Kelvin-Voigt only) or two "
@@ -178,9 +174,9 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.plant == "nonlinear":
         tip_f = None if args.release else args.tip_force
         tip_m = None if args.release else args.tip_moment
-        plant = NonlinearPlant(disc, motion, args.dt, initial=start, tip_force=tip_f,
-                               tip_moment=tip_m, damping=damping, rho_inf=args.rho_inf,
-                               correction=correction)
+        plant = NonlinearStepper(disc, motion, args.dt, initial=start, tip_force=tip_f,
+                                 tip_moment=tip_m, damping=damping, rho_inf=args.rho_inf,
+                                 correction=correction)
         record(0, plant.x, plant.nodal)
         wall0 = time.perf_counter()
         for k in range(steps):
@@ -189,8 +185,8 @@ def _simulate(args: argparse.Namespace) -> int:
             record(k + 1, plant.x, plant.nodal)
             progress(k + 1, steps, (k + 1) * args.dt, time.perf_counter() - wall0)
     else:
-        lp, _ = linear_plant(lin, args.dt, damping=damping, tip_load_inputs=True,
-                             correction=correction)
+        lp, _ = linear_stepper(lin, args.dt, damping=damping, tip_load_inputs=True,
+                               correction=correction)
         n_in = lp.system.Bd.shape[1]
         u = np.zeros(n_in)
         if not args.release:

@@ -38,6 +38,7 @@ import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from .discrete import zoh
 from .modal import ModalModel, Modes
 from .plant import Plant
 
@@ -93,16 +94,6 @@ class DesignParameters:
             if not ok:
                 msg = f"design parameter {name}={getattr(self, name)!r} is out of range"
                 raise ValueError(msg)
-
-
-def zoh(a: FloatArray, b: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:
-    """Exact zero-order-hold discretization: ``exp(A dt)`` and ``∫₀^dt exp(A t) dt B``."""
-    n, m = a.shape[0], b.shape[1]
-    aug = np.zeros((n + m, n + m))
-    aug[:n, :n] = a * dt
-    aug[:n, n:] = b * dt
-    e = sla.expm(aug)
-    return e[:n, :n], e[:n, n:]
 
 
 def continuous_poles(z: ComplexArray, dt: float) -> ComplexArray:

@@ -35,7 +35,7 @@ reference mode; the other modes of the nonlinear (and of the damped full linear,
 :func:`damped_linear_model`) plant have the ratios :func:`damping_ratios` reports instead
 of ζs. The alternative that makes the nonlinear plant's linearization *equal* the linear
 modal plant's (every mode at ζs, pole-corrected) is
-:class:`blade_model.timeint.LinearCorrection`; the sim loop's nonlinear plant uses that.
+:class:`blade_model.nonlinear.LinearCorrection`; the sim loop's nonlinear plant uses that.
 """
 
 from __future__ import annotations

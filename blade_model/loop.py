@@ -25,7 +25,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .control import Design, DesignParameters, zoh
+from .control import Design, DesignParameters
+from .discrete import zoh
 from .fe import nodal_values
 from .plant import Plant
 
@@ -203,26 +204,26 @@ class LinearBladePlant(_SimulatedPlant):
 
 class NonlinearBladePlant(_SimulatedPlant):
     """The full nonlinear intrinsic equations (Eq. 15), integrated by generalized-α
-    (:class:`blade_model.timeint.NonlinearPlant`, ρ∞ = 0.5) from the steady state.
+    (:class:`blade_model.nonlinear.NonlinearStepper`, ρ∞ = 0.5) from the steady state.
 
     Damping: the same as the linear plant's — every pole of the linearization moved onto the
     imaginary axis and then to ζs (pole correction carried into the nonlinear equations,
-    :class:`blade_model.timeint.LinearCorrection`), so the two plants differ only by the
+    :class:`blade_model.nonlinear.LinearCorrection`), so the two plants differ only by the
     nonlinear terms. Without it the discretized equations' own damping errors (ζ down to
-    −1.4e-3 on the ATR) would make an undamped blade gain energy (issue 6, acceptance 5).
+    −1.4e-3 on the ATR) would make an undamped blade gain energy.
     Sensors: ``SM (X̂ − X̂_ss) + SA ua`` (Eq. 18, AC-coupled like the linear plant's); ``w``
     acts in the B frame (follower).
     """
 
     def __init__(self, plant: Plant, dt: float, structural_damping: float, noise: NoiseSpec,
                  seed: int, observe_nodes: Sequence[int] = (6,), rho_inf: float = 0.5) -> None:
-        from .timeint import LinearCorrection, NonlinearPlant
+        from .nonlinear import LinearCorrection, NonlinearStepper
 
         super().__init__(plant, dt, noise, seed, observe_nodes)
         ss = plant.steady
         correction = LinearCorrection.pole_correction(plant.linear, structural_damping)
-        self.sim = NonlinearPlant(plant.disc, ss.motion, self.dt, initial=ss,
-                                  correction=correction, rho_inf=rho_inf)
+        self.sim = NonlinearStepper(plant.disc, ss.motion, self.dt, initial=ss,
+                                    correction=correction, rho_inf=rho_inf)
         self._x_ss = ss.x.copy()
         self._nodal_ss = ss.nodal.copy()
 

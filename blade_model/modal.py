@@ -320,7 +320,7 @@ def modal_correction(lin: LinearModel, *, structural_damping: float = 0.0) -> Fl
     the imaginary axis at its own |λ| (Section 3.2: the discretized intrinsic equations'
     damping errors, ζ from −1.4e-3 to +1.5e-3 on the ATR) and then, with ``structural_damping``
     ζs > 0, to ``σ = −ζs |λ|`` — the full-order linear plant of the sim loop. Added to the
-    nonlinear equations as ``R − J_Ẋ K (x − x_ss)`` (:class:`blade_model.timeint.BladeProblem`
+    nonlinear equations as ``R − J_Ẋ K (x − x_ss)`` (:class:`blade_model.nonlinear.BladeProblem`
     ``correction``) it gives the nonlinear plant exactly that linearization at the steady
     state. Needs a complete set of oscillatory modes (dense eigen-solve, left vectors).
     """

@@ -1,4 +1,4 @@
-"""Issue 6 acceptance runs of the nonlinear plant: large deflection, energy, the ATR.
+"""Long runs of the nonlinear blade (blade_model.nonlinear): large deflection, energy, the ATR.
 
 The fast ones run by default; the long ones (ATR over 1 s at Δt = 50 µs, 10 s free
 vibrations) are marked slow (``pytest -m slow``).
@@ -11,16 +11,12 @@ import pytest
 
 from blade_model.blade import Blade, load_blade, packaged_blades
 from blade_model.damping import StructuralDamping, tune
+from blade_model.discrete import linear_stepper
+from blade_model.energy import deformed_line, jacobi_integral
 from blade_model.fe import Discretization, discretize
 from blade_model.linear import linearize
+from blade_model.nonlinear import LinearCorrection, NonlinearStepper
 from blade_model.steady import Loads, SteadyState, solve_steady
-from blade_model.timeint import (
-    LinearCorrection,
-    NonlinearPlant,
-    deformed_line,
-    jacobi_integral,
-    linear_plant,
-)
 
 EI, L = 2.0e4, 16.0
 
@@ -35,7 +31,7 @@ def _atr() -> tuple[Blade, Discretization, SteadyState]:
 
 
 def test_sudden_dead_tip_load_settles_on_the_elastica() -> None:
-    """Acceptance 4: Table 1 cantilever (40 elements, non-rotating, damped), dead tip load
+    """Large deflection: the Table 1 cantilever (40 elements, non-rotating, damped), dead tip load
     with PL²/EI = 2 applied at t = 0 from rest: after 8 s the tip is within 0.5 % of the
     steady-state solver's elastica (and of Bisshopp & Drucker's w/L = 0.49346,
     u/L = −0.16064)."""
@@ -45,8 +41,8 @@ def test_sudden_dead_tip_load_settles_on_the_elastica() -> None:
     tip = np.array([0.0, 0.0, 2.0 * EI / L**2])
     # Rayleigh-like: ζ ≈ 0.7 on bf1 (α = 2ζω₁, ω₁ = 2.25 rad/s), ζ ≈ 0.05 on bf2 (β)
     damping = StructuralDamping(2 * 0.05 / 14.06, 2 * 0.7 * 2.25, rest.nodal)
-    plant = NonlinearPlant(disc, blade.motion, 0.01, initial=rest, tip_force=tip,
-                           damping=damping)
+    plant = NonlinearStepper(disc, blade.motion, 0.01, initial=rest, tip_force=tip,
+                             damping=damping)
     for _ in range(800):
         plant.step()
     u_dyn = deformed_line(disc, plant.nodal).displacement[-1]
@@ -62,8 +58,8 @@ def _free_vibration_jacobi(disc: Discretization, ss: SteadyState, tip: float, rh
                            correction: LinearCorrection | None = None) -> np.ndarray:
     """J − J_ss sampled every 10 steps after releasing a flap tip load at t = 0."""
     loaded = solve_steady(disc, ss.motion, Loads(tip_force=np.array([0.0, 0.0, tip])))
-    plant = NonlinearPlant(disc, ss.motion, dt, initial=loaded, rho_inf=rho,
-                           correction=correction)
+    plant = NonlinearStepper(disc, ss.motion, dt, initial=loaded, rho_inf=rho,
+                             correction=correction)
     j_ss = jacobi_integral(disc, ss.nodal, ss.motion)
     out = []
     for k in range(round(duration / dt)):
@@ -75,9 +71,10 @@ def _free_vibration_jacobi(disc: Discretization, ss: SteadyState, tip: float, rh
 
 @pytest.mark.parametrize("rho", [0.5, 0.9])
 def test_free_vibration_energy_does_not_grow_table1(rho: float) -> None:
-    """Acceptance 5 (fast version: Table 1 blade at 3.189 rad/s, 12 elements, 2 s, no
-    structural damping): the conserved energy of the driven blade, T + U − ω·h, does not
-    grow with ρ∞ < 1 (mean over the last 0.2 s ≤ mean over the first 0.2 s)."""
+    """An undamped blade does not gain energy (fast version: Table 1 blade at 3.189 rad/s,
+    12 elements, 2 s, no structural damping): the conserved energy of the driven blade,
+    T + U − ω·h, does not grow with ρ∞ < 1 (mean over the last 0.2 s ≤ mean over the first
+    0.2 s)."""
     blade = load_blade("table1")
     disc = discretize(blade, 12)
     ss = solve_steady(disc, blade.motion.replace(np.array([0.0, 0.0, 3.189])))
@@ -94,8 +91,9 @@ def _grows(j: np.ndarray) -> bool:
 
 @pytest.mark.parametrize("rho", [0.5, 0.9])
 def test_free_vibration_energy_does_not_grow_atr_corrected(rho: float) -> None:
-    """Acceptance 5 (fast version, 2 s): the ATR at 72 rad/s with the pole correction and no
-    structural damping, Δt = 1 ms: T + U − ω·h does not grow (last 0.2 s vs first)."""
+    """An undamped blade does not gain energy (fast version, 2 s): the ATR at 72 rad/s with the
+    pole correction and no structural damping, Δt = 1 ms: T + U − ω·h does not grow (last
+    0.2 s vs first)."""
     _, disc, ss = _atr()
     corr = LinearCorrection.pole_correction(linearize(ss))
     assert not _grows(_free_vibration_jacobi(disc, ss, 2.0, rho, 2.0, correction=corr))
@@ -103,8 +101,8 @@ def test_free_vibration_energy_does_not_grow_atr_corrected(rho: float) -> None:
 
 @pytest.mark.slow
 def test_free_vibration_energy_atr_10s() -> None:
-    """Acceptance 5: the ATR at 72 rad/s, 10 s after releasing a 2 N flap tip load, no
-    structural damping, Δt = 1 ms.
+    """An undamped blade does not gain energy: the ATR at 72 rad/s, 10 s after releasing a 2 N
+    flap tip load, no structural damping, Δt = 1 ms.
 
     Eq. 15 as discretized has spuriously negative-damped modes (the paper's Section 3.2
     effect; ζ down to −1.4e-3 here, checked below, bf3 at 394 rad/s −6.8e-5): ρ∞ = 0.5
@@ -131,10 +129,11 @@ def test_free_vibration_energy_atr_10s() -> None:
 @pytest.mark.parametrize("kind", ["disturbance", "actuation"])
 @pytest.mark.parametrize("model", ["kelvin-voigt", "modal"])
 def test_atr_small_amplitude_matches_linear_zoh(kind: str, model: str) -> None:
-    """Acceptance 3 on the ATR (72 rad/s; damping ζ = 0.008 on modes 1 and 4 by the
-    Kelvin-Voigt model, or on every mode by the pole correction — the sim loop's plants):
-    every significant sensor channel (Eq. 18, RMS > 1 % of the largest) of the nonlinear
-    plant matches the exact ZOH response of Eq. (19) within 1 % RMS over 1 s (Δt = 50 µs)."""
+    """Small amplitudes follow the linear model on the ATR (72 rad/s; damping ζ = 0.008 on modes
+    1 and 4 by the Kelvin-Voigt model, or on every mode by the pole correction — the sim
+    loop's plants): every significant sensor channel (Eq. 18, RMS > 1 % of the largest) of
+    the nonlinear plant matches the exact ZOH response of Eq. (19) within 1 % RMS over 1 s
+    (Δt = 50 µs)."""
     from blade_model.actuators import sensor_matrices
 
     blade, disc, ss = _atr()
@@ -146,8 +145,8 @@ def test_atr_small_amplitude_matches_linear_zoh(kind: str, model: str) -> None:
     else:
         damping, corr = tune(lin, 0.008, (0, 3)), None
     dt = 5e-5
-    lp, _ = linear_plant(lin, dt, damping=damping, correction=corr)
-    plant = NonlinearPlant(disc, ss.motion, dt, initial=ss, damping=damping, correction=corr)
+    lp, _ = linear_stepper(lin, dt, damping=damping, correction=corr)
+    plant = NonlinearStepper(disc, ss.motion, dt, initial=ss, damping=damping, correction=corr)
     sm, _ = sensor_matrices(disc, blade.actuators, blade.sensors)
     n, na = disc.n_elements, disc.n_actuators
     w = np.zeros((n, 6))
@@ -176,12 +175,13 @@ def test_atr_small_amplitude_matches_linear_zoh(kind: str, model: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("omega", [3.189, 72.0])
 def test_steady_state_does_not_drift_with_damping_and_trapezoidal(omega: float) -> None:
-    """Acceptance 2 also with ρ∞ = 1 and structural damping (Table 1, 12 elements)."""
+    """The steady state does not drift also with ρ∞ = 1 and structural damping (Table 1,
+    12 elements)."""
     blade = load_blade("table1")
     disc = discretize(blade, 12)
     ss = solve_steady(disc, blade.motion.replace(np.array([0.0, 0.0, omega])))
     damping = tune(linearize(ss), 0.008)
-    plant = NonlinearPlant(disc, ss.motion, 1e-3, initial=ss, rho_inf=1.0, damping=damping)
+    plant = NonlinearStepper(disc, ss.motion, 1e-3, initial=ss, rho_inf=1.0, damping=damping)
     worst = 0.0
     for _ in range(1000):
         plant.step()

@@ -1,8 +1,8 @@
-"""Time integration (blade_model.timeint) and structural damping (blade_model.damping).
+"""The nonlinear blade (blade_model.nonlinear) and structural damping (blade_model.damping).
 
-Reference numbers come from outside the integrator: the generalized-α amplification of
-ẏ = λy worked out here by hand, exact matrix exponentials, the steady-state solver and the
-eigenvalues of the linearization. The long acceptance runs are in test_timeint_acceptance.py.
+Reference numbers come from outside the integrator: the core residual and its finite
+differences, the steady-state solver, the eigenvalues of the linearization and the exact ZOH
+plant of Eq. (19). The long runs are in test_nonlinear_acceptance.py.
 """
 
 from __future__ import annotations
@@ -11,29 +11,17 @@ import dataclasses
 
 import numpy as np
 import pytest
-import scipy.linalg as sla
 
 from blade_model.blade import Blade, load_blade
 from blade_model.damping import StructuralDamping, damped_linear_model, damping_ratios, tune
+from blade_model.discrete import linear_stepper
+from blade_model.energy import deformed_line, energy
 from blade_model.fe import Discretization, discretize, element_residual
+from blade_model.genalpha import GeneralizedAlpha
 from blade_model.linear import linearize
+from blade_model.nonlinear import BladeProblem, Excitation, LinearCorrection, NonlinearStepper
+from blade_model.simulation import simulate
 from blade_model.steady import Loads, SteadyState, root_values, solve_steady
-from blade_model.timeint import (
-    AlphaParameters,
-    BladeProblem,
-    Excitation,
-    GeneralizedAlpha,
-    LinearCorrection,
-    LinearProblem,
-    NonlinearPlant,
-    deformed_line,
-    energy,
-    linear_plant,
-    simulate,
-    zoh,
-)
-
-RHOS = (0.0, 0.5, 0.9, 1.0)
 
 
 def _table1(n: int, omega: float) -> tuple[Blade, Discretization, SteadyState]:
@@ -41,100 +29,6 @@ def _table1(n: int, omega: float) -> tuple[Blade, Discretization, SteadyState]:
     disc = discretize(blade, n)
     ss = solve_steady(disc, blade.motion.replace(np.array([0.0, 0.0, omega])))
     return blade, disc, ss
-
-
-def _scheme_map(lam: complex, h: float, rho: float) -> np.ndarray:
-    """Generalized-α step map of ẏ = λy on (y, ẏ), written out from JWH's three equations."""
-    p = AlphaParameters(rho)
-    am, af, g = p.alpha_m, p.alpha_f, p.gamma
-    left = np.array([[-lam * af, am], [1.0, -h * g]], dtype=complex)
-    right = np.array([[lam * (1 - af), -(1 - am)], [1.0, h * (1 - g)]], dtype=complex)
-    return np.asarray(np.linalg.solve(left, right))
-
-
-def _step_map(problem: LinearProblem, h: float, rho: float) -> np.ndarray:
-    """The integrator's one-step map on (z, ż), column by column from unit states."""
-    n = problem.size
-    out = np.zeros((2 * n, 2 * n))
-    for i in range(2 * n):
-        s = np.zeros(2 * n)
-        s[i] = 1.0
-        integ = GeneralizedAlpha(problem, h, s[:n], s[n:], rho_inf=rho, tol=1e-13)
-        integ.step()
-        out[:n, i] = integ.z
-        out[n:, i] = integ.zdot
-    return out
-
-
-def test_trapezoidal_parameters() -> None:
-    p = AlphaParameters(1.0)
-    assert (p.alpha_m, p.alpha_f, p.gamma) == (0.5, 0.5, 0.5)
-    with pytest.raises(ValueError, match="rho_inf"):
-        AlphaParameters(1.5)
-
-
-@pytest.mark.parametrize("rho", RHOS)
-def test_oscillator_spectral_radius_at_infinity_is_rho(rho: float) -> None:
-    """Acceptance 1 (oscillator): ρ(step map) → ρ∞ as ωΔt → ∞; ≈ 1 for ωΔt → 0."""
-    om = 1.0
-    prob = LinearProblem(np.array([[0.0, -om], [om, 0.0]]), np.eye(2))
-    # the two roots at infinity coincide (a Jordan pair): they approach −ρ∞ like (ωΔt)^-½
-    big = np.abs(np.linalg.eigvals(_step_map(prob, 1e12, rho)))
-    assert big.max() == pytest.approx(rho, abs=2e-6)
-    small = np.linalg.eigvals(_step_map(prob, 1e-3, rho))
-    principal = small[np.argsort(-np.abs(small))[:2]]
-    np.testing.assert_allclose(np.abs(principal), 1.0, atol=1e-9)
-    np.testing.assert_allclose(np.sort(np.abs(np.angle(principal))), [1e-3, 1e-3], rtol=1e-6)
-
-
-@pytest.mark.parametrize("rho", [0.5, 1.0])
-def test_oscillator_second_order(rho: float) -> None:
-    """Acceptance 1: error of a forced oscillator at t = 1 s drops 4× per halving of Δt."""
-    om = 6.0
-    a = np.array([[0.0, -om], [om, 0.0]])
-
-    def forcing(t: float) -> np.ndarray:
-        return np.array([np.sin(3 * t), 0.0])
-
-    def run(h: float) -> np.ndarray:
-        integ = GeneralizedAlpha(LinearProblem(a, np.eye(2), forcing), h, np.array([1.0, 0.0]),
-                                 rho_inf=rho, tol=1e-14)
-        for _ in range(round(1.0 / h)):
-            integ.step()
-        return integ.z
-
-    # exact: ż = −A z + b(t), z(1) = e^{−A} z0 + ∫₀¹ e^{−A(1−τ)} b(τ) dτ, where e^{−As} is the
-    # rotation [[cos ωs, sin ωs], [−sin ωs, cos ωs]]; Simpson's rule on 20001 points
-    from scipy.integrate import simpson
-
-    sol = np.array([np.cos(om), -np.sin(om)])
-    ts = np.linspace(0.0, 1.0, 20001)
-    b1 = np.sin(3 * ts)
-    exact = sol + np.array([simpson(b1 * np.cos(om * (1 - ts)), x=ts),
-                            simpson(-b1 * np.sin(om * (1 - ts)), x=ts)])
-    errs = [np.linalg.norm(run(h) - exact) for h in (0.02, 0.01, 0.005)]
-    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert np.all((orders > 1.85) & (orders < 2.2)), orders
-
-
-@pytest.mark.parametrize("rho", [0.5, 0.9])
-def test_beam_step_map_is_the_scheme_on_every_mode(rho: float) -> None:
-    """Acceptance 1 (beam): the integrator's step map of the linearized rotating beam has
-    exactly the eigenvalues of the scalar scheme at each beam eigenvalue, and its stiff
-    extension/shear modes (ωΔt ~ 1e5) sit at ρ∞."""
-    _, _, ss = _table1(3, 3.189)
-    lin = linearize(ss)
-    prob = LinearProblem(lin.JX.toarray(), lin.JXdot.toarray())
-    h = 1e-3
-    got = np.linalg.eigvals(_step_map(prob, h, rho))
-    lam = sla.eigvals(lin.system_matrix())
-    theory = np.concatenate([np.linalg.eigvals(_scheme_map(x, h, rho)) for x in lam])
-    for mu in theory:
-        assert np.min(np.abs(got - mu)) < 1e-5
-    stiff = np.abs(lam) * h > 1e4
-    assert stiff.sum() >= 6
-    top = np.concatenate([np.abs(np.linalg.eigvals(_scheme_map(x, h, rho))) for x in lam[stiff]])
-    assert top.max() == pytest.approx(rho, abs=0.02)
 
 
 def test_fast_residual_equals_core_residual() -> None:
@@ -180,8 +74,8 @@ def test_linear_solvers_agree(solver: str) -> None:
     _, disc, ss = _table1(8, 3.189)
     w = np.zeros((8, 6))
     w[:, 2] = 0.5
-    plant = NonlinearPlant(disc, ss.motion, 2e-3, initial=ss, solver=solver)
-    ref = NonlinearPlant(disc, ss.motion, 2e-3, initial=ss, solver="dense")
+    plant = NonlinearStepper(disc, ss.motion, 2e-3, initial=ss, solver=solver)
+    ref = NonlinearStepper(disc, ss.motion, 2e-3, initial=ss, solver="dense")
     for _ in range(50):
         plant.step(w=w)
         ref.step(w=w)
@@ -190,16 +84,18 @@ def test_linear_solvers_agree(solver: str) -> None:
 
 @pytest.mark.parametrize("omega", [3.189, 72.0])
 def test_steady_state_does_not_drift(omega: float) -> None:
-    """Acceptance 2 (Table 1 blade): < 1e-9 relative over 1 s at Δt = 1 ms."""
+    """The Table 1 blade stays at its steady state: < 1e-9 relative drift over 1 s at
+    Δt = 1 ms."""
     _, disc, ss = _table1(12, omega)
-    plant = NonlinearPlant(disc, ss.motion, 1e-3, initial=ss)
+    plant = NonlinearStepper(disc, ss.motion, 1e-3, initial=ss)
     tr = simulate(plant, 1000)
     drift = np.abs(tr.x - ss.x).max() / np.abs(ss.x).max()
     assert drift < 1e-9
 
 
 def test_atr_steady_state_does_not_drift() -> None:
-    """Acceptance 2 (ATR, 72 rad/s, actuators at rest, with the default damping)."""
+    """The ATR stays at its steady state too (72 rad/s, actuators at rest, with the default
+    damping)."""
     from blade_model.blade import packaged_blades
 
     if "atr" not in packaged_blades():
@@ -209,45 +105,15 @@ def test_atr_steady_state_does_not_drift() -> None:
     disc = discretize(blade, 12, actuation=blade.actuators.actuation_matrices(12))
     ss = solve_steady(disc, blade.motion)
     damping = tune(linearize(ss), 0.008, (0, 3))
-    plant = NonlinearPlant(disc, ss.motion, 1e-3, initial=ss, damping=damping)
+    plant = NonlinearStepper(disc, ss.motion, 1e-3, initial=ss, damping=damping)
     tr = simulate(plant, 1000)
     assert np.abs(tr.x - ss.x).max() / np.abs(ss.x).max() < 1e-9
 
 
-def test_zoh_of_the_full_model_matches_the_eigendecomposition() -> None:
-    _, _, ss = _table1(6, 3.189)
-    system = linearize(ss).state_space()
-    d = zoh(system, 1e-3)
-    lam, vec = sla.eig(system.A)
-    phi = (vec @ np.diag(np.exp(lam * 1e-3)) @ np.linalg.inv(vec)).real
-    # Bd = ∫₀^Δt e^{Aτ} dτ B (eigen form, λ ≠ 0 here)
-    g = vec @ np.diag((np.exp(lam * 1e-3) - 1) / lam) @ np.linalg.inv(vec) @ system.B
-    # (the eigenvector basis is ill-conditioned: its round-off is ~1e-7 of the entries)
-    np.testing.assert_allclose(d.Ad, phi, atol=1e-6 * np.abs(phi).max())
-    np.testing.assert_allclose(d.Bd, g.real, atol=1e-6 * np.abs(g).max())
-    # semigroup: two steps of Δt are one of 2Δt (to round-off)
-    d2 = zoh(system, 2e-3)
-    np.testing.assert_allclose(d2.Ad, d.Ad @ d.Ad, atol=1e-10 * np.abs(d2.Ad).max())
-    np.testing.assert_allclose(d2.Bd, d.Ad @ d.Bd + d.Bd, atol=1e-10 * np.abs(d2.Bd).max())
-
-
-def test_zoh_of_a_modal_block_is_a_damped_rotation() -> None:
-    from blade_model.linear import StateSpace
-
-    sig, om, h = -0.3, 5.0, 0.01
-    a = np.array([[sig, om], [-om, sig]])
-    d = zoh(StateSpace(a, np.array([[0.0], [1.0]]), np.eye(2)), h)
-    rot = np.exp(sig * h) * np.array([[np.cos(om * h), np.sin(om * h)],
-                                      [-np.sin(om * h), np.cos(om * h)]])
-    np.testing.assert_allclose(d.Ad, rot, atol=1e-14)
-    np.testing.assert_allclose(d.Bd, np.linalg.solve(a, (rot - np.eye(2)) @ [[0.0], [1.0]]),
-                               atol=1e-14)
-
-
 @pytest.mark.parametrize("model", ["kelvin-voigt", "modal"])
 def test_small_amplitude_response_matches_the_linear_zoh_plant(model: str) -> None:
-    """Acceptance 3 (fast version: Table 1 blade, 6 elements, 3.189 rad/s, damped by the
-    Kelvin-Voigt model or modally through the pole correction).
+    """Small amplitudes follow the linear model (fast version: Table 1 blade, 6 elements,
+    3.189 rad/s, damped by the Kelvin-Voigt model or modally through the pole correction).
 
     A step of a distributed flap load (1e-3 of the blade weight) from t = 0: both plants
     hold it as a ZOH input; the nonlinear response minus the steady state matches the exact
@@ -260,8 +126,8 @@ def test_small_amplitude_response_matches_the_linear_zoh_plant(model: str) -> No
     else:
         damping, corr = tune(lin, 0.008, (0, 3)), None
     dt = 1e-3
-    lp, _ = linear_plant(lin, dt, damping=damping, correction=corr)
-    plant = NonlinearPlant(disc, ss.motion, dt, initial=ss, damping=damping, correction=corr)
+    lp, _ = linear_stepper(lin, dt, damping=damping, correction=corr)
+    plant = NonlinearStepper(disc, ss.motion, dt, initial=ss, damping=damping, correction=corr)
     w = np.zeros((6, 6))
     w[:, 2] = 1e-3 * 0.75 * 9.81 * disc.dl
     err, ref = 0.0, 0.0
@@ -303,7 +169,7 @@ def test_nonlinear_free_decay_has_the_linear_damping_ratio() -> None:
     theta = modes.vectors[:, 0].real
     x0 = ss.x + 1e-3 * theta / np.abs(theta).max()
     start = dataclasses.replace(ss, x=x0, nodal=ss.nodal)
-    plant = NonlinearPlant(disc, ss.motion, 1e-2, initial=start, damping=d)
+    plant = NonlinearStepper(disc, ss.motion, 1e-2, initial=start, damping=d)
     tr = simulate(plant, 600)
     # kinetic + strain energy of a single damped mode: E ∝ exp(2σt) (T ↔ U exchange aside)
     slope = np.polyfit(tr.t, np.log(tr.energy), 1)[0]
@@ -325,7 +191,7 @@ def test_singular_mass_matrix_rigid_extension_and_shear() -> None:
     assert np.linalg.matrix_rank(lin.JXdot.toarray()) == 72 - 18
     # Kelvin–Voigt, ζ ≈ βω/2 = 0.3 on bf1 (2.25 rad/s)
     d = StructuralDamping(2 * 0.3 / 2.25)
-    plant = NonlinearPlant(disc, blade.motion, 0.02, initial=ss, tip_force=tip, damping=d)
+    plant = NonlinearStepper(disc, blade.motion, 0.02, initial=ss, tip_force=tip, damping=d)
     simulate(plant, 1000)
     target = solve_steady(disc, blade.motion, Loads(tip_force=tip))
     u_dyn = deformed_line(disc, plant.nodal).displacement[-1]
@@ -357,8 +223,8 @@ def test_accelerating_root_loads_the_blade_like_its_weight() -> None:
         return (np.array([0.0, 0.0, acc * t, 0.0, 0.0, 0.0]),
                 np.array([0.0, 0.0, acc, 0.0, 0.0, 0.0]))
 
-    plant = NonlinearPlant(disc, blade.motion, 0.02, initial=rest, root_motion=root_motion,
-                           damping=StructuralDamping(2 * 0.3 / 2.25))
+    plant = NonlinearStepper(disc, blade.motion, 0.02, initial=rest, root_motion=root_motion,
+                             damping=StructuralDamping(2 * 0.3 / 2.25))
     simulate(plant, 1000)
     w = np.zeros((6, 6))
     w[:, 2] = -0.75 * acc * disc.dl
@@ -370,33 +236,12 @@ def test_accelerating_root_loads_the_blade_like_its_weight() -> None:
     assert np.abs(plant.nodal[:, 0]).max() < 2e-3 * np.abs(want).max()
 
 
-def test_modal_form_zoh_plant_reproduces_the_full_zoh_plant() -> None:
-    """The sim node's linear plant: ZOH of the real modal form (Eq. 20, all modes, no pole
-    correction) stepped with the same inputs gives the full Eq. (19) ZOH state via Θ_R z."""
-    from blade_model.modal import compute_modes, modal_reduction
-    from blade_model.timeint import LinearPlant
-
-    _, _, ss = _table1(4, 3.189)
-    lin = linearize(ss)
-    full, _ = linear_plant(lin, 1e-3)
-    modal = modal_reduction(lin, compute_modes(lin), pole_correction=False)
-    red = LinearPlant(zoh(modal.system, 1e-3))
-    w = np.zeros((4, 6))
-    w[:, 2] = 0.3
-    w[1, 4] = -0.1
-    for _ in range(200):
-        full.step(w.ravel())
-        red.step(w.ravel())
-    x_full = full.s[: lin.n_x]
-    np.testing.assert_allclose(modal.basis @ red.s[: modal.basis.shape[1]], x_full,
-                               atol=1e-6 * np.abs(x_full).max())
-
-
 @pytest.mark.parametrize("rho", [0.5, 1.0])
 def test_nonlinear_beam_second_order(rho: float) -> None:
-    """Acceptance 1: the nonlinear rotating beam under a smooth load pulse (sin², 0.1 s, large
-    enough to bend the tip by ~2 % of the span), error of the state at t = 0.2 s against
-    Δt/16 drops ~4× per halving of Δt (energy norm of the deviation from the steady state)."""
+    """Second order on the nonlinear equations: the rotating beam under a smooth load pulse
+    (sin², 0.1 s, large enough to bend the tip by ~2 % of the span), error of the state at
+    t = 0.2 s against Δt/16 drops ~4× per halving of Δt (energy norm of the deviation from
+    the steady state)."""
     from blade_model.steady import root_values
 
     _, disc, ss = _table1(6, 3.189)
@@ -455,33 +300,3 @@ def test_pole_correction_puts_every_pole_on_the_axis_then_at_zeta(zeta: float) -
     np.testing.assert_allclose(np.abs(lam["corrected"]), np.abs(lam["raw"]), rtol=1e-9)
     corrected_zeta = -lam["corrected"].real / np.abs(lam["corrected"])
     np.testing.assert_allclose(corrected_zeta, zeta, atol=1e-9)
-
-
-def test_corrected_linear_plant_is_the_sim_loops_full_order_plant() -> None:
-    """How the plants' damping relate: Eq. (19) with the pole correction at ζs (FE states,
-    ``linear_plant(correction=...)``) and the sim loop's linear plant (all modes in real
-    modal form, pole-corrected, ζs) give the same sensor voltages for the same inputs."""
-    from blade_model.actuators import PATTERN
-    from blade_model.loop import LinearBladePlant, NoiseSpec
-    from blade_model.plant import build_plant
-
-    plant = build_plant(load_blade("atr"))
-    lin = plant.linear
-    quiet = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
-    loop_plant = LinearBladePlant(plant, 1e-3, 0.008, quiet, seed=0)
-    fe_plant, _ = linear_plant(lin, 1e-3, correction=LinearCorrection.pole_correction(
-        lin, 0.008))
-    rate = np.zeros(24)
-    rate[8:12] = 200.0 * PATTERN[1]
-    w = np.zeros((12, 6))
-    w[:, 2] = 0.5
-    a, b = [], []
-    for k in range(300):
-        r = rate if k < 50 else np.zeros(24)
-        loop_plant.advance(r, w)
-        fe_plant.step(np.concatenate([r, w.ravel()]))
-        a.append(loop_plant.measure())
-        b.append(lin.SM @ fe_plant.s[: lin.n_x] + lin.SA @ fe_plant.s[lin.n_x:])
-    ya, yb = np.asarray(a), np.asarray(b)
-    assert np.abs(yb).max() > 1e-3
-    np.testing.assert_allclose(ya, yb, atol=1e-7 * np.abs(yb).max())
