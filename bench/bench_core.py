@@ -1,6 +1,6 @@
 """Core performance: steady state + linearization + eigen-analysis, and growth with N.
 
-Goals (issue 2): 12 elements at 72 rad/s with a full eigendecomposition < 0.1 s median;
+Goals: 12 elements at 72 rad/s with a full eigendecomposition < 0.1 s median;
 200 elements with the first 20 modes < 2 s. Timings on shared machines are noisy, so the
 script prints medians, and it runs the same measurement twice side by side: with OpenBLAS'
 default thread count and with one thread (what `blade` and the nodes use, see

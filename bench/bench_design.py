@@ -1,4 +1,4 @@
-"""Control design timing for the ATR at 1 kHz (issue 3 goal: the design, both Riccati
+"""Control design timing for the ATR at 1 kHz (goal: the design, both Riccati
 solutions, in under 2 s). Medians of repeated runs, one BLAS thread (as `blade` uses).
 
     python bench/bench_design.py [--repeats 5]

@@ -1,18 +1,20 @@
-"""Benchmark of the closed loop (issue 5, acceptance 5); every figure it reports is printed here.
+"""Benchmark of the closed loop over DDS against its baselines; every figure it reports is
+printed here.
 
 1. lockstep throughput, ATR design at 1 kHz: three node processes + the recorder, three
    processes without it, all nodes in one process (one executor), each with rclpy's
    SingleThreadedExecutor (the old path) and `blade_ros.executor.LoopExecutor` side by side
    (alternating, ``--reps`` times, medians), and the same loop as direct function calls
-   (`blade_model.loop.run_direct`, no DDS) -> overhead ratios;
+   (`blade_model.closed_loop.run_direct`, no DDS) -> overhead ratios;
 2. realtime run at 1 kHz with the delay-aware design (d periods), 3 processes + recorder, per
    executor (``--realtime-in-process``: also all nodes in one process): fraction of the
    commands that arrive within d periods, latency sensor publish -> command received
-   p50/p99/max, and the closed-loop RMS reduction at node 6 against the open loop
-   (acceptance 1's measure);
+   p50/p99/max, and the closed-loop RMS reduction at node 6 against the open loop (the
+   paper's Fig. 10 measure);
 3. a profile: every process of a lockstep run under cProfile (own time per step of the top
    functions of each node), and the in-process loop;
-4. ``--scan``: the acceptance-1 ratio for several disturbance placements and bandwidths.
+4. ``--scan``: node 6's open/closed RMS ratio for several disturbance placements and
+   bandwidths.
 
 The machine's load average is printed with the figures: these are shared 2-core VMs.
 
@@ -63,10 +65,10 @@ def _median(values: list[float]) -> float:
 
 def lockstep(design: Path, steps: int, tmp: Path, reps: int) -> dict[str, float]:
     """Each case with both executors, alternating, ``reps`` times; medians."""
+    from blade_bringup import LoopConfig, run_in_process, run_processes
+    from blade_model.closed_loop import NoiseSpec, run_direct
     from blade_model.designfile import load_design
-    from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
-    from blade_sim_node.runner import LoopConfig, run_in_process, run_processes
 
     dur = steps / 1000.0
     cases: list[tuple[str, dict[str, Any]]] = [
@@ -126,10 +128,10 @@ def _sched(priority: int) -> str:
 
 def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
              in_process: bool, priorities: list[int], plant_kind: str, reps: int) -> None:
+    from blade_bringup import LoopConfig, LoopError, run_in_process, run_processes
+    from blade_model.closed_loop import NoiseSpec, run_direct
     from blade_model.designfile import load_design
-    from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
-    from blade_sim_node.runner import LoopConfig, LoopError, run_in_process, run_processes
 
     df = load_design(design)
     d = df.params.delay_steps
@@ -219,7 +221,7 @@ def _top(stats: pstats.Stats, per: float, n: int) -> list[str]:
 
 
 def profile(design: Path, steps: int, tmp: Path) -> None:
-    from blade_sim_node.runner import LoopConfig, run_in_process, run_processes
+    from blade_bringup import LoopConfig, run_in_process, run_processes
 
     prof_dir = tmp / "prof"
     prof_dir.mkdir()
@@ -253,13 +255,13 @@ def profile(design: Path, steps: int, tmp: Path) -> None:
 
 
 def scan(design: Path) -> None:
+    from blade_model.closed_loop import NoiseSpec, run_direct
     from blade_model.designfile import load_design
-    from blade_model.loop import NoiseSpec, run_direct
     from blade_model.plant import build_plant
 
     df = load_design(design)
     plant = build_plant(df.blade)
-    print("acceptance-1 scan (run_direct, 1 s, seed 0, zeta_s = 0): RMS node 6 open/closed")
+    print("disturbance scan (run_direct, 1 s, seed 0, zeta_s = 0): RMS node 6 open/closed")
     for bw, el, dirs in itertools.product((None, 20.0, 100.0), (None, (12,), (10, 11, 12)),
                                           ((1, 2, 3), (1,), (2,), (3,))):
         nz = NoiseSpec(0.01, bw, el, dirs, 10.0, 1e-3)
@@ -286,7 +288,7 @@ def main() -> int:
                     "(0: the default scheduler)")
     ap.add_argument("--realtime-plant", choices=("linear", "reduced"), default="linear",
                     help="plant of the realtime runs: the full-order linear model (default) "
-                    "or the design's modes only (acceptance 1's paper setup)")
+                    "or the design's modes only (the paper's Fig. 10 setup)")
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--realtime-reps", type=int, default=1,
                     help="repetitions of every realtime variant, alternating (medians)")
@@ -297,10 +299,10 @@ def main() -> int:
     ap.add_argument("--skip-lockstep", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--skip-profile", action="store_true")
-    ap.add_argument("--scan", action="store_true", help="also the acceptance-1 scan")
+    ap.add_argument("--scan", action="store_true", help="also the disturbance-placement scan")
     args = ap.parse_args()
     from blade_model.control import DesignParameters
-    from blade_sim_node.common import design_for
+    from blade_model.designfile import design_for
 
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)

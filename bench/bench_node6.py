@@ -1,7 +1,7 @@
-"""Where node 6's internal forces come from (issue 5, acceptance 1): RMS ratios and spectra.
+"""Where node 6's internal forces come from: RMS ratios and spectra.
 
-Acceptance 1 asks the closed loop to lower the RMS of node 6's |F| and |M| 3x against the
-open loop over 1 s at ζs = 0 (the paper's Fig. 10). This script prints, for designs keeping
+The paper's Fig. 10 shows the closed loop lowering the RMS of node 6's |F| and |M| about 3x
+or more against the open loop over 1 s at ζs = 0. This script prints, for designs keeping
 13 modes (the paper's) and more, over several seeds:
 
 1. the open/closed RMS ratios of |F| and |M| at node 6 (``run_direct``: the same classes and
@@ -25,8 +25,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np
 
 from blade_model.blade import load_blade
+from blade_model.closed_loop import NoiseSpec, run_direct
 from blade_model.control import DesignParameters, design, spillover
-from blade_model.loop import NoiseSpec, run_direct
 from blade_model.modal import compute_modes
 from blade_model.plant import build_plant
 

@@ -35,7 +35,7 @@ from .errors import AnalysisError
 from .ident import FloatArray
 
 if TYPE_CHECKING:
-    from blade_model.loop import LoopResult
+    from blade_model.closed_loop import LoopResult
 
 __all__ = ["RunData", "read_recording", "write_recording"]
 
@@ -93,7 +93,8 @@ class RunData:
     def from_loop(cls, result: LoopResult, dt: float, *, source: str = "direct-call loop",
                   open_loop: bool | None = None, nodes: tuple[int, ...] = (6,),
                   blade: Blade | None = None) -> RunData:
-        """A :class:`~blade_model.loop.LoopResult` of :func:`~blade_model.loop.run_direct`."""
+        """A :class:`~blade_model.closed_loop.LoopResult` of
+        :func:`~blade_model.closed_loop.run_direct`."""
         return cls(source, float(dt), result.us, result.w, result.ua, result.node_states,
                    nodes, {}, blade, None, open_loop)
 

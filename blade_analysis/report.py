@@ -23,10 +23,10 @@ from matplotlib.figure import Figure
 
 from blade_model import provenance
 from blade_model.blade import Blade
+from blade_model.closed_loop import LoopResult
 from blade_model.control import Design, controllability
 from blade_model.control import design as make_design
 from blade_model.designfile import DesignFile
-from blade_model.loop import LoopResult
 from blade_model.plant import Plant, build_plant
 from blade_model.validation import table4_paper
 
@@ -455,7 +455,7 @@ def build_report(closed: RunData | LoopResult | str | Path,
 
     Args:
         closed: the closed-loop run: an MCAP path, a :class:`RunData` or a
-            :class:`~blade_model.loop.LoopResult` of ``run_direct``.
+            :class:`~blade_model.closed_loop.LoopResult` of ``run_direct``.
         baseline: the open-loop run (same kinds) or None.
         out_dir: the report directory (created).
         plant, design: the plant and design (needed for loop results; recordings may

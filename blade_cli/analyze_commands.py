@@ -6,10 +6,10 @@ import argparse
 import sys
 import time
 
-from .common import error, positive_int, print_json
+from .common import Subcommands, error, positive_int, print_json
 
 
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def register(sub: Subcommands) -> None:
     """Add `analyze`."""
     p = sub.add_parser(
         "analyze", help="identify frequencies and damping ratios of a recording (input–output "

@@ -6,10 +6,19 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+
+
+class Subcommands(Protocol):
+    """What a subcommand module's ``register`` gets: ``add_parser`` of the `blade` parser's
+    subcommands (argparse's own type for it is private)."""
+
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser:
+        """Add subcommand ``name``; returns its parser."""
+        ...
 
 
 def vector3(text: str) -> NDArray[np.float64]:

@@ -20,7 +20,7 @@ from blade_model.errors import BladeError
 from blade_model.plant import build_plant
 from blade_model.validation import table4_paper
 
-from .common import DAMPING_RATIO, error, positive_int, print_json, vector3
+from .common import DAMPING_RATIO, Subcommands, error, positive_int, print_json, vector3
 
 
 def _sweep(text: str) -> np.ndarray[Any, Any]:
@@ -36,7 +36,7 @@ def _sweep(text: str) -> np.ndarray[Any, Any]:
     return values
 
 
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def register(sub: Subcommands) -> None:
     """Add `design` and `controllability`."""
     p = sub.add_parser("design", help="LQR + Kalman design on the reduced modal model; "
                        "closed-loop damping and spillover")

@@ -11,11 +11,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .common import POSITIVE, error, nonneg_int, print_json
+from blade_model.names import PLANT_KINDS
 
-#: blade_model.loop.PLANT_KINDS, spelled out so that building the parser imports no numerics
-#: (tests/cli checks they agree)
-PLANT_CHOICES = ("linear", "reduced", "nonlinear")
+from .common import POSITIVE, Subcommands, error, nonneg_int, print_json
 
 __all__ = ["REALTIME_DELAY_STEPS", "register"]
 
@@ -25,7 +23,7 @@ __all__ = ["REALTIME_DELAY_STEPS", "register"]
 REALTIME_DELAY_STEPS = 2
 
 
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def register(sub: Subcommands) -> None:
     """Add `loop`."""
     p = sub.add_parser(
         "loop", help="run the closed loop (plant, estimator, LQR nodes) over DDS",
@@ -64,7 +62,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     g.add_argument("--delay-steps", type=nonneg_int, default=None, metavar="D",
                    help=f"loop delay the design compensates (default: 0 lockstep, "
                    f"{REALTIME_DELAY_STEPS} realtime)")
-    g.add_argument("--plant", choices=PLANT_CHOICES, default="linear",
+    g.add_argument("--plant", choices=PLANT_KINDS, default="linear",
                    help="simulated plant: the full-order linear model (exact ZOH, default), "
                    "reduced (the design's modes only, the paper's Fig. 10 setup) or the full "
                    "nonlinear intrinsic equations (generalized-alpha)")
@@ -80,7 +78,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
 
 def _design_file(args: argparse.Namespace) -> str:
     from blade_model.control import DesignParameters
-    from blade_sim_node.common import design_for
+    from blade_model.designfile import design_for
 
     if args.design is not None:
         from blade_model.designfile import load_design
@@ -125,14 +123,14 @@ def cmd_loop(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, design_file: str) -> int:
-    from blade_sim_node.common import DesignMismatchError, NodeConfigError
-    from blade_sim_node.runner import (
+    from blade_bringup import (
         EXIT_INTERRUPTED,
         LoopConfig,
         LoopError,
         run_in_process,
         run_processes,
     )
+    from blade_node_base.errors import NodeError
 
     sim: dict[str, Any] = {"plant": args.plant}
     if args.disturbance_std is not None:
@@ -150,7 +148,7 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
         return error(str(exc))
     try:
         summary = run_in_process(cfg) if args.in_process else run_processes(cfg)
-    except (LoopError, DesignMismatchError, NodeConfigError) as exc:
+    except (LoopError, NodeError) as exc:
         return error(str(exc), 1)
     if args.json:
         print_json(summary.as_json())

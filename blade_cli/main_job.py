@@ -21,10 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-from .common import DAMPING_RATIO, POSITIVE, error
+from .common import DAMPING_RATIO, POSITIVE, Subcommands, error
 
 
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def register(sub: Subcommands) -> None:
     """Add `main-job`."""
     p = sub.add_parser("main-job", help="design, open- and closed-loop recorded runs of the "
                        "ATR, damping identification and the report (the README's main job)")

@@ -15,10 +15,10 @@ from blade_model.modal import compute_modes
 from blade_model.steady import Loads, SteadyState, solve_steady
 from blade_model.validation import table2, table3, table4_paper
 
-from .common import error, positive_int, print_json, vector3
+from .common import Subcommands, error, positive_int, print_json, vector3
 
 
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def register(sub: Subcommands) -> None:
     """Add the model subcommands to the `blade` parser."""
     p = sub.add_parser("modes", help="eigen-frequencies and damping of a blade about its "
                        "steady state")

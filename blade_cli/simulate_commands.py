@@ -20,7 +20,7 @@ from blade_model.linear import linearize
 from blade_model.nonlinear import LinearCorrection, NonlinearStepper
 from blade_model.steady import Loads, SteadyState, solve_steady
 
-from .common import POSITIVE, UNIT, error, positive_int, print_json, vector3
+from .common import POSITIVE, UNIT, Subcommands, error, positive_int, print_json, vector3
 
 FloatArray = NDArray[np.float64]
 
@@ -41,7 +41,7 @@ def _anchors(text: str) -> tuple[int | str, ...]:
     return tuple(out)
 
 
-def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def register(sub: Subcommands) -> None:
     """Add `blade simulate` to the `blade` parser."""
     p = sub.add_parser(
         "simulate", help="time simulation: nonlinear plant (generalized-alpha) or linear ZOH",

@@ -7,4 +7,6 @@ helicopter blades*) lives in one function whose docstring carries the equation n
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
+from .provenance import version as _version
+
+__version__ = _version()

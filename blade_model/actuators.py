@@ -25,12 +25,13 @@ perturbation about the steady state (the linear model's output), in volts.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .fe import Discretization
+if TYPE_CHECKING:
+    from .fe import Discretization
 
 FloatArray = NDArray[np.float64]
 

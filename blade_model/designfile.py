@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +21,7 @@ from numpy.typing import NDArray
 from . import __version__
 from .blade import Blade, blade_from_dict
 from .control import Design, DesignParameters
+from .errors import BladeError
 
 FloatArray = NDArray[Any]  # float arrays (complex for kept_eigenvalues)
 FORMAT = "active-blade-loop/design/1"
@@ -26,7 +29,7 @@ ARRAYS = ("Ad", "Bd", "Bwd", "C", "K", "M", "q", "Qn", "Rn", "closed_loop_freq",
           "closed_loop_damping", "kept_eigenvalues", "basis", "projector", "P_post")
 
 
-class DesignFileError(ValueError):
+class DesignFileError(BladeError, ValueError):
     """A design file is missing, unreadable or inconsistent (names the file and the key)."""
 
 
@@ -130,3 +133,44 @@ def load_design(path: str | Path) -> DesignFile:
         raise DesignFileError(msg)
     return DesignFile(src, params, meta["digest"], meta["blade_digest"], blade,
                       tuple(meta["classes"]), arrays, meta)
+
+
+def design_cache_dir() -> Path:
+    """Where computed designs are cached: ``$BLADE_DESIGN_CACHE`` or the user cache."""
+    env = os.environ.get("BLADE_DESIGN_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "active-blade-loop" / "designs"
+
+
+def design_for(blade_name: str, params: DesignParameters, cache: Path | None = None,
+               log: Callable[[str], None] | None = None) -> Path:
+    """The design file of ``blade_name`` + ``params``, computed once and cached by digest.
+
+    Raises:
+        BladeError / ValueError: bad blade or parameters.
+    """
+    from .blade import load_blade
+    from .control import design, digest
+    from .plant import build_plant
+
+    blade = load_blade(blade_name)
+    dig = digest(blade.digest(), params)
+    folder = design_cache_dir() if cache is None else cache
+    path = folder / f"{dig}.npz"
+    if path.is_file():
+        try:
+            if load_design(path).digest == dig:
+                return path
+        except DesignFileError:
+            pass  # a damaged cache entry is recomputed below
+    if log is not None:
+        log(f"computing the design {dig[:12]} of {blade.name} (cached in {folder}) ...")
+    plant = build_plant(blade, None if params.omega is None else np.array(params.omega))
+    des = design(plant, params)
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(f".{os.getpid()}.tmp")
+    save_design(des, blade, tmp)
+    tmp.replace(path)
+    return path

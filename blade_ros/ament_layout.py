@@ -7,8 +7,8 @@ For every package in `PACKAGES` this writes, under a prefix (the project's venv)
 - ``lib/<pkg>/<exe>`` for each executable: a small Python script whose shebang is the venv's
   interpreter and that calls ``module:function``.
 
-A node module that does not exist yet (the node issue fills them in) makes its executable print
-a clear "not yet implemented" message and exit with `EXIT_NOT_IMPLEMENTED`.
+An executable whose Python module is missing (a partial checkout) prints a clear message and
+exits with `EXIT_NOT_IMPLEMENTED`.
 
 Run it as ``python -m blade_ros.ament_layout --prefix VENV [--python VENV/bin/python]``;
 ``tools/setup_ros.sh`` does this.
@@ -70,6 +70,7 @@ class RosPackage:
 
 #: The packages and executables the project exposes to `ros2 run`.
 PACKAGES: tuple[RosPackage, ...] = (
+    RosPackage("blade_node_base", "blade_node_base/package.xml", ()),
     RosPackage(
         "blade_sim_node",
         "blade_sim_node/package.xml",
@@ -93,6 +94,7 @@ PACKAGES: tuple[RosPackage, ...] = (
             Executable("replay", "blade_ros.cli:replay_main"),
         ),
     ),
+    RosPackage("blade_bringup", "blade_bringup/package.xml", ()),
 )
 
 _SCRIPT = '''#!{python}

@@ -21,6 +21,8 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+from blade_ros.errors import BladeRosError
+
 __all__ = ["RT_PRIORITY_ENV", "SchedulingError", "current_priority", "priority_from_env",
            "realtime_priority"]
 
@@ -29,7 +31,7 @@ __all__ = ["RT_PRIORITY_ENV", "SchedulingError", "current_priority", "priority_f
 RT_PRIORITY_ENV = "BLADE_RT_PRIORITY"
 
 
-class SchedulingError(RuntimeError):
+class SchedulingError(BladeRosError, RuntimeError):
     """The requested real-time priority is invalid or not permitted (the message says why)."""
 
 

@@ -16,6 +16,23 @@ from typing import Any
 
 
 @contextlib.contextmanager
+def stop_on_signals() -> Iterator[dict[str, int]]:
+    """``with stop_on_signals() as stop:`` — SIGINT/SIGTERM set ``stop["signal"]`` to the
+    signal number instead of interrupting; the previous handlers are restored on exit."""
+    stop = {"signal": 0}
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop["signal"] = signum
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+
+
+@contextlib.contextmanager
 def ros_session(args: Sequence[str]) -> Iterator[tuple[Any, dict[str, int]]]:
     """``with ros_session(argv) as (context, stop):`` — init rclpy on a new Context with
     ``args`` (ROS arguments included); ``stop["signal"]`` becomes the signal number on
@@ -26,16 +43,9 @@ def ros_session(args: Sequence[str]) -> Iterator[tuple[Any, dict[str, int]]]:
 
     context = Context()
     rclpy.init(args=list(args), context=context, signal_handler_options=SignalHandlerOptions.NO)
-    stop = {"signal": 0}
-
-    def on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop["signal"] = signum
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        yield context, stop
+        with stop_on_signals() as stop:
+            yield context, stop
     finally:
-        for s, handler in old.items():
-            signal.signal(s, handler)
         if context.ok():
             rclpy.shutdown(context=context)

@@ -1,5 +1,5 @@
-"""The plant node: the ATR plant of :func:`blade_model.loop.simulated_plant` (full-order linear
-by default) behind the loop topics.
+"""The plant node: the ATR plant of :func:`blade_model.closed_loop.simulated_plant`
+(full-order linear by default) behind the loop topics.
 
 Per control step k it publishes ``/clock`` (t = k dt), ``sensor_voltages`` (us_k, noisy),
 ``disturbance`` (w_k it applies over [k, k+1)) and optionally ``plant_state`` (the true F, M,
@@ -9,7 +9,7 @@ the command of step k - d for a design with loop delay d — plus command noise,
 
 - **lockstep**: after publishing step k the node waits for the command of step k, then
   advances and publishes step k+1 at once; deterministic for a seed (the same numbers as
-  :func:`blade_model.loop.run_direct`), as fast as the loop allows.
+  :func:`blade_model.closed_loop.run_direct`), as fast as the loop allows.
 - **realtime**: a wall-clock timer steps at the loop rate; the command due (step k - d) is
   applied if it has arrived (commands already queued on the subscription are taken first),
   else the newest one received before it (a **deadline miss**, counted; the realtime design
@@ -23,26 +23,20 @@ from __future__ import annotations
 
 import array
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rclpy.node import Node
 
-from blade_model.loop import DIRECTIONS, PLANT_KINDS, NoiseSpec, simulated_plant
+from blade_model.closed_loop import NoiseSpec, simulated_plant
+from blade_model.names import DIRECTIONS, PLANT_KINDS
+from blade_node_base.checks import check_vector, percentiles_us
+from blade_node_base.errors import NodeConfigError
+from blade_node_base.node import LoopNode
+from blade_node_base.wire import f64, format_frame, pub_options, sub_options, sub_qos
 from blade_ros import topics
 from blade_ros.executor import take_queued
-
-from .common import (
-    LoopNode,
-    NodeConfigError,
-    ParamSpec,
-    check_vector,
-    format_frame,
-    percentiles_us,
-    pub_options,
-    sub_options,
-    sub_qos,
-)
+from blade_ros.params import ParamSpec
 
 __all__ = ["SIM_PARAMETERS", "BladeSimNode"]
 
@@ -76,6 +70,9 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "linger": ParamSpec(False, "after the last step keep the node (and its parameter "
                         "services) up until SIGINT / SIGTERM; the summary file is written at "
                         "the last step either way"),
+    "ready_file": ParamSpec("", "create this file when step 0 is about to be published (the "
+                            "peers are matched): a start-up signal for whoever launched the "
+                            "node"),
     "flow_control_steps": ParamSpec(0, "lockstep: every N steps wait until every subscriber "
                                     "acknowledged all messages (0: off; slow: Fast DDS acks "
                                     "come with heartbeats, every N steps costs up to ~3 s)"),
@@ -85,18 +82,11 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
 _CATCH_UP = 5  # realtime: most steps one timer tick runs to catch up with the wall clock
 
 
-def _f64(values: Any) -> array.array[float]:
-    out = array.array("d")
-    out.frombytes(np.ascontiguousarray(values, dtype=np.float64).tobytes())
-    return out
-
-
-class BladeSimNode(LoopNode, Node):
+class BladeSimNode(LoopNode):
     """The plant node (see the module docstring)."""
 
     def __init__(self, context: Any = None, name: str = "blade_sim", **kwargs: Any) -> None:
-        Node.__init__(self, name, context=context, **kwargs)
-        self.setup_common(SIM_PARAMETERS, need_arrays=False)
+        super().__init__(name, SIM_PARAMETERS, need_arrays=False, context=context, **kwargs)
         from blade_model.errors import BladeError
         from blade_model.plant import build_plant
 
@@ -237,6 +227,9 @@ class BladeSimNode(LoopNode, Node):
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
         self.started_at = now
+        ready = str(self.values["ready_file"])
+        if ready:
+            Path(ready).write_text(f"{self.get_fully_qualified_name()} started\n")
         self.log.info(
             f"starting: {'open' if self.open_loop else 'closed'} loop, "
             f"{self.n_steps if self.n_steps is not None else 'unlimited'} steps, seed "
@@ -264,7 +257,7 @@ class BladeSimNode(LoopNode, Node):
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
         m.header.frame_id = format_frame(self.design.digest, self.applied_index)
         m.k = k
-        m.us = _f64(us)
+        m.us = f64(us)
         self.t_pub[k] = time.perf_counter_ns()
         self.sensor_pub.publish(m)
         if self.mode == "lockstep":  # realtime nodes run on the wall clock
@@ -279,7 +272,7 @@ class BladeSimNode(LoopNode, Node):
         dm.header.frame_id = self._frame
         dm.k = k
         dm.n_elements = self.n_el
-        dm.w = _f64(self.w.reshape(-1))
+        dm.w = f64(self.w.reshape(-1))
         self.dist_pub.publish(dm)
         if self.state_pub is not None:
             x = states[self.state_rows]
@@ -288,8 +281,8 @@ class BladeSimNode(LoopNode, Node):
             sm.header.frame_id = self._frame
             sm.k = k
             sm.nodes = array.array("I", self.state_nodes)
-            sm.f, sm.m = _f64(x[:, 0:3]), _f64(x[:, 3:6])
-            sm.v, sm.omega = _f64(x[:, 6:9]), _f64(x[:, 9:12])
+            sm.f, sm.m = f64(x[:, 0:3]), f64(x[:, 3:6])
+            sm.v, sm.omega = f64(x[:, 6:9]), f64(x[:, 9:12])
             self.state_pub.publish(sm)
 
     def _advance(self, rate: np.ndarray[Any, Any], index: int) -> None:
@@ -471,8 +464,6 @@ class BladeSimNode(LoopNode, Node):
         return 0, f"step {self.k}"
 
     def latency_samples(self) -> list[int]:
+        """Every latency sample (ns) so far."""
         return list(self.latency_ns)
-
-    def close(self) -> None:
-        self.write_summary()
 

@@ -7,6 +7,7 @@
   <maintainer email="maintainers@active-blade-loop.org">active-blade-loop maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>blade_node_base</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

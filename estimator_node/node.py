@@ -1,9 +1,9 @@
 """The estimator node: the design's steady-state Kalman filter
-(:class:`blade_model.loop.KalmanEstimator`) on ``sensor_voltages`` and ``actuator_command``.
+(:class:`blade_model.closed_loop.KalmanEstimator`) on ``sensor_voltages`` and ``actuator_command``.
 
 For sensor step k the filter predicts with the command the plant applied over [k-1, k) — the
 plant names it in the sensor message's ``header.frame_id`` (``applied=j``, see
-:mod:`blade_sim_node.common`) and this node looks it up among the commands it received — then
+:mod:`blade_node_base.wire`) and this node looks it up among the commands it received — then
 updates with us_k and publishes ``modal_estimate`` of step k.
 
 - A sensor message waits (in order) until its command j has arrived; if j never comes (a later
@@ -17,26 +17,18 @@ updates with us_k and publishes ``modal_estimate`` of step k.
 
 from __future__ import annotations
 
-import array
 import collections
 import time
 from typing import Any
 
 import numpy as np
-from rclpy.node import Node
 
-from blade_model.loop import KalmanEstimator
+from blade_model.closed_loop import KalmanEstimator
+from blade_node_base.checks import check_vector
+from blade_node_base.node import LoopNode
+from blade_node_base.wire import f64, format_frame, parse_frame, pub_options, sub_options, sub_qos
 from blade_ros import topics
-from blade_sim_node.common import (
-    LoopNode,
-    ParamSpec,
-    check_vector,
-    format_frame,
-    parse_frame,
-    pub_options,
-    sub_options,
-    sub_qos,
-)
+from blade_ros.params import ParamSpec
 
 __all__ = ["ESTIMATOR_PARAMETERS", "EstimatorNode"]
 
@@ -57,12 +49,12 @@ class _Pending:
         self.arrived = time.monotonic()
 
 
-class EstimatorNode(LoopNode, Node):
+class EstimatorNode(LoopNode):
     """The estimator node (see the module docstring)."""
 
     def __init__(self, context: Any = None, name: str = "estimator", **kwargs: Any) -> None:
-        Node.__init__(self, name, context=context, **kwargs)
-        self.setup_common(ESTIMATOR_PARAMETERS, need_arrays=True)
+        super().__init__(name, ESTIMATOR_PARAMETERS, need_arrays=True, context=context,
+                         **kwargs)
         ActuatorCommand = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
         ModalEstimate = topics.message_class(topics.MODAL_ESTIMATE.type_name)
         SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
@@ -170,9 +162,7 @@ class EstimatorNode(LoopNode, Node):
         m.header.stamp = p.stamp
         m.header.frame_id = self._frame
         m.k = p.k
-        xa = array.array("d")
-        xa.frombytes(np.ascontiguousarray(x, dtype=np.float64).tobytes())
-        m.x_hat = xa
+        m.x_hat = f64(x)
         m.innovation_norm = float(self.kf.innovation_norm)
         m.covariance_trace = float(self.kf.covariance_trace)
         self.pub.publish(m)
@@ -193,6 +183,3 @@ class EstimatorNode(LoopNode, Node):
             return 1, (f"step {self.last_k}; rejected {self.burst.total}, predict-only "
                        f"{self.kf.predict_only}, command unknown {self.command_unknown}")
         return 0, f"step {self.last_k}"
-
-    def close(self) -> None:
-        self.write_summary()

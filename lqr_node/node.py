@@ -1,5 +1,6 @@
 """The LQR node: ``u̇a_k = −K [x̂_k; commands in flight]`` with rate and voltage limits and the
-watchdog (:class:`blade_model.loop.LqrController`, :class:`blade_model.loop.Watchdog`).
+watchdog (:class:`blade_model.closed_loop.LqrController`,
+:class:`blade_model.closed_loop.Watchdog`).
 
 It publishes ``actuator_command`` of step k when ``modal_estimate`` of step k arrives. It also
 reads the step index of every ``sensor_voltages`` message (header only, not deserialized) so
@@ -21,20 +22,17 @@ from the past or a step already decided) are rejected, counted, logged once per 
 
 from __future__ import annotations
 
-import array
 import time
 from typing import Any
 
 import numpy as np
-from rclpy.node import Node
 
-from blade_model.loop import LqrController, Watchdog
-from blade_ros import topics
-from blade_sim_node.common import (
-    LoopNode,
-    NodeConfigError,
-    ParamSpec,
-    check_vector,
+from blade_model.closed_loop import LqrController, Watchdog
+from blade_node_base.checks import check_vector
+from blade_node_base.errors import NodeConfigError
+from blade_node_base.node import LoopNode
+from blade_node_base.wire import (
+    f64,
     format_frame,
     parse_frame,
     peek_header,
@@ -42,6 +40,8 @@ from blade_sim_node.common import (
     sub_options,
     sub_qos,
 )
+from blade_ros import topics
+from blade_ros.params import ParamSpec
 
 __all__ = ["LQR_PARAMETERS", "LqrNode"]
 
@@ -59,12 +59,11 @@ LQR_PARAMETERS: dict[str, ParamSpec] = {
 }
 
 
-class LqrNode(LoopNode, Node):
+class LqrNode(LoopNode):
     """The LQR node (see the module docstring)."""
 
     def __init__(self, context: Any = None, name: str = "lqr", **kwargs: Any) -> None:
-        Node.__init__(self, name, context=context, **kwargs)
-        self.setup_common(LQR_PARAMETERS, need_arrays=True)
+        super().__init__(name, LQR_PARAMETERS, need_arrays=True, context=context, **kwargs)
         ActuatorCommand = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
         ModalEstimate = topics.message_class(topics.MODAL_ESTIMATE.type_name)
         SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
@@ -217,12 +216,8 @@ class LqrNode(LoopNode, Node):
         m.header.stamp = stamp
         m.header.frame_id = self._frame
         m.k = k
-        a = array.array("d")
-        a.frombytes(np.ascontiguousarray(rate, dtype=np.float64).tobytes())
-        m.ua_dot = a
-        b = array.array("d")
-        b.frombytes(np.ascontiguousarray(self.ctl.ua, dtype=np.float64).tobytes())
-        m.ua = b
+        m.ua_dot = f64(rate)
+        m.ua = f64(self.ctl.ua)
         self.decided = k
         self.commands += 1
         self.held.append(m)
@@ -258,6 +253,3 @@ class LqrNode(LoopNode, Node):
         if self.burst.total:
             return 1, f"step {self.decided}; {self.burst.total} rejected estimates"
         return 0, f"closed loop, step {self.decided}"
-
-    def close(self) -> None:
-        self.write_summary()

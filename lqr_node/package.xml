@@ -7,11 +7,13 @@
   <maintainer email="maintainers@active-blade-loop.org">active-blade-loop maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>blade_node_base</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>msgs_schema</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
 
   <export>
     <build_type>ament_python</build_type>

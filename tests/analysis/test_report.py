@@ -13,9 +13,9 @@ from blade_analysis.identify import Settings
 from blade_analysis.recording import RunData, read_recording, write_recording
 from blade_analysis.report import build_report, json_summary
 from blade_cli.main import main
+from blade_model.closed_loop import LoopResult
 from blade_model.control import Design
 from blade_model.designfile import save_design
-from blade_model.loop import LoopResult
 from blade_model.plant import Plant
 
 FIGURES = ("time_histories.png", "pole_map.png", "damping.png", "stabilization_closed_io.png",

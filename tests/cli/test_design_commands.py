@@ -61,8 +61,15 @@ def test_validate_has_tables_3_and_4(capsys: pytest.CaptureFixture[str]) -> None
     assert len(data["table4"]) == 13
 
 
-def test_loop_plant_choices_are_the_loops_plant_kinds() -> None:
-    from blade_cli.loop_commands import PLANT_CHOICES
-    from blade_model.loop import PLANT_KINDS
+def test_the_loop_parser_imports_neither_the_loop_numerics_nor_rclpy() -> None:
+    """`blade loop --help` stays fast: its choices come from blade_model.names."""
+    import subprocess
+    import sys
 
-    assert PLANT_CHOICES == PLANT_KINDS
+    code = ("import argparse, sys, blade_cli.loop_commands as m; "
+            "m.register(argparse.ArgumentParser().add_subparsers()); "
+            "print(sorted(k for k in sys.modules if k.split('.')[0] in "
+            "('scipy', 'control', 'rclpy') or k == 'blade_model.closed_loop'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "[]"

@@ -1,4 +1,4 @@
-"""Acceptance 3: closed-form frequencies of a uniform cantilever (not the Table 1 blade)."""
+"""Closed-form frequencies of a uniform cantilever (not the Table 1 blade)."""
 
 from __future__ import annotations
 

@@ -80,13 +80,13 @@ def test_corrected_linear_plant_is_the_sim_loops_full_order_plant() -> None:
     ``linear_stepper(correction=...)``) and the sim loop's linear plant (all modes in real
     modal form, pole-corrected, ζs) give the same sensor voltages for the same inputs."""
     from blade_model.actuators import PATTERN
-    from blade_model.loop import LinearBladePlant, NoiseSpec
+    from blade_model.closed_loop import NoiseSpec, SimulatedLinearPlant
     from blade_model.plant import build_plant
 
     plant = build_plant(load_blade("atr"))
     lin = plant.linear
     quiet = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
-    loop_plant = LinearBladePlant(plant, 1e-3, 0.008, quiet, seed=0)
+    loop_plant = SimulatedLinearPlant(plant, 1e-3, 0.008, quiet, seed=0)
     fe_plant, _ = linear_stepper(lin, 1e-3, correction=LinearCorrection.pole_correction(
         lin, 0.008))
     rate = np.zeros(24)

@@ -1,4 +1,4 @@
-"""Acceptance 4: geometrically exact large deflections of the Table 1 cantilever (40 el.)."""
+"""Geometrically exact large deflections of the Table 1 cantilever (40 el.)."""
 
 from __future__ import annotations
 

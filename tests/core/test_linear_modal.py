@@ -30,7 +30,7 @@ def _coupled_blade() -> Blade:
 @pytest.mark.parametrize("elements", [10, 40])
 @pytest.mark.parametrize("coupled", [False, True])
 def test_nonrotating_poles_on_the_imaginary_axis(elements: int, coupled: bool) -> None:
-    """Acceptance 5: a conservative discretization, |ζ| < 1e-10 for every mode."""
+    """A conservative discretization, |ζ| < 1e-10 for every mode."""
     blade = _coupled_blade() if coupled else load_blade("table1")
     ss = solve_steady(discretize(blade, elements), blade.motion)
     modes = compute_modes(linearize(ss))

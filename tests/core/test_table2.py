@@ -1,4 +1,4 @@
-"""Acceptance 1-2 of the core: the paper's Table 2 and convergence to the exact values."""
+"""The paper's Table 2 and convergence to the exact values."""
 
 from __future__ import annotations
 

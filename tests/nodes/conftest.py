@@ -1,5 +1,5 @@
 """Fixtures of the node tests: an isolated DDS domain, the design the nodes load, and the
-reference loop (:func:`blade_model.loop.run_direct`) they must reproduce.
+reference loop (:func:`blade_model.closed_loop.run_direct`) they must reproduce.
 
 The design (13 modes, 1 kHz, zeta_s = 0, no delay: the paper's) takes ~15 s to compute; it is
 cached by digest in pytest's cache directory, so only the first session pays for it.
@@ -38,7 +38,7 @@ def design_cache(request: pytest.FixtureRequest,
 def design0(design_cache: Path) -> Path:
     """The paper's design (zeta_s = 0, d = 0) as a design file."""
     from blade_model.control import DesignParameters
-    from blade_sim_node.common import design_for
+    from blade_model.designfile import design_for
 
     return design_for("atr", DesignParameters(), design_cache)
 
@@ -63,7 +63,7 @@ def design0_loaded(design0: Path) -> Any:
 def design_d1(design_cache: Path) -> Path:
     """A delay-aware design (d = 1, zeta_s = 0.008) for realtime runs."""
     from blade_model.control import DesignParameters
-    from blade_sim_node.common import design_for
+    from blade_model.designfile import design_for
 
     return design_for("atr", DesignParameters(delay_steps=1, structural_damping=0.008),
                       design_cache)

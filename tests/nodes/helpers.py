@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.loop import NoiseSpec
+from blade_model.closed_loop import NoiseSpec
 from blade_ros import topics
 
 #: The nodes' default noise (blade_sim parameters): 0.01 N white on f2, f3, m1 of every
@@ -158,7 +158,7 @@ class SpinThread:
 REFERENCE_SCRIPT = """
 import sys, numpy as np
 from blade_model.designfile import load_design
-from blade_model.loop import NoiseSpec, run_direct
+from blade_model.closed_loop import NoiseSpec, run_direct
 from blade_model.plant import build_plant
 df = load_design(sys.argv[1])
 r = run_direct(build_plant(df.blade), df, int(sys.argv[2]), int(sys.argv[3]),
@@ -168,12 +168,12 @@ np.savez(sys.argv[4], us=r.us, ua_dot=r.ua_dot, **{k: v for k, v in r.rms_node()
 
 
 def reference_in_child(design: Any, steps: int, seed: int, out: Any) -> dict[str, Any]:
-    """run_direct in a process with the node processes' BLAS threading (the runner's
+    """run_direct in a process with the node processes' BLAS threading (`blade_bringup.processes`
     `child_environment`): OpenBLAS sums differently with another thread count."""
     import subprocess
     import sys
 
-    from blade_sim_node.runner import child_environment
+    from blade_bringup import child_environment
 
     subprocess.run([sys.executable, "-c", REFERENCE_SCRIPT, str(design), str(steps), str(seed),
                     str(out)], check=True, env=child_environment(), timeout=300)

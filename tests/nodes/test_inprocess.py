@@ -3,7 +3,7 @@
 The executor is the lean `blade_ros.executor.LoopExecutor` unless a test names rclpy's
 SingleThreadedExecutor (``executor="rclpy"``).
 
-The reference is :func:`blade_model.loop.run_direct` — the same loop as direct calls with the
+The reference is :func:`blade_model.closed_loop.run_direct` — the same loop as direct calls with the
 same seed: the nodes' sensor stream and commands must equal it bit for bit.
 """
 
@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from blade_model.loop import run_direct
-from blade_sim_node.runner import LoopConfig, LoopSummary, run_in_process
+from blade_bringup import LoopConfig, LoopSummary, run_in_process
+from blade_model.closed_loop import run_direct
 
 from ..rosenv import fifo_allowed
 from .helpers import DEFAULT_NOISE, Probe, Saboteur
@@ -67,10 +67,10 @@ def _ratios(closed: dict[str, list[float]], opened: dict[str, list[float]]) -> d
 
 
 @pytest.mark.parametrize("plant_kind", ["reduced", "linear"])
-def test_acceptance1_closed_loop_lowers_node6_rms(design0: Path, plant: Any,
+def test_closed_loop_lowers_node6_rms(design0: Path, plant: Any,
                                                   design0_loaded: Any, plant_kind: str) -> None:
-    """Issue 5, acceptance 1: 1 s of sim time, same seed, zeta_s = 0, lockstep, in process
-    (rclpy's SingleThreadedExecutor, as the acceptance names it); the ratios open/closed of
+    """The paper's Fig. 10 measure: 1 s of sim time, same seed, zeta_s = 0, lockstep, in
+    process (rclpy's SingleThreadedExecutor); the ratios open/closed of
     the RMS of |F|, |M|, |V|, |Omega| at node 6 are printed and equal run_direct's.
 
     ``plant:=reduced`` (the design's 13 modes as the plant, what the paper's Fig. 10
@@ -85,7 +85,7 @@ def test_acceptance1_closed_loop_lowers_node6_rms(design0: Path, plant: Any,
     closed = _run(LoopConfig(str(design0), **common))
     opened = _run(LoopConfig(str(design0), open_loop=True, **common))
     r = _ratios(closed.sim["rms"], opened.sim["rms"])
-    print(f"\nacceptance 1 (plant:={plant_kind}, lockstep, in-process, 1 s, seed {seed}, "
+    print(f"\nnode 6 RMS (plant:={plant_kind}, lockstep, in-process, 1 s, seed {seed}, "
           f"zeta_s = 0): RMS node 6 open/closed: |F| {r['F']:.3f}x  |M| {r['M']:.3f}x  "
           f"|V| {r['V']:.3f}x  |Omega| {r['Omega']:.3f}x")
     ref_c = run_direct(plant, design0_loaded, steps, seed, noise=DEFAULT_NOISE,
@@ -107,7 +107,7 @@ def test_acceptance1_closed_loop_lowers_node6_rms(design0: Path, plant: Any,
 
 def test_bad_input_is_rejected_and_the_loop_is_unaffected(
         design0: Path, plant: Any, design0_loaded: Any) -> None:
-    """Issue 5, acceptance 4: wrong length, NaN/Inf and stale steps on sensor_voltages,
+    """Wrong length, NaN/Inf and stale steps on sensor_voltages,
     modal_estimate and actuator_command are rejected and counted by every node that reads
     them, nothing crashes, and the loop's result is exactly the undisturbed one."""
     from blade_model.designfile import load_design
@@ -154,7 +154,7 @@ def test_bad_input_is_rejected_and_the_loop_is_unaffected(
 
 def test_design_mismatch_is_refused(design0: Path) -> None:
     """A plant computed for 500 Hz with estimator/lqr on the 1 kHz design: refused."""
-    from blade_sim_node.common import DesignMismatchError
+    from blade_node_base.errors import DesignMismatchError
 
     cfg = LoopConfig(str(design0), duration=0.05, parameter_services=False)
     cfg.sim = {"design_file": "", "blade": "atr", "rate_hz": 500.0}

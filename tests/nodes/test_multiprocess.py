@@ -53,9 +53,9 @@ def _read(path: Path) -> dict[str, list[Any]]:
 
 
 @pytest.mark.multiprocess
-def test_acceptance2_recorded_runs_have_every_step_and_are_bit_identical(
+def test_recorded_runs_have_every_step_and_are_bit_identical(
         tmp_path: Path, design0: Path) -> None:
-    """Issue 5, acceptance 2: `blade loop` (3 processes + recorder), closed loop, 2 s."""
+    """`blade loop` (3 processes + recorder), closed loop, 2 s."""
     steps, seed = 2000, 5
     runs = []
     for i in (1, 2):
@@ -121,9 +121,9 @@ def _stop(proc: subprocess.Popen[bytes], timeout: float = 20.0) -> int:
 
 
 @pytest.mark.multiprocess
-def test_acceptance3_killed_estimator_trips_the_watchdog_and_restart_resumes(
+def test_killed_estimator_trips_the_watchdog_and_restart_resumes(
         tmp_path: Path, design0: Path, probe: SpinThread) -> None:
-    """Issue 5, acceptance 3 (lockstep): SIGKILL the estimator mid-run; the LQR commands zero
+    """Lockstep: SIGKILL the estimator mid-run; the LQR commands zero
     rate within watchdog_periods, the plant keeps stepping, diagnostics report it; a new
     estimator process brings closed-loop control back."""
     periods = 5

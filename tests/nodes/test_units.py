@@ -9,13 +9,9 @@ from typing import Any
 
 import pytest
 
-from blade_sim_node.common import (
-    BurstLog,
-    NodeConfigError,
-    format_frame,
-    parse_frame,
-    peek_header,
-)
+from blade_node_base.checks import BurstLog
+from blade_node_base.errors import NodeConfigError
+from blade_node_base.wire import format_frame, parse_frame, peek_header
 
 
 def test_burst_log_logs_once_per_burst() -> None:
@@ -76,7 +72,7 @@ def test_parameters_have_descriptions_and_params_file_and_remap_work(
         assert node.get_name() == "lqr2"
         assert node.watchdog.periods == 7
         assert node.timeout == 0.25
-        from blade_sim_node.common import DESIGN_PARAMETERS
+        from blade_node_base.design import DESIGN_PARAMETERS
         from lqr_node.node import LQR_PARAMETERS
 
         names = [*DESIGN_PARAMETERS, *LQR_PARAMETERS]

@@ -1,4 +1,4 @@
-"""Acceptance 1: the interfaces are built, and every message type goes through rclpy."""
+"""The interfaces are built, and every message type goes through rclpy."""
 
 from __future__ import annotations
 

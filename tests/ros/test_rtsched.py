@@ -90,7 +90,7 @@ def test_node_process_with_a_bad_priority_exits_2_with_the_reason() -> None:
 
 
 def test_lockstep_refuses_a_realtime_priority() -> None:
-    from blade_sim_node.runner import LoopConfig
+    from blade_bringup import LoopConfig
 
     with pytest.raises(ValueError, match="rt_priority 5 applies to the realtime mode only"):
         LoopConfig("design.npz", mode="lockstep", rt_priority=5)

@@ -7,16 +7,16 @@ import pytest
 import scipy.signal as ss
 
 from blade_model.blade import load_blade
-from blade_model.control import Design, DesignParameters, design, spillover
-from blade_model.loop import (
+from blade_model.closed_loop import (
     KalmanEstimator,
-    LinearBladePlant,
     LqrController,
     NoiseSpec,
+    SimulatedLinearPlant,
     Watchdog,
     run_direct,
     simulated_plant,
 )
+from blade_model.control import Design, DesignParameters, design, spillover
 from blade_model.plant import Plant, build_plant
 
 QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
@@ -33,7 +33,7 @@ def des(plant: Plant) -> Design:
 
 
 def test_plant_is_the_exact_zoh_of_the_modal_model(plant: Plant) -> None:
-    sim = LinearBladePlant(plant, 1e-3, 0.008, QUIET, seed=0)
+    sim = SimulatedLinearPlant(plant, 1e-3, 0.008, QUIET, seed=0)
     model = plant.modal_model(None, structural_damping=0.008)
     ref = ss.cont2discrete((model.system.A, model.system.B, model.system.C, 0.0), 1e-3,
                            method="zoh")
@@ -47,8 +47,8 @@ def test_reduced_plant_is_the_design_model(plant: Plant, des: Design) -> None:
     72; an unknown kind is refused by name."""
     red = simulated_plant("reduced", plant, des.params, 0.008, QUIET, 0)
     full = simulated_plant("linear", plant, des.params, 0.008, QUIET, 0)
-    assert isinstance(red, LinearBladePlant)
-    assert isinstance(full, LinearBladePlant)
+    assert isinstance(red, SimulatedLinearPlant)
+    assert isinstance(full, SimulatedLinearPlant)
     assert red.n_modal == 2 * des.params.modes
     assert full.n_modal == 2 * 72
     np.testing.assert_allclose(red.Ad, des.Ad, atol=1e-9)
@@ -60,7 +60,7 @@ def test_reduced_plant_is_the_design_model(plant: Plant, des: Design) -> None:
 
 
 def test_voltage_clamp_is_exact_and_counted(plant: Plant) -> None:
-    sim = LinearBladePlant(plant, 1e-3, 0.0, QUIET, seed=0)
+    sim = SimulatedLinearPlant(plant, 1e-3, 0.0, QUIET, seed=0)
     rate = np.full(24, 1e6)  # 1000 V per period
     sim.advance(rate, np.zeros((12, 6)))
     assert sim.clamp_count == 0

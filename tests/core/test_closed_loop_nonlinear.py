@@ -6,7 +6,7 @@ import numpy as np
 
 from blade_model.actuators import PATTERN
 from blade_model.blade import load_blade
-from blade_model.loop import LinearBladePlant, NoiseSpec, NonlinearBladePlant
+from blade_model.closed_loop import NoiseSpec, SimulatedLinearPlant, SimulatedNonlinearPlant
 from blade_model.plant import build_plant
 
 QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
@@ -14,8 +14,8 @@ QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
 
 def test_nonlinear_plant_rests_at_the_steady_state_and_matches_a_slow_actuation() -> None:
     plant = build_plant(load_blade("atr"))
-    nl = NonlinearBladePlant(plant, 1e-3, 0.008, QUIET, seed=0)
-    lin = LinearBladePlant(plant, 1e-3, 0.008, QUIET, seed=0)
+    nl = SimulatedNonlinearPlant(plant, 1e-3, 0.008, QUIET, seed=0)
+    lin = SimulatedLinearPlant(plant, 1e-3, 0.008, QUIET, seed=0)
     w = np.zeros((12, 6))
     for _ in range(50):  # no input: the rotating blade stays at its steady state
         nl.advance(np.zeros(24), w)

@@ -2,7 +2,7 @@
 limits and watchdog, and the loop as direct function calls.
 
 The ROS 2 nodes are thin wrappers around these classes (``blade_sim_node`` around
-:class:`LinearBladePlant`, ``estimator_node`` around :class:`KalmanEstimator`, ``lqr_node``
+:class:`SimulatedLinearPlant`, ``estimator_node`` around :class:`KalmanEstimator`, ``lqr_node``
 around :class:`LqrController`); :func:`run_direct` runs the same loop without DDS (tests and
 the overhead benchmark).
 
@@ -28,11 +28,11 @@ from numpy.typing import NDArray
 from .control import Design, DesignParameters
 from .discrete import zoh
 from .fe import nodal_values
+from .names import DIRECTIONS, PLANT_KINDS
 from .plant import Plant
 
 FloatArray = NDArray[np.float64]
 
-DIRECTIONS = ("f1", "f2", "f3", "m1", "m2", "m3")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -80,7 +80,7 @@ class NoiseSpec:
                    des.params.command_noise_std, sensor_std)
 
 
-class _SimulatedPlant:
+class SimulatedPlant:
     """What both plants share: seeded noise, the disturbance draw and the exact ua clamp.
 
     Subclasses set ``_ua`` (property ``ua``) and implement ``_step(applied, w)``,
@@ -157,7 +157,7 @@ class _SimulatedPlant:
         return applied
 
 
-class LinearBladePlant(_SimulatedPlant):
+class SimulatedLinearPlant(SimulatedPlant):
     """The full-order linear plant: all 12 N X̂ states (every mode, pole-corrected, with
     structural damping ζs) plus the ua states, discretized exactly (ZOH) at dt.
 
@@ -202,7 +202,7 @@ class LinearBladePlant(_SimulatedPlant):
         return out
 
 
-class NonlinearBladePlant(_SimulatedPlant):
+class SimulatedNonlinearPlant(SimulatedPlant):
     """The full nonlinear intrinsic equations (Eq. 15), integrated by generalized-α
     (:class:`blade_model.nonlinear.NonlinearStepper`, ρ∞ = 0.5) from the steady state.
 
@@ -376,24 +376,21 @@ class LoopResult:
         return {"F": rms[0:3], "M": rms[3:6], "V": rms[6:9], "Omega": rms[9:12]}
 
 
-PLANT_KINDS = ("linear", "reduced", "nonlinear")
-
-
 def simulated_plant(kind: str, plant: Plant, params: DesignParameters,
                     structural_damping: float, noise: NoiseSpec, seed: int,
                     observe_nodes: Sequence[int] = (6,)
-                    ) -> LinearBladePlant | NonlinearBladePlant:
+                    ) -> SimulatedLinearPlant | SimulatedNonlinearPlant:
     """The sim loop's plant of a kind (the sim node's ``plant`` parameter) at the design's
     rate: ``linear`` the full-order ZOH plant, ``reduced`` the design's modes only (paper
     Fig. 10), ``nonlinear`` Eq. (15) integrated."""
     if kind == "linear":
-        return LinearBladePlant(plant, params.dt, structural_damping, noise, seed,
+        return SimulatedLinearPlant(plant, params.dt, structural_damping, noise, seed,
                                 observe_nodes)
     if kind == "reduced":
-        return LinearBladePlant(plant, params.dt, structural_damping, noise, seed,
+        return SimulatedLinearPlant(plant, params.dt, structural_damping, noise, seed,
                                 observe_nodes, modes=params.modes)
     if kind == "nonlinear":
-        return NonlinearBladePlant(plant, params.dt, structural_damping, noise, seed,
+        return SimulatedNonlinearPlant(plant, params.dt, structural_damping, noise, seed,
                                    observe_nodes)
     msg = f"plant kind {kind!r}: expected one of {', '.join(PLANT_KINDS)}"
     raise ValueError(msg)

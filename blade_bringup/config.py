@@ -1,0 +1,91 @@
+"""`LoopConfig`: one run of the loop, and the ROS parameters it gives each node."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+__all__ = ["LoopConfig"]
+
+
+@dataclasses.dataclass
+class LoopConfig:
+    """One run of the loop.
+
+    Attributes:
+        design_file: the design all nodes load.
+        mode: ``lockstep`` | ``realtime``.
+        duration: simulated seconds.
+        open_loop: zero voltage rate; only the plant node (and the recorder) run.
+        seed: noise seed.
+        record: MCAP output file (None: no recording).
+        overwrite: replace an existing recording.
+        sim, estimator, lqr, recorder: extra ROS parameters of each node.
+        timeout: wall-clock limit in seconds (None: 120 + 60 x duration).
+        parameter_services: give the nodes their ROS parameter services (in-process runs
+            leave them out by default: each service is one more entity per executor wake-up).
+        metadata: KEY=VALUE entries stored in the recording.
+        log_level: ROS log level of in-process nodes (the processes log to files).
+        executor: ``loop`` (`blade_ros.executor.LoopExecutor`) or ``rclpy``
+            (SingleThreadedExecutor), in every process of the run.
+        profile_dir: profile the spin loop of every process (cProfile), writing
+            ``<name>.prof`` there (multi-process runs; `blade_ros.executor.profiled`).
+        rt_priority: SCHED_FIFO priority of the loop nodes (`blade_ros.rtsched`; 0: the
+            default scheduler), realtime mode only (ValueError otherwise): every thread of
+            the three node processes (the recorder, off the loop's critical path, keeps the
+            default scheduler), or of this process while an in-process run lasts.
+    """
+
+    design_file: str
+    mode: str = "lockstep"
+    duration: float = 1.0
+    open_loop: bool = False
+    seed: int = 0
+    record: str | None = None
+    overwrite: bool = False
+    sim: dict[str, Any] = dataclasses.field(default_factory=dict)
+    estimator: dict[str, Any] = dataclasses.field(default_factory=dict)
+    lqr: dict[str, Any] = dataclasses.field(default_factory=dict)
+    recorder: dict[str, Any] = dataclasses.field(default_factory=dict)
+    timeout: float | None = None
+    parameter_services: bool = True
+    metadata: dict[str, str] = dataclasses.field(default_factory=dict)
+    log_level: str = "info"
+    executor: str = "loop"
+    profile_dir: str | None = None
+    rt_priority: int = 0
+
+    def __post_init__(self) -> None:
+        if self.rt_priority and self.mode != "realtime":
+            msg = (f"rt_priority {self.rt_priority} applies to the realtime mode only: a "
+                   f"{self.mode} loop runs flat out and under SCHED_FIFO would starve every "
+                   f"other process of the machine")
+            raise ValueError(msg)
+
+    def wall_limit(self) -> float:
+        return self.timeout if self.timeout is not None else 120.0 + 60.0 * self.duration
+
+    def node_parameters(self) -> dict[str, dict[str, Any]]:
+        """ROS parameters of each node, by node name."""
+        common = {"design_file": self.design_file, "mode": self.mode}
+        expected = (0 if self.open_loop else 2) + (1 if self.record else 0)
+        sim = {**common, "duration": self.duration, "seed": self.seed,
+               "open_loop": self.open_loop, "expected_subscribers": expected,
+               "linger": True,  # run_processes stops it (in-process runs ignore it)
+               **({"start_delay": 1.0} if self.record else {})}
+        rec = 1 if self.record else 0
+        sim["expected_recorders"] = rec
+        out = {"blade_sim": {**sim, **self.sim}}
+        if not self.open_loop:
+            out["estimator"] = {**common, "expected_subscribers": 1 + rec, **self.estimator}
+            out["lqr"] = {**common, "expected_subscribers": 2 + rec, **self.lqr}
+        return out
+
+    def recorder_parameters(self) -> dict[str, Any]:
+        meta = {"loop.mode": self.mode, "loop.duration": f"{self.duration:g}",
+                "loop.seed": str(self.seed), "loop.open_loop": str(self.open_loop).lower(),
+                **self.metadata}
+        return {"output": str(self.record), "overwrite": self.overwrite,
+                "node_parameters": self.parameter_services,
+                "metadata": [f"{k}={v}" for k, v in meta.items()],
+                "attachments": [self.design_file], **self.recorder}

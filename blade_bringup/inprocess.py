@@ -1,0 +1,128 @@
+"""All loop nodes (and the recorder) in this process on one executor: `run_in_process`.
+
+The executor is `blade_ros.executor.LoopExecutor` unless ``LoopConfig.executor`` is ``rclpy``
+(rclpy's SingleThreadedExecutor, kept for comparisons and tests).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from .config import LoopConfig
+from .errors import LoopError
+from .summary import LoopSummary
+
+__all__ = ["run_in_process"]
+
+
+def _overrides(values: dict[str, Any]) -> list[Any]:
+    from rclpy.parameter import Parameter
+
+    return [Parameter(k, value=v) for k, v in values.items()]  # type: ignore[no-untyped-call]
+
+
+def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
+                   context: Any = None) -> LoopSummary:
+    """All nodes (+ the recorder) in this process on one executor (``cfg.executor``).
+
+    Args:
+        cfg: the run.
+        extra_nodes: callables ``f(context) -> Node`` added to the executor (tests' probes).
+        context: an initialised rclpy Context to use (default: a new one, shut down after).
+
+    Raises:
+        DesignMismatchError, NodeConfigError: from the nodes; LoopError: timeout, a refused
+        ``cfg.rt_priority``.
+    """
+    from blade_ros.rtsched import SchedulingError, realtime_priority
+
+    try:
+        with realtime_priority(cfg.rt_priority):
+            return _run_in_process(cfg, extra_nodes, context)
+    except SchedulingError as exc:
+        raise LoopError(str(exc)) from None
+
+
+def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
+                    ) -> LoopSummary:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.signals import SignalHandlerOptions
+
+    from blade_ros.executor import make_executor
+    from blade_ros.session import stop_on_signals
+    from blade_sim_node.node import BladeSimNode
+    from estimator_node.node import EstimatorNode
+    from lqr_node.node import LqrNode
+
+    own = context is None
+    ctx = Context() if context is None else context
+    if own:
+        rclpy.init(args=["blade_loop", "--ros-args", "--log-level", cfg.log_level], context=ctx,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    kinds = {"blade_sim": BladeSimNode, "estimator": EstimatorNode, "lqr": LqrNode}
+    nodes: list[Any] = []
+    rec: Any = None
+    t0 = time.monotonic()
+    try:
+        with stop_on_signals() as stop:
+            for name, values in cfg.node_parameters().items():
+                nodes.append(kinds[name](ctx, parameter_overrides=_overrides(values),
+                                         start_parameter_services=cfg.parameter_services))
+            sim = nodes[0]
+            executor = make_executor(ctx, cfg.executor)
+            for n in nodes:
+                executor.add_node(n)
+            extras = [f(ctx) for f in extra_nodes]
+            for n in extras:
+                executor.add_node(n)
+            if cfg.record:
+                rec = _in_process_recorder(ctx, cfg)
+                executor.add_node(rec.node)
+            end = time.monotonic() + cfg.wall_limit()
+            while not sim.finished and not stop["signal"]:
+                executor.spin_once(timeout_sec=0.1)
+                if time.monotonic() > end:
+                    msg = f"the loop did not finish within {cfg.wall_limit():g} s"
+                    raise LoopError(msg)
+            _settle(executor)
+            for n in nodes[1:]:
+                if n.fatal is not None:
+                    raise n.fatal
+            if sim.fatal is not None:
+                raise LoopError(str(sim.fatal))
+            if rec is not None:
+                rec.drain(executor)
+                rec.finalize()
+            for n in nodes:
+                n.close()
+            counters = {n.get_name(): n.counters() for n in nodes}
+            executor.shutdown()
+            return LoopSummary(counters["blade_sim"], counters.get("estimator"),
+                               counters.get("lqr"), time.monotonic() - t0,
+                               cfg.record, bool(stop["signal"]))
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        if rec is not None:
+            rec.node.destroy_node()
+        if own and ctx.ok():
+            rclpy.shutdown(context=ctx)
+
+
+def _settle(executor: Any, quiet: float = 0.1, limit: float = 2.0) -> None:
+    """Spin until ``quiet`` seconds pass without a callback (the last step's messages)."""
+    end = time.monotonic() + limit
+    while time.monotonic() < end:
+        t = time.monotonic()
+        executor.spin_once(timeout_sec=quiet)
+        if time.monotonic() - t >= 0.9 * quiet:
+            return
+
+
+def _in_process_recorder(ctx: Any, cfg: LoopConfig) -> Any:
+    """The recorder on this process's executor (`blade_ros.recorder.create_recorder`)."""
+    from blade_ros.recorder import create_recorder
+
+    return create_recorder(ctx, {**cfg.recorder_parameters(), "node_parameters": False})

@@ -1,0 +1,179 @@
+"""The design a loop node runs on, from its parameters.
+
+**Design source.** Parameter ``design_file`` (written by ``blade design -o``); when empty the
+design is computed at start-up from ``blade`` and the design parameters (the plant node needs
+only the digest of such a design, not the design itself). With a design file, a design
+parameter left at its "unset" default takes the file's value and an explicitly set one must
+equal it (else :class:`~blade_node_base.errors.NodeConfigError`).
+
+A node that receives a loop message of another design refuses it
+(:class:`~blade_node_base.errors.DesignMismatchError`, naming both digests): a loop whose
+nodes run different designs (a different blade, rate, structural damping, delay ...) never
+runs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from blade_ros.params import ParamSpec
+
+from .errors import NodeConfigError
+
+if TYPE_CHECKING:
+    from blade_model.blade import Blade
+    from blade_model.control import DesignParameters
+
+__all__ = ["DESIGN_PARAMETERS", "MODES", "NodeDesign", "design_parameters", "load_node_design"]
+
+FloatArray = NDArray[np.float64]
+
+#: Timing modes of the loop.
+MODES = ("lockstep", "realtime")
+
+#: Design parameters every node declares (unset sentinels: see the module docstring).
+DESIGN_PARAMETERS: dict[str, ParamSpec] = {
+    "design_file": ParamSpec("", "design file (.npz) from `blade design -o`; empty: compute "
+                             "the design at start-up from `blade` and the parameters below"),
+    "blade": ParamSpec("atr", "blade file or packaged blade name (used without design_file)"),
+    "modes": ParamSpec(0, "modes kept in the design model (0: design file's, else 13)"),
+    "rate_hz": ParamSpec(0.0, "loop rate in Hz (0: design file's, else 1000)"),
+    "structural_damping": ParamSpec(-1.0, "structural damping ratio zeta_s of plant and design "
+                                    "model (-1: design file's, else 0 as in the paper)"),
+    "delay_steps": ParamSpec(-1, "loop delay d in control periods the design compensates "
+                             "(-1: design file's, else 0)"),
+    "omega": ParamSpec([0.0], "rotor angular velocity WX,WY,WZ in rad/s ([0.0] = unset: the "
+                       "design file's, else the blade file's)"),
+    "mode": ParamSpec("lockstep", "timing mode: lockstep (sim waits for each command, sim "
+                      "time on /clock) | realtime (wall-clock steps, latest command)"),
+    "summary_file": ParamSpec("", "write the node's counters as JSON here at shutdown"),
+    "diagnostics_period": ParamSpec(1.0, "seconds (wall clock) between diagnostics messages"),
+    "burst_quiet": ParamSpec(1.0, "seconds without a rejected message that end a burst "
+                             "(rejections are logged once per burst)"),
+    "max_step_jump": ParamSpec(1000, "largest accepted forward jump of the step index k "
+                               "(a larger one is rejected as malformed)"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeDesign:
+    """The design a node runs on.
+
+    Attributes:
+        params: design parameters; digest: :func:`blade_model.control.digest`.
+        blade: the blade (from the design file or the blade file).
+        arrays: the design's arrays (``Ad, Bd, C, K, M, P_post`` ...); None when only the
+            digest was needed (the plant node without a design file).
+        source: where it came from (for messages).
+    """
+
+    params: DesignParameters
+    digest: str
+    blade: Blade
+    arrays: dict[str, FloatArray] | None
+    source: str
+
+    @property
+    def dt(self) -> float:
+        """The control period (s)."""
+        return self.params.dt
+
+    def array(self, name: str) -> FloatArray:
+        """One of the design's arrays (raises NodeConfigError when loaded without them)."""
+        if self.arrays is None:
+            msg = f"design {self.source} was loaded without its arrays"
+            raise NodeConfigError(msg)
+        return self.arrays[name]
+
+    def describe(self) -> str:
+        """One line naming the design and its parameters."""
+        p = self.params
+        om = "blade file's" if p.omega is None else ",".join(f"{x:g}" for x in p.omega)
+        return (f"design {self.digest[:12]} ({self.source}: blade {self.blade.name!r}, "
+                f"{p.modes} modes, {p.rate_hz:g} Hz, zeta_s={p.structural_damping:g}, "
+                f"delay_steps={p.delay_steps}, omega={om})")
+
+
+def design_parameters(values: Mapping[str, Any],
+                      base: DesignParameters | None = None) -> DesignParameters:
+    """DesignParameters from node parameter values (sentinels → ``base`` or the defaults).
+
+    Raises:
+        NodeConfigError: an explicitly set value contradicts ``base`` (the design file's).
+    """
+    from blade_model.control import DesignParameters
+
+    ref = DesignParameters() if base is None else base
+    omega_raw = [float(x) for x in values["omega"]]
+    explicit: dict[str, Any] = {}
+    if int(values["modes"]) != 0:
+        explicit["modes"] = int(values["modes"])
+    if float(values["rate_hz"]) != 0.0:
+        explicit["rate_hz"] = float(values["rate_hz"])
+    if float(values["structural_damping"]) != -1.0:
+        explicit["structural_damping"] = float(values["structural_damping"])
+    if int(values["delay_steps"]) != -1:
+        explicit["delay_steps"] = int(values["delay_steps"])
+    if omega_raw != [0.0]:
+        if len(omega_raw) != 3 or not all(math.isfinite(x) for x in omega_raw):
+            msg = f"parameter omega={omega_raw}: expected three finite numbers WX,WY,WZ"
+            raise NodeConfigError(msg)
+        explicit["omega"] = (omega_raw[0], omega_raw[1], omega_raw[2])
+    if base is not None:
+        for name, value in explicit.items():
+            if getattr(base, name) != value:
+                msg = (f"parameter {name}={value!r} contradicts the design file "
+                       f"({name}={getattr(base, name)!r}); leave it unset or use another "
+                       "design file")
+                raise NodeConfigError(msg)
+        return base
+    params = dataclasses.replace(ref, **explicit)
+    try:
+        params.validate()
+    except ValueError as exc:
+        raise NodeConfigError(str(exc)) from None
+    return params
+
+
+def load_node_design(values: Mapping[str, Any], need_arrays: bool) -> NodeDesign:
+    """The design named by a node's parameters (see the module docstring).
+
+    Raises:
+        NodeConfigError: unreadable design file, unknown blade, inconsistent parameters.
+    """
+    from blade_model.blade import load_blade
+    from blade_model.control import design, digest
+    from blade_model.designfile import DesignFileError, load_design
+    from blade_model.errors import BladeError
+    from blade_model.plant import build_plant
+
+    path = str(values["design_file"])
+    if path:
+        try:
+            df = load_design(path)
+        except DesignFileError as exc:
+            raise NodeConfigError(f"parameter design_file: {exc}") from None
+        params = design_parameters(values, df.params)
+        return NodeDesign(params, df.digest, df.blade, dict(df.arrays), path)
+    params = design_parameters(values)
+    try:
+        blade = load_blade(str(values["blade"]))
+    except (BladeError, OSError) as exc:
+        raise NodeConfigError(f"parameter blade: {exc}") from None
+    if not need_arrays:
+        return NodeDesign(params, digest(blade.digest(), params), blade, None,
+                          f"blade {values['blade']}")
+    try:
+        plant = build_plant(blade, None if params.omega is None else np.array(params.omega))
+        des = design(plant, params)
+    except (BladeError, ValueError) as exc:
+        raise NodeConfigError(f"design from blade {values['blade']!r}: {exc}") from None
+    arrays = {"Ad": des.Ad, "Bd": des.Bd, "C": des.C, "K": des.K, "M": des.M,
+              "P_post": des.P_post}
+    return NodeDesign(params, des.digest, blade, arrays, f"blade {values['blade']}")

@@ -1,0 +1,91 @@
+"""The process entry point of every loop node (``ros2 run <pkg> <exe>``).
+
+Every option is a ROS parameter: ``--ros-args -p name:=value``, ``--params-file FILE``,
+remapping (``-r from:=to``, ``-r __node:=name``) and ``-p use_sim_time:=true`` work as for
+any rclpy node. Exit codes: 0 clean, `EXIT_ERROR` 1, `EXIT_CONFIG` 2 (bad parameters, a
+refused real-time priority), `EXIT_DESIGN_MISMATCH` 4.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+from .errors import (
+    EXIT_CONFIG,
+    EXIT_DESIGN_MISMATCH,
+    EXIT_ERROR,
+    DesignMismatchError,
+    NodeConfigError,
+)
+
+if TYPE_CHECKING:
+    from rclpy.context import Context
+
+    from .node import LoopNode
+
+__all__ = ["entry_point", "run_main"]
+
+
+def entry_point(name: str, node_class: Callable[..., LoopNode]
+                ) -> Callable[[Sequence[str] | None], int]:
+    """The ``main(argv=None) -> exit code`` of a node package: runs ``node_class(context)``
+    in this process until SIGINT/SIGTERM or until it finishes (see :func:`run_main`)."""
+
+    def main(argv: Sequence[str] | None = None) -> int:
+        return run_main(name, node_class, argv)
+
+    main.__doc__ = f"Run the {name} node in this process; returns the exit code."
+    return main
+
+
+def run_main(name: str, factory: Callable[[Context], Any],
+             argv: Sequence[str] | None = None) -> int:
+    """Run one node in its own process until SIGINT/SIGTERM or until it finishes, on the
+    executor `blade_ros.executor.make_executor` gives (the lean `LoopExecutor` by default).
+
+    ``$BLADE_RT_PRIORITY`` (`blade_ros.rtsched`) > 0 runs every thread of the process under
+    SCHED_FIFO at that priority, set before rclpy starts its DDS threads (they inherit it).
+    """
+    from blade_ros.rtsched import SchedulingError, realtime_priority
+
+    try:
+        with realtime_priority():
+            return _run_node(name, factory, list(sys.argv if argv is None else argv))
+    except SchedulingError as exc:
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        return EXIT_CONFIG
+
+
+def _run_node(name: str, factory: Callable[[Context], Any], args: list[str]) -> int:
+    from blade_ros.executor import make_executor, profiled
+    from blade_ros.session import ros_session
+
+    code = 0
+    node: Any = None
+    with ros_session(args) as (context, stop):
+        try:
+            node = factory(context)
+        except NodeConfigError as exc:
+            print(f"{name}: {exc}", file=sys.stderr, flush=True)
+            return EXIT_CONFIG
+        executor = make_executor(context)
+        executor.add_node(node)
+        try:
+            with profiled(name):
+                while not stop["signal"] and not (node.finished and not node.linger):
+                    executor.spin_once(timeout_sec=0.1)
+        except DesignMismatchError as exc:
+            print(f"{name}: {exc}", file=sys.stderr, flush=True)
+            code = EXIT_DESIGN_MISMATCH
+        except NodeConfigError as exc:
+            print(f"{name}: {exc}", file=sys.stderr, flush=True)
+            code = EXIT_CONFIG
+        node.close()
+        if node.fatal is not None and code == 0:
+            print(f"{name}: {node.fatal}", file=sys.stderr, flush=True)
+            code = EXIT_ERROR
+        executor.shutdown()
+        node.destroy_node()
+    return code
