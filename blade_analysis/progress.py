@@ -28,6 +28,8 @@ class StderrProgress(Progress):
         self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
 
     def __call__(self, stage: str, fraction: float) -> None:
+        """Write ``stage`` at ``fraction`` (0…1): a bar redrawn in place on a terminal, else a
+        plain line per 25 %."""
         frac = min(max(fraction, 0.0), 1.0)
         if stage != self._stage:
             if self._stage is not None and self._tty:

@@ -63,6 +63,7 @@ class LoopConfig:
             raise ValueError(msg)
 
     def wall_limit(self) -> float:
+        """Wall-clock limit of the run (s): ``timeout``, else 120 + 60 x duration."""
         return self.timeout if self.timeout is not None else 120.0 + 60.0 * self.duration
 
     def node_parameters(self) -> dict[str, dict[str, Any]]:
@@ -82,6 +83,7 @@ class LoopConfig:
         return out
 
     def recorder_parameters(self) -> dict[str, Any]:
+        """ROS parameters of the recorder: output, node parameters, metadata, design attached."""
         meta = {"loop.mode": self.mode, "loop.duration": f"{self.duration:g}",
                 "loop.seed": str(self.seed), "loop.open_loop": str(self.open_loop).lower(),
                 **self.metadata}

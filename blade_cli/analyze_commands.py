@@ -50,6 +50,7 @@ def _table(doc: dict[str, object]) -> str:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
+    """Run `blade analyze` (identification, comparison, report); returns the exit code."""
     from blade_analysis.errors import AnalysisError
     from blade_analysis.identify import Settings
     from blade_analysis.progress import Progress, StderrProgress, quiet

@@ -66,6 +66,7 @@ def register(sub: Subcommands) -> None:
 
 
 def cmd_design(args: argparse.Namespace) -> int:
+    """Run `blade design`; returns the exit code."""
     try:
         return _design(args)
     except (BladeError, ValueError) as exc:
@@ -133,6 +134,7 @@ def _design(args: argparse.Namespace) -> int:
 
 
 def cmd_controllability(args: argparse.Namespace) -> int:
+    """Run `blade controllability`; returns the exit code."""
     try:
         return _controllability(args)
     except (BladeError, ValueError) as exc:

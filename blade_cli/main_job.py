@@ -46,6 +46,7 @@ def _blade(*args: str) -> list[str]:
 
 
 def cmd_main_job(args: argparse.Namespace) -> int:
+    """Run `blade main-job`, each step a `blade` subprocess; returns the failed step's code."""
     out = Path(args.output)
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -79,14 +79,17 @@ def _guard(func: Any, args: argparse.Namespace) -> int:
 
 
 def cmd_modes(args: argparse.Namespace) -> int:
+    """Run `blade modes`; returns the exit code."""
     return _guard(_modes, args)
 
 
 def cmd_steady(args: argparse.Namespace) -> int:
+    """Run `blade steady`; returns the exit code."""
     return _guard(_steady_cmd, args)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    """Run `blade validate`; returns the exit code."""
     return _guard(_validate, args)
 
 

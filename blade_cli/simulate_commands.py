@@ -93,6 +93,7 @@ def register(sub: Subcommands) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    """Run `blade simulate`; returns the exit code (2: bad input, 1: no convergence)."""
     try:
         return _simulate(args)
     except BladeFileError as exc:

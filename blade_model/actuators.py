@@ -58,9 +58,11 @@ class ActuatorLayout:
 
     @property
     def n_actuators(self) -> int:
+        """Number of actuator channels (stations x AFCs per station)."""
         return self.stations * self.afcs_per_station
 
     def channel_names(self) -> list[str]:
+        """Channel names ``s<station>:<AFC>``, station-major."""
         return [f"s{s + 1}:{AFC_NAMES[j]}" for s in range(self.stations) for j in range(4)]
 
     def station_of_elements(self, n_elements: int) -> NDArray[np.intp]:

@@ -113,6 +113,7 @@ class SimulatedPlant:
 
     @property
     def ua(self) -> FloatArray:
+        """(n_act,) actuator voltages now (V)."""
         raise NotImplementedError
 
     def _sensors(self) -> FloatArray:
@@ -184,6 +185,7 @@ class SimulatedLinearPlant(SimulatedPlant):
 
     @property
     def ua(self) -> FloatArray:
+        """(n_act,) actuator voltages now (V): the ua states of the plant."""
         out: FloatArray = self.s[self.n_modal:]
         return out
 
@@ -196,6 +198,8 @@ class SimulatedLinearPlant(SimulatedPlant):
         self.s = self.Ad @ self.s + self.Bd @ u
 
     def node_states(self) -> FloatArray:
+        """(len(observe_nodes), 12) (F, M, V, Ω) perturbation at the observed nodes, from the
+        modal states."""
         x = self.basis @ self.s[: self.n_modal]
         xn = nodal_values(self.plant.disc, x, np.zeros(6), np.zeros(6))
         out: FloatArray = xn[[n - 1 for n in self.observe_nodes]]
@@ -229,6 +233,7 @@ class SimulatedNonlinearPlant(SimulatedPlant):
 
     @property
     def ua(self) -> FloatArray:
+        """(n_act,) actuator voltages now (V)."""
         return np.asarray(self.sim.ua, dtype=float)
 
     def _sensors(self) -> FloatArray:
@@ -240,6 +245,8 @@ class SimulatedNonlinearPlant(SimulatedPlant):
         self.sim.step(applied, w)
 
     def node_states(self) -> FloatArray:
+        """(len(observe_nodes), 12) (F, M, V, Ω) perturbation about the steady state at the
+        observed nodes."""
         d = self.sim.nodal - self._nodal_ss
         out: FloatArray = d[[n - 1 for n in self.observe_nodes]]
         return out
@@ -263,6 +270,7 @@ class KalmanEstimator:
 
     @classmethod
     def from_design(cls, des: Design) -> KalmanEstimator:
+        """The filter of ``des`` (its Ad, Bd, C and gain M), started from x̂ = 0."""
         return cls(des.Ad, des.Bd, des.C, des.M, float(np.trace(des.P_post)))
 
     def step(self, us: FloatArray | None, applied: FloatArray | None) -> FloatArray:

@@ -92,6 +92,7 @@ class StructuralDamping:
 
     @property
     def enabled(self) -> bool:
+        """Whether any structural damping term is set."""
         return self.time_constant > 0 or self.mass_coefficient > 0
 
     def with_reference(self, nodal: FloatArray) -> StructuralDamping:

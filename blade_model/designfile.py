@@ -55,6 +55,7 @@ class DesignFile:
 
     @property
     def dt(self) -> float:
+        """Sample time of the design (s)."""
         return self.params.dt
 
 

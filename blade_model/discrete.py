@@ -73,7 +73,9 @@ class ResidualCorrection(Protocol):
     :class:`blade_model.nonlinear.LinearCorrection`; only G enters the linear model."""
 
     @property
-    def gain(self) -> FloatArray: ...
+    def gain(self) -> FloatArray:
+        """G (12N, 12N)."""
+        ...
 
 
 class LinearStepper:
@@ -92,10 +94,12 @@ class LinearStepper:
 
     @property
     def dt(self) -> float:
+        """Sample time (s)."""
         return self.system.dt
 
     @property
     def t(self) -> float:
+        """Time of the current state (s)."""
         return self.k * self.system.dt
 
     def step(self, u: FloatArray) -> FloatArray:
@@ -105,6 +109,7 @@ class LinearStepper:
         return self.s
 
     def output(self) -> FloatArray:
+        """The output y = C s of the current state."""
         out: FloatArray = self.system.C @ self.s
         return out
 

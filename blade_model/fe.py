@@ -69,14 +69,17 @@ class Discretization:
 
     @property
     def n_elements(self) -> int:
+        """Number of elements N."""
         return int(self.dl.shape[0])
 
     @property
     def n_unknowns(self) -> int:
+        """Number of unknowns, 12N."""
         return 12 * self.n_elements
 
     @property
     def n_actuators(self) -> int:
+        """Number of actuator channels."""
         return int(self.actuation.shape[2])
 
     @property
@@ -286,6 +289,7 @@ class Assembler:
 
     @classmethod
     def for_disc(cls, disc: Discretization) -> Assembler:
+        """The scatter pattern of ``disc`` (prescribed nodal values left out)."""
         n = disc.n_elements
         cols_e = np.concatenate([disc.index[:-1], disc.index[1:]], axis=1)  # (N, 24)
         rows = np.broadcast_to((12 * np.arange(n))[:, None, None] + np.arange(12)[None, :, None],

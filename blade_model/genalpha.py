@@ -77,28 +77,35 @@ class AlphaParameters:
 
     @property
     def alpha_m(self) -> float:
+        """α_m = (3 − ρ∞) / (2 (1 + ρ∞))."""
         return 0.5 * (3.0 - self.rho_inf) / (1.0 + self.rho_inf)
 
     @property
     def alpha_f(self) -> float:
+        """α_f = 1 / (1 + ρ∞)."""
         return 1.0 / (1.0 + self.rho_inf)
 
     @property
     def gamma(self) -> float:
+        """Gamma γ = 1/2 + α_m − α_f (second-order accuracy)."""
         return 0.5 + self.alpha_m - self.alpha_f
 
 
 class Factorization(Protocol):
     """A factorized Newton matrix."""
 
-    def solve(self, rhs: FloatArray) -> FloatArray: ...
+    def solve(self, rhs: FloatArray) -> FloatArray:
+        """Solution x of ``A x = rhs`` for the factorized A."""
+        ...
 
 
 class Problem(Protocol):
     """A first-order implicit system R(z, ż, t) = 0 for :class:`GeneralizedAlpha`."""
 
     @property
-    def size(self) -> int: ...
+    def size(self) -> int:
+        """Number of unknowns of z."""
+        ...
 
     def residual(self, z: FloatArray, zdot: FloatArray, t: float) -> FloatArray:
         """R (size,)."""
@@ -128,6 +135,7 @@ class DenseLU:
             raise np.linalg.LinAlgError(msg)
 
     def solve(self, rhs: FloatArray) -> FloatArray:
+        """Solution x of ``A x = rhs`` (LAPACK getrs)."""
         out, _ = lapack.dgetrs(self.lu, self.piv, rhs)
         return np.asarray(out)
 
@@ -144,6 +152,7 @@ class BandedLU:
             raise np.linalg.LinAlgError(msg)
 
     def solve(self, rhs: FloatArray) -> FloatArray:
+        """Solution x of ``A x = rhs`` (LAPACK gbtrs)."""
         out, _ = lapack.dgbtrs(self.lu, self.kl, self.ku, rhs, self.piv)
         return np.asarray(out)
 
@@ -159,6 +168,7 @@ class SparseLU:
             raise np.linalg.LinAlgError(msg) from None
 
     def solve(self, rhs: FloatArray) -> FloatArray:
+        """Solution x of ``A x = rhs`` (SuperLU)."""
         return np.asarray(self.lu.solve(rhs))
 
 
@@ -331,9 +341,11 @@ class LinearProblem:
 
     @property
     def size(self) -> int:
+        """Number of unknowns n."""
         return int(self.A.shape[0])
 
     def residual(self, z: FloatArray, zdot: FloatArray, t: float) -> FloatArray:
+        """R = E ż + A z − b(t), (n,)."""
         r: FloatArray = self.E @ zdot + self.A @ z
         if self.forcing is not None:
             r = r - self.forcing(t)
@@ -341,13 +353,16 @@ class LinearProblem:
 
     def factor(self, z: FloatArray, zdot: FloatArray, t: float, c_z: float,
                c_zdot: float) -> Factorization:
+        """Dense LU of ``c_z A + c_zdot E``."""
         del z, zdot, t
         return DenseLU(c_z * self.A + c_zdot * self.E)
 
     def scale(self, z: FloatArray) -> FloatArray:
+        """(n,) the largest |z| (at least 1e-300) for every unknown."""
         return np.full(z.shape, max(float(np.abs(z).max(initial=0.0)), 1e-300))
 
     def initial_rate(self, z: FloatArray, t: float) -> FloatArray:
+        """A consistent ż at (z, t) (see :class:`RateSolver`)."""
         b = np.zeros(self.size) if self.forcing is None else self.forcing(t)
         return RateSolver(self.E, self.A).solve(b - self.A @ z)
 
@@ -376,6 +391,8 @@ class RateSolver:
             self._pinv = np.linalg.pinv(mat, rcond=1e-12)
 
     def solve(self, rhs: FloatArray) -> FloatArray:
+        """The rate ż with ``E ż = rhs`` on the differential rows and ``A ż = 0`` on the algebraic
+        ones (minimum norm if the matrix is singular)."""
         b = np.array(rhs, dtype=float)
         b[self.algebraic] = 0.0
         if self._lu is not None:

@@ -34,6 +34,7 @@ class StateSpace:
 
     @property
     def n_states(self) -> int:
+        """Number of states."""
         return int(self.A.shape[0])
 
 
@@ -60,10 +61,12 @@ class LinearModel:
 
     @property
     def n_x(self) -> int:
+        """Number of unknowns, 12N."""
         return int(self.JX.shape[0])
 
     @property
     def n_actuators(self) -> int:
+        """Number of actuator channels."""
         return int(self.Jua.shape[1])
 
     def input_matrices(self) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -59,15 +59,18 @@ class Modes:
 
     @property
     def frequency_rad_s(self) -> FloatArray:
+        """Natural frequencies (rad/s) of the modes, |λ|."""
         out: FloatArray = np.abs(self.eigenvalues)
         return out
 
     @property
     def frequency_hz(self) -> FloatArray:
+        """Natural frequencies (Hz) of the modes."""
         return self.frequency_rad_s / (2 * np.pi)
 
     @property
     def damping_ratio(self) -> FloatArray:
+        """Damping ratios of the modes, −Re λ / |λ|."""
         out: FloatArray = -self.eigenvalues.real / np.abs(self.eigenvalues)
         return out
 
@@ -261,6 +264,7 @@ class ModalModel:
 
     @property
     def n_modes(self) -> int:
+        """Number of kept modes."""
         return len(self.modes)
 
     @property

@@ -141,6 +141,7 @@ class LinearCorrection:
     @classmethod
     def pole_correction(cls, lin: LinearModel, structural_damping: float = 0.0
                         ) -> LinearCorrection:
+        """The pole correction (Section 3.2) of ``lin``: poles at ζs, about its steady state."""
         from .modal import modal_correction
 
         k = modal_correction(lin, structural_damping=structural_damping)
@@ -236,6 +237,7 @@ class BladeProblem:
 
     @property
     def size(self) -> int:
+        """Number of unknowns: 12N, + 6 tip values with a dead tip load."""
         return self.n_x + (6 if self.dead else 0)
 
     # ---- nodal values
@@ -307,6 +309,7 @@ class BladeProblem:
         return f
 
     def residual(self, z: FloatArray, zdot: FloatArray, t: float) -> FloatArray:
+        """R (size,): Eq. (15) of every element (with the correction term), the dead tip rows."""
         exc = self.excitation(t)
         xn = self.nodal(z, exc.root)
         xd = self.nodal(zdot, exc.root_dot, np.zeros(6))
@@ -361,6 +364,7 @@ class BladeProblem:
 
     def factor(self, z: FloatArray, zdot: FloatArray, t: float, c_z: float,
                c_zdot: float) -> Factorization:
+        """Factorization of ``c_z ∂R/∂z + c_zdot ∂R/∂ż`` (dense, banded or sparse: ``solver``)."""
         exc = self.excitation(t)
         vals, xn = self._blocks(z, zdot, exc, c_z, c_zdot)
         size = self.size
@@ -532,10 +536,12 @@ class NonlinearStepper:
 
     @property
     def dt(self) -> float:
+        """Time step (s)."""
         return self.integrator.dt
 
     @property
     def t(self) -> float:
+        """Time of the current state (s)."""
         return self.integrator.t
 
     @property
@@ -545,6 +551,7 @@ class NonlinearStepper:
 
     @property
     def ua(self) -> FloatArray:
+        """(n_act,) actuator voltages now (V), ramped at u̇a within the step."""
         return self._ua0 + (self.t - self._t_k) * self._ua_dot
 
     @property

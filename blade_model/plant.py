@@ -43,16 +43,19 @@ class Plant:
 
     @property
     def layout(self) -> ActuatorLayout:
+        """The blade's actuator layout."""
         assert self.blade.actuators is not None
         return self.blade.actuators
 
     @property
     def sensors(self) -> SensorSpec:
+        """The blade's sensors."""
         assert self.blade.sensors is not None
         return self.blade.sensors
 
     @property
     def omega(self) -> FloatArray:
+        """Root angular velocity of the steady state, b frame (rad/s)."""
         return self.steady.motion.angular_velocity
 
     def modal_model(self, n_modes: int | None = None, *,

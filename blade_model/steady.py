@@ -57,9 +57,11 @@ class Loads:
 
     @property
     def has_dead_tip_load(self) -> bool:
+        """Whether a dead tip force or moment is set."""
         return bool(np.any(self.tip_force) or np.any(self.tip_moment))
 
     def scaled(self, lam: float) -> Loads:
+        """The loads times ``lam`` (a load-continuation step)."""
         return Loads(
             None if self.w is None else lam * self.w,
             None if self.ua is None else lam * self.ua,
@@ -93,6 +95,7 @@ class SteadyState:
 
     @property
     def ua(self) -> FloatArray:
+        """(n_act,) actuator voltages of the operating point (V; zeros if none)."""
         return _ua(self.disc, self.loads)
 
     @property
@@ -107,6 +110,7 @@ class SteadyState:
                               np.asarray(st.kappa))
 
     def jacobians(self) -> Jacobians:
+        """Jacobians of the assembled residual at the steady state (Eq. 19)."""
         return assemble_jacobians(self.disc, self.nodal, self.ua)
 
 

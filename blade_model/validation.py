@@ -61,10 +61,12 @@ class Table2Row:
 
     @property
     def diff_present_pct(self) -> float:
+        """Difference of ours from the paper's 'present' value (%)."""
         return 100.0 * (self.ours - self.paper_present) / self.paper_present
 
     @property
     def diff_exact_pct(self) -> float:
+        """Difference of our converged value from the paper's exact one (%)."""
         return 100.0 * (self.ours_converged - self.paper_exact) / self.paper_exact
 
 

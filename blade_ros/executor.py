@@ -88,11 +88,13 @@ class LoopExecutor:
         return True
 
     def remove_node(self, node: Node) -> None:
+        """Stop managing ``node``'s callbacks (no-op if it is not listed)."""
         if node in self._nodes:
             self._nodes.remove(node)
             self._dirty = True
 
     def get_nodes(self) -> list[Node]:
+        """The nodes of this executor."""
         return list(self._nodes)
 
     def wake(self) -> None:
@@ -113,6 +115,7 @@ class LoopExecutor:
 
     # -- spinning --------------------------------------------------------------------------
     def spin(self) -> None:
+        """Run :meth:`spin_once` until the context shuts down or :meth:`shutdown` is called."""
         while self.context.ok() and not self._is_shutdown:
             self.spin_once()
 

@@ -432,6 +432,7 @@ class BladeSimNode(LoopNode):
                 "Omega": r[9:12].tolist()}
 
     def counters(self) -> dict[str, Any]:
+        """The node's counters (diagnostics values and the summary file)."""
         wall = None
         if self.started_at is not None:
             wall = (self.finished_at or time.monotonic()) - self.started_at
@@ -453,6 +454,7 @@ class BladeSimNode(LoopNode):
         }
 
     def status(self) -> tuple[int, str]:
+        """(level 0 OK / 1 WARN / 2 ERROR, message): WARN on rejected commands, deadline misses."""
         if self.error:
             return 2, self.error
         if self.started_at is None:

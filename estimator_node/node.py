@@ -170,6 +170,7 @@ class EstimatorNode(LoopNode):
 
     # -- reporting -------------------------------------------------------------------------
     def counters(self) -> dict[str, Any]:
+        """The node's counters (diagnostics values and the summary file)."""
         return {
             "node": "estimator", "mode": self.mode, "design": self.design.digest,
             "estimates": self.estimates, "last_step": self.last_k,
@@ -179,6 +180,8 @@ class EstimatorNode(LoopNode):
         }
 
     def status(self) -> tuple[int, str]:
+        """(level 0 OK / 1 WARN / 2 ERROR, message): WARN on rejected messages, predict-only
+        steps or unknown commands."""
         if self.burst.total or self.kf.predict_only or self.command_unknown:
             return 1, (f"step {self.last_k}; rejected {self.burst.total}, predict-only "
                        f"{self.kf.predict_only}, command unknown {self.command_unknown}")

@@ -234,6 +234,7 @@ class LqrNode(LoopNode):
 
     # -- reporting -------------------------------------------------------------------------
     def counters(self) -> dict[str, Any]:
+        """The node's counters (diagnostics values and the summary file)."""
         return {
             "node": "lqr", "mode": self.mode, "design": self.design.digest,
             "commands": self.commands, "last_step": self.decided,
@@ -247,6 +248,8 @@ class LqrNode(LoopNode):
         }
 
     def status(self) -> tuple[int, str]:
+        """(level 0 OK / 1 WARN / 2 ERROR, message): WARN while the watchdog is tripped or on
+        rejected estimates."""
         if self.watchdog.tripped:
             return 1, (f"WATCHDOG: no fresh estimate since step {self._reference()}; "
                        f"commanding zero rate / ua decay (step {self.decided})")
