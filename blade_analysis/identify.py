@@ -17,8 +17,6 @@ import itertools
 import numpy as np
 
 from .errors import AnalysisError
-from .ident import FloatArray, ModalSet, MoespGram, correlations, era, moesp, window_gram
-from .ident import channel_scales as _scales
 from .progress import Progress, quiet
 from .stabilization import (
     Diagram,
@@ -28,6 +26,8 @@ from .stabilization import (
     select_modes,
     stabilization,
 )
+from .subspace import FloatArray, ModalSet, MoespGram, correlations, era, moesp, window_gram
+from .subspace import channel_scales as _scales
 
 __all__ = ["IO", "OUTPUT_ONLY", "Identification", "Settings", "identify_io",
            "identify_output_only"]
@@ -63,6 +63,7 @@ class Settings:
     criteria: StabilityCriteria = dataclasses.field(default_factory=StabilityCriteria)
 
     def orders(self, n_max: int) -> list[int]:
+        """Model orders of the stabilization diagram: ``min_order`` to ``min(n_max, max_order)``."""
         top = min(n_max, self.max_order)
         return list(range(self.min_order, top + 1, self.order_step))
 
@@ -89,6 +90,7 @@ class Identification:
 
     @property
     def duration_s(self) -> float:
+        """Length of the record (s)."""
         return self.n_samples * self.dt
 
 

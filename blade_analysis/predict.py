@@ -32,9 +32,9 @@ from blade_model.discrete import zoh
 from blade_model.plant import Plant
 from blade_model.validation import blade_modes
 
-from .ident import ComplexArray, FloatArray, normalize_shapes
 from .progress import Progress, quiet
 from .stabilization import mac
+from .subspace import ComplexArray, FloatArray, normalize_shapes
 
 __all__ = [
     "Campbell",

@@ -32,7 +32,7 @@ from blade_model.blade import Blade, blade_from_dict, parse_yaml
 from blade_model.designfile import DesignFile, DesignFileError, load_design
 
 from .errors import AnalysisError
-from .ident import FloatArray
+from .subspace import FloatArray
 
 if TYPE_CHECKING:
     from blade_model.closed_loop import LoopResult
@@ -75,10 +75,12 @@ class RunData:
 
     @property
     def n_samples(self) -> int:
+        """Number of samples of the run."""
         return int(self.us.shape[0])
 
     @property
     def duration_s(self) -> float:
+        """Length of the run (s)."""
         return self.n_samples * self.dt
 
     def head(self, seconds: float) -> RunData:

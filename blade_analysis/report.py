@@ -40,9 +40,6 @@ from .stabilization import label_modes
 
 __all__ = ["Analysis", "analyze", "build_report", "json_summary", "mode_rows", "write_report"]
 
-PROJECT = Path(__file__).resolve().parent.parent
-
-
 @dataclasses.dataclass(frozen=True)
 class Analysis:
     """Everything the report shows.

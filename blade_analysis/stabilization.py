@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from .ident import ComplexArray, FloatArray, ModalSet
+from .subspace import ComplexArray, FloatArray, ModalSet
 
 __all__ = [
     "NEW",
@@ -91,6 +91,7 @@ class Diagram:
 
     @property
     def orders(self) -> list[int]:
+        """The model order of each set, increasing."""
         return [s.order for s in self.sets]
 
 
@@ -147,6 +148,7 @@ class IdentifiedMode:
     label_mac: float = float("nan")
 
     def replace(self, **changes: object) -> IdentifiedMode:
+        """A copy with the given fields changed (e.g. standard errors, label)."""
         return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
 
 

@@ -70,9 +70,11 @@ class DesignParameters:
 
     @property
     def dt(self) -> float:
+        """Sample time of the loop (s)."""
         return 1.0 / self.rate_hz
 
     def as_dict(self) -> dict[str, Any]:
+        """The parameters as a plain dict (what :func:`digest` hashes)."""
         return dataclasses.asdict(self)
 
     def validate(self) -> None:
@@ -97,7 +99,7 @@ class DesignParameters:
 
 
 def continuous_poles(z: ComplexArray, dt: float) -> ComplexArray:
-    """s = ln(z)/dt for discrete poles z."""
+    """Continuous poles s = ln(z)/dt of the discrete poles z."""
     out: ComplexArray = np.log(z.astype(complex)) / dt
     return out
 
@@ -212,10 +214,12 @@ class Design:
 
     @property
     def kept(self) -> Modes:
+        """The kept modes of the reduced model."""
         return self.model.modes
 
     @property
     def n_x(self) -> int:
+        """Number of states x of the design model (2 per kept mode + the ua states)."""
         return int(self.Ad.shape[0])
 
 
@@ -362,6 +366,7 @@ class Spillover:
 
     @property
     def stable(self) -> bool:
+        """Whether the discrete closed loop is stable (spectral radius < 1)."""
         return self.max_abs_pole < 1.0
 
 

@@ -30,7 +30,8 @@ def tilde(a: Array) -> Array:
 
 
 def _coefficients(phi: Array) -> tuple[Array, Array, Array]:
-    """sin θ/θ, (1-cos θ)/θ², (θ - sin θ)/θ³ for θ = |φ|, with series near zero."""
+    """The coefficients sin θ/θ, (1-cos θ)/θ², (θ - sin θ)/θ³ for θ = |φ|, with series near
+    zero."""
     t2 = np.einsum("...i,...i->...", phi, phi)
     small = np.abs(t2) < _SMALL**2
     t2s = np.where(small, 1.0, t2)

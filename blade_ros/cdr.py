@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from blade_ros.errors import BladeRosError
+
 __all__ = ["CdrError", "flat_decoder", "flat_encoder", "flat_fields", "stamp_and_step"]
 
 _LE = struct.Struct("<iII")
@@ -35,7 +37,7 @@ _ARRAY = {"float64[]": ("<f8", 8), "uint32[]": ("<u4", 4)}
 _HEAD = [("std_msgs/Header", "header"), ("uint64", "k")]
 
 
-class CdrError(ValueError):
+class CdrError(BladeRosError, ValueError):
     """The bytes are not a CDR message starting with a Header and a uint64 step index."""
 
 

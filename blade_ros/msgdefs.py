@@ -1,7 +1,7 @@
-"""Message definitions as rosbag2 stores them in MCAP, and the RIHS01 type hashes.
+r"""Message definitions as rosbag2 stores them in MCAP, and the RIHS01 type hashes.
 
 The MCAP schema of a ROS 2 type is its ``.msg`` text followed, for every nested type not yet
-written (recursively, in order of first appearance), by ``"\\n" + "=" * 80 + "\\nMSG: pkg/Type\\n"``
+written (recursively, in order of first appearance), by ``"\n" + "=" * 80 + "\nMSG: pkg/Type\n"``
 and that type's ``.msg`` text — the format of rosbag2's ``LocalMessageDefinitionSource``.
 Definitions are read from the installed interface packages (``<prefix>/share/<pkg>/msg/``,
 searched in ``AMENT_PREFIX_PATH`` and then ``sys.prefix``), so the text is exactly the files

@@ -17,8 +17,11 @@ from typing import Any
 
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[dict[str, int]]:
-    """``with stop_on_signals() as stop:`` — SIGINT/SIGTERM set ``stop["signal"]`` to the
-    signal number instead of interrupting; the previous handlers are restored on exit."""
+    """A stop flag for a spin loop (``with ... as stop``).
+
+    SIGINT/SIGTERM set ``stop["signal"]`` to the signal number instead of interrupting; the
+    previous handlers are restored on exit.
+    """
     stop = {"signal": 0}
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
@@ -34,9 +37,12 @@ def stop_on_signals() -> Iterator[dict[str, int]]:
 
 @contextlib.contextmanager
 def ros_session(args: Sequence[str]) -> Iterator[tuple[Any, dict[str, int]]]:
-    """``with ros_session(argv) as (context, stop):`` — init rclpy on a new Context with
-    ``args`` (ROS arguments included); ``stop["signal"]`` becomes the signal number on
-    SIGINT/SIGTERM; rclpy is shut down (if still running) and handlers restored on exit."""
+    """One process's rclpy session (``with ... as (context, stop)``).
+
+    Initialises rclpy on a new Context with ``args`` (ROS arguments included);
+    ``stop["signal"]`` becomes the signal number on SIGINT/SIGTERM; rclpy is shut down (if
+    still running) and handlers restored on exit.
+    """
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions

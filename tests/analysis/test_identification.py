@@ -8,7 +8,6 @@ import pytest
 from numpy.lib.stride_tricks import sliding_window_view
 
 from blade_analysis.errors import AnalysisError
-from blade_analysis.ident import correlations, era, lag_sums, moesp, moesp_gram, window_gram
 from blade_analysis.identify import Settings, identify_io, identify_output_only
 from blade_analysis.stabilization import (
     STABLE,
@@ -18,6 +17,7 @@ from blade_analysis.stabilization import (
     select_modes,
     stabilization,
 )
+from blade_analysis.subspace import correlations, era, lag_sums, moesp, moesp_gram, window_gram
 from blade_analysis.synthetic import modal_truth, simulate
 
 # Modes 12-250 Hz including ζ = 0.008 and 0.05: the range the identification must cover.

@@ -1,20 +1,24 @@
-"""Modal identification: OKID/ERA (input–output) and SSI-COV (output-only).
+"""Subspace primitives of the modal identification: PO-MOESP / CVA (input–output) and
+SSI-COV (output-only, ERA on output correlations).
 
-Both methods end in the same realization step, the Eigensystem Realization Algorithm (ERA) on
-a sequence of ``(n_out, n_ref)`` matrices ``Y_1, Y_2, …`` that behave like ``C A^{j-1} G``:
-
-- **input–output (OKID/ERA)**: ``Y_j`` are the system Markov parameters (impulse response)
-  from the measured input u (the recorded disturbance w) to the outputs y (the sensor
-  voltages us), recovered from a least-squares ARX/observer model of order p (Juang's OKID):
-  ``y_k = Σ_{j=1..p} (Θu_j u_{k-j} + Θy_j y_{k-j}) + e_k`` and then
-  ``Y_k = Θu_k + Σ_{i=1..min(k-1,p)} Θy_i Y_{k-i}`` (Θ·_k = 0 for k > p). There is no direct
-  term: w_k acts over [k, k+1) and us_k is measured before it.
-- **output-only (SSI-COV)**: ``Y_j`` are the output correlations ``R_j = E[y_{k+j} y_kᵀ]``
-  (references: all outputs or a subset).
-
-ERA: block Hankel ``H0 = [Y_{i+j+1}]``, ``H1 = [Y_{i+j+2}]`` (i < rows, j < cols),
-``H0 = U Σ Vᵀ``; for model order n, ``A = Σn^{-1/2} Unᵀ H1 Vn Σn^{-1/2}`` and
-``C = (Un Σn^{1/2})[:n_out]``. Every order of a stabilization diagram comes from one SVD.
+- **input–output (PO-MOESP / CVA, covariance form)**: :func:`moesp_gram` compresses a record
+  into the Gram matrix of its stacked past/future windows (:func:`window_gram`), and
+  :func:`moesp` projects the future outputs onto the past (inputs and outputs) given the
+  future inputs; the column space of the weighted projection is the extended observability
+  matrix, ``A`` follows by shift invariance (:func:`shift_invariance`). PO-MOESP:
+  Verhaegen, "Identification of the deterministic part of MIMO state space models given in
+  innovations form from input-output data", Automatica 30 (1994); CVA weighting: Larimore,
+  "Canonical variate analysis in identification, filtering and adaptive control", IEEE CDC
+  (1990); both in Van Overschee & De Moor, *Subspace Identification for Linear Systems*
+  (1996). Consistent in open loop: the past is the instrument.
+- **output-only (SSI-COV)**: the output correlations ``R_j = E[y_{k+j} y_kᵀ]``
+  (:func:`correlations`, references: all outputs or a subset) behave like ``C A^{j-1} G``;
+  the Eigensystem Realization Algorithm (:func:`era`; Juang & Pappa, J. Guidance 8 (1985))
+  realizes them: block Hankel ``H0 = [R_{i+j+1}]``, ``H1 = [R_{i+j+2}]`` (i < rows,
+  j < cols), ``H0 = U Σ Vᵀ``; for model order n, ``A = Σn^{-1/2} Unᵀ H1 Vn Σn^{-1/2}`` and
+  ``C = (Un Σn^{1/2})[:n_out]``. Every order of a stabilization diagram comes from one SVD
+  (Peeters & De Roeck, "Reference-based stochastic subspace identification for output-only
+  modal analysis", Mech. Syst. Signal Process. 13 (1999)).
 
 Conventions: time series y (n_samples, n_out), u (n_samples, n_in), sample k at t = k·dt;
 continuous poles ``s = ln(z)/dt``; a mode is a pole with Im s > 0, natural frequency |s|/2π,
@@ -151,10 +155,12 @@ class MoespGram:
 
     @property
     def n_in(self) -> int:
+        """Number of measured input channels."""
         return int(self.su.shape[0])
 
     @property
     def n_out(self) -> int:
+        """Number of output channels."""
         return int(self.sy.shape[0])
 
 
