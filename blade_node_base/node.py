@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 from blade_ros.params import ParamSpec, declare
 
-from .checks import BurstLog
+from .checks import BurstLog, FloatArray, check_vector
 from .design import DESIGN_PARAMETERS, MODES, NodeDesign, load_node_design
 from .errors import DesignMismatchError, NodeConfigError
 from .wire import pub_options
@@ -103,6 +103,17 @@ class LoopNode(Node):
             self.burst.reject("step_jump", f"{topic} k={k}: jumps {k - last} steps after {last}")
             return False
         return True
+
+    def accept_vector(self, topic: str, digest: str, k: int, values: Any, length: int,
+                      field: str) -> FloatArray | None:
+        """The ``field`` vector of message ``k`` on ``topic``, after the design check
+        (:meth:`check_digest`); None when it is not a finite vector of ``length`` (the
+        rejection is counted and logged once per burst)."""
+        self.check_digest(digest, topic)
+        arr, reason, detail = check_vector(values, length, field)
+        if arr is None:
+            self.burst.reject(reason, f"{topic} k={k}: {detail}")
+        return arr
 
     def check_digest(self, frame_digest: str, topic: str) -> None:
         """Refuse a message of another design: raises :class:`DesignMismatchError`."""

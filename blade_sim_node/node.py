@@ -30,7 +30,7 @@ import numpy as np
 
 from blade_model.closed_loop import NoiseSpec, simulated_plant
 from blade_model.names import DIRECTIONS, PLANT_KINDS
-from blade_node_base.checks import check_vector, percentiles_us
+from blade_node_base.checks import percentiles_us
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
 from blade_node_base.wire import f64, format_frame, pub_options, sub_options, sub_qos
@@ -348,11 +348,10 @@ class BladeSimNode(LoopNode):
         if self.open_loop or self.finished:
             return
         t = time.perf_counter_ns()
-        self.check_digest(msg.header.frame_id, topics.ACTUATOR_COMMAND.name)
         k = int(msg.k)
-        rate, reason, detail = check_vector(msg.ua_dot, self.n_act, "ua_dot")
+        rate = self.accept_vector(topics.ACTUATOR_COMMAND.name, msg.header.frame_id, k,
+                                  msg.ua_dot, self.n_act, "ua_dot")
         if rate is None:
-            self.burst.reject(reason, f"actuator_command k={k}: {detail}")
             return
         if k >= self.k + (0 if self.mode == "realtime" else 1):
             self.burst.reject("future_step", f"actuator_command k={k}: the plant is at step "

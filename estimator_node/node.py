@@ -24,7 +24,6 @@ from typing import Any
 import numpy as np
 
 from blade_model.closed_loop import KalmanEstimator
-from blade_node_base.checks import check_vector
 from blade_node_base.node import LoopNode
 from blade_node_base.wire import f64, format_frame, parse_frame, pub_options, sub_options, sub_qos
 from blade_ros import topics
@@ -95,11 +94,9 @@ class EstimatorNode(LoopNode):
             self.burst.reject("malformed_frame", f"sensor_voltages k={msg.k}: frame_id "
                               f"{msg.header.frame_id!r}: {exc}")
             return
-        self.check_digest(digest, topics.SENSOR_VOLTAGES.name)
         k = int(msg.k)
-        us, reason, detail = check_vector(msg.us, self.n_s, "us")
+        us = self.accept_vector(topics.SENSOR_VOLTAGES.name, digest, k, msg.us, self.n_s, "us")
         if us is None:
-            self.burst.reject(reason, f"sensor_voltages k={k}: {detail}")
             return
         if applied is None:
             self.burst.reject("malformed_frame", f"sensor_voltages k={k}: frame_id without "
@@ -112,11 +109,10 @@ class EstimatorNode(LoopNode):
         self._process()
 
     def _on_command(self, msg: Any) -> None:
-        self.check_digest(msg.header.frame_id, topics.ACTUATOR_COMMAND.name)
         k = int(msg.k)
-        rate, reason, detail = check_vector(msg.ua_dot, self.n_act, "ua_dot")
+        rate = self.accept_vector(topics.ACTUATOR_COMMAND.name, msg.header.frame_id, k,
+                                  msg.ua_dot, self.n_act, "ua_dot")
         if rate is None:
-            self.burst.reject(reason, f"actuator_command k={k}: {detail}")
             return
         if not self.step_in_order("actuator_command", k, self.last_cmd):
             return

@@ -12,8 +12,9 @@ it knows which step the plant is at when estimates stop:
   ``watchdog_decay_rate``);
 - **lockstep**: the plant waits for command k, so when estimate k has not come
   ``estimate_timeout`` wall-clock seconds after sensor k (or no estimator is in the graph any
-  more) the step is decided without it: from the last estimate while it is at most
-  ``watchdog_periods`` steps old (counted as ``stale_commands``), else by the watchdog.
+  more; before the first estimate only the latter) the step is decided without it: from the
+  last estimate while it is at most ``watchdog_periods`` steps old (counted as
+  ``stale_commands``), else by the watchdog.
 
 The watchdog reports its trips and recoveries on ``diagnostics`` at once; estimates returning
 reset it (closed-loop control resumes). Malformed estimates (wrong length, NaN/Inf, a step
@@ -28,7 +29,6 @@ from typing import Any
 import numpy as np
 
 from blade_model.closed_loop import LqrController, Watchdog
-from blade_node_base.checks import check_vector
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
 from blade_node_base.wire import (
@@ -151,11 +151,10 @@ class LqrNode(LoopNode):
         return (self.first_sensor if self.first_sensor is not None else 0) - 1
 
     def _on_estimate(self, msg: Any) -> None:
-        self.check_digest(msg.header.frame_id, topics.MODAL_ESTIMATE.name)
         k = int(msg.k)
-        x, reason, detail = check_vector(msg.x_hat, self.n_x, "x_hat")
+        x = self.accept_vector(topics.MODAL_ESTIMATE.name, msg.header.frame_id, k, msg.x_hat,
+                               self.n_x, "x_hat")
         if x is None:
-            self.burst.reject(reason, f"modal_estimate k={k}: {detail}")
             return
         if not self.step_in_order("modal_estimate", k, self.last_est):
             return
@@ -178,6 +177,12 @@ class LqrNode(LoopNode):
             return
         now = time.monotonic()
         gone = self.est_sub.get_publisher_count() == 0
+        if self.last_est is None and not gone:
+            # Start-up: the estimator is in the graph but holds its first estimate until its
+            # subscribers (a recorder) have matched, which can take a second or two; deciding
+            # step 0 without it would make a lockstep run depend on discovery timing. The
+            # plant's step_timeout bounds the wait.
+            return
         for k in sorted(self.pending):
             stamp, since = self.pending[k]
             if gone or now - since > self.timeout:
