@@ -121,7 +121,7 @@ def atr() -> None:
         d = des if zs == 0 else design(plant, DesignParameters(structural_damping=zs))
         s = spillover(d, plant)
         print(f"spillover, full plant, zeta_s = {zs}: worst damping {s.worst_damping_ratio:.5f}"
-              f" at {s.worst_frequency_hz:.1f} Hz, spectral radius {s.max_abs_pole:.7f}")
+              f" at {s.worst_damping_frequency_hz:.1f} Hz, spectral radius {s.spectral_radius:.7f}")
 
 
 if __name__ == "__main__":

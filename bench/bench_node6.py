@@ -62,7 +62,8 @@ def main() -> None:
                     spectra[n_modes] = (o.node_states[:, 0, :6], c.node_states[:, 0, :6])
             r = np.asarray(ratios)
             tail = (f"   spillover worst zeta {sp.worst_damping_ratio:.2e} at "
-                    f"{sp.worst_frequency_hz:.1f} Hz, spectral radius {sp.max_abs_pole:.6f}"
+                    f"{sp.worst_damping_frequency_hz:.1f} Hz, spectral radius "
+                    f"{sp.spectral_radius:.6f}"
                     if kind == "linear" else "")
             label = "full-order plant" if kind == "linear" else "reduced plant"
             print(f"  {n_modes:>2} modes, {label:<16}: |F| "

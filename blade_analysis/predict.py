@@ -22,14 +22,10 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from blade_model.blade import Blade
-from blade_model.control import (
-    Design,
-    closed_loop_matrix,
-    continuous_poles,
-)
+from blade_model.control import Design, continuous_poles
 from blade_model.designfile import DesignFile
-from blade_model.discrete import zoh
 from blade_model.plant import Plant
+from blade_model.sampled_loop import closed_loop, plant_model
 from blade_model.validation import blade_modes
 
 from .progress import Progress, quiet
@@ -164,10 +160,8 @@ def predictions(plant: Plant, des: Design | DesignFile | None, n_modes: int = 16
         ddig, bdig = des.digest, des.blade_digest
     full = None
     if full_closed_loop and isinstance(des, Design):
-        model = plant.modal_model(None, structural_damping=zs)
-        na = plant.layout.n_actuators
-        ap, bp = zoh(model.system.A, model.system.B[:, :na], des.params.dt)
-        acl = closed_loop_matrix(des, ap, bp, model.system.C)
+        pm = plant_model(plant, "linear", zs, des.params.modes, des.filter)
+        acl = closed_loop(des, pm, des.params.dt).A
         full = _osc(continuous_poles(np.linalg.eigvals(acl).astype(complex), des.params.dt))
     return Predictions(
         aliases=_aliases(plant, zs, des.params.dt if des is not None else None),

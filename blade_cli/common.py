@@ -11,6 +11,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+#: Exit code of a command that refuses an unstable closed loop (`blade design`, `blade loop`).
+EXIT_UNSTABLE = 3
+
 
 class Subcommands(Protocol):
     """What a subcommand module's ``register`` gets: ``add_parser`` of the `blade` parser's

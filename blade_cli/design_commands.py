@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from typing import Any
 
@@ -13,14 +14,22 @@ from blade_model.control import (
     DesignParameters,
     controllability,
     design,
-    spillover,
 )
 from blade_model.designfile import save_design
 from blade_model.errors import BladeError
 from blade_model.plant import build_plant
+from blade_model.sampled_loop import UnstableLoopError
 from blade_model.validation import table4_paper
 
-from .common import DAMPING_RATIO, Subcommands, error, positive_int, print_json, vector3
+from .common import (
+    DAMPING_RATIO,
+    EXIT_UNSTABLE,
+    Subcommands,
+    error,
+    positive_int,
+    print_json,
+    vector3,
+)
 
 
 def _sweep(text: str) -> np.ndarray[Any, Any]:
@@ -50,6 +59,15 @@ def register(sub: Subcommands) -> None:
     p.add_argument("--structural-damping", type=DAMPING_RATIO, default=0.0, metavar="Z",
                    help="modal damping ratio of the plant/design model after pole correction "
                    "(default 0 as the paper; 0.008 is a realistic preset)")
+    p.add_argument("--sensor-filter", default=None, metavar="SPEC",
+                   help="anti-aliasing filter in front of the sampler: none or "
+                   "butterworth:ORDER:CORNER_HZ (default: the blade file's sensors.anti_alias)")
+    p.add_argument("--controller-modes", type=positive_int, default=None, metavar="N",
+                   help="modes in the controller's model (default: the design modes when "
+                   "that controller is stable on the full plant, else every mode)")
+    p.add_argument("--allow-unstable", action="store_true",
+                   help="write the design file even when its sampled closed loop on the full "
+                   "plant is unstable (the command exits 3 otherwise)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.add_argument("-o", "--output", metavar="DESIGN_FILE",
                    help="write the design file (.npz) the nodes load")
@@ -78,12 +96,16 @@ def _design(args: argparse.Namespace) -> int:
     omega = None if args.omega is None else (float(args.omega[0]), float(args.omega[1]),
                                              float(args.omega[2]))
     params = DesignParameters(modes=args.modes, rate_hz=args.rate, omega=omega,
-                              structural_damping=args.structural_damping)
+                              structural_damping=args.structural_damping,
+                              sensor_filter=args.sensor_filter,
+                              controller_modes=args.controller_modes)
     t0 = time.perf_counter()
     plant = build_plant(blade, None if omega is None else np.array(omega))
     des = design(plant, params)
     elapsed = time.perf_counter() - t0
-    spill = spillover(des, plant)
+    full = des.stability["linear"]
+    unstable = None if full.stable else UnstableLoopError(full)
+    worst_zeta = full.worst_damping_ratio
     ctrl = controllability(plant, args.modes)
     kept = des.kept
     paper4 = table4_paper()
@@ -98,25 +120,36 @@ def _design(args: argparse.Namespace) -> int:
                                  strict=True)]
     ctrl_rows = [{"class": c, "measure": float(m), "per_station": ps.tolist()}
                  for c, m, ps in zip(ctrl.classes, ctrl.measure, ctrl.per_station, strict=True)]
-    if args.output:
+    written = bool(args.output) and (unstable is None or args.allow_unstable)
+    if written:
         try:
             save_design(des, blade, args.output)
         except OSError as exc:
             return error(f"cannot write design file {args.output}: {exc.strerror}")
+    code = EXIT_UNSTABLE if unstable is not None and not args.allow_unstable else 0
     if args.json:
         print_json({"blade": blade.name, "digest": des.digest, "rate_hz": params.rate_hz,
                     "structural_damping": params.structural_damping,
                     "closed_loop": closed, "open_loop": opened,
-                    "worst_spillover_damping_ratio": spill.worst_damping_ratio,
-                    "spillover": {"frequency_hz": spill.worst_frequency_hz,
-                                  "stable": spill.stable, "states": spill.n_states},
+                    "sensor_filter": "none" if des.filter is None else des.filter.spec,
+                    "controller_modes": des.controller_modes,
+                    "controller_modes_why": des.why,
+                    "worst_spillover_damping_ratio": worst_zeta,
+                    "spillover": {"frequency_hz": full.frequency_hz, "stable": full.stable,
+                                  "states": full.n_states, "growth_rate": full.growth_rate,
+                                  "mode": full.mode},
+                    "stability": {k: v.as_dict() for k, v in des.stability.items()},
                     "controllability": ctrl_rows, "design_time_s": elapsed,
-                    "output": args.output})
-        return 0
+                    "output": args.output if written else None})
+        if unstable is not None:
+            print(f"blade design: {unstable}", file=sys.stderr)
+        return code
     om = plant.omega
-    print(f"{blade.name}: {args.modes} modes + {plant.layout.n_actuators} ua states, "
+    filt = "no anti-aliasing filter" if des.filter is None else des.filter.describe()
+    print(f"{blade.name}: {args.modes} design modes + {plant.layout.n_actuators} ua states, "
           f"discrete at {params.rate_hz:g} Hz, omega = {om[2]:g} rad/s, "
-          f"structural damping {params.structural_damping:g}; design {elapsed:.2f} s")
+          f"structural damping {params.structural_damping:g}, {filt}; design {elapsed:.2f} s")
+    print(f"controller model: {des.why}")
     print(f"{'mode':<7} {'Hz':>8} {'open zeta':>10} {'closed':>8} {'contin.':>8} "
           f"{'paper T4':>9} {'ctrl. measure':>14}")
     for o, c, r in zip(opened, closed, ctrl_rows, strict=True):
@@ -124,13 +157,18 @@ def _design(args: argparse.Namespace) -> int:
         print(f"{o['class']:<7} {o['frequency_hz']:>8.2f} {o['uncorrected_damping_ratio']:>10.2e} "
               f"{c['damping_ratio']:>8.4f} {c['continuous_damping_ratio']:>8.4f} {pz:>9} "
               f"{r['measure']:>14.3e}")
-    print(f"spillover ({spill.n_states}-state closed loop, full plant, zeta_s = "
-          f"{spill.structural_damping:g}): worst damping {spill.worst_damping_ratio:.5f} at "
-          f"{spill.worst_frequency_hz:.1f} Hz ({'stable' if spill.stable else 'UNSTABLE'}); "
-          "paper: -0.0021")
+    for st in des.stability.values():
+        print(f"closed loop: {st.describe()}")
+    print(f"worst damping ratio on the full plant {worst_zeta:.5f} at "
+          f"{full.worst_damping_frequency_hz:.1f} Hz (the paper's continuous controller: "
+          "-0.0021)")
     print(f"design digest {des.digest[:16]}" + (f", written to {args.output}"
-                                                 if args.output else ""))
-    return 0
+                                                 if written else ""))
+    if unstable is not None:
+        print(f"blade design: {unstable}" + ("" if args.allow_unstable or not args.output
+                                             else f"; {args.output} not written"),
+              file=sys.stderr)
+    return code
 
 
 def cmd_controllability(args: argparse.Namespace) -> int:

@@ -30,6 +30,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .sensorchain import NO_FILTER, AntiAliasFilter, parse_filter
+
 if TYPE_CHECKING:
     from .fe import Discretization
 
@@ -91,10 +93,18 @@ class ActuatorLayout:
 
 @dataclasses.dataclass(frozen=True)
 class SensorSpec:
-    """Strain sensors co-located with the AFCs (from a blade file's ``sensors:``)."""
+    """Strain sensors co-located with the AFCs (from a blade file's ``sensors:``).
 
-    gain: float  # V per unit normalized strain
-    noise_std: float  # V
+    Attributes:
+        gain: V per unit normalized strain.
+        noise_std: the ADC's noise (V), after the filter.
+        anti_alias: the analog anti-aliasing filter in front of the sampler (None: none;
+            :mod:`blade_model.sensorchain`).
+    """
+
+    gain: float
+    noise_std: float
+    anti_alias: AntiAliasFilter | None = None
 
 
 def sensor_matrices(disc: Discretization, layout: ActuatorLayout,
@@ -154,4 +164,12 @@ def parse_sensors(r: Any, data: Any) -> SensorSpec:
     sen = r.mapping(data, "sensors")
     gain = r.number(r.require(sen, "gain", "sensors.gain"), "sensors.gain", positive=True)
     noise = r.number(sen.get("noise_std", 0.0), "sensors.noise_std", nonneg=True)
-    return SensorSpec(gain, noise)
+    raw = sen.get("anti_alias", NO_FILTER)
+    if not isinstance(raw, str):
+        raise r.fail("sensors.anti_alias", f"expected 'none' or 'butterworth:ORDER:CORNER_HZ', "
+                     f"got {raw!r}")
+    try:
+        filt = parse_filter(raw, "sensors.anti_alias")
+    except ValueError as exc:
+        raise r.fail("sensors.anti_alias", str(exc).split(": ", 1)[1]) from None
+    return SensorSpec(gain, noise, filt)

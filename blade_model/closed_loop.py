@@ -25,11 +25,13 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .control import Design, DesignParameters
+from .control import Design, DesignParameters, design_filter
 from .discrete import zoh
 from .fe import nodal_values
 from .names import DIRECTIONS, PLANT_KINDS
 from .plant import Plant
+from .sampled_loop import plant_model
+from .sensorchain import AntiAliasFilter
 
 FloatArray = NDArray[np.float64]
 
@@ -160,33 +162,36 @@ class SimulatedPlant:
 
 class SimulatedLinearPlant(SimulatedPlant):
     """The full-order linear plant: all 12 N X̂ states (every mode, pole-corrected, with
-    structural damping ζs) plus the ua states, discretized exactly (ZOH) at dt.
+    structural damping ζs) plus the ua states and the sensor chain's anti-aliasing filter,
+    discretized exactly (ZOH) at dt (:func:`blade_model.sampled_loop.plant_model`).
 
-    With ``modes`` = n only the first n modes are kept: the design model itself as the plant
-    (``plant:=reduced``) — what the paper's Fig. 10 simulation evidently used (on it the
-    closed loop lowers node 6's |F| and |M| by the figure's factors, ~5-8x, while on the
-    full-order plant undamped modes above the loop's Nyquist frequency, which no 1 kHz
-    reduced-order controller touches, dominate |F|; ``bench/bench_node6.py``).
+    With ``modes`` = n only the first n modes are kept: the design's modes as the plant
+    (``plant:=reduced``, the paper's Fig. 10 setup: on it the closed loop lowers node 6's
+    |F| and |M| by the figure's factors, ~5-8x, while on the full-order plant the modes
+    above the design band dominate |F|; ``bench/bench_node6.py``).
 
     ``ua`` is clamped to ±V_max *exactly*: the applied rate is limited so that ua (linear
     within a period) ends inside the limits; every limited channel-step is counted.
     """
 
     def __init__(self, plant: Plant, dt: float, structural_damping: float, noise: NoiseSpec,
-                 seed: int, observe_nodes: Sequence[int] = (6,), modes: int | None = None
-                 ) -> None:
+                 seed: int, observe_nodes: Sequence[int] = (6,), modes: int | None = None,
+                 sensor_filter: AntiAliasFilter | None = None) -> None:
         super().__init__(plant, dt, noise, seed, observe_nodes)
-        model = plant.modal_model(modes, structural_damping=structural_damping)
-        self.Ad, self.Bd = zoh(model.system.A, model.system.B, self.dt)
-        self.C = model.system.C
-        self.basis = model.basis
-        self.n_modal = model.basis.shape[1]
+        kind = "linear" if modes is None else "reduced"
+        pm = plant_model(plant, kind, structural_damping, modes or len(plant.modes),
+                         sensor_filter)
+        self.Ad, self.Bd = zoh(pm.A, pm.B, self.dt)
+        self.C = pm.C
+        self.basis = pm.basis
+        self.n_modal = pm.n_modal
+        self._ua = pm.ua_slice()
         self.s = np.zeros(self.Ad.shape[0])
 
     @property
     def ua(self) -> FloatArray:
         """(n_act,) actuator voltages now (V): the ua states of the plant."""
-        out: FloatArray = self.s[self.n_modal:]
+        out: FloatArray = self.s[self._ua]
         return out
 
     def _sensors(self) -> FloatArray:
@@ -215,12 +220,16 @@ class SimulatedNonlinearPlant(SimulatedPlant):
     :class:`blade_model.nonlinear.LinearCorrection`), so the two plants differ only by the
     nonlinear terms. Without it the discretized equations' own damping errors (ζ down to
     −1.4e-3 on the ATR) would make an undamped blade gain energy.
-    Sensors: ``SM (X̂ − X̂_ss) + SA ua`` (Eq. 18, AC-coupled like the linear plant's); ``w``
-    acts in the B frame (follower).
+    Sensors: ``SM (X̂ − X̂_ss) + SA ua`` (Eq. 18, AC-coupled like the linear plant's) through
+    the anti-aliasing filter, whose input is taken linear in time over each step (exact
+    first-order hold of the sensor signal the integrator resolves); ``w`` acts in the B frame
+    (follower).
     """
 
     def __init__(self, plant: Plant, dt: float, structural_damping: float, noise: NoiseSpec,
-                 seed: int, observe_nodes: Sequence[int] = (6,), rho_inf: float = 0.5) -> None:
+                 seed: int, observe_nodes: Sequence[int] = (6,), rho_inf: float = 0.5,
+                 sensor_filter: AntiAliasFilter | None = None) -> None:
+        from .discrete import foh
         from .nonlinear import LinearCorrection, NonlinearStepper
 
         super().__init__(plant, dt, noise, seed, observe_nodes)
@@ -230,19 +239,36 @@ class SimulatedNonlinearPlant(SimulatedPlant):
                                     correction=correction, rho_inf=rho_inf)
         self._x_ss = ss.x.copy()
         self._nodal_ss = ss.nodal.copy()
+        self._filter: tuple[FloatArray, ...] | None = None
+        if sensor_filter is not None:
+            af, bf, cf = sensor_filter.state_space(plant.linear.SM.shape[0])
+            self._filter = (*foh(af, bf, self.dt), cf)
+            self._xf = np.zeros(af.shape[0])
+            self._raw = self._raw_sensors()
 
     @property
     def ua(self) -> FloatArray:
         """(n_act,) actuator voltages now (V)."""
         return np.asarray(self.sim.ua, dtype=float)
 
-    def _sensors(self) -> FloatArray:
+    def _raw_sensors(self) -> FloatArray:
         lin = self.plant.linear
         us: FloatArray = lin.SM @ (self.sim.x - self._x_ss) + lin.SA @ self.ua
         return us
 
+    def _sensors(self) -> FloatArray:
+        if self._filter is None:
+            return self._raw_sensors()
+        out: FloatArray = self._filter[3] @ self._xf
+        return out
+
     def _step(self, applied: FloatArray, w: FloatArray) -> None:
         self.sim.step(applied, w)
+        if self._filter is not None:
+            phi, g0, g1, _ = self._filter
+            raw = self._raw_sensors()
+            self._xf = phi @ self._xf + g0 @ self._raw + g1 @ (raw - self._raw)
+            self._raw = raw
 
     def node_states(self) -> FloatArray:
         """(len(observe_nodes), 12) (F, M, V, Ω) perturbation about the steady state at the
@@ -357,13 +383,80 @@ class LqrController:
             return self._limit(-self.K @ np.concatenate([x_hat, self.history.reshape(-1)]))
         return self._limit(-self.K @ x_hat)
 
-    def fallback(self) -> FloatArray:
-        """Watchdog command: hold ua, then ramp it to 0 V at the safe decay rate."""
-        if self.watchdog.since_trip <= self.watchdog.hold_periods:
+    def fallback(self, since: int | None = None) -> FloatArray:
+        """The safe command: zero rate (hold ua) for the watchdog's ``hold_periods``, then ua
+        ramped to 0 V at its ``decay_rate``; ``since``: periods in the safe state (default
+        the watchdog's count since its trip)."""
+        n = self.watchdog.since_trip if since is None else since
+        if n <= self.watchdog.hold_periods:
             return self._limit(np.zeros_like(self.ua))
         step = self.watchdog.decay_rate * self.dt
         target = self.ua - np.clip(self.ua, -step, step)
         return self._limit((target - self.ua) / self.dt)
+
+
+@dataclasses.dataclass
+class StabilityMonitor:
+    """Detects a closed loop that grows, from the estimator's innovations (cheap per step).
+
+    A stable loop's innovation ``ν_k = us_k − C x⁻_k`` is stationary; an unstable one's
+    grows as e^{2σt} in energy, first in the sensors (the growing mode is mis-modelled, so
+    it shows in ν long before it dominates the loads). The monitor averages ``|ν|²`` over
+    windows of ``window`` steps and keeps a slow reference, the exponential average of the
+    window means with time constant ``reference_windows`` windows (started from the first
+    ``warmup`` windows). It trips when ``hold`` consecutive windows exceed ``ratio`` × the
+    reference; it stays tripped (the controller commands the safe state) until
+    :meth:`reset`. Self-referenced, so it needs no knowledge of the run's noise levels.
+
+    Attributes:
+        tripped, trips, trip_step: state; max_ratio: the largest window/reference ratio seen.
+    """
+
+    window: int = 100
+    ratio: float = 6.0
+    hold: int = 3
+    warmup: int = 5
+    reference_windows: float = 300.0
+    tripped: bool = False
+    trips: int = 0
+    trip_step: int | None = None
+    since_trip: int = 0
+    max_ratio: float = 0.0
+    _sum: float = 0.0
+    _count: int = 0
+    _windows: int = 0
+    _reference: float = 0.0
+    _over: int = 0
+
+    def update(self, k: int, innovation_norm: float) -> bool:
+        """Feed step ``k``'s ``|ν|``; True while tripped."""
+        if self.tripped:
+            self.since_trip += 1
+            return True
+        self._sum += innovation_norm * innovation_norm
+        self._count += 1
+        if self._count < self.window:
+            return False
+        mean = self._sum / self._count
+        self._sum, self._count = 0.0, 0
+        self._windows += 1
+        if self._windows <= self.warmup:  # the reference starts as the warm-up mean
+            self._reference += (mean - self._reference) / self._windows
+            return False
+        r = mean / self._reference if self._reference > 0 else 0.0
+        self.max_ratio = max(self.max_ratio, r)
+        self._over = self._over + 1 if r > self.ratio else 0
+        if self._over >= self.hold:
+            self.tripped, self.trips, self.trip_step, self.since_trip = True, self.trips + 1, k, 0
+            return True
+        if r <= self.ratio:  # the reference follows only what is not suspect
+            self._reference += (mean - self._reference) / self.reference_windows
+        return False
+
+    def reset(self) -> None:
+        """Re-arm (an explicit operator action): the reference is learnt again."""
+        self.tripped, self.since_trip = False, 0
+        self._sum, self._count, self._windows, self._reference, self._over = 0.0, 0, 0, 0.0, 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -376,6 +469,7 @@ class LoopResult:
     w: FloatArray
     node_states: FloatArray  # (steps, n_nodes, 12)
     clamp_count: int
+    monitor_trip_step: int | None = None
 
     def rms_node(self, i: int = 0) -> dict[str, FloatArray]:
         """RMS over the run of the observed node's F, M, V, Ω perturbation (3-vectors)."""
@@ -389,26 +483,31 @@ def simulated_plant(kind: str, plant: Plant, params: DesignParameters,
                     observe_nodes: Sequence[int] = (6,)
                     ) -> SimulatedLinearPlant | SimulatedNonlinearPlant:
     """The sim loop's plant of a kind (the sim node's ``plant`` parameter) at the design's
-    rate: ``linear`` the full-order ZOH plant, ``reduced`` the design's modes only (paper
+    rate, with the design's sensor chain (:func:`blade_model.control.design_filter`):
+    ``linear`` the full-order ZOH plant, ``reduced`` the design's modes only (paper
     Fig. 10), ``nonlinear`` Eq. (15) integrated."""
+    filt = design_filter(plant, params)
     if kind == "linear":
         return SimulatedLinearPlant(plant, params.dt, structural_damping, noise, seed,
-                                observe_nodes)
+                                    observe_nodes, sensor_filter=filt)
     if kind == "reduced":
         return SimulatedLinearPlant(plant, params.dt, structural_damping, noise, seed,
-                                observe_nodes, modes=params.modes)
+                                    observe_nodes, modes=params.modes, sensor_filter=filt)
     if kind == "nonlinear":
         return SimulatedNonlinearPlant(plant, params.dt, structural_damping, noise, seed,
-                                   observe_nodes)
+                                       observe_nodes, sensor_filter=filt)
     msg = f"plant kind {kind!r}: expected one of {', '.join(PLANT_KINDS)}"
     raise ValueError(msg)
 
 
 def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: bool = False,
                noise: NoiseSpec | None = None, observe_nodes: Sequence[int] = (6,),
-               rate_max: float = 1.0e6, plant_kind: str = "linear") -> LoopResult:
+               rate_max: float = 1.0e6, plant_kind: str = "linear",
+               monitor: StabilityMonitor | None = None) -> LoopResult:
     """The loop as direct function calls (no DDS): same classes as the nodes, the plant of
-    :func:`simulated_plant` (``plant_kind``, as the sim node's ``plant`` parameter)."""
+    :func:`simulated_plant` (``plant_kind``, as the sim node's ``plant`` parameter), the
+    stability monitor on the innovations (default :class:`StabilityMonitor`) commanding the
+    safe state when it trips."""
     nz = NoiseSpec.from_design(des, plant.sensors.noise_std) if noise is None else noise
     sim = simulated_plant(plant_kind, plant, des.params, des.params.structural_damping, nz,
                           seed, observe_nodes)
@@ -416,6 +515,7 @@ def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: b
     d = des.params.delay_steps
     ctl = LqrController(des.K, des.params.dt, plant.layout.max_voltage, rate_max,
                         delay_steps=d)
+    mon = StabilityMonitor() if monitor is None else monitor
     in_flight = [np.zeros(plant.layout.n_actuators) for _ in range(d)]
     n_s, n_a = plant.linear.SM.shape[0], sim.n_act
     us_h = np.zeros((steps, n_s))
@@ -432,11 +532,14 @@ def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: b
             rate = np.zeros(n_a)
         else:
             x_hat = est.step(us, last)
-            rate = ctl.command(x_hat)
+            if mon.update(k, est.innovation_norm):
+                rate = ctl.fallback(mon.since_trip)
+            else:
+                rate = ctl.command(x_hat)
         us_h[k], ua_h[k], rate_h[k], w_h[k] = us, sim.ua, rate, w.reshape(-1)
         if d:  # the command computed now is applied d periods later
             in_flight.append(rate)
             rate = in_flight.pop(0)
         sim.advance(rate, w)
         last = rate  # what the plant applied (the estimator predicts with it)
-    return LoopResult(us_h, ua_h, rate_h, w_h, nodes_h, sim.clamp_count)
+    return LoopResult(us_h, ua_h, rate_h, w_h, nodes_h, sim.clamp_count, mon.trip_step)

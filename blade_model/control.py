@@ -1,9 +1,23 @@
 """Control design (paper Section 4): controllability, LQR, Kalman filter, spillover.
 
-Everything is designed on the real modal form (Eq. 20) of the actuated blade, truncated to
-the first n modes plus the 24 ua states, pole-corrected (Section 3.2) and with an optional
-structural damping ζs. The state is ``x = [z; ua]`` (z in √J, ua in V), the control input the
-voltage rate ``u̇a`` (V/s), the measurement the sensor voltages ``us`` (V).
+Everything is designed on the real modal form (Eq. 20) of the actuated blade, pole-corrected
+(Section 3.2) and with an optional structural damping ζs, plus the 24 ua states and the
+sensor chain's anti-aliasing filter (:mod:`blade_model.sensorchain`). The state is
+``x = [z; ua; xf]`` (z in √J, ua in V, xf the filter states in V), the control input the
+voltage rate ``u̇a`` (V/s), the measurement the sampled, filtered sensor voltages ``us`` (V).
+
+**Design modes and the controller model.** The LQR targets the first n modes (the paper's
+13, ``modes``). The controller's model holds those modes — the paper's reduced-order
+controller — unless that controller is unstable on the full sampled plant (residual modes
+above the design band fold into it through the sampler and are destabilized by observation
+and control spillover; at ζs = 0 the ATR's bf9 grows at +1.37 1/s). Then, with
+``controller_modes`` left at "auto", the design is redone with every mode in the controller
+model: the estimator models the residual modes (no observation spillover to ignore) and the
+LQR gives them a small weight ``residual_weight`` (they keep about their open-loop damping;
+the Riccati equation needs a weight on undamped modes), while the design modes get the same
+targets. On the plant the model describes, the separation principle makes that loop stable
+by construction. Every design's stability on the full and the reduced plant is computed
+(:func:`blade_model.sampled_loop.loop_stability`) and stored with it.
 
 Discrete design at the loop rate (default 1 kHz), exact ZOH discretization:
 
@@ -21,9 +35,9 @@ Noise model of the Kalman filter (standard deviations per sample, stated once):
   sees as "noise"; leaving it out gives a high-bandwidth filter whose observation spillover
   destabilizes the residual modes.
 
-LQR weights: ``q_i`` on each kept mode's two modal coordinates, ``ua_weight`` on ua,
-``uadot_weight`` on u̇a; the ``q_i`` are tuned (a few Riccati solves) so that each kept mode
-reaches ``target_damping`` in closed loop.
+LQR weights: ``q_i`` on each design mode's two modal coordinates, ``ua_weight`` on ua,
+``uadot_weight`` on u̇a, nothing on the filter states; the ``q_i`` are tuned (a few Riccati
+solves) so that each design mode reaches ``target_damping`` in closed loop.
 """
 
 from __future__ import annotations
@@ -41,6 +55,8 @@ from scipy.optimize import linear_sum_assignment
 from .discrete import zoh
 from .modal import ModalModel, Modes
 from .plant import Plant
+from .sampled_loop import LoopStability, loop_stability
+from .sensorchain import AntiAliasFilter, parse_filter, with_filter
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -67,6 +83,9 @@ class DesignParameters:
     tuning_iterations: int = 80
     max_modal_weight: float = 1.0e9  # cap of q_i while tuning (weakly controllable modes)
     delay_steps: int = 0
+    sensor_filter: str | None = None  # None: the blade file's sensors.anti_alias; "none"; ...
+    controller_modes: int | None = None  # modes in the controller model; None: auto
+    residual_weight: float = 1.0  # q of the controller-model modes beyond the design modes
 
     @property
     def dt(self) -> float:
@@ -91,11 +110,22 @@ class DesignParameters:
             ("delay_steps", self.delay_steps >= 0),
             ("modal_weights", self.modal_weights is None or (
                 len(self.modal_weights) == self.modes and min(self.modal_weights) > 0)),
+            ("controller_modes", self.controller_modes is None
+             or self.controller_modes >= self.modes),
+            ("residual_weight", self.residual_weight > 0),
         ]
         for name, ok in checks:
             if not ok:
                 msg = f"design parameter {name}={getattr(self, name)!r} is out of range"
                 raise ValueError(msg)
+        if self.sensor_filter is not None:
+            parse_filter(self.sensor_filter, "design parameter sensor_filter")
+
+    @classmethod
+    def paper(cls, **changes: Any) -> DesignParameters:
+        """The paper's configuration: its 13-mode reduced-order controller, no sensor
+        filter (the paper models none)."""
+        return cls(**{"sensor_filter": "none", "controller_modes": 13, **changes})
 
 
 def continuous_poles(z: ComplexArray, dt: float) -> ComplexArray:
@@ -104,8 +134,8 @@ def continuous_poles(z: ComplexArray, dt: float) -> ComplexArray:
     return out
 
 
-def modal_damping(a: FloatArray, reference: FloatArray, dt: float | None = None
-                  ) -> tuple[FloatArray, FloatArray]:
+def modal_damping(a: FloatArray, reference: FloatArray, dt: float | None = None, *,
+                  modal_states: int | None = None) -> tuple[FloatArray, FloatArray]:
     """Frequency (rad/s) and damping ratio of each of the first ``n_modes`` modal blocks.
 
     ``a`` is a (closed-loop) matrix in modal coordinates (first 2 n states modal) and
@@ -113,15 +143,19 @@ def modal_damping(a: FloatArray, reference: FloatArray, dt: float | None = None
     eigenvalues are paired one to one (an assignment problem, so that close modes such as bf1
     and bc1 of the ATR never share an eigenvalue), maximizing the participation of the
     mode's block in the eigenvector among eigenvalues within 25 % of the mode's open-loop
-    frequency. ``dt`` marks ``a`` as discrete.
+    frequency. Participation is the block's share of the eigenvector's energy in the first
+    ``modal_states`` states (default 2 n: a model of the n modes only; a larger model's
+    residual-mode eigenvectors then do not pass for design modes). ``dt`` marks ``a`` as
+    discrete.
     """
     n_modes = reference.shape[0]
     lam, vec = np.linalg.eig(a)
     s = lam if dt is None else continuous_poles(lam, dt)
     osc = np.flatnonzero(s.imag > 1e-9)
-    part = np.abs(vec[: 2 * n_modes][:, osc]) ** 2
+    energy = np.abs(vec[: 2 * n_modes if modal_states is None else modal_states][:, osc]) ** 2
+    part = energy[: 2 * n_modes]
     part = part[0::2] + part[1::2]  # (n_modes, n_osc) participation of each block
-    part = part / np.maximum(part.sum(axis=0, keepdims=True), 1e-300)
+    part = part / np.maximum(energy.sum(axis=0, keepdims=True), 1e-300)
     near = np.abs(np.abs(s[osc])[None, :] / reference[:, None] - 1.0) < 0.25
     part = np.where(near, part, part * 1e-6)
     rows, cols = linear_sum_assignment(-part)  # one eigenvalue per mode, most participating
@@ -177,19 +211,26 @@ def controllability(plant: Plant, n_modes: int | None = None) -> Controllability
 
 @dataclasses.dataclass(frozen=True)
 class Design:
-    """A discrete LQR + Kalman design on the reduced modal model.
+    """A discrete LQR + Kalman design on the controller's modal model.
 
     Attributes:
         params: the design parameters; blade_digest / digest: hashes (see :func:`digest`).
-        model: the continuous reduced model (Eq. 20 + ua states).
-        Ad, Bd, Bwd, C: discrete reduced model (inputs u̇a, w; output us).
+        model: the continuous modal model of the controller's modes (Eq. 20 + ua states;
+            without the filter states).
+        Ad, Bd, Bwd, C: discrete controller model with the filter states (inputs u̇a, w;
+            output the filtered us).
         K: (n_act, n_x + d n_act) LQR gain on ``[x̂; u_{k-1}; …; u_{k-d}]`` (d = delay_steps;
             d = 0: on x̂ only); M: (n_x, n_s) current-estimator Kalman gain.
-        q: (n_modes,) tuned modal weights; Qn, Rn: Kalman process/measurement covariances.
-        closed_loop_freq, closed_loop_damping: per kept mode from eig(Ad − Bd K).
+        q: (controller modes,) modal weights (tuned for the design modes, residual_weight
+            beyond); Qn, Rn: Kalman process/measurement covariances.
+        closed_loop_freq, closed_loop_damping: per design mode from eig(Ad − Bd K).
         estimator_poles: eig((I − M C) Ad) as continuous poles.
-        continuous_K, continuous_damping: the continuous LQR with the same weights (the
-            paper's design is continuous), for comparison.
+        continuous_K, continuous_damping: the continuous LQR with the same weights on the
+            design modes (the paper's design is continuous), for comparison.
+        filter: the anti-aliasing filter in the model (None: none).
+        controller_modes: modes in the controller model; why: how that number was chosen.
+        stability: the sampled closed loop on the ``linear`` (full) and ``reduced`` plants
+            at the design's ζs.
     """
 
     params: DesignParameters
@@ -211,15 +252,19 @@ class Design:
     continuous_K: FloatArray  # noqa: N815 - K as in the paper
     continuous_damping: FloatArray
     P_post: FloatArray  # posterior error covariance P_{k|k} of the filter
+    filter: AntiAliasFilter | None = None
+    controller_modes: int = 13
+    why: str = ""
+    stability: dict[str, LoopStability] = dataclasses.field(default_factory=dict)
 
     @property
     def kept(self) -> Modes:
-        """The kept modes of the reduced model."""
-        return self.model.modes
+        """The design modes (the LQR's targets; the first ``params.modes``)."""
+        return self.model.modes.subset(slice(0, self.params.modes))
 
     @property
     def n_x(self) -> int:
-        """Number of states x of the design model (2 per kept mode + the ua states)."""
+        """Number of states x of the controller model (2 per mode + ua + filter states)."""
         return int(self.Ad.shape[0])
 
 
@@ -266,41 +311,49 @@ def _lqr(ad: FloatArray, bd: FloatArray, q_modes: FloatArray, p: DesignParameter
     return gain
 
 
-def residual_sensor_covariance(plant: Plant, p: DesignParameters) -> FloatArray:
-    """Covariance of us produced by the truncated modes under the design disturbance."""
-    if p.modes >= len(plant.modes):
-        return np.zeros((plant.linear.SM.shape[0],) * 2)
-    res = plant.modes.subset(slice(p.modes, None))
+def residual_sensor_covariance(plant: Plant, p: DesignParameters, first: int,
+                               filt: AntiAliasFilter | None) -> FloatArray:
+    """Covariance of the sampled, filtered us produced by the modes from index ``first`` on
+    (those the controller model leaves out) under the design disturbance."""
+    n_s = plant.linear.SM.shape[0]
+    if first >= len(plant.modes):
+        return np.zeros((n_s, n_s))
+    res = plant.modes.subset(slice(first, None))
     from .modal import modal_reduction
 
     rm = modal_reduction(plant.linear, res, structural_damping=p.residual_damping)
     n2, na = 2 * len(res), plant.layout.n_actuators
-    a = rm.system.A[:n2, :n2]
-    bw = rm.system.B[:n2, na:]
+    a, bw, c = with_filter(rm.system.A[:n2, :n2], rm.system.B[:n2, na:],
+                           rm.system.C[:, :n2], filt)
     ad, bwd = zoh(a, bw, p.dt)
     x = sla.solve_discrete_lyapunov(ad, p.disturbance_std**2 * bwd @ bwd.T)
-    c = rm.system.C[:, :n2]
     out: FloatArray = c @ x @ c.T
     return 0.5 * (out + out.T)
 
 
 def tune_modal_weights(ad: FloatArray, bd: FloatArray, reference: FloatArray,
-                       p: DesignParameters, n_act: int
+                       p: DesignParameters, n_act: int, *, fixed: FloatArray | None = None,
+                       start: FloatArray | None = None
                        ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Scale each mode's LQR weight until it reaches ``target_damping``.
+    """Scale each design mode's LQR weight until it reaches ``target_damping``.
 
     Multiplicative updates ``q_i ← q_i · (ζ_target / ζ_i)`` (clipped to [0.5, 3] per step,
     q_i ≤ ``max_modal_weight``); keeps the best iterate (smallest worst relative error among
     modes that have not hit the cap — a mode at the cap is as damped as the actuators allow).
+    The model's modes beyond the design modes keep the weights ``fixed``; ``start`` is the
+    first iterate (default all ones).
 
     Returns:
-        q, K, closed-loop frequencies (rad/s) and damping ratios of the best iterate.
+        q (design modes), K, closed-loop frequencies (rad/s) and damping ratios of the best
+        iterate.
     """
-    q = np.ones(reference.shape[0])
+    q = np.ones(reference.shape[0]) if start is None else np.array(start, dtype=float)
+    extra = np.zeros(0) if fixed is None else fixed
     best: tuple[float, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
     for _ in range(max(p.tuning_iterations, 1)):
-        gain = _lqr(ad, bd, q, p, n_act)
-        freq, zeta = modal_damping(ad - bd @ gain, reference, p.dt)
+        gain = _lqr(ad, bd, np.concatenate([q, extra]), p, n_act)
+        freq, zeta = modal_damping(ad - bd @ gain, reference, p.dt,
+                                   modal_states=2 * (q.size + extra.size))
         err = np.where(q >= p.max_modal_weight, 0.0, np.abs(zeta / p.target_damping - 1))
         score = float(err.max())
         if best is None or score < best[0]:
@@ -313,36 +366,73 @@ def tune_modal_weights(ad: FloatArray, bd: FloatArray, reference: FloatArray,
     return best[1], best[2], best[3], best[4]
 
 
+def design_filter(plant: Plant, p: DesignParameters) -> AntiAliasFilter | None:
+    """The anti-aliasing filter a design models: ``p.sensor_filter`` if set, else the blade
+    file's ``sensors.anti_alias``."""
+    if p.sensor_filter is not None:
+        return parse_filter(p.sensor_filter, "design parameter sensor_filter")
+    return plant.sensors.anti_alias
+
+
 def design(plant: Plant, params: DesignParameters | None = None) -> Design:
-    """Discrete LQR + Kalman design on the first ``params.modes`` modes of ``plant``."""
+    """Discrete LQR + Kalman design for the first ``params.modes`` modes of ``plant``, with
+    the controller model chosen as the module docstring says (``controller_modes``)."""
     p = DesignParameters() if params is None else params
     p.validate()
+    filt = design_filter(plant, p)
+    if p.controller_modes is not None:
+        n = min(p.controller_modes, len(plant.modes))
+        return _design(plant, p, filt, n, None, f"{n} modes (controller_modes)")
+    reduced = _design(plant, p, filt, p.modes, None,
+                      f"{p.modes} modes: stable on the full plant")
+    full_check = reduced.stability["linear"]
+    if full_check.stable or p.modes >= len(plant.modes):
+        return reduced
+    why = (f"every mode ({len(plant.modes)}): the {p.modes}-mode controller is unstable on "
+           f"the full plant (+{full_check.growth_rate:.3g} 1/s, {full_check.mode})")
+    return _design(plant, p, filt, len(plant.modes), reduced.q, why)
+
+
+def _design(plant: Plant, p: DesignParameters, filt: AntiAliasFilter | None, n_ctrl: int,
+            q_start: FloatArray | None, why: str) -> Design:
     n_act = plant.layout.n_actuators
-    model = plant.modal_model(p.modes, structural_damping=p.structural_damping)
-    a, b, c = model.system.A, model.system.B, model.system.C
+    model = plant.modal_model(n_ctrl, structural_damping=p.structural_damping)
+    a, b, c = with_filter(model.system.A, model.system.B, model.system.C, filt)
     ad, bd = zoh(a, b[:, :n_act], p.dt)
     _, bwd = zoh(a, b[:, n_act:], p.dt)
-    ref = model.modes.frequency_rad_s
+    ref = model.modes.frequency_rad_s[: p.modes]
     ad_l, bd_l = delay_augmented(ad, bd, p.delay_steps)
+    extra = np.full(n_ctrl - p.modes, p.residual_weight)
     if p.modal_weights is not None:
         q = np.asarray(p.modal_weights, dtype=float)
-        gain = _lqr(ad_l, bd_l, q, p, n_act)
-        freq, zeta = modal_damping(ad_l - bd_l @ gain, ref, p.dt)
+        gain = _lqr(ad_l, bd_l, np.concatenate([q, extra]), p, n_act)
+        freq, zeta = modal_damping(ad_l - bd_l @ gain, ref, p.dt, modal_states=2 * n_ctrl)
     else:
-        q, gain, freq, zeta = tune_modal_weights(ad_l, bd_l, ref, p, n_act)
+        q, gain, freq, zeta = tune_modal_weights(ad_l, bd_l, ref, p, n_act, fixed=extra,
+                                                 start=q_start)
     sigma_s = plant.sensors.noise_std if p.sensor_noise_std is None else p.sensor_noise_std
     qn = p.disturbance_std**2 * bwd @ bwd.T + p.command_noise_std**2 * bd @ bd.T
-    rn = sigma_s**2 * np.eye(c.shape[0]) + np.diag(np.diag(residual_sensor_covariance(plant, p)))
+    rn = sigma_s**2 * np.eye(c.shape[0]) + np.diag(np.diag(
+        residual_sensor_covariance(plant, p, n_ctrl, filt)))
     pf = sla.solve_discrete_are(ad.T, c.T, qn, rn)
     kal: FloatArray = np.linalg.solve(c @ pf @ c.T + rn, c @ pf).T
     est = continuous_poles(np.linalg.eigvals((np.eye(ad.shape[0]) - kal @ c) @ ad).astype(complex),
                            p.dt)
-    kc = continuous_lqr(a, b[:, :n_act], q, p)  # without delay (the paper's design)
-    _, zeta_c = modal_damping(a - b[:, :n_act] @ kc, ref)
+    red = plant.modal_model(p.modes, structural_damping=p.structural_damping)
+    try:  # the paper's (continuous) design with the same weights, for comparison only
+        kc = continuous_lqr(red.system.A, red.system.B[:, :n_act], q, p)
+        _, zeta_c = modal_damping(red.system.A - red.system.B[:, :n_act] @ kc, ref)
+    except (ValueError, np.linalg.LinAlgError):  # ill-conditioned for these weights
+        kc = np.full((n_act, red.system.A.shape[0]), np.nan)
+        zeta_c = np.full(p.modes, np.nan)
     bdig = plant.blade.digest()
     p_post = (np.eye(ad.shape[0]) - kal @ c) @ pf
-    return Design(p, bdig, digest(bdig, p), model, ad, bd, bwd, c, gain, kal, q, qn, rn,
-                  freq, zeta, est, kc, zeta_c, 0.5 * (p_post + p_post.T))
+    des = Design(p, bdig, digest(bdig, p), model, ad, bd, bwd, c, gain, kal,
+                 np.concatenate([q, extra]), qn, rn, freq, zeta, est, kc, zeta_c,
+                 0.5 * (p_post + p_post.T), filt, n_ctrl, why)
+    for kind in ("linear", "reduced"):
+        des.stability[kind] = loop_stability(des, plant, kind, p.structural_damping, filt)
+    return des
 
 
 def continuous_lqr(a: FloatArray, b: FloatArray, q_modes: FloatArray,
@@ -354,78 +444,10 @@ def continuous_lqr(a: FloatArray, b: FloatArray, q_modes: FloatArray,
     return gain
 
 
-@dataclasses.dataclass(frozen=True)
-class Spillover:
-    """The discrete compensator closed around the full-order plant."""
-
-    structural_damping: float
-    worst_damping_ratio: float
-    worst_frequency_hz: float
-    max_abs_pole: float  # spectral radius of the discrete closed loop (< 1: stable)
-    n_states: int
-
-    @property
-    def stable(self) -> bool:
-        """Whether the discrete closed loop is stable (spectral radius < 1)."""
-        return self.max_abs_pole < 1.0
-
-
-def closed_loop_matrix(des: Design, ap: FloatArray, bp: FloatArray,
-                       cp: FloatArray) -> FloatArray:
-    """Discrete closed loop of a plant (ap, bp, cp; input u̇a, output us) with the design's
-    current-estimator Kalman filter and LQR, including its loop delay d.
-
-    State ``[plant; prior estimate x⁻; u_{k-1}; …; u_{k-d}]``; the plant and the estimator's
-    prediction both use the applied command u_{k-d}.
-    """
-    d, na, nx = des.params.delay_steps, bp.shape[1], des.n_x
-    k_x, k_b = des.K[:, :nx], des.K[:, nx:]
-    m, c = des.M, des.C
-    f = np.eye(nx) - m @ c
-    npl = ap.shape[0]
-    n = npl + nx + d * na
-    acl = np.zeros((n, n))
-    # u_k = -k_x x_{k|k} - k_b b_k with x_{k|k} = f x⁻ + m cp s
-    u_s, u_x, u_b = -k_x @ m @ cp, -k_x @ f, -k_b
-    if d == 0:
-        acl[:npl, :npl] = ap + bp @ u_s
-        acl[:npl, npl:] = bp @ u_x
-        ak = des.Ad - des.Bd @ k_x
-        acl[npl:, :npl] = ak @ m @ cp
-        acl[npl:, npl:] = ak @ f
-        return acl
-    bsl = slice(npl + nx, n)
-    last = slice(n - na, n)  # u_{k-d}
-    acl[:npl, :npl] = ap
-    acl[:npl, last] = bp
-    acl[npl:npl + nx, :npl] = des.Ad @ m @ cp
-    acl[npl:npl + nx, npl:npl + nx] = des.Ad @ f
-    acl[npl:npl + nx, last] = des.Bd
-    first = slice(npl + nx, npl + nx + na)  # new u_{k} enters the register
-    acl[first, :npl] = u_s
-    acl[first, npl:npl + nx] = u_x
-    acl[first, bsl] = u_b
-    for i in range(1, d):
-        acl[npl + nx + i * na:npl + nx + (i + 1) * na,
-            npl + nx + (i - 1) * na:npl + nx + i * na] = np.eye(na)
-    return acl
-
-
-def spillover(des: Design, plant: Plant, structural_damping: float | None = None) -> Spillover:
-    """Close the design's LQR + Kalman around the full plant (all 12 N X̂ states + ua).
-
-    The full plant is the real modal form with every mode, pole-corrected, with
-    ``structural_damping`` (default: the design's ζs), discretized exactly at the loop rate.
-    """
+def spillover(des: Design, plant: Plant, structural_damping: float | None = None
+              ) -> LoopStability:
+    """The design closed around the full sampled plant (every mode, the design's sensor
+    filter) at ``structural_damping`` (default the design's ζs): the paper's spillover
+    check, as :func:`blade_model.sampled_loop.loop_stability` computes it."""
     zs = des.params.structural_damping if structural_damping is None else structural_damping
-    full = plant.modal_model(None, structural_damping=zs)
-    n_act = plant.layout.n_actuators
-    ap, bp = zoh(full.system.A, full.system.B[:, :n_act], des.params.dt)
-    acl = closed_loop_matrix(des, ap, bp, full.system.C)
-    z = np.linalg.eigvals(acl).astype(complex)
-    s = continuous_poles(z, des.params.dt)
-    osc = s[np.abs(s.imag) > 1e-6]
-    zeta = -osc.real / np.abs(osc)
-    i = int(np.argmin(zeta))
-    return Spillover(zs, float(zeta[i]), float(abs(osc[i]) / (2 * np.pi)),
-                     float(np.abs(z).max()), int(acl.shape[0]))
+    return loop_stability(des, plant, "linear", zs, des.filter)

@@ -22,9 +22,11 @@ from . import __version__
 from .blade import Blade, blade_from_dict
 from .control import Design, DesignParameters
 from .errors import BladeError
+from .sampled_loop import LoopStability
+from .sensorchain import NO_FILTER, AntiAliasFilter, parse_filter
 
 FloatArray = NDArray[Any]  # float arrays (complex for kept_eigenvalues)
-FORMAT = "active-blade-loop/design/1"
+FORMAT = "active-blade-loop/design/2"
 ARRAYS = ("Ad", "Bd", "Bwd", "C", "K", "M", "q", "Qn", "Rn", "closed_loop_freq",
           "closed_loop_damping", "kept_eigenvalues", "basis", "projector", "P_post")
 
@@ -45,6 +47,10 @@ class DesignFile:
     classes: tuple[str, ...]
     arrays: dict[str, FloatArray]
     meta: dict[str, Any]
+    filter: AntiAliasFilter | None = None
+    controller_modes: int = 13
+    why: str = ""
+    stability: dict[str, LoopStability] = dataclasses.field(default_factory=dict)
 
     def __getattr__(self, name: str) -> FloatArray:
         arrays = self.__dict__.get("arrays", {})
@@ -78,6 +84,9 @@ def save_design(des: Design, blade: Blade, path: str | Path,
         "blade_digest": des.blade_digest, "params": des.params.as_dict(),
         "blade": json.loads(json.dumps(dict(blade.data), default=float)),
         "blade_source": blade.source, "classes": list(des.kept.classes),
+        "sensor_filter": NO_FILTER if des.filter is None else des.filter.spec,
+        "controller_modes": des.controller_modes, "controller_modes_why": des.why,
+        "stability": {k: v.as_dict() for k, v in des.stability.items()},
         **(extra or {}),
     }
     out = Path(path)
@@ -132,8 +141,16 @@ def load_design(path: str | Path) -> DesignFile:
         msg = (f"{src}: array 'K' has shape {arrays['K'].shape}, expected ({n_act}, {expected})"
                f" (n_x {n_x} + delay_steps {params.delay_steps} x {n_act} actuators)")
         raise DesignFileError(msg)
+    try:
+        filt = parse_filter(str(meta["sensor_filter"]), f"{src}: key 'sensor_filter'")
+        stability = {k: LoopStability.from_dict(v) for k, v in meta["stability"].items()}
+        n_ctrl = int(meta["controller_modes"])
+    except (KeyError, TypeError, ValueError) as exc:
+        msg = f"{src}: the sensor filter, controller size or stability record is invalid ({exc})"
+        raise DesignFileError(msg) from None
     return DesignFile(src, params, meta["digest"], meta["blade_digest"], blade,
-                      tuple(meta["classes"]), arrays, meta)
+                      tuple(meta["classes"]), arrays, meta, filt, n_ctrl,
+                      str(meta.get("controller_modes_why", "")), stability)
 
 
 def design_cache_dir() -> Path:

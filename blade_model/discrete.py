@@ -29,6 +29,7 @@ __all__ = [
     "DiscreteStateSpace",
     "LinearStepper",
     "ResidualCorrection",
+    "foh",
     "linear_stepper",
     "zoh",
 ]
@@ -49,6 +50,22 @@ def zoh(a: FloatArray, b: FloatArray, dt: float) -> tuple[FloatArray, FloatArray
     aug[:n, n:] = b * dt
     e = sla.expm(aug)
     return e[:n, :n], e[:n, n:]
+
+
+def foh(a: FloatArray, b: FloatArray, dt: float
+        ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Exact first-order-hold discretization: for ``ẋ = a x + b u`` with u linear over the
+    step from u₀ to u₁, ``x₁ = Φ x₀ + Γ₀ u₀ + Γ₁ (u₁ − u₀)``; returns (Φ, Γ₀, Γ₁).
+
+    ``expm([[a, b, 0], [0, 0, I/Δt], [0, 0, 0]] Δt) = [[Φ, Γ₀, Γ₁], [0, I, I], [0, 0, I]]``.
+    """
+    n, m = a.shape[0], b.shape[1]
+    aug = np.zeros((n + 2 * m, n + 2 * m))
+    aug[:n, :n] = a * dt
+    aug[:n, n:n + m] = b * dt
+    aug[n:n + m, n + m:] = np.eye(m)
+    e = sla.expm(aug)
+    return e[:n, :n], e[:n, n:n + m], e[:n, n + m:]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """The design a loop node runs on, from its parameters.
 
 **Design source.** Parameter ``design_file`` (written by ``blade design -o``); when empty the
-design is computed at start-up from ``blade`` and the design parameters (the plant node needs
-only the digest of such a design, not the design itself). With a design file, a design
+design is computed at start-up from ``blade`` and the design parameters, once, and cached by
+digest (:func:`blade_model.designfile.design_for`). With a design file, a design
 parameter left at its "unset" default takes the file's value and an explicitly set one must
 equal it (else :class:`~blade_node_base.errors.NodeConfigError`).
 
@@ -29,6 +29,7 @@ from .errors import NodeConfigError
 if TYPE_CHECKING:
     from blade_model.blade import Blade
     from blade_model.control import DesignParameters
+    from blade_model.designfile import DesignFile
 
 __all__ = ["DESIGN_PARAMETERS", "MODES", "NodeDesign", "design_parameters", "load_node_design"]
 
@@ -68,15 +69,14 @@ class NodeDesign:
     Attributes:
         params: design parameters; digest: :func:`blade_model.control.digest`.
         blade: the blade (from the design file or the blade file).
-        arrays: the design's arrays (``Ad, Bd, C, K, M, P_post`` ...); None when only the
-            digest was needed (the plant node without a design file).
+        file: the loaded design file (arrays, sensor filter, stability record).
         source: where it came from (for messages).
     """
 
     params: DesignParameters
     digest: str
     blade: Blade
-    arrays: dict[str, FloatArray] | None
+    file: DesignFile
     source: str
 
     @property
@@ -85,19 +85,19 @@ class NodeDesign:
         return self.params.dt
 
     def array(self, name: str) -> FloatArray:
-        """One of the design's arrays (raises NodeConfigError when loaded without them)."""
-        if self.arrays is None:
-            msg = f"design {self.source} was loaded without its arrays"
-            raise NodeConfigError(msg)
-        return self.arrays[name]
+        """One of the design's arrays (``Ad``, ``Bd``, ``C``, ``K``, ``M``, ``P_post`` ...)."""
+        out: FloatArray = self.file.arrays[name]
+        return out
 
     def describe(self) -> str:
         """One line naming the design and its parameters."""
         p = self.params
         om = "blade file's" if p.omega is None else ",".join(f"{x:g}" for x in p.omega)
+        filt = "none" if self.file.filter is None else self.file.filter.spec
         return (f"design {self.digest[:12]} ({self.source}: blade {self.blade.name!r}, "
                 f"{p.modes} modes, {p.rate_hz:g} Hz, zeta_s={p.structural_damping:g}, "
-                f"delay_steps={p.delay_steps}, omega={om})")
+                f"delay_steps={p.delay_steps}, omega={om}, sensor filter {filt}, "
+                f"controller model {self.file.controller_modes} modes)")
 
 
 def design_parameters(values: Mapping[str, Any],
@@ -141,17 +141,15 @@ def design_parameters(values: Mapping[str, Any],
     return params
 
 
-def load_node_design(values: Mapping[str, Any], need_arrays: bool) -> NodeDesign:
-    """The design named by a node's parameters (see the module docstring).
+def load_node_design(values: Mapping[str, Any]) -> NodeDesign:
+    """The design named by a node's parameters (see the module docstring); a design computed
+    from the blade is cached (:func:`blade_model.designfile.design_for`).
 
     Raises:
         NodeConfigError: unreadable design file, unknown blade, inconsistent parameters.
     """
-    from blade_model.blade import load_blade
-    from blade_model.control import design, digest
-    from blade_model.designfile import DesignFileError, load_design
+    from blade_model.designfile import DesignFileError, design_for, load_design
     from blade_model.errors import BladeError
-    from blade_model.plant import build_plant
 
     path = str(values["design_file"])
     if path:
@@ -160,20 +158,10 @@ def load_node_design(values: Mapping[str, Any], need_arrays: bool) -> NodeDesign
         except DesignFileError as exc:
             raise NodeConfigError(f"parameter design_file: {exc}") from None
         params = design_parameters(values, df.params)
-        return NodeDesign(params, df.digest, df.blade, dict(df.arrays), path)
+        return NodeDesign(params, df.digest, df.blade, df, path)
     params = design_parameters(values)
     try:
-        blade = load_blade(str(values["blade"]))
+        df = load_design(design_for(str(values["blade"]), params))
     except (BladeError, OSError) as exc:
-        raise NodeConfigError(f"parameter blade: {exc}") from None
-    if not need_arrays:
-        return NodeDesign(params, digest(blade.digest(), params), blade, None,
-                          f"blade {values['blade']}")
-    try:
-        plant = build_plant(blade, None if params.omega is None else np.array(params.omega))
-        des = design(plant, params)
-    except (BladeError, ValueError) as exc:
         raise NodeConfigError(f"design from blade {values['blade']!r}: {exc}") from None
-    arrays = {"Ad": des.Ad, "Bd": des.Bd, "C": des.C, "K": des.K, "M": des.M,
-              "P_post": des.P_post}
-    return NodeDesign(params, des.digest, blade, arrays, f"blade {values['blade']}")
+    return NodeDesign(params, df.digest, df.blade, df, f"blade {values['blade']}")

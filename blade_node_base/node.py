@@ -44,7 +44,7 @@ class LoopNode(Node):
     linger: bool = False
     fatal: BaseException | None = None
 
-    def __init__(self, name: str, parameters: Mapping[str, ParamSpec], *, need_arrays: bool,
+    def __init__(self, name: str, parameters: Mapping[str, ParamSpec], *,
                  context: Any = None, **kwargs: Any) -> None:
         super().__init__(name, context=context, **kwargs)
         self.values: dict[str, Any] = declare(self, {**DESIGN_PARAMETERS, **parameters})
@@ -53,7 +53,7 @@ class LoopNode(Node):
             msg = f"parameter mode={mode!r}: expected one of {', '.join(MODES)}"
             raise NodeConfigError(msg)
         self.mode = mode
-        self.design: NodeDesign = load_node_design(self.values, need_arrays)
+        self.design: NodeDesign = load_node_design(self.values)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
         self.burst = BurstLog(self.log.warning, float(self.values["burst_quiet"]))
         self.max_jump = int(self.values["max_step_jump"])

@@ -30,6 +30,7 @@ import numpy as np
 
 from blade_model.closed_loop import NoiseSpec, simulated_plant
 from blade_model.names import DIRECTIONS, PLANT_KINDS
+from blade_model.sampled_loop import UnstableLoopError, predicted_rms, stability_for
 from blade_node_base.checks import percentiles_us
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
@@ -73,6 +74,8 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "ready_file": ParamSpec("", "create this file when step 0 is about to be published (the "
                             "peers are matched): a start-up signal for whoever launched the "
                             "node"),
+    "allow_unstable": ParamSpec(False, "close the loop even when the design's sampled closed "
+                                "loop on this plant is unstable (refused otherwise)"),
     "flow_control_steps": ParamSpec(0, "lockstep: every N steps wait until every subscriber "
                                     "acknowledged all messages (0: off; slow: Fast DDS acks "
                                     "come with heartbeats, every N steps costs up to ~3 s)"),
@@ -86,7 +89,7 @@ class BladeSimNode(LoopNode):
     """The plant node (see the module docstring)."""
 
     def __init__(self, context: Any = None, name: str = "blade_sim", **kwargs: Any) -> None:
-        super().__init__(name, SIM_PARAMETERS, need_arrays=False, context=context, **kwargs)
+        super().__init__(name, SIM_PARAMETERS, context=context, **kwargs)
         from blade_model.errors import BladeError
         from blade_model.plant import build_plant
 
@@ -125,6 +128,15 @@ class BladeSimNode(LoopNode):
                                          observe)
         except (ValueError, BladeError) as exc:
             raise NodeConfigError(str(exc)) from None
+        self.kind, self.zs, self.noise, self.linear_plant = kind, zs, noise, plant
+        self.stability = None if self.open_loop else stability_for(des.file, plant, kind, zs)
+        if self.stability is not None and not self.stability.stable:
+            if not bool(v["allow_unstable"]):
+                raise NodeConfigError(f"{UnstableLoopError(self.stability)} (parameter "
+                                      "allow_unstable:=true)")
+            self.log.warning(f"allow_unstable: closing the loop on a design that is "
+                             f"{self.stability.describe()}")
+        self._predicted: dict[str, dict[str, list[float]]] | None = None
         if self.mode == "realtime" and self.d < 1 and not self.open_loop:
             self.log.warning(
                 "realtime mode with delay_steps=0: the command of step k cannot arrive "
@@ -298,6 +310,7 @@ class BladeSimNode(LoopNode):
         self.finished_at = time.monotonic()
         self.finished = True
         self.waiting = False
+        self._predict()
         self.publish_diagnostics()
         self.write_summary()
         self.log.info(f"finished {self.k} steps")
@@ -430,6 +443,24 @@ class BladeSimNode(LoopNode):
         return {"F": r[0:3].tolist(), "M": r[3:6].tolist(), "V": r[6:9].tolist(),
                 "Omega": r[9:12].tolist()}
 
+    def _predict(self) -> None:
+        """The RMS the linear analysis predicts for this run's noise and length, closed (the
+        design's controller; not in open loop) and open loop, at ``rms_node``
+        (:func:`blade_model.sampled_loop.predicted_rms`; the nonlinear plant's
+        linearization). Computed once, after the last step (a second or two)."""
+        if self._predicted is not None or self.k == 0:
+            return
+        kind = "linear" if self.kind == "nonlinear" else self.kind
+        df = self.design.file
+        out = {}
+        for name, ctl in (("open", None), ("closed", None if self.open_loop else df)):
+            if name == "closed" and ctl is None:
+                continue
+            r = predicted_rms(ctl, self.linear_plant, kind, self.zs, df.filter, self.noise,
+                              self.k, self.dt, df.params.modes, self.rms_node)
+            out[name] = {key: val.tolist() for key, val in r.items()}
+        self._predicted = out
+
     def counters(self) -> dict[str, Any]:
         """The node's counters (diagnostics values and the summary file)."""
         wall = None
@@ -449,7 +480,9 @@ class BladeSimNode(LoopNode):
             "clamp_count": self.plant.clamp_count, "rms_node": self.rms_node,
             "rms": self.rms(), "rejected": dict(self.burst.counts),
             "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
-            "error": self.error, **self.runtime_counters(),
+            "error": self.error, "plant": self.kind, "structural_damping": self.zs,
+            "stability": None if self.stability is None else self.stability.as_dict(),
+            "predicted_rms": self._predicted, **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:

@@ -52,7 +52,7 @@ class EstimatorNode(LoopNode):
     """The estimator node (see the module docstring)."""
 
     def __init__(self, context: Any = None, name: str = "estimator", **kwargs: Any) -> None:
-        super().__init__(name, ESTIMATOR_PARAMETERS, need_arrays=True, context=context,
+        super().__init__(name, ESTIMATOR_PARAMETERS, context=context,
                          **kwargs)
         ActuatorCommand = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
         ModalEstimate = topics.message_class(topics.MODAL_ESTIMATE.type_name)

@@ -63,7 +63,7 @@ class LqrNode(LoopNode):
     """The LQR node (see the module docstring)."""
 
     def __init__(self, context: Any = None, name: str = "lqr", **kwargs: Any) -> None:
-        super().__init__(name, LQR_PARAMETERS, need_arrays=True, context=context, **kwargs)
+        super().__init__(name, LQR_PARAMETERS, context=context, **kwargs)
         ActuatorCommand = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
         ModalEstimate = topics.message_class(topics.MODAL_ESTIMATE.type_name)
         SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)

@@ -55,3 +55,11 @@ sensors:
   # generalized strain in that AFC's pattern, actuation strain included (Eq. 18 feed-through).
   gain: 4.0          # V per unit normalized strain: an AFC at full voltage reads 1 V
   noise_std: 1.0e-3  # V (1 mV, ~0.1 % of full scale; a 16-bit ADC on +-10 V has 0.3 mV LSB)
+  # Analog anti-aliasing filter in front of the 1 kHz sampler (the paper models none): a
+  # 2nd-order Butterworth at 200 Hz, a fifth of the loop rate. Chosen by
+  # `python bench/bench_sensor_filter.py`: among the filters tried (none; 2nd order at 150,
+  # 200, 250, 300, 400 Hz; 4th order at 300 Hz) the largest stability margin on the full
+  # plant at zeta_s = 0.008 that keeps the design modes near their target in the full loop
+  # (ext1 gives way most: 0.042 for 0.05), and the second-smallest growth of the paper's
+  # 13-mode controller at zeta_s = 0.
+  anti_alias: butterworth:2:200
