@@ -20,11 +20,40 @@ class LoopSummary:
     interrupted: bool = False
     cpu_ms_per_step: dict[str, float] = dataclasses.field(default_factory=dict)
 
+    def predicted(self) -> dict[str, list[float]] | None:
+        """The linear prediction of this run's node RMS (closed loop, or open loop for an
+        open-loop run), as the plant node computed it; None if it has none."""
+        pred = self.sim.get("predicted_rms") or {}
+        out: dict[str, list[float]] | None = pred.get(
+            "open" if self.sim["open_loop"] else "closed")
+        return out
+
+    def verdict(self) -> tuple[str, list[str]]:
+        """("OK" | "DEGRADED", reasons): a run that lost control says so."""
+        reasons = []
+        if self.lqr is not None:
+            if self.lqr.get("monitor_trips"):
+                reasons.append(f"stability monitor tripped at step "
+                               f"{self.lqr.get('monitor_trip_step')} (sustained growth; safe "
+                               "state commanded)")
+            if self.lqr.get("watchdog_trips"):
+                reasons.append(f"watchdog tripped {self.lqr['watchdog_trips']} times (estimates "
+                               "missing; safe state commanded)")
+        if self.sim.get("clamp_count"):
+            reasons.append(f"actuator voltage clamped {self.sim['clamp_count']} times")
+        if self.interrupted:
+            reasons.append("interrupted before the end of the run")
+        return ("DEGRADED" if reasons else "OK"), reasons
+
     def as_json(self) -> dict[str, Any]:
-        """The ``blade loop --json`` object: exactly ``steps``, ``deadline_misses``,
-        ``latency_us`` {p50, p99, max}, ``rms_node6`` {F, M, V, Omega}."""
+        """The ``blade loop --json`` object: ``steps``, ``deadline_misses``, ``latency_us``
+        {p50, p99, max}, ``rms_node6`` {F, M, V, Omega} (measured), ``predicted_rms_node6``
+        (the same, predicted by the linear analysis), ``verdict`` and its ``reasons``."""
+        verdict, reasons = self.verdict()
         return {"steps": self.sim["steps"], "deadline_misses": self.sim["deadline_misses"],
-                "latency_us": self.sim["latency_us"], "rms_node6": self.sim["rms"]}
+                "latency_us": self.sim["latency_us"], "rms_node6": self.sim["rms"],
+                "predicted_rms_node6": self.predicted(), "verdict": verdict,
+                "reasons": reasons}
 
     def text(self) -> str:
         """The human-readable summary."""
@@ -67,8 +96,25 @@ class LoopSummary:
         rms = "  ".join(f"{k} [{', '.join(f'{x:.4g}' for x in v)}] {units[k]}"
                         for k, v in s["rms"].items())
         lines.append(f"RMS node {s['rms_node']}: {rms}")
+        pred = self.predicted()
+        if pred is not None:
+            lines.append(f"RMS node {s['rms_node']} predicted vs measured: " + "  ".join(
+                f"|{k}| {_norm(pred[k]):.4g} / {_norm(s['rms'][k]):.4g} {units[k]}"
+                for k in units))
+        st = s.get("stability")
+        if st is not None:
+            lines.append(f"design on this plant: {'stable' if st['stable'] else 'UNSTABLE'}, "
+                         f"worst pole {st['growth_rate']:+.3g} 1/s at {st['frequency_hz']:.1f} "
+                         f"Hz ({st['mode']})")
+        if self.lqr is not None:
+            lines.append(f"stability monitor: {self.lqr.get('monitor_trips', 0)} trips, largest "
+                         f"innovation-energy ratio {self.lqr.get('monitor_max_ratio', 0.0):.2f}")
+        verdict, reasons = self.verdict()
         if self.record:
             lines.append(f"recorded to {self.record}")
-        if self.interrupted:
-            lines.append("interrupted before the end of the run")
+        lines.append(f"verdict: {verdict}" + (f" — {'; '.join(reasons)}" if reasons else ""))
         return "\n".join(lines)
+
+
+def _norm(v: list[float]) -> float:
+    return float(sum(x * x for x in v) ** 0.5)

@@ -13,6 +13,8 @@ from numpy.typing import NDArray
 
 #: Exit code of a command that refuses an unstable closed loop (`blade design`, `blade loop`).
 EXIT_UNSTABLE = 3
+#: Exit code of `blade loop` when the run lost control (its verdict is DEGRADED).
+EXIT_DEGRADED = 5
 
 
 class Subcommands(Protocol):

@@ -13,7 +13,15 @@ from typing import Any
 
 from blade_model.names import PLANT_KINDS
 
-from .common import POSITIVE, Subcommands, error, nonneg_int, print_json
+from .common import (
+    EXIT_DEGRADED,
+    EXIT_UNSTABLE,
+    POSITIVE,
+    Subcommands,
+    error,
+    nonneg_int,
+    print_json,
+)
 
 __all__ = ["REALTIME_DELAY_STEPS", "register"]
 
@@ -66,6 +74,13 @@ def register(sub: Subcommands) -> None:
                    help="simulated plant: the full-order linear model (exact ZOH, default), "
                    "reduced (the design's modes only, the paper's Fig. 10 setup) or the full "
                    "nonlinear intrinsic equations (generalized-alpha)")
+    g.add_argument("--sensor-filter", default=None, metavar="SPEC",
+                   help="anti-aliasing filter of the computed design and the plant: none or "
+                   "butterworth:ORDER:CORNER_HZ (default: the blade file's)")
+    g.add_argument("--allow-unstable", action="store_true",
+                   help="close the loop even when the design's sampled closed loop on this "
+                   "plant is unstable (refused with exit code 3 otherwise); the runtime "
+                   "stability monitor still trips to the safe state on sustained growth")
     g.add_argument("--disturbance-std", type=float, default=None, metavar="N",
                    help="white disturbance std per sample on f2, f3, m1 of every element "
                    "(default 0.01 N, N m)")
@@ -99,9 +114,12 @@ def _design_file(args: argparse.Namespace) -> str:
     d = args.delay_steps
     if d is None:
         d = REALTIME_DELAY_STEPS if args.mode == "realtime" else 0
+    # the reduced plant is the design's own model: the reduced-order controller is exact
+    # for it (the automatic full-order one is for plants with residual modes)
     params = DesignParameters(rate_hz=args.rate or 1000.0,
                               structural_damping=args.structural_damping or 0.0,
-                              delay_steps=d)
+                              delay_steps=d, sensor_filter=args.sensor_filter,
+                              controller_modes=13 if args.plant == "reduced" else None)
 
     def log(text: str) -> None:
         print(f"blade loop: {text}", file=sys.stderr, flush=True)
@@ -110,16 +128,37 @@ def _design_file(args: argparse.Namespace) -> str:
 
 
 def cmd_loop(args: argparse.Namespace) -> int:
-    from blade_model.designfile import DesignFileError
     from blade_model.errors import BladeError
+    from blade_model.sampled_loop import UnstableLoopError
 
     if args.record is not None and args.record.exists() and not args.force:
         return error(f"{args.record} exists (use --force to overwrite)")
     try:
         design_file = _design_file(args)
-    except (BladeError, DesignFileError, ValueError, OSError) as exc:
+        _check_stability(design_file, args.plant, args.allow_unstable)
+    except UnstableLoopError as exc:
+        return error(str(exc), EXIT_UNSTABLE)
+    except (BladeError, ValueError, OSError) as exc:
         return error(str(exc))
     return _run(args, design_file)
+
+
+def _check_stability(design_file: str, kind: str, allow_unstable: bool) -> None:
+    """Refuse a design whose closed loop on the plant of ``kind`` is unstable (the plant
+    node checks the same before it closes the loop)."""
+    import numpy as np
+
+    from blade_model.designfile import load_design
+    from blade_model.plant import build_plant
+    from blade_model.sampled_loop import require_stable, stability_for
+
+    df = load_design(design_file)
+    omega = df.params.omega
+    plant = build_plant(df.blade, None if omega is None else np.array(omega))
+    st = stability_for(df, plant, kind, df.params.structural_damping)
+    require_stable(st, allow_unstable)
+    if not st.stable:
+        print(f"blade loop: warning: --allow-unstable: {st.describe()}", file=sys.stderr)
 
 
 def _run(args: argparse.Namespace, design_file: str) -> int:
@@ -132,7 +171,7 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
     )
     from blade_node_base.errors import NodeError
 
-    sim: dict[str, Any] = {"plant": args.plant}
+    sim: dict[str, Any] = {"plant": args.plant, "allow_unstable": args.allow_unstable}
     if args.disturbance_std is not None:
         sim["disturbance_std"] = args.disturbance_std
     if args.disturbance_bandwidth is not None:
@@ -154,4 +193,6 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
         print_json(summary.as_json())
     else:
         print(summary.text())
-    return EXIT_INTERRUPTED if summary.interrupted else 0
+    if summary.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_DEGRADED if summary.verdict()[0] != "OK" else 0

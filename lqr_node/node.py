@@ -19,6 +19,11 @@ it knows which step the plant is at when estimates stop:
 The watchdog reports its trips and recoveries on ``diagnostics`` at once; estimates returning
 reset it (closed-loop control resumes). Malformed estimates (wrong length, NaN/Inf, a step
 from the past or a step already decided) are rejected, counted, logged once per burst.
+
+The stability monitor (:class:`blade_model.closed_loop.StabilityMonitor`) watches the
+innovation energy the estimator reports with each estimate; on sustained growth it trips to
+the same safe state, reports ERROR on ``diagnostics`` and stays tripped until
+``monitor_reset`` is set to true.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.closed_loop import LqrController, Watchdog
+from blade_model.closed_loop import LqrController, StabilityMonitor, Watchdog
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
 from blade_node_base.wire import (
@@ -56,6 +61,14 @@ LQR_PARAMETERS: dict[str, ParamSpec] = {
                                       "estimator; +1 for a recorder)"),
     "estimate_timeout": ParamSpec(0.5, "lockstep: wall-clock seconds to wait for estimate k "
                                   "after sensor step k before deciding without it"),
+    "monitor_window": ParamSpec(100, "stability monitor: steps per window of the innovation "
+                                "energy"),
+    "monitor_ratio": ParamSpec(6.0, "stability monitor: trip when a window's innovation energy "
+                               "exceeds this multiple of the run's reference"),
+    "monitor_hold": ParamSpec(3, "stability monitor: consecutive windows over the ratio that "
+                              "trip it"),
+    "monitor_reset": ParamSpec(False, "set to true to re-arm a tripped stability monitor (the "
+                               "loop closes again; the reference is learnt anew)"),
 }
 
 
@@ -90,6 +103,14 @@ class LqrNode(LoopNode):
         self.ctl = LqrController(gain, des.dt, des.blade.actuators.max_voltage,
                                  float(v["rate_limit"]), self.watchdog, delay_steps=self.d)
         self.timeout = float(v["estimate_timeout"])
+        self.monitor = StabilityMonitor(int(v["monitor_window"]), float(v["monitor_ratio"]),
+                                        int(v["monitor_hold"]))
+        if self.monitor.window < 1 or self.monitor.ratio <= 1 or self.monitor.hold < 1:
+            msg = (f"parameters monitor_window={self.monitor.window}, monitor_ratio="
+                   f"{self.monitor.ratio:g}, monitor_hold={self.monitor.hold}: expected >= 1, "
+                   "> 1, >= 1")
+            raise NodeConfigError(msg)
+        self.add_on_set_parameters_callback(self._on_parameters)
         self.msg_cls = ActuatorCommand
         self.pub = self.create_publisher(ActuatorCommand, topics.ACTUATOR_COMMAND.name,
                                          topics.qos_profile(topics.ACTUATOR_COMMAND.qos),
@@ -164,9 +185,34 @@ class LqrNode(LoopNode):
             self.late_estimates += 1  # its step was already decided without it
             return
         self._watch(self.watchdog.check(k, k), k)
-        rate = self.ctl.command(x)
+        was = self.monitor.tripped
+        if self.monitor.update(k, float(msg.innovation_norm)):
+            if not was:
+                self._monitor_tripped(k)
+            rate = self.ctl.fallback(self.monitor.since_trip)
+        else:
+            rate = self.ctl.command(x)
         self.pending.pop(k, None)
         self._publish(k, msg.header.stamp, rate)
+
+    def _monitor_tripped(self, k: int) -> None:
+        self.log.error(
+            f"stability monitor tripped at step {k}: the innovation energy grew past "
+            f"{self.monitor.ratio:g} x its reference for {self.monitor.hold} windows of "
+            f"{self.monitor.window} steps (sustained growth: the loop is going unstable); "
+            f"safe state: zero rate, hold ua {self.watchdog.hold_periods} periods, then decay "
+            f"at {self.watchdog.decay_rate:g} V/s; set monitor_reset:=true to re-arm")
+        self.publish_diagnostics()
+
+    def _on_parameters(self, params: list[Any]) -> Any:
+        from rcl_interfaces.msg import SetParametersResult  # type: ignore[import-untyped]
+
+        for p in params:
+            if p.name == "monitor_reset" and p.value is True and self.monitor.tripped:
+                self.monitor.reset()
+                self.log.warning("stability monitor re-armed (monitor_reset): closing the "
+                                 "loop again")
+        return SetParametersResult(successful=True)
 
     # -- decisions -------------------------------------------------------------------------
     def _check_pending(self) -> None:
@@ -193,7 +239,10 @@ class LqrNode(LoopNode):
     def _decide_without_estimate(self, k: int, stamp: Any) -> None:
         tripped = self.watchdog.check(k, self._reference())
         self._watch(tripped, k)
-        if tripped or self.last_x is None:
+        if self.monitor.tripped:
+            rate = self.ctl.fallback(self.monitor.since_trip)
+            self.fallback_commands += 1
+        elif tripped or self.last_x is None:
             rate = self.ctl.fallback()
             self.fallback_commands += 1
         else:
@@ -248,13 +297,20 @@ class LqrNode(LoopNode):
             "stale_commands": self.stale_commands, "fallback_commands": self.fallback_commands,
             "late_estimates": self.late_estimates, "rate_limited": self.ctl.rate_limited,
             "voltage_limited": self.ctl.voltage_limited,
+            "monitor_tripped": self.monitor.tripped, "monitor_trips": self.monitor.trips,
+            "monitor_trip_step": self.monitor.trip_step,
+            "monitor_max_ratio": self.monitor.max_ratio,
             "max_abs_ua": float(np.abs(self.ctl.ua).max()),
             "rejected": dict(self.burst.counts), **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:
-        """(level 0 OK / 1 WARN / 2 ERROR, message): WARN while the watchdog is tripped or on
-        rejected estimates."""
+        """(level 0 OK / 1 WARN / 2 ERROR, message): ERROR while the stability monitor is
+        tripped, WARN while the watchdog is tripped or on rejected estimates."""
+        if self.monitor.tripped:
+            return 2, (f"STABILITY MONITOR tripped at step {self.monitor.trip_step}: sustained "
+                       f"growth; safe state (zero rate / ua decay), step {self.decided}; set "
+                       "monitor_reset:=true to re-arm")
         if self.watchdog.tripped:
             return 1, (f"WATCHDOG: no fresh estimate since step {self._reference()}; "
                        f"commanding zero rate / ua decay (step {self.decided})")

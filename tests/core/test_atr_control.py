@@ -35,7 +35,8 @@ def plant() -> Plant:
 
 @pytest.fixture(scope="module")
 def des(plant: Plant) -> Design:
-    return design(plant)
+    """The paper's design: its 13-mode reduced-order controller, no sensor filter."""
+    return design(plant, DesignParameters.paper())
 
 
 def test_table3_both_columns() -> None:

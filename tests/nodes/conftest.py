@@ -36,11 +36,23 @@ def design_cache(request: pytest.FixtureRequest,
 
 @pytest.fixture(scope="session")
 def design0(design_cache: Path) -> Path:
-    """The paper's design (zeta_s = 0, d = 0) as a design file."""
+    """The default design (zeta_s = 0, d = 0) as a design file: 13 design modes, the blade's
+    anti-aliasing filter, the controller model chosen automatically (every mode: the
+    paper's 13-mode controller is unstable on the full plant at zeta_s = 0)."""
     from blade_model.control import DesignParameters
     from blade_model.designfile import design_for
 
     return design_for("atr", DesignParameters(), design_cache)
+
+
+@pytest.fixture(scope="session")
+def paper_design(design_cache: Path) -> Path:
+    """The paper's design (its 13-mode controller, no sensor filter, zeta_s = 0, d = 0): exact
+    for the reduced plant, unstable on the full one."""
+    from blade_model.control import DesignParameters
+    from blade_model.designfile import design_for
+
+    return design_for("atr", DesignParameters.paper(), design_cache)
 
 
 @pytest.fixture(scope="session")
