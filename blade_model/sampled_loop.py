@@ -361,7 +361,8 @@ def _weighted_sums(a: FloatArray, q: FloatArray, n: int) -> FloatArray:
     """``(1/n) Σ_{k=0}^{n-1} P_k`` with ``P_0 = 0``, ``P_{k+1} = a P_k aᵀ + q``: the
     covariance averaged over the n samples of a run that starts at rest.
 
-    ``Σ_k P_k = Σ_{j<n} (n − j) aʲ q aʲᵀ = n T_n − U_n`` with ``T_m = Σ_{j<m} aʲ q aʲᵀ``
+    ``Σ_k P_k = Σ_{j<n} (n − 1 − j) aʲ q aʲᵀ = (n − 1) T_n − U_n`` with
+    ``T_m = Σ_{j<m} aʲ q aʲᵀ``
     and ``U_m = Σ_{j<m} j aʲ q aʲᵀ``, both built by binary doubling (``T_{2m} = T_m +
     aᵐ T_m aᵐᵀ``, ``U_{2m} = U_m + aᵐ (m T_m + U_m) aᵐᵀ``) in O(log n) products; exact also
     for an unstable or marginal loop (no stationary covariance needed).
@@ -387,7 +388,7 @@ def _weighted_sums(a: FloatArray, q: FloatArray, n: int) -> FloatArray:
             t_m = t_next
             a_m = a_m @ a_m
             m *= 2
-    out: FloatArray = t_l - u_l / n
+    out: FloatArray = t_l - (t_l + u_l) / n
     return 0.5 * (out + out.T)
 
 

@@ -73,3 +73,28 @@ def test_the_loop_parser_imports_neither_the_loop_numerics_nor_rclpy() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_an_unstable_design_is_refused_by_design_and_loop(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """The paper's controller without a sensor filter at zeta_s = 0: `blade design` exits 3
+    naming the growing mode and its growth rate, and writes nothing; with --allow-unstable
+    it writes the file; `blade loop` refuses that file unless --allow-unstable (before any
+    node starts)."""
+    out = tmp_path / "unstable.npz"
+    argv = ["design", "--sensor-filter", "none", "--controller-modes", "13",
+            "--structural-damping", "0", "-o", str(out)]
+    assert main(argv) == 3
+    err = capsys.readouterr().err
+    assert "UNSTABLE on the linear plant" in err
+    assert "bf9" in err
+    assert "1/s" in err
+    assert "Remedies" in err
+    assert not out.exists()
+    assert main([*argv, "--allow-unstable"]) == 0
+    assert out.exists()
+    capsys.readouterr()
+    assert main(["loop", "--design", str(out), "--duration", "0.01"]) == 3
+    err = capsys.readouterr().err
+    assert "refusing to close the loop" in err
+    assert "bf9" in err

@@ -219,3 +219,47 @@ def test_nonlinear_plant_closes_the_loop_like_run_direct(design0: Path, plant: A
     np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
     assert out.sim["steps"] == steps
     assert np.all(np.isfinite(ref.node_states))
+
+
+def test_stability_monitor_trips_in_process(paper_design: Path, plant: Any) -> None:
+    """An unstable design closed with allow_unstable (the paper's controller on the full plant
+    at zeta_s = 0): the LQR node's monitor trips before ua saturates, reports ERROR on
+    diagnostics, the plant is never clamped, the run's verdict is DEGRADED; the nodes trip
+    at exactly the step of the direct-call loop."""
+    from blade_model.closed_loop import StabilityMonitor
+    from blade_model.designfile import load_design
+
+    probes: list[Probe] = []
+
+    def probe(ctx: Any) -> Any:
+        probes.append(Probe(ctx))
+        return probes[-1].node
+
+    steps = 3000
+    cfg = LoopConfig(str(paper_design), duration=steps / 1000, seed=1,
+                     sim={"allow_unstable": True, "expected_subscribers": 3},
+                     parameter_services=False, lqr={"diagnostics_period": 0.05})
+    out = _run(cfg, probe)
+    assert out.lqr is not None
+    mon = StabilityMonitor()
+    run_direct(plant, load_design(paper_design), steps, 1, noise=DEFAULT_NOISE,
+                     monitor=mon)
+    assert out.lqr["monitor_trips"] == 1
+    assert out.lqr["monitor_trip_step"] == mon.trip_step
+    assert out.lqr["max_abs_ua"] < 1500.0
+    assert out.sim["clamp_count"] == 0
+    errors = [d for d in probes[0].diag if d[0].startswith("lqr") and d[1] == 2]
+    assert errors
+    assert "STABILITY MONITOR" in errors[0][2]
+    verdict, reasons = out.verdict()
+    assert verdict == "DEGRADED"
+    assert "stability monitor" in reasons[0]
+    assert out.sim["stability"]["stable"] is False
+
+
+def test_an_unstable_design_is_refused_by_the_plant_node(paper_design: Path) -> None:
+    from blade_node_base.errors import NodeConfigError
+
+    cfg = LoopConfig(str(paper_design), duration=0.01, parameter_services=False)
+    with pytest.raises(NodeConfigError, match=r"refusing to close the loop.*bf9.*allow_unstable"):
+        _run(cfg)

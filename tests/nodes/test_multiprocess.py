@@ -304,3 +304,25 @@ def test_ros2_run_executables_take_ros_args_and_report_bad_parameters(tmp_path: 
     assert "missing.npz: no such design file" in errs["blade_sim"]
     assert "parameter mode='fast'" in errs["estimator"]
     assert "parameter omega=[1.0, 2.0]" in errs["lqr"]
+
+
+@pytest.mark.multiprocess
+def test_stability_monitor_trips_across_processes(tmp_path: Path, paper_design: Path) -> None:
+    """`blade loop --allow-unstable` with an unstable design (3 processes + recorder): the
+    monitor trips, the recording holds the LQR's ERROR on /diagnostics, the command exits 5
+    with a DEGRADED verdict and no clamp."""
+    out = tmp_path / "unstable.mcap"
+    res = subprocess.run([BLADE, "loop", "--duration", "3", "--seed", "1", "--design",
+                          str(paper_design), "--allow-unstable", "--record", str(out),
+                          "--json"], capture_output=True, text=True, timeout=600, check=False)
+    assert res.returncode == 5, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["verdict"] == "DEGRADED"
+    assert any("stability monitor tripped" in r for r in summary["reasons"])
+    assert "--allow-unstable" in res.stderr  # the warning
+    from blade_ros.mcap_read import Recording
+
+    rec = Recording(out)
+    levels = [(st.name, st.level[0] if isinstance(st.level, bytes) else st.level)
+              for _, msg in rec.decoded(["/diagnostics"]) for st in msg.status]
+    assert any(name.startswith("lqr") and level == 2 for name, level in levels)

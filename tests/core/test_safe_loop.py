@@ -1,0 +1,163 @@
+"""Safety of the loop on the real plant: the sampled closed loop's stability, the automatic
+controller model, the predicted RMS and the runtime stability monitor.
+
+References from outside the code under test: the aliasing rule (a mode at f above the
+Nyquist frequency appears at |f − k fs|), the separation principle (an estimator on an exact
+model closes a loop whose poles are the regulator's and the estimator's), the covariance
+recursion P_{k+1} = A P_k Aᵀ + Q summed by brute force, and the open loop of the same seed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from blade_model.blade import load_blade
+from blade_model.closed_loop import NoiseSpec, StabilityMonitor, run_direct
+from blade_model.control import Design, DesignParameters, design
+from blade_model.discrete import zoh
+from blade_model.plant import Plant, build_plant
+from blade_model.sampled_loop import (
+    UnstableLoopError,
+    _weighted_sums,
+    closed_loop,
+    plant_model,
+    require_stable,
+)
+
+#: The sim loop's default noise (the plant node's parameter defaults).
+NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
+
+
+@pytest.fixture(scope="module")
+def plant() -> Plant:
+    return build_plant(load_blade("atr"))
+
+
+@pytest.fixture(scope="module")
+def paper(plant: Plant) -> Design:
+    return design(plant, DesignParameters.paper())
+
+
+@pytest.fixture(scope="module")
+def default(plant: Plant) -> Design:
+    return design(plant)
+
+
+def test_the_papers_controller_is_unstable_on_the_full_plant_at_zero_damping(
+        paper: Design, plant: Plant) -> None:
+    """bf9 (815 Hz) folds to |815.3 − 1000| Hz and grows; on the reduced plant the same
+    controller is exact and stable."""
+    st = paper.stability["linear"]
+    bf9 = float(plant.modes.frequency_hz[plant.modes.index_of("bf9")])
+    assert not st.stable
+    assert st.mode == "bf9"
+    assert st.mode_frequency_hz == pytest.approx(bf9)
+    assert st.frequency_hz == pytest.approx(1000.0 - bf9, abs=0.5)
+    assert st.growth_rate == pytest.approx(np.log(st.spectral_radius) * 1000.0, rel=1e-9)
+    assert 0.5 < st.growth_rate < 3.0  # 1/s
+    assert paper.stability["reduced"].stable
+    with pytest.raises(UnstableLoopError, match=r"bf9, aliased from 815\.3 Hz.*Remedies"):
+        require_stable(st)
+    require_stable(st, allow_unstable=True)
+
+
+def test_the_default_design_is_stable_on_every_plant(default: Design, plant: Plant) -> None:
+    assert default.filter is not None  # the blade file's anti-aliasing filter
+    assert default.controller_modes == len(plant.modes)  # every mode: see the paper's
+    assert "unstable on the full plant" in default.why
+    assert default.stability["linear"].stable
+    assert default.stability["reduced"].stable
+    others = np.delete(default.closed_loop_damping, default.kept.classes.index("bf1"))
+    assert np.all(np.abs(others / 0.05 - 1) < 2e-3)  # the design modes reach the target
+    realistic = design(plant, DesignParameters(structural_damping=0.008))
+    assert realistic.controller_modes == 13  # the paper's controller is stable there
+    assert realistic.stability["linear"].stable
+
+
+def test_separation_principle_on_the_exact_model(default: Design, plant: Plant) -> None:
+    """The full-order controller around the plant it models (every mode, the filter, ζs of
+    the design): the loop's poles are eig(Ad − Bd K) ∪ eig((I − M C) Ad)."""
+    pm = plant_model(plant, "linear", 0.0, 13, default.filter)
+    ap, _ = zoh(pm.A, pm.B[:, :24], 1e-3)
+    np.testing.assert_allclose(ap, default.Ad, atol=1e-10)  # the same model
+    loop = np.linalg.eigvals(closed_loop(default, pm, 1e-3).A)
+    n = default.n_x
+    theory = np.concatenate([
+        np.linalg.eigvals(default.Ad - default.Bd @ default.K),
+        np.linalg.eigvals((np.eye(n) - default.M @ default.C) @ default.Ad)])
+    d = np.abs(loop[:, None] - theory[None, :]).min(axis=1)
+    assert d.max() < 1e-6
+
+
+def test_weighted_sums_match_the_recursion() -> None:
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(6, 6))
+    a *= 1.01 / np.abs(np.linalg.eigvals(a)).max()  # slightly unstable: no stationary value
+    g = rng.normal(size=(6, 2))
+    q = g @ g.T
+    for n in (1, 2, 7, 50, 64):
+        p = np.zeros((6, 6))
+        acc = np.zeros((6, 6))
+        for _ in range(n):
+            acc += p
+            p = a @ p @ a.T + q
+        np.testing.assert_allclose(_weighted_sums(a, q, n), acc / n, rtol=1e-10, atol=1e-12)
+
+
+def test_default_loop_is_no_worse_than_open_loop(default: Design, plant: Plant) -> None:
+    """60 s on the full plant at ζs = 0 with the default design (the loop the in-process and
+    multi-process nodes run, bit for bit): every node-6 RMS at or below the open loop's, no
+    clamp, no monitor trip."""
+    for seed in (0, 1):
+        mon = StabilityMonitor()
+        closed = run_direct(plant, default, 60_000, seed, noise=NOISE, monitor=mon)
+        opened = run_direct(plant, default, 60_000, seed, noise=NOISE, open_loop=True)
+        c, o = closed.rms_node(), opened.rms_node()
+        for k in c:
+            assert np.linalg.norm(c[k]) <= np.linalg.norm(o[k]), (seed, k)
+        assert closed.clamp_count == 0
+        assert mon.trips == 0
+        assert mon.max_ratio < 3.0
+
+
+def test_monitor_trips_before_saturation_and_before_3x_the_open_loop(
+        paper: Design, plant: Plant) -> None:
+    """The paper's controller on the full plant at ζs = 0 (an unstable loop): the monitor
+    trips to the safe state before ua reaches its limit and while the loads are still below
+    3x the open-loop RMS of the same seed; without the monitor the loop diverges."""
+    steps = 8000
+    for seed in (0, 1):
+        mon = StabilityMonitor()
+        res = run_direct(plant, paper, steps, seed, noise=NOISE, monitor=mon)
+        opened = run_direct(plant, paper, steps, seed, noise=NOISE, open_loop=True)
+        k = mon.trip_step
+        assert k is not None
+        assert k < 4000
+        assert np.abs(res.ua[:k]).max() < 0.5 * 1500.0
+        x, xo = res.node_states[:k, 0], opened.node_states[:, 0]
+        for sl in (slice(0, 3), slice(3, 6)):  # |F|, |M| over the last 100 ms before the trip
+            window = np.sqrt(np.mean(np.sum(x[-100:, sl] ** 2, axis=1)))
+            ref = np.sqrt(np.mean(np.sum(xo[:, sl] ** 2, axis=1)))
+            assert window < 3.0 * ref
+        assert np.all(res.ua_dot[k + 1:k + 40] == 0.0)  # safe state: zero rate, then decay
+    off = run_direct(plant, paper, steps, 0, noise=NOISE, monitor=StabilityMonitor(ratio=1e12))
+    assert off.clamp_count > 0  # what the monitor prevents: the actuators saturate
+
+
+def test_monitor_reset_relearns() -> None:
+    mon = StabilityMonitor(window=10, warmup=2, hold=1, ratio=4.0)
+    k = 0
+    for _ in range(40):
+        assert not mon.update(k, 1.0)
+        k += 1
+    while not mon.update(k, 10.0):
+        k += 1
+    assert mon.tripped
+    assert mon.trips == 1
+    assert mon.trip_step == k
+    assert mon.update(k + 1, 1.0)  # stays tripped
+    mon.reset()
+    for j in range(30):
+        assert not mon.update(k + 2 + j, 10.0)  # the new level is the new reference
+    assert mon.trips == 1
