@@ -288,7 +288,7 @@ def main() -> int:
                     "(0: the default scheduler)")
     ap.add_argument("--realtime-plant", choices=("linear", "reduced"), default="linear",
                     help="plant of the realtime runs: the full-order linear model (default) "
-                    "or the design's modes only (the paper's Fig. 10 setup)")
+                    "or the design's modes only (the design model as the plant)")
     ap.add_argument("--realtime-seconds", type=float, default=60.0)
     ap.add_argument("--realtime-reps", type=int, default=1,
                     help="repetitions of every realtime variant, alternating (medians)")

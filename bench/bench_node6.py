@@ -7,7 +7,7 @@ or more against the open loop over 1 s at ζs = 0. This script prints, for desig
 1. the open/closed RMS ratios of |F| and |M| at node 6 (``run_direct``: the same classes and
    numbers as the in-process nodes, bit for bit) on the full-order plant, with the design's
    spillover on it (worst damping ratio, spectral radius of the discrete closed loop), and on
-   the reduced plant (the design's own modes: ``plant:=reduced``, the paper's Fig. 10 setup);
+   the reduced plant (the design's own modes: ``plant:=reduced``, the design model as plant);
 2. for seed 1, the share of each component's open-loop power per frequency band, open and
    closed (closed as a share of the open-loop total), and the plant modes above the loop's
    Nyquist frequency with the frequency they alias to at the loop rate.

@@ -37,8 +37,9 @@ _COMP = ("1", "2", "3")
 
 
 def time_histories(open_run: RunData | None, closed_run: RunData, node: int = 6,
-                   seconds: float = 1.0) -> Figure:
-    """Node perturbations F, M, V, Ω over the first ``seconds``, open vs closed (Fig. 10)."""
+                   seconds: float = 1.0, shown: str = "") -> Figure:
+    """Node perturbations F, M, V, Ω over the first ``seconds``, open vs closed (Fig. 10);
+    ``shown`` says which plant and run the figure shows."""
     runs = [(r, t) for r, t in ((open_run, "open loop"), (closed_run, "closed loop"))
             if r is not None and r.node_states is not None]
     fig = Figure(figsize=(11, 9), layout="constrained")
@@ -69,7 +70,8 @@ def time_histories(open_run: RunData | None, closed_run: RunData, node: int = 6,
         lo, hi = min(x[0] for x in lims), max(x[1] for x in lims)
         for c in range(len(runs)):
             axes[row, c].set_ylim(lo, hi)
-    fig.suptitle("Noise response at the blade centre (cf. paper Fig. 10)")
+    fig.suptitle(f"Noise response at the blade centre (cf. paper Fig. 10){': ' if shown else ''}"
+                 f"{shown}")
     return fig
 
 

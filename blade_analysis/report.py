@@ -312,8 +312,22 @@ def write_report(an: Analysis, out_dir: str | Path, *, campbell_speeds: int = 13
         raise AnalysisError(msg) from None
     figs: list[tuple[str, str, Callable[[], Figure]]] = []
     prim = an.primary("closed") or an.primary("open")
-    figs.append(("time_histories.png", "Node 6 time histories, open vs closed loop "
-                 "(Fig. 10).", lambda: figures.time_histories(an.baseline, an.closed)))
+    loop_meta = an.closed.metadata.get("blade_run", {})
+    plant_kind = loop_meta.get("user.loop.plant", "linear")
+    zs = an.design.params.structural_damping if an.design is not None else None
+    shown = (f"the recorded run, {plant_kind} plant"
+             + ("" if zs is None else f", zeta_s = {zs:g}"))
+    figs.append(("time_histories.png", f"Node 6 time histories, open vs closed loop (Fig. 10): "
+                 f"{shown}.", lambda: figures.time_histories(an.baseline, an.closed,
+                                                              shown=shown)))
+    if an.plant is not None:
+        plant_for_paper = an.plant
+        figs.append(("time_histories_paper_setup.png", "Node 6 time histories, open vs closed "
+                     "loop, 1 s: the reduced plant (the design's 13 modes), zeta_s = 0, the "
+                     "paper's 13-mode controller without a sensor filter, the sim loop's "
+                     "default noise (direct-call loop) — the setup our reproduction of Fig. 10 "
+                     "uses (the paper does not state the plant order of its simulation).",
+                     lambda: _paper_setup_figure(plant_for_paper)))
     if an.predictions is not None:
         pred = an.predictions
         figs.append(("pole_map.png", "Poles: open-loop and closed-loop predictions, estimator "
@@ -362,6 +376,20 @@ def write_report(an: Analysis, out_dir: str | Path, *, campbell_speeds: int = 13
     page = _page(an, rows_c, rows_o, written)
     (out / "index.html").write_text(page)
     return out / "index.html"
+
+
+def _paper_setup_figure(plant: Plant) -> Figure:
+    """Fig. 10 in the paper's setup: 1 s, reduced plant, ζs = 0, the paper's controller."""
+    from blade_model.closed_loop import NoiseSpec, run_direct
+    from blade_model.control import DesignParameters
+
+    des = make_design(plant, DesignParameters.paper())
+    noise = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, plant.sensors.noise_std)
+    runs = [RunData.from_loop(run_direct(plant, des, 1000, 0, noise=noise, plant_kind="reduced",
+                                         open_loop=o), des.params.dt, open_loop=o)
+            for o in (True, False)]
+    return figures.time_histories(runs[0], runs[1],
+                                  shown="reduced plant, zeta_s = 0 (the paper's setup)")
 
 
 def _campbell_fig(plant: Plant, speeds: np.ndarray, nominal: float, keep: list[Campbell],

@@ -86,7 +86,7 @@ class LoopConfig:
         """ROS parameters of the recorder: output, node parameters, metadata, design attached."""
         meta = {"loop.mode": self.mode, "loop.duration": f"{self.duration:g}",
                 "loop.seed": str(self.seed), "loop.open_loop": str(self.open_loop).lower(),
-                **self.metadata}
+                "loop.plant": str(self.sim.get("plant", "linear")), **self.metadata}
         return {"output": str(self.record), "overwrite": self.overwrite,
                 "node_parameters": self.parameter_services,
                 "metadata": [f"{k}={v}" for k, v in meta.items()],

@@ -5,7 +5,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-__all__ = ["LoopSummary"]
+__all__ = ["ON_TIME_MIN", "REALTIME_FACTOR_MIN", "LoopSummary"]
+
+#: A realtime closed loop with fewer commands on time than this is DEGRADED.
+ON_TIME_MIN = 0.99
+#: A realtime run whose plant kept less than this fraction of wall-clock speed is DEGRADED.
+REALTIME_FACTOR_MIN = 0.9
 
 
 @dataclasses.dataclass
@@ -39,6 +44,15 @@ class LoopSummary:
             if self.lqr.get("watchdog_trips"):
                 reasons.append(f"watchdog tripped {self.lqr['watchdog_trips']} times (estimates "
                                "missing; safe state commanded)")
+        if self.sim["mode"] == "realtime":
+            frac = self.sim.get("on_time_fraction")
+            if not self.sim["open_loop"] and frac is not None and frac < ON_TIME_MIN:
+                reasons.append(f"only {100 * frac:.1f} % of the commands on time (< "
+                               f"{100 * ON_TIME_MIN:g} %): the loop fell behind its deadline")
+            factor = self.sim.get("realtime_factor")
+            if factor is not None and factor < REALTIME_FACTOR_MIN:
+                reasons.append(f"realtime factor {factor:.3f} (< {REALTIME_FACTOR_MIN:g}): "
+                               "the plant fell behind the wall clock")
         if self.sim.get("clamp_count"):
             reasons.append(f"actuator voltage clamped {self.sim['clamp_count']} times")
         if self.interrupted:

@@ -72,7 +72,7 @@ def register(sub: Subcommands) -> None:
                    f"{REALTIME_DELAY_STEPS} realtime)")
     g.add_argument("--plant", choices=PLANT_KINDS, default="linear",
                    help="simulated plant: the full-order linear model (exact ZOH, default), "
-                   "reduced (the design's modes only, the paper's Fig. 10 setup) or the full "
+                   "reduced (the design's modes only: the design model as the plant) or the full "
                    "nonlinear intrinsic equations (generalized-alpha)")
     g.add_argument("--sensor-filter", default=None, metavar="SPEC",
                    help="anti-aliasing filter of the computed design and the plant: none or "

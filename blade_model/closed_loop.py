@@ -165,10 +165,10 @@ class SimulatedLinearPlant(SimulatedPlant):
     structural damping ζs) plus the ua states and the sensor chain's anti-aliasing filter,
     discretized exactly (ZOH) at dt (:func:`blade_model.sampled_loop.plant_model`).
 
-    With ``modes`` = n only the first n modes are kept: the design's modes as the plant
-    (``plant:=reduced``, the paper's Fig. 10 setup: on it the closed loop lowers node 6's
-    |F| and |M| by the figure's factors, ~5-8x, while on the full-order plant the modes
-    above the design band dominate |F|; ``bench/bench_node6.py``).
+    With ``modes`` = n only the first n modes are kept: the design model as the plant
+    (``plant:=reduced``; on it the paper's controller lowers node 6's |F| and |M| ~5-8x, as
+    much as the paper's Fig. 10 shows, while on the full-order plant the modes above the
+    design band dominate |F|; ``bench/bench_node6.py``).
 
     ``ua`` is clamped to ±V_max *exactly*: the applied rate is limited so that ua (linear
     within a period) ends inside the limits; every limited channel-step is counted.
@@ -484,8 +484,8 @@ def simulated_plant(kind: str, plant: Plant, params: DesignParameters,
                     ) -> SimulatedLinearPlant | SimulatedNonlinearPlant:
     """The sim loop's plant of a kind (the sim node's ``plant`` parameter) at the design's
     rate, with the design's sensor chain (:func:`blade_model.control.design_filter`):
-    ``linear`` the full-order ZOH plant, ``reduced`` the design's modes only (paper
-    Fig. 10), ``nonlinear`` Eq. (15) integrated."""
+    ``linear`` the full-order ZOH plant, ``reduced`` the design's modes only (the design
+    model as the plant), ``nonlinear`` Eq. (15) integrated."""
     filt = design_filter(plant, params)
     if kind == "linear":
         return SimulatedLinearPlant(plant, params.dt, structural_damping, noise, seed,

@@ -9,5 +9,5 @@ __all__ = ["DIRECTIONS", "PLANT_KINDS"]
 DIRECTIONS = ("f1", "f2", "f3", "m1", "m2", "m3")
 
 #: The sim loop's plants: the full-order linear model (exact ZOH), the design's modes only
-#: (the paper's Fig. 10 setup), the nonlinear intrinsic equations (generalized-α).
+#: (the design model as the plant), the nonlinear intrinsic equations (generalized-α).
 PLANT_KINDS = ("linear", "reduced", "nonlinear")

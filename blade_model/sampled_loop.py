@@ -4,7 +4,7 @@ the worst pole) and the predicted RMS of node loads.
 
 The plant (:func:`plant_model`) is the real modal form (Eq. 20, pole-corrected, modal damping
 ζs) with every mode (``linear``; the ``nonlinear`` plant has exactly this linearization) or
-the design's modes only (``reduced``, the paper's Fig. 10 setup), the ua states and the
+the design's modes only (``reduced``: the design model as the plant), the ua states and the
 sensor chain's anti-aliasing filter (:mod:`blade_model.sensorchain`), discretized exactly
 (ZOH) at the loop rate, so that modes above the Nyquist frequency appear at their aliases
 as the sampler sees them. The controller is the design's current-estimator Kalman filter and

@@ -46,7 +46,7 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "seed": ParamSpec(0, "seed of the disturbance, command and sensor noise"),
     "open_loop": ParamSpec(False, "apply zero voltage rate and ignore commands"),
     "plant": ParamSpec("linear", "linear: the full-order linear plant, exact ZOH; reduced: "
-                       "the design's modes only (the paper's Fig. 10 setup); nonlinear: the "
+                       "the design's modes only (the design model as the plant); nonlinear: the "
                        "full intrinsic equations integrated by generalized-alpha"),
     "disturbance_std": ParamSpec(0.01, "std of the white disturbance w per sample and "
                                  "component (N, N m)"),

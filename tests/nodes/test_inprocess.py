@@ -73,8 +73,9 @@ def test_closed_loop_lowers_node6_rms(design0: Path, paper_design: Path, plant: 
     process (rclpy's SingleThreadedExecutor); the ratios open/closed of the RMS of |F|, |M|,
     |V|, |Omega| at node 6 are printed and equal run_direct's.
 
-    ``plant:=reduced`` with the paper's design (its 13 modes are the plant: the paper's
-    Fig. 10 setup): >= 3x on |F| and |M| (bench_node6: 5-8x over five seeds).
+    ``plant:=reduced`` with the paper's design (its 13 modes are the plant; the paper does not
+    state the plant order of its Fig. 10): >= 3x on |F| and |M| (bench_node6: 5-8x over five
+    seeds).
     ``plant:=linear`` (full order) with the default design (every mode in the controller
     model, the blade's filter): node 6's |F| is dominated by modes above the design band, so
     over 1 s |F| stays at the open-loop level while |M| is halved (the 60 s run: see
