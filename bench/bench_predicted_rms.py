@@ -8,9 +8,12 @@ for bit). Cases: the full plant with ζs = 0.008 (the default design: the paper'
 controller, which is stable there, with the blade's anti-aliasing filter) and the paper's
 setup (the reduced plant, ζs = 0, the paper's reduced-order controller). Prints |F|, |M|,
 |V|, |Ω| (RMS of the vector magnitude) and measured/predicted − 1 per seed, and the largest
-deviation per case.
+deviation per case. ``--ensemble N``: also the mean square over N seeds of the paper
+setup's open loop, whose undamped modes (ζs = 0) make each run's RMS a random variable with
+a wide spread (the energy of an undamped mode under white noise is a random walk): the
+prediction is the ensemble's mean square.
 
-    python bench/bench_predicted_rms.py [--seconds 60] [--seeds 11,12,13]
+    python bench/bench_predicted_rms.py [--seconds 60] [--seeds 11,12,13] [--ensemble 30]
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--seeds", default="11,12,13")
+    ap.add_argument("--ensemble", type=int, default=0, metavar="N")
     args = ap.parse_args()
     plant = build_plant(load_blade("atr"))
     noise = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, plant.sensors.noise_std)
@@ -67,6 +71,18 @@ def main() -> None:
                     + f"   [prediction {t_pred:.1f} s]")
         print(f"  largest |deviation| of |F|, |M|: open {100 * worst['open']:.1f} %, closed "
               f"{100 * worst['closed']:.1f} %")
+        if args.ensemble and kind == "reduced":
+            pred = _norms(predicted_rms(None, plant, kind, zs, des.filter, noise, steps,
+                                        params.dt, params.modes))
+            ms = np.array([[v**2 for v in _norms(run_direct(
+                plant, des, steps, 1000 + s, noise=noise, plant_kind=kind,
+                open_loop=True).rms_node()).values()] for s in range(args.ensemble)])
+            mean = np.sqrt(ms.mean(axis=0))
+            spread = ms.std(axis=0) / ms.mean(axis=0)
+            print(f"  open loop, ensemble of {args.ensemble} seeds: sqrt(mean square) / "
+                  "predicted: " + "  ".join(
+                      f"|{k}| {mean[i] / pred[k]:.3f} (spread of the MS {100 * spread[i]:.0f} %)"
+                      for i, k in enumerate(KEYS)))
 
 
 if __name__ == "__main__":
