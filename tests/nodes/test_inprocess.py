@@ -26,24 +26,28 @@ def _run(cfg: LoopConfig, *extra: Any) -> LoopSummary:
     return run_in_process(cfg, extra_nodes=extra)
 
 
-@pytest.mark.parametrize("executor", ["loop", "rclpy"])
-def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_loaded: Any,
-                                           executor: str) -> None:
-    """Both executors (the lean LoopExecutor, rclpy's SingleThreadedExecutor) give run_direct's
-    numbers bit for bit."""
+def _run_probed(cfg: LoopConfig) -> tuple[LoopSummary, Probe]:
+    """Run with a :class:`Probe` on the loop's executor; the summary and the probe."""
     probes: list[Probe] = []
 
     def probe(ctx: Any) -> Any:
         probes.append(Probe(ctx))
         return probes[-1].node
 
+    return _run(cfg, probe), probes[0]
+
+
+@pytest.mark.parametrize("executor", ["loop", "rclpy"])
+def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_loaded: Any,
+                                           executor: str) -> None:
+    """Both executors (the lean LoopExecutor, rclpy's SingleThreadedExecutor) give run_direct's
+    numbers bit for bit."""
     steps = 300
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=11,
                      sim={"expected_subscribers": 3}, estimator={"use_sim_time": True},
                      parameter_services=False, executor=executor)
-    out = _run(cfg, probe)
+    out, p = _run_probed(cfg)
     ref = run_direct(plant, design0_loaded, steps, 11, noise=DEFAULT_NOISE)
-    p = probes[0]
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
     np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
     assert out.sim["steps"] == steps
@@ -202,20 +206,13 @@ def test_nonlinear_plant_closes_the_loop_like_run_direct(design0: Path, plant: A
                                                         design0_loaded: Any) -> None:
     """`plant:=nonlinear`: the nodes around the nonlinear plant reproduce the direct-call
     loop with the same plant bit for bit."""
-    probes: list[Probe] = []
-
-    def probe(ctx: Any) -> Any:
-        probes.append(Probe(ctx))
-        return probes[-1].node
-
     steps = 150
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=4,
                      sim={"expected_subscribers": 3, "plant": "nonlinear"},
                      parameter_services=False)
-    out = _run(cfg, probe)
+    out, p = _run_probed(cfg)
     ref = run_direct(plant, design0_loaded, steps, 4, noise=DEFAULT_NOISE,
                      plant_kind="nonlinear")
-    p = probes[0]
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
     np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
     assert out.sim["steps"] == steps
@@ -230,17 +227,11 @@ def test_stability_monitor_trips_in_process(paper_design: Path, plant: Any) -> N
     from blade_model.closed_loop import StabilityMonitor
     from blade_model.designfile import load_design
 
-    probes: list[Probe] = []
-
-    def probe(ctx: Any) -> Any:
-        probes.append(Probe(ctx))
-        return probes[-1].node
-
     steps = 3000
     cfg = LoopConfig(str(paper_design), duration=steps / 1000, seed=1,
                      sim={"allow_unstable": True, "expected_subscribers": 3},
                      parameter_services=False, lqr={"diagnostics_period": 0.05})
-    out = _run(cfg, probe)
+    out, p = _run_probed(cfg)
     assert out.lqr is not None
     mon = StabilityMonitor()
     run_direct(plant, load_design(paper_design), steps, 1, noise=DEFAULT_NOISE,
@@ -249,7 +240,7 @@ def test_stability_monitor_trips_in_process(paper_design: Path, plant: Any) -> N
     assert out.lqr["monitor_trip_step"] == mon.trip_step
     assert out.lqr["max_abs_ua"] < 1500.0
     assert out.sim["clamp_count"] == 0
-    errors = [d for d in probes[0].diag if d[0].startswith("lqr") and d[1] == 2]
+    errors = [d for d in p.diag if d[0].startswith("lqr") and d[1] == 2]
     assert errors
     assert "STABILITY MONITOR" in errors[0][2]
     verdict, reasons = out.verdict()

@@ -40,6 +40,21 @@ def test_packages_are_in_the_ament_index(pkg: object) -> None:
         assert path.read_text().splitlines()[0] == f"#!{sys.prefix}/bin/python"
 
 
+def _record_until_stopped(cmd: list[str], out: Path) -> dict[str, str]:
+    """Start a recorder process, SIGINT it once its file exists; its ``blade_run`` record."""
+    from tests.ros.helpers import wait_until
+
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_until(out.exists, 30, "the recorder to create its file")
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    run: dict[str, str] = Recording(out).metadata()["blade_run"]
+    return run
+
+
 @pytest.mark.multiprocess
 def test_recorder_executable_takes_ros_args_and_params_file(tmp_path: Path) -> None:
     out = tmp_path / "r.mcap"
@@ -49,21 +64,10 @@ def test_recorder_executable_takes_ros_args_and_params_file(tmp_path: Path) -> N
         "/**:\n  ros__parameters:\n    chunk_size: 65536\n    flush_period: 0.5\n"
     )
     path = ros2_run_lookup("blade_recorder", "record")
-    proc = subprocess.Popen(
+    run = _record_until_stopped(
         [str(path), "--no-node-parameters", "--ros-args", "-r", "__node:=foo",
          "-p", f"output:={out}", "--params-file", str(params), "-p", "flush_period:=0.25",
-         "-p", "x:=1", "-p", "use_sim_time:=true"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
-    try:
-        from tests.ros.helpers import wait_until
-
-        wait_until(out.exists, 30, "the recorder to create its file")
-    finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, err
-    run = Recording(out).metadata()["blade_run"]
+         "-p", "x:=1", "-p", "use_sim_time:=true"], out)
     assert run["recorder.node"] == "/foo"
     import json
 
@@ -104,16 +108,7 @@ def test_recorder_module_is_a_plain_ros_process(tmp_path: Path) -> None:
     )
     cmd = [sys.executable, "-m", "blade_ros.recorder", "--ros-args", "--params-file",
            str(params)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        from tests.ros.helpers import wait_until
-
-        wait_until(out.exists, 30, "the recorder to create its file")
-    finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, err
-    run = Recording(out).metadata()["blade_run"]
+    run = _record_until_stopped(cmd, out)
     assert run["recorder.node"] == "/blade_recorder"
     used = json.loads(run["recorder.parameters"])
     assert used["compression"] == "zstd"
