@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 from rclpy.node import Node
 
+from blade_ros.errors import ParameterError
 from blade_ros.params import ParamSpec, declare
 
 from .checks import BurstLog, FloatArray, check_vector
@@ -47,7 +48,10 @@ class LoopNode(Node):
     def __init__(self, name: str, parameters: Mapping[str, ParamSpec], *,
                  context: Any = None, **kwargs: Any) -> None:
         super().__init__(name, context=context, **kwargs)
-        self.values: dict[str, Any] = declare(self, {**DESIGN_PARAMETERS, **parameters})
+        try:
+            self.values: dict[str, Any] = declare(self, {**DESIGN_PARAMETERS, **parameters})
+        except ParameterError as exc:
+            raise NodeConfigError(str(exc)) from None
         mode = str(self.values["mode"])
         if mode not in MODES:
             msg = f"parameter mode={mode!r}: expected one of {', '.join(MODES)}"

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["BladeRosError", "McapReadError", "RecorderError", "ReplayError"]
+__all__ = ["BladeRosError", "McapReadError", "ParameterError", "RecorderError", "ReplayError"]
 
 
 class BladeRosError(Exception):
@@ -19,3 +19,8 @@ class ReplayError(BladeRosError):
 
 class McapReadError(BladeRosError):
     """A recording cannot be read or lacks what the reader needs."""
+
+
+class ParameterError(BladeRosError, ValueError):
+    """A ROS parameter was given a value of the wrong type (names the parameter, the value
+    and the type expected)."""

@@ -21,13 +21,33 @@ class ParamSpec:
     description: str
 
 
+_TYPE_NAMES = {bool: "a boolean (true / false)", int: "an integer", float: "a float",
+               str: "a string", list: "a list"}
+
+
 def declare(node: Node, specs: Mapping[str, ParamSpec]) -> dict[str, Any]:
-    """Declare ``specs`` on ``node`` (with descriptions) and return their values."""
+    """Declare ``specs`` on ``node`` (with descriptions) and return their values.
+
+    Raises:
+        ParameterError: a value (``-p``, ``--params-file``, overrides) of the wrong type.
+    """
     from rcl_interfaces.msg import ParameterDescriptor  # type: ignore[import-untyped]
+    from rclpy.exceptions import InvalidParameterTypeException
+
+    from blade_ros.errors import ParameterError
 
     out: dict[str, Any] = {}
     for name, spec in specs.items():
-        node.declare_parameter(name, spec.default,
-                               ParameterDescriptor(description=spec.description))
+        try:
+            node.declare_parameter(name, spec.default,
+                                   ParameterDescriptor(description=spec.description))
+        except InvalidParameterTypeException as exc:
+            kind = _TYPE_NAMES.get(type(spec.default), type(spec.default).__name__)
+            given_int = "of type 'INTEGER'" in str(exc)
+            hint = (" (write it with a decimal point, e.g. 2.0)"
+                    if isinstance(spec.default, float) and given_int else "")
+            msg = (f"parameter {name}: {exc}; expected {kind} like {spec.default!r}{hint}"
+                   f" — {spec.description}")
+            raise ParameterError(msg) from None
         out[name] = node.get_parameter(name).value
     return out

@@ -92,3 +92,25 @@ def test_design_parameters_must_match_the_design_file(context: Any, design0: Pat
            Parameter("rate_hz", value=500.0)]  # type: ignore[no-untyped-call]
     with pytest.raises(NodeConfigError, match=r"rate_hz=500.0 contradicts the design file"):
         EstimatorNode(context, parameter_overrides=bad)
+
+
+@pytest.mark.parametrize(("module", "param", "expected"), [
+    ("lqr_node.main", "rate_limit:=fast", "expected a float"),
+    ("blade_sim_node.main", "duration:=2", "decimal point"),
+    ("estimator_node.main", "command_wait:=[1]", "expected a float"),
+])
+def test_a_parameter_of_the_wrong_type_is_one_line_and_exit_2(
+        module: str, param: str, expected: str) -> None:
+    """A value rclpy refuses for its type: the node names the parameter and what it wants."""
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, "-m", module, "--ros-args", "-p", param],
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert res.returncode == 2
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, res.stderr
+    assert "Traceback" not in res.stderr
+    name = param.partition(":=")[0]
+    assert f"parameter {name}" in lines[0]
+    assert expected in lines[0]
