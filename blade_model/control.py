@@ -55,7 +55,7 @@ from scipy.optimize import linear_sum_assignment
 from .discrete import zoh
 from .modal import ModalModel, Modes
 from .plant import Plant
-from .sampled_loop import LoopStability, loop_stability
+from .sampled_loop import LoopStability, loop_stability, stability_for
 from .sensorchain import AntiAliasFilter, parse_filter, with_filter
 
 FloatArray = NDArray[np.float64]
@@ -448,6 +448,7 @@ def spillover(des: Design, plant: Plant, structural_damping: float | None = None
               ) -> LoopStability:
     """The design closed around the full sampled plant (every mode, the design's sensor
     filter) at ``structural_damping`` (default the design's ζs): the paper's spillover
-    check, as :func:`blade_model.sampled_loop.loop_stability` computes it."""
+    check (the design's own record when it is for that ζs,
+    :func:`blade_model.sampled_loop.stability_for`)."""
     zs = des.params.structural_damping if structural_damping is None else structural_damping
-    return loop_stability(des, plant, "linear", zs, des.filter)
+    return stability_for(des, plant, "linear", zs)

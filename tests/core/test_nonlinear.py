@@ -14,7 +14,6 @@ import pytest
 
 from blade_model.blade import Blade, load_blade
 from blade_model.damping import StructuralDamping, damped_linear_model, damping_ratios, tune
-from blade_model.discrete import linear_stepper
 from blade_model.energy import deformed_line, energy
 from blade_model.fe import Discretization, discretize, element_residual
 from blade_model.genalpha import GeneralizedAlpha
@@ -22,6 +21,7 @@ from blade_model.linear import linearize
 from blade_model.nonlinear import BladeProblem, Excitation, LinearCorrection, NonlinearStepper
 from blade_model.simulation import simulate
 from blade_model.steady import Loads, SteadyState, root_values, solve_steady
+from tests.core.steppers import twin_steppers
 
 
 def _table1(n: int, omega: float) -> tuple[Blade, Discretization, SteadyState]:
@@ -121,13 +121,8 @@ def test_small_amplitude_response_matches_the_linear_zoh_plant(model: str) -> No
     """
     _, disc, ss = _table1(6, 3.189)
     lin = linearize(ss)
-    if model == "modal":
-        damping, corr = StructuralDamping(), LinearCorrection.pole_correction(lin, 0.008)
-    else:
-        damping, corr = tune(lin, 0.008, (0, 3)), None
     dt = 1e-3
-    lp, _ = linear_stepper(lin, dt, damping=damping, correction=corr)
-    plant = NonlinearStepper(disc, ss.motion, dt, initial=ss, damping=damping, correction=corr)
+    lp, plant = twin_steppers(disc, ss, lin, model, dt)
     w = np.zeros((6, 6))
     w[:, 2] = 1e-3 * 0.75 * 9.81 * disc.dl
     err, ref = 0.0, 0.0

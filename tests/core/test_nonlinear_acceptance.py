@@ -11,12 +11,12 @@ import pytest
 
 from blade_model.blade import Blade, load_blade, packaged_blades
 from blade_model.damping import StructuralDamping, tune
-from blade_model.discrete import linear_stepper
 from blade_model.energy import deformed_line, jacobi_integral
 from blade_model.fe import Discretization, discretize
 from blade_model.linear import linearize
 from blade_model.nonlinear import LinearCorrection, NonlinearStepper
 from blade_model.steady import Loads, SteadyState, solve_steady
+from tests.core.steppers import twin_steppers
 
 EI, L = 2.0e4, 16.0
 
@@ -140,13 +140,8 @@ def test_atr_small_amplitude_matches_linear_zoh(kind: str, model: str) -> None:
     assert blade.actuators is not None
     assert blade.sensors is not None
     lin = linearize(ss)
-    if model == "modal":
-        damping, corr = StructuralDamping(), LinearCorrection.pole_correction(lin, 0.008)
-    else:
-        damping, corr = tune(lin, 0.008, (0, 3)), None
     dt = 5e-5
-    lp, _ = linear_stepper(lin, dt, damping=damping, correction=corr)
-    plant = NonlinearStepper(disc, ss.motion, dt, initial=ss, damping=damping, correction=corr)
+    lp, plant = twin_steppers(disc, ss, lin, model, dt)
     sm, _ = sensor_matrices(disc, blade.actuators, blade.sensors)
     n, na = disc.n_elements, disc.n_actuators
     w = np.zeros((n, 6))
