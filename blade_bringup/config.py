@@ -5,7 +5,15 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-__all__ = ["LoopConfig"]
+__all__ = ["RECORDER_PLACES", "TOPOLOGIES", "LoopConfig"]
+
+#: ``three-node``: plant, estimator and LQR nodes (the set our user designed); ``fused``: the
+#: plant and the fused controller (the LQR node running the estimator's code by a direct
+#: call, ``estimator:=internal``).
+TOPOLOGIES = ("three-node", "fused")
+#: Where the recorder runs: composed into the plant's process (its own topics and the
+#: commands it receives go to it without a DDS delivery), or as a process of its own.
+RECORDER_PLACES = ("plant", "process")
 
 
 @dataclasses.dataclass
@@ -54,8 +62,17 @@ class LoopConfig:
     executor: str = "loop"
     profile_dir: str | None = None
     rt_priority: int = 0
+    topology: str = "three-node"
+    recorder_place: str = "plant"
 
     def __post_init__(self) -> None:
+        if self.topology not in TOPOLOGIES:
+            msg = f"topology {self.topology!r}: expected one of {', '.join(TOPOLOGIES)}"
+            raise ValueError(msg)
+        if self.recorder_place not in RECORDER_PLACES:
+            msg = (f"recorder_place {self.recorder_place!r}: expected one of "
+                   f"{', '.join(RECORDER_PLACES)}")
+            raise ValueError(msg)
         if self.rt_priority and self.mode != "realtime":
             msg = (f"rt_priority {self.rt_priority} applies to the realtime mode only: a "
                    f"{self.mode} loop runs flat out and under SCHED_FIFO would starve every "
@@ -66,28 +83,48 @@ class LoopConfig:
         """Wall-clock limit of the run (s): ``timeout``, else 120 + 60 x duration."""
         return self.timeout if self.timeout is not None else 120.0 + 60.0 * self.duration
 
-    def node_parameters(self) -> dict[str, dict[str, Any]]:
-        """ROS parameters of each node, by node name."""
+    def recorder_process(self) -> bool:
+        """Whether the recorder runs as a process of its own (multi-process runs)."""
+        return bool(self.record) and self.recorder_place == "process"
+
+    def node_parameters(self, *, in_process: bool = False) -> dict[str, dict[str, Any]]:
+        """ROS parameters of each node, by node name (``in_process``: every node in one
+        process: `run_in_process` composes the recorder into the plant node itself)."""
         common = {"design_file": self.design_file, "mode": self.mode}
-        expected = (0 if self.open_loop else 2) + (1 if self.record else 0)
+        separate = self.recorder_process() and not in_process
+        composed = bool(self.record) and not separate and not in_process
+        fused = self.topology == "fused"
+        # Subscribers each publisher waits for before step 0: a recorder process subscribes
+        # to every topic; the composed recorder takes the plant's own topics directly and
+        # subscribes to the estimates only.
+        rec = 1 if separate else 0
         sim = {**common, "duration": self.duration, "seed": self.seed,
-               "open_loop": self.open_loop, "expected_subscribers": expected,
+               "open_loop": self.open_loop,
+               "expected_subscribers": (0 if self.open_loop else 1) + rec,
+               "expected_recorders": rec,
                "linger": True,  # run_processes stops it (in-process runs ignore it)
-               **({"start_delay": 1.0} if self.record else {})}
-        rec = 1 if self.record else 0
-        sim["expected_recorders"] = rec
+               **({"start_delay": 1.0} if separate else {}),
+               **({"record_output": str(self.record)} if composed else {})}
         out = {"blade_sim": {**sim, **self.sim}}
-        if not self.open_loop:
-            out["estimator"] = {**common, "expected_subscribers": 1 + rec, **self.estimator}
-            out["lqr"] = {**common, "expected_subscribers": 2 + rec, **self.lqr}
+        if self.open_loop:
+            return out
+        estimates = 1 if self.record else 0  # recorded estimates: one more subscriber
+        if fused:
+            out["lqr"] = {**common, "estimator": "internal", "expected_subscribers": 1 + rec,
+                          **self.lqr}
+        else:
+            out["estimator"] = {**common, "expected_subscribers": 1 + estimates,
+                                **self.estimator}
+            out["lqr"] = {**common, "expected_subscribers": 1 + rec, **self.lqr}
         return out
 
     def recorder_parameters(self) -> dict[str, Any]:
         """ROS parameters of the recorder: output, node parameters, metadata, design attached."""
         meta = {"loop.mode": self.mode, "loop.duration": f"{self.duration:g}",
                 "loop.seed": str(self.seed), "loop.open_loop": str(self.open_loop).lower(),
-                "loop.plant": str(self.sim.get("plant", "linear")), **self.metadata}
-        return {"output": str(self.record), "overwrite": self.overwrite,
+                "loop.plant": str(self.sim.get("plant", "linear")),
+                "loop.topology": self.topology, **self.metadata}
+        return {"output": str(self.record), "overwrite": self.overwrite, "mode": self.mode,
                 "node_parameters": self.parameter_services,
                 "metadata": [f"{k}={v}" for k, v in meta.items()],
                 "attachments": [self.design_file], **self.recorder}

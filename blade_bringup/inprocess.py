@@ -67,7 +67,7 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
     t0 = time.monotonic()
     try:
         with stop_on_signals() as stop:
-            for name, values in cfg.node_parameters().items():
+            for name, values in cfg.node_parameters(in_process=True).items():
                 nodes.append(kinds[name](ctx, parameter_overrides=_overrides(values),
                                          start_parameter_services=cfg.parameter_services))
             sim = nodes[0]
@@ -79,6 +79,7 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
                 executor.add_node(n)
             if cfg.record:
                 rec = _in_process_recorder(ctx, cfg)
+                sim.compose_recorder(rec)
                 executor.add_node(rec.node)
             end = time.monotonic() + cfg.wall_limit()
             while not sim.finished and not stop["signal"]:
@@ -92,9 +93,10 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
                     raise n.fatal
             if sim.fatal is not None:
                 raise LoopError(str(sim.fatal))
-            if rec is not None:
-                rec.drain(executor)
-                rec.finalize()
+            sim.finish_companions(executor)
+            rec = None  # destroyed by finish_companions
+            if sim.fatal is not None:
+                raise LoopError(str(sim.fatal))
             for n in nodes:
                 n.close()
             counters = {n.get_name(): n.counters() for n in nodes}
@@ -122,7 +124,9 @@ def _settle(executor: Any, quiet: float = 0.1, limit: float = 2.0) -> None:
 
 
 def _in_process_recorder(ctx: Any, cfg: LoopConfig) -> Any:
-    """The recorder on this process's executor (`blade_ros.recorder.create_recorder`)."""
+    """The recorder composed into the plant node (`blade_ros.recorder.create_recorder`)."""
     from blade_ros.recorder import create_recorder
+    from blade_sim_node.node import LOCAL_TOPICS
 
-    return create_recorder(ctx, {**cfg.recorder_parameters(), "node_parameters": False})
+    return create_recorder(ctx, {**cfg.recorder_parameters(), "node_parameters": False,
+                                 "local_topics": list(LOCAL_TOPICS)})

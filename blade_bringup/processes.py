@@ -157,7 +157,7 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     params["blade_sim"]["ready_file"] = str(ready)
     param_file = wd / "run_params.yaml"
     sections = {name: {"ros__parameters": values} for name, values in params.items()}
-    if cfg.record:  # the recorder process reads its own section of the file
+    if cfg.record:  # the recorder (process or composed) reads its own section of the file
         from blade_ros.recorder import NODE_NAME
 
         sections[NODE_NAME] = {"ros__parameters": cfg.recorder_parameters()}
@@ -170,7 +170,7 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     interrupted = False
     with stop_on_signals() as stop:
         try:
-            if cfg.record:
+            if cfg.recorder_process():
                 cmd = [py, "-m", "blade_ros.recorder", "--ros-args", "--params-file",
                        str(param_file)]
                 recorder = _start("recorder", cmd, wd, cfg)
@@ -211,9 +211,12 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
             # After a complete run the recorder stops first: it stores the (still running)
             # nodes' parameters, and the nodes publish nothing once the plant has finished.
             # Otherwise the nodes stop first, so the recorder drains their last messages.
+            # A recorder composed into the plant's process stops with the plant, first.
             complete = not failure and not interrupted
             if recorder is not None and complete:
                 _stop([recorder], grace=60.0)
+            if cfg.record and recorder is None and complete:
+                _stop(nodes[:1], grace=60.0)
             _stop(nodes, grace=15.0)
             if recorder is not None and not complete:
                 _stop([recorder], grace=60.0)

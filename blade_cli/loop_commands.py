@@ -23,12 +23,18 @@ from .common import (
     print_json,
 )
 
-__all__ = ["REALTIME_DELAY_STEPS", "register"]
+__all__ = ["DEFAULT_TOPOLOGY", "REALTIME_DELAY_STEPS", "register"]
 
 #: Loop delay (control periods) of the default realtime design: the measured ring latency on
 #: the project's 2-core machines is about one period, so a command computed from step k is
 #: applied over [k+2, k+3) (see bench/bench_loop.py for the fraction that arrives in time).
 REALTIME_DELAY_STEPS = 2
+
+#: ``--topology auto`` by mode: lockstep runs the three-node set our user designed (the
+#: numbers are identical in both topologies, bit for bit); realtime runs the fused controller,
+#: which keeps 1 kHz where the three-node set cannot on these 2-core machines
+#: (bench/bench_topology.py prints both side by side).
+DEFAULT_TOPOLOGY = {"lockstep": "three-node", "realtime": "fused"}
 
 
 def register(sub: Subcommands) -> None:
@@ -46,6 +52,14 @@ def register(sub: Subcommands) -> None:
                    help="loop rate (default 1000, or the design file's)")
     p.add_argument("--duration", type=POSITIVE, default=1.0, metavar="S",
                    help="simulated seconds (default 1)")
+    p.add_argument("--topology", choices=("auto", "three-node", "fused"), default="auto",
+                   help="three-node: plant, estimator and LQR nodes; fused: plant and the "
+                   "fused controller (the LQR node runs the estimator's code directly, "
+                   "one hop less); auto: three-node in lockstep, fused in realtime")
+    p.add_argument("--recorder", choices=("plant", "process"), default="plant",
+                   help="with --record: the recorder composed into the plant's process "
+                   "(default; no DDS delivery for the plant's topics) or as a process of "
+                   "its own")
     p.add_argument("--open-loop", action="store_true",
                    help="zero voltage rate: only the plant node runs")
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
@@ -161,6 +175,10 @@ def _check_stability(design_file: str, kind: str, allow_unstable: bool) -> None:
         print(f"blade loop: warning: --allow-unstable: {st.describe()}", file=sys.stderr)
 
 
+def _topology(args: argparse.Namespace) -> str:
+    return DEFAULT_TOPOLOGY[args.mode] if args.topology == "auto" else str(args.topology)
+
+
 def _run(args: argparse.Namespace, design_file: str) -> int:
     from blade_bringup import (
         EXIT_INTERRUPTED,
@@ -182,7 +200,8 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
                          record=None if args.record is None else str(args.record),
                          overwrite=args.force, sim=sim, timeout=args.timeout,
                          parameter_services=not args.in_process, log_level="warn",
-                         rt_priority=args.rt_priority)
+                         rt_priority=args.rt_priority, topology=_topology(args),
+                         recorder_place=args.recorder)
     except ValueError as exc:
         return error(str(exc))
     try:

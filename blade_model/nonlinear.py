@@ -158,12 +158,15 @@ class BladeProblem:
         damping: structural damping (:mod:`blade_model.damping`).
         solver: 'dense', 'banded', 'sparse' or 'auto' (dense up to DENSE_LIMIT unknowns).
         correction: a constant linear term (:class:`LinearCorrection`), e.g. pole correction.
+        kernels: evaluate the residual and the Newton matrix's element blocks with the
+            compiled kernels of :mod:`blade_model.kernels` (default); False: the numpy
+            reference (:meth:`element_residual`, ``_dead_tip_values``), equal to round-off.
     """
 
     def __init__(self, disc: Discretization, excitation: ExcitationFn, *,
                  tip_force: FloatArray | None = None, tip_moment: FloatArray | None = None,
                  damping: StructuralDamping = NONE, solver: str = "auto",
-                 correction: LinearCorrection | None = None) -> None:
+                 correction: LinearCorrection | None = None, kernels: bool = True) -> None:
         self.disc = disc
         self.excitation = excitation
         self.damping = damping
@@ -234,6 +237,31 @@ class BladeProblem:
         self._group_order = np.argsort(self._group, kind="stable")
         self._group_starts = np.searchsorted(self._group[self._group_order], np.arange(4))
         self._group_present = np.isin(np.arange(4), self._group)
+        self.kernels = kernels
+        if kernels:
+            self._init_kernels()
+
+    def _init_kernels(self) -> None:
+        """The kernels' operands, float64 and C-contiguous (one compiled signature each)."""
+        from . import kernels as kern  # lazy: numba loads only for the nonlinear plant
+
+        def c64(a: FloatArray) -> FloatArray:
+            return np.ascontiguousarray(a, dtype=np.float64)
+
+        n = self.disc.n_elements
+        self._kern = kern
+        self._k_index = np.ascontiguousarray(self.index, dtype=np.intp)
+        self._k_dl = c64(self.disc.dl)
+        self._k_inv_dl = c64(self.inv_dl)
+        self._k_flex = c64(self.flex)
+        self._k_mass = c64(self.mass)
+        self._k_act = c64(self.act)
+        self._k_mom_ref = c64(self._mom_ref)
+        self._k_tip_force = c64(self.loads.tip_force)
+        self._k_tip_moment = c64(self.loads.tip_moment)
+        self._k_zero_w = np.zeros((n, 6))
+        self._k_xn = np.empty((n + 1, 12))
+        self._k_xd = np.empty((n + 1, 12))
 
     @property
     def size(self) -> int:
@@ -311,6 +339,8 @@ class BladeProblem:
     def residual(self, z: FloatArray, zdot: FloatArray, t: float) -> FloatArray:
         """R (size,): Eq. (15) of every element (with the correction term), the dead tip rows."""
         exc = self.excitation(t)
+        if self.kernels:
+            return self._residual_kernel(z, zdot, exc)
         xn = self.nodal(z, exc.root)
         xd = self.nodal(zdot, exc.root_dot, np.zeros(6))
         f = self.element_residual(xn, xd, exc).reshape(-1)
@@ -319,6 +349,22 @@ class BladeProblem:
         if not self.dead:
             return f
         return np.concatenate([f, z[self.n_x:] - self._dead_tip_values(xn, exc.ua)])
+
+    def _residual_kernel(self, z: FloatArray, zdot: FloatArray, exc: Excitation) -> FloatArray:
+        """:meth:`residual` by :func:`blade_model.kernels.problem_residual`."""
+        c64 = np.ascontiguousarray
+        out = np.empty(self.size)
+        w = self._k_zero_w if exc.w is None else c64(exc.w, dtype=np.float64)
+        self._kern.problem_residual(
+            c64(z, dtype=np.float64), c64(zdot, dtype=np.float64), self._k_index, self.n_x,
+            self.dead, c64(exc.root, dtype=np.float64), c64(exc.root_dot, dtype=np.float64),
+            c64(exc.ua, dtype=np.float64), c64(exc.ua_dot, dtype=np.float64), w, self._k_dl,
+            self._k_inv_dl, self._k_flex, self._k_mass, self._k_act,
+            float(self.damping.time_constant), float(self._alpha), self._k_mom_ref,
+            self._k_tip_force, self._k_tip_moment, self._k_xn, self._k_xd, out)
+        if self.correction is not None:
+            out[: self.n_x] -= self.correction.gain @ (z[: self.n_x] - self.correction.reference)
+        return out
 
     def _dead_tip_values(self, xn: FloatArray, ua: FloatArray) -> FloatArray:
         """(6,) ``Cᴺ (P_b, Q_b)`` with Cᴺ from Eq. (5) (as steady.dead_tip_load, without
@@ -338,13 +384,21 @@ class BladeProblem:
                 c_zdot: float) -> tuple[FloatArray, FloatArray]:
         disc = self.disc
         xn = self.nodal(z, exc.root)
+        mu = self.damping.time_constant
+        if self.kernels:
+            xd = self.nodal(zdot, exc.root_dot, np.zeros(6)) if mu > 0 else xn
+            out = np.empty((disc.n_elements, 12, 24))
+            self._kern.element_blocks(
+                xn, xd, np.ascontiguousarray(exc.ua, dtype=np.float64), self._k_inv_dl,
+                self._k_flex, self._k_mass, self._k_act, float(mu), float(self._alpha),
+                float(c_z), float(c_zdot), out)
+            return out[self._keep], xn
         ej = element_jacobians(disc, xn, exc.ua)
         eye = np.eye(12)[None] * self.inv_dl[:, None, None]
         half = 0.5 * ej.bar
         hm = -0.5 * self.emass
         left = c_z * (half - eye) + c_zdot * hm
         right = c_z * (half + eye) + c_zdot * hm
-        mu = self.damping.time_constant
         if mu > 0:
             st = element_state(disc, xn, exc.ua)
             lr, rr = element_blocks_rate(disc, np.asarray(st.gamma), np.asarray(st.kappa))
@@ -489,8 +543,8 @@ class NonlinearStepper:
             tip load, so a given tip load is applied suddenly at t0).
         ua0: initial actuator voltages (n_act,).
         tip_force, tip_moment: dead tip loads (b frame), applied from t0.
-        damping: structural damping; rho_inf: ρ∞; tol, reuse_jacobian, solver, correction:
-            see :class:`GeneralizedAlpha` and :class:`BladeProblem`.
+        damping: structural damping; rho_inf: ρ∞; tol, reuse_jacobian, solver, correction,
+            kernels: see :class:`GeneralizedAlpha` and :class:`BladeProblem`.
     """
 
     def __init__(self, disc: Discretization, motion: Motion, dt: float, *,
@@ -499,7 +553,8 @@ class NonlinearStepper:
                  damping: StructuralDamping = NONE, rho_inf: float = 0.5,
                  root_motion: Callable[[float], tuple[FloatArray, FloatArray]] | None = None,
                  tol: float = 1e-10, reuse_jacobian: bool = True, solver: str = "auto",
-                 t0: float = 0.0, correction: LinearCorrection | None = None) -> None:
+                 t0: float = 0.0, correction: LinearCorrection | None = None,
+                 kernels: bool = True) -> None:
         na = disc.n_actuators
         self.disc = disc
         self.motion = motion
@@ -517,7 +572,7 @@ class NonlinearStepper:
             damping = damping.with_reference(initial.nodal)
         self.problem = BladeProblem(disc, self._excitation, tip_force=tip_force,
                                     tip_moment=tip_moment, damping=damping, solver=solver,
-                                    correction=correction)
+                                    correction=correction, kernels=kernels)
         x0 = np.asarray(initial.x, dtype=float)
         z0 = np.concatenate([x0, self.problem.consistent_tip(x0, t0)]) if self.problem.dead \
             else x0

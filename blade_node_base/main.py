@@ -72,6 +72,8 @@ def _run_node(name: str, factory: Callable[[Context], Any], args: list[str]) -> 
             return EXIT_CONFIG
         executor = make_executor(context)
         executor.add_node(node)
+        for companion in node.companions:
+            executor.add_node(companion.node)
         try:
             with profiled(name):
                 while not stop["signal"] and not (node.finished and not node.linger):
@@ -82,6 +84,7 @@ def _run_node(name: str, factory: Callable[[Context], Any], args: list[str]) -> 
         except NodeConfigError as exc:
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             code = EXIT_CONFIG
+        node.finish_companions(executor)
         node.close()
         if node.fatal is not None and code == 0:
             print(f"{name}: {node.fatal}", file=sys.stderr, flush=True)

@@ -39,6 +39,8 @@ class LoopNode(Node):
         burst: rejected messages, counted per reason.
         finished: the node has done its job (the process may stop unless ``linger``).
         fatal: an error that ends the node's process (reported with its exit code).
+        companions: objects with a ``node`` to spin on the same executor and a
+            ``finish(executor)`` to call at the end (the plant's composed recorder).
     """
 
     finished: bool = False
@@ -48,6 +50,7 @@ class LoopNode(Node):
     def __init__(self, name: str, parameters: Mapping[str, ParamSpec], *,
                  context: Any = None, **kwargs: Any) -> None:
         super().__init__(name, context=context, **kwargs)
+        self.companions: list[Any] = []
         try:
             self.values: dict[str, Any] = declare(self, {**DESIGN_PARAMETERS, **parameters})
         except ParameterError as exc:
@@ -161,6 +164,22 @@ class LoopNode(Node):
     def close(self) -> None:
         """At the end of the run (before the node is destroyed): write the summary."""
         self.write_summary()
+
+    def finish_companions(self, executor: Any) -> None:
+        """Finish every companion on ``executor`` (which spins their nodes), then destroy
+        their nodes; a companion's error becomes :attr:`fatal` (the first one is kept)."""
+        from blade_ros.errors import BladeRosError
+
+        for c in self.companions:
+            try:
+                c.finish(executor)
+            except BladeRosError as exc:
+                self.log.error(str(exc))
+                if self.fatal is None:
+                    self.fatal = exc
+            executor.remove_node(c.node)
+            c.node.destroy_node()
+        self.companions.clear()
 
 
 def _json_default(obj: Any) -> Any:

@@ -1,10 +1,12 @@
-"""The loop messages on the wire: the design digest in ``header.frame_id``, a raw header peek,
-float arrays for message fields, and the endpoint options and QoS of the loop topics.
+"""The loop messages on the wire: float arrays for message fields, the plant's flat codec,
+and the endpoint options and QoS of the loop topics.
 
 **Design digest on the wire.** Every loop message a node publishes carries the SHA-256 digest
 of the design it runs (:func:`blade_model.control.digest`: blade content + design parameters)
-as ``header.frame_id``. The plant's ``sensor_voltages`` add the step index of the command it
-applied over the previous period: ``"<digest> applied=<j>"`` (``j = -1``: none, zero rate).
+in its ``design`` field; the plant's ``sensor_voltages`` also carry the command it applied
+over the previous period (``applied_k``, ``applied_ua_dot``). ``header.frame_id`` is empty.
+Recordings made before these fields existed (digest and ``applied=j`` in ``frame_id``) stay
+readable: readers decode by the definition stored in the file.
 """
 
 from __future__ import annotations
@@ -15,11 +17,10 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "FlatCodec",
     "f64",
-    "format_frame",
-    "parse_frame",
-    "peek_header",
     "pub_options",
+    "stamp_fields",
     "sub_options",
     "sub_qos",
 ]
@@ -32,41 +33,36 @@ def f64(values: Any) -> array.array[float]:
     return out
 
 
-def format_frame(digest: str, applied: int | None = None) -> str:
-    """``header.frame_id`` of a loop message (see the module docstring)."""
-    return digest if applied is None else f"{digest} applied={applied}"
+class FlatCodec:
+    """Encode / decode one loop message type as plain CDR bytes without rclpy message objects
+    (:func:`blade_ros.cdr.flat_encoder` / :func:`blade_ros.cdr.flat_decoder` of the installed
+    definition). The plant publishes these bytes (``publish(bytes)``) and hands the same
+    bytes to a recorder in its process; it reads commands from raw subscriptions.
 
-
-def parse_frame(frame_id: str) -> tuple[str, int | None]:
-    """(digest, applied step or None) from ``header.frame_id``.
-
-    Raises:
-        ValueError: an ``applied=`` field that is not an integer.
+    ``bench/bench_codec.py`` (a sensor message, 24 + 24 doubles): encode ~6.6 µs and decode
+    ~4 µs against ~9-10 µs for an rclpy message object + serialize and ~11 µs to deserialize;
+    and the bytes come for free for recording.
     """
-    digest, _, rest = frame_id.partition(" ")
-    if not rest:
-        return digest, None
-    key, _, value = rest.partition("=")
-    if key != "applied":
-        msg = f"unknown frame_id field {key!r}"
-        raise ValueError(msg)
-    return digest, int(value)
+
+    def __init__(self, type_name: str) -> None:
+        from blade_ros.cdr import flat_decoder, flat_encoder
+        from blade_ros.msgdefs import full_definition
+
+        definition = full_definition(type_name)
+        enc, dec = flat_encoder(definition), flat_decoder(definition)
+        if enc is None or dec is None:
+            msg = f"{type_name}: not a flat-layout message"
+            raise ValueError(msg)
+        #: ``decode(bytes)``: the message (attribute access, arrays as numpy views); raises
+        #: `blade_ros.cdr.CdrError` (a ValueError) for bytes that are not plain CDR of it.
+        self.encode, self.decode = enc, dec
+        self.type_name = type_name
 
 
-def peek_header(data: bytes) -> tuple[int, str, int]:
-    """(stamp ns, frame_id, k) of a serialized msgs_schema message (plain CDR, see
-    :mod:`blade_ros.cdr`) without deserializing it.
-
-    Raises:
-        ValueError: not a CDR message starting with a Header and a step index.
-    """
-    from blade_ros.cdr import stamp_and_step
-
-    stamp, k = stamp_and_step(data)
-    little = data[1] == 1
-    n = int.from_bytes(data[12:16], "little" if little else "big")
-    frame = data[16:16 + max(n - 1, 0)].decode("utf-8", errors="replace")
-    return stamp, frame, k
+def stamp_fields(t_ns: int) -> dict[str, int]:
+    """``{"sec", "nanosec"}`` of a time in ns (a header stamp for :class:`FlatCodec`)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return {"sec": sec, "nanosec": nsec}
 
 
 def pub_options() -> dict[str, Any]:
@@ -88,10 +84,11 @@ def sub_options() -> dict[str, Any]:
     return {"event_callbacks": SubscriptionEventCallbacks(use_default_callbacks=False)}
 
 
-def sub_qos(spec: Any, mode: str, realtime_depth: int) -> Any:
-    """QoS of a loop subscription: the table's; in realtime mode with a shallow history, so a
-    node that fell behind takes the newest messages instead of working through a backlog
-    (the estimator bridges dropped sensor steps by predict-only steps, counted)."""
+def sub_qos(spec: Any, mode: str) -> Any:
+    """QoS of a loop subscription in ``mode`` (:func:`blade_ros.topics.loop_qos`): lockstep
+    reliable and lossless; realtime best-effort depth 1, so a node that fell behind takes the
+    newest message instead of working through a backlog (losses show as step gaps: the
+    estimator bridges them by predict-only steps, the plant counts deadline misses)."""
     from blade_ros import topics
 
-    return topics.qos_profile(spec.qos, depth=realtime_depth if mode == "realtime" else None)
+    return topics.loop_qos(spec, mode)

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import errno
 import os
+import queue
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -167,6 +169,10 @@ class BagWriter:
         chunk_size: Uncompressed chunk size that closes a chunk (bytes).
         overwrite: Replace an existing file instead of refusing.
         library: Library string of the MCAP header.
+        background: `write` only queues the message; a thread writes it (chunk compression
+            and disk writes leave the caller's thread; the mcap writer itself is not
+            thread-safe, so every other method first waits until the queue is written). A
+            write error shows at the next call.
 
     Raises:
         RecorderError: The file cannot be created or its header cannot be written.
@@ -181,6 +187,7 @@ class BagWriter:
         chunk_size: int = DEFAULT_CHUNK_SIZE,
         overwrite: bool = False,
         library: str = "blade_ros",
+        background: bool = False,
     ) -> None:
         if compression not in COMPRESSIONS:
             msg = f"compression {compression!r} is not one of {', '.join(COMPRESSIONS)}"
@@ -203,6 +210,41 @@ class BagWriter:
         )
         self._io(self._writer.start, profile="ros2", library=library)
         self._io(self._file.flush)
+        self._queue: queue.SimpleQueue[tuple[Any, ...] | None] | None = None
+        self._thread: threading.Thread | None = None
+        self._idle = threading.Event()
+        self._idle.set()
+        self._pending = 0
+        self._lock = threading.Lock()
+        if background:
+            self._queue = queue.SimpleQueue()
+            self._thread = threading.Thread(target=self._drain_queue, name="bag-writer",
+                                            daemon=True)
+            self._thread.start()
+
+    def _drain_queue(self) -> None:
+        assert self._queue is not None
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                if item:
+                    self._write(*item)
+                else:
+                    self._io(self._writer.flush)
+            except RecorderError:
+                pass  # kept in self._failed: the next call raises it
+            finally:
+                with self._lock:
+                    self._pending -= 1
+                    if self._pending == 0:
+                        self._idle.set()
+
+    def sync(self) -> None:
+        """Wait until every queued message is written (background mode)."""
+        if self._queue is not None:
+            self._idle.wait()
 
     @staticmethod
     def _open(path: Path, overwrite: bool) -> IO[bytes]:
@@ -271,6 +313,7 @@ class BagWriter:
             FileNotFoundError: The type's definition is not installed.
             RecorderError: The topic is already registered, or writing failed.
         """
+        self.sync()
         if topic in self._state.channels:
             msg = f"topic {topic} is registered twice"
             raise RecorderError(msg)
@@ -296,7 +339,23 @@ class BagWriter:
         return stats
 
     def write(self, stats: ChannelStats, data: bytes, log_time: int, publish_time: int) -> None:
-        """Append one serialized message to its channel."""
+        """Append one serialized message to its channel (background mode: queue it)."""
+        if self._queue is None:
+            self._write(stats, data, log_time, publish_time)
+            return
+        self._enqueue((stats, data, log_time, publish_time))
+
+    def _enqueue(self, item: tuple[Any, ...]) -> None:
+        if self._failed is not None:
+            raise RecorderError(self._failed)
+        assert self._queue is not None
+        with self._lock:
+            self._pending += 1
+            self._idle.clear()
+        self._queue.put(item)
+
+    def _write(self, stats: ChannelStats, data: bytes, log_time: int, publish_time: int
+               ) -> None:
         self._io(
             self._writer.add_message,
             channel_id=stats.channel_id,
@@ -313,11 +372,13 @@ class BagWriter:
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Write a metadata record (outside chunks, so it survives a crash once written)."""
+        self.sync()
         self._io(self._writer.add_metadata, name=name, data=data)
         self._io(self._file.flush)
 
     def add_attachment(self, name: str, data: bytes, media_type: str, log_time: int) -> None:
         """Write an attachment record (e.g. the blade file)."""
+        self.sync()
         self._io(
             self._writer.add_attachment,
             create_time=log_time, log_time=log_time, name=name, media_type=media_type, data=data,
@@ -325,7 +386,11 @@ class BagWriter:
         self._io(self._file.flush)
 
     def flush(self) -> None:
-        """Close the chunk in progress and push it to the OS (bounds what a SIGKILL loses)."""
+        """Close the chunk in progress and push it to the OS (bounds what a SIGKILL loses);
+        background mode: queued behind the messages."""
+        if self._queue is not None:
+            self._enqueue(())
+            return
         self._io(self._writer.flush)
 
     def close(self, custom_data: dict[str, str] | None = None) -> None:
@@ -340,6 +405,12 @@ class BagWriter:
         """
         if self._closed:
             return
+        self.sync()
+        if self._queue is not None:
+            self._queue.put(None)
+            assert self._thread is not None
+            self._thread.join()
+            self._queue = None
         try:
             if self._failed is None:
                 meta = rosbag2_metadata_yaml(
@@ -452,18 +523,24 @@ def write_loop_series(
             header = {"stamp": {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000},
                       "frame_id": ""}
             out.write(chans["SensorVoltages"],
-                      enc["SensorVoltages"]({"header": header, "k": k, "us": us[k]}), t_ns, t_ns)
+                      enc["SensorVoltages"]({"header": header, "k": k, "us": us[k], "applied_k": -1,
+                                              "applied_ua_dot": () if ua_dot is None else ua_dot,
+                                              "design": ""}),
+                      t_ns, t_ns)
             if w is not None:
                 out.write(chans["Disturbance"], enc["Disturbance"](
-                    {"header": header, "k": k, "n_elements": n_el, "w": w[k]}), t_ns, t_ns)
+                    {"header": header, "k": k, "n_elements": n_el, "w": w[k], "design": ""}),
+                    t_ns, t_ns)
             if ua is not None:
                 out.write(chans["ActuatorCommand"], enc["ActuatorCommand"](
-                    {"header": header, "k": k, "ua_dot": ua_dot, "ua": ua[k]}), t_ns, t_ns)
+                    {"header": header, "k": k, "ua_dot": ua_dot, "ua": ua[k], "design": ""}),
+                    t_ns, t_ns)
             if node_states is not None:
                 x = node_states[k]
                 out.write(chans["PlantState"], enc["PlantState"](
                     {"header": header, "k": k, "nodes": node_list, "f": x[:, 0:3],
-                     "m": x[:, 3:6], "v": x[:, 6:9], "omega": x[:, 9:12]}), t_ns, t_ns)
+                     "m": x[:, 3:6], "v": x[:, 6:9], "omega": x[:, 9:12], "design": ""}),
+                    t_ns, t_ns)
     finally:
         out.close()
     return Path(path)

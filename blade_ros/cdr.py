@@ -31,7 +31,8 @@ _U64_LE = struct.Struct("<Q")
 _U64_BE = struct.Struct(">Q")
 
 #: Scalar field types of the flat layout: struct format (little-endian) and size.
-_SCALAR = {"uint32": ("<I", 4), "float64": ("<d", 8), "uint64": ("<Q", 8), "int32": ("<i", 4)}
+_SCALAR = {"uint32": ("<I", 4), "float64": ("<d", 8), "uint64": ("<Q", 8), "int32": ("<i", 4),
+           "int64": ("<q", 8)}
 #: Array (sequence) field types of the flat layout: numpy dtype and element size.
 _ARRAY = {"float64[]": ("<f8", 8), "uint32[]": ("<u4", 4)}
 _HEAD = [("std_msgs/Header", "header"), ("uint64", "k")]
@@ -88,7 +89,8 @@ def flat_fields(definition: str) -> list[tuple[str, str]] | None:
     """The fields after ``header`` and ``k`` of a flat-layout root message, else None.
 
     Flat layout: ``std_msgs/Header header``, ``uint64 k``, then scalars (uint32, int32,
-    uint64, float64) and arrays (float64[], uint32[]) only — every msgs_schema type.
+    uint64, int64, float64), strings and arrays (float64[], uint32[]) only — every
+    msgs_schema type, before and after the ``design`` / ``applied_*`` fields were added.
 
     Args:
         definition: The ``ros2msg`` schema text (root definition first).
@@ -97,7 +99,8 @@ def flat_fields(definition: str) -> list[tuple[str, str]] | None:
         ``[(type, name), ...]`` in wire order, or None for any other layout.
     """
     fields = _root_fields(definition)
-    if fields[:2] != _HEAD or not all(t in _SCALAR or t in _ARRAY for t, _ in fields[2:]):
+    if fields[:2] != _HEAD or not all(t in _SCALAR or t in _ARRAY or t == "string"
+                                      for t, _ in fields[2:]):
         return None
     return fields[2:]
 
@@ -111,8 +114,9 @@ def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
 
     The decoded value has attribute access like mcap_ros2's (``msg.header.stamp.sec``,
     ``msg.k``, ``msg.us``); arrays are read-only numpy views of the bytes. The decoder
-    raises ValueError (or struct.error) for bytes that are not little-endian plain CDR of
-    the layout — the caller then falls back to mcap_ros2.
+    raises `CdrError` (a ValueError) for bytes that are not little-endian plain CDR of the
+    layout (truncated, corrupt, another type) — a reader then falls back to mcap_ros2, a
+    node rejects the message.
     """
     # bench/bench_decode.py: read_recording 0.27 s vs 0.63-0.77 s with mcap_ros2 (5 s loop run)
     rest = flat_fields(definition)
@@ -120,6 +124,12 @@ def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
         return None
 
     def decode(data: bytes) -> SimpleNamespace:
+        try:
+            return _decode(data)
+        except (ValueError, IndexError, struct.error) as exc:  # UnicodeDecodeError: ValueError
+            raise CdrError(f"undecodable message: {exc}") from None
+
+    def _decode(data: bytes) -> SimpleNamespace:
         if data[:2] != b"\x00\x01":
             msg = "not little-endian plain CDR"
             raise ValueError(msg)
@@ -134,6 +144,14 @@ def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
                 pos = _align(pos, size)
                 (vals[name],) = struct.unpack_from(fmt, data, pos)
                 pos += size
+            elif typ == "string":
+                pos = _align(pos, 4)
+                (n,) = struct.unpack_from("<I", data, pos)
+                if n < 1 or pos + 4 + n > len(data):
+                    msg = f"string field {name}: length {n} does not fit the message"
+                    raise ValueError(msg)
+                vals[name] = data[pos + 4:pos + 3 + n].decode()
+                pos += 4 + n
             else:
                 dtype, size = _ARRAY[typ]
                 pos = _align(pos, 4)
@@ -144,7 +162,9 @@ def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
                 vals[name] = np.frombuffer(data, dtype=dtype, count=count, offset=pos)
                 pos += size * count
         stamp = SimpleNamespace(sec=sec, nanosec=nanosec)
-        return SimpleNamespace(header=SimpleNamespace(stamp=stamp), k=k, **vals)
+        frame = data[16:15 + slen].decode() if slen else ""
+        return SimpleNamespace(header=SimpleNamespace(stamp=stamp, frame_id=frame), k=k,
+                               **vals)
 
     return decode
 
@@ -184,6 +204,10 @@ def flat_encoder(definition: str) -> Callable[[Mapping[str, Any]], bytes] | None
                 pad(size)
                 value = msg[name]
                 buf += struct.pack(fmt, float(value) if fmt == "<d" else int(value))
+            elif typ == "string":
+                text = str(msg[name]).encode() + b"\0"
+                pad(4)
+                buf += struct.pack("<I", len(text)) + text
             else:
                 dtype, size = _ARRAY[typ]
                 arr = np.ascontiguousarray(msg[name], dtype=dtype).ravel()

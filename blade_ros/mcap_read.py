@@ -117,7 +117,7 @@ class Recording:
                 raise McapReadError(msg)
             try:
                 summary = reader.get_summary()
-            except (McapError, EOFError, ValueError) as exc:
+            except (McapError, EOFError, ValueError, struct.error) as exc:
                 summary = None
                 self.truncation = f"no readable summary ({type(exc).__name__}: {exc})"
         self.complete = summary is not None

@@ -8,9 +8,13 @@ option is a ROS parameter, see `PARAMETERS`. Exit codes: 0 the file is finalized
 `EXIT_ERROR` (1) recording or finalizing failed, `EXIT_USAGE` (2) bad configuration (no
 output, unknown topic, unwritable path, stray arguments).
 
-Inside another process (``blade loop --in-process``): `create_recorder` gives a `Recorder`
-whose ``node`` goes on that process's executor; after the run, `Recorder.drain` and
-`Recorder.finalize`.
+Inside another process (``blade loop --in-process``, or composed into the plant node's
+process with its ``record_output`` parameter): `create_recorder` gives a `Recorder` whose
+``node`` goes on that process's executor; after the run, `Recorder.finish` (drain, then
+finalize). The topics in ``local_topics`` are not subscribed: the host hands their serialized
+messages to `Recorder.local_sink` sinks (no DDS delivery; the plant's own topics and the
+commands it received). With ``background_writer`` (default) a thread writes the file, so the
+host's loop never waits for chunk compression or the disk.
 
 - Every message is written as received (no decoding); log time = receive time (rmw reception
   timestamp), publish time = send time (rmw source timestamp; the header stamp if the RMW gives
@@ -87,6 +91,15 @@ PARAMETERS: dict[str, ParamSpec] = {
                               "history (one wake-up per batch, not per message; 0: wake up "
                               "for every message)"),
     "overwrite": ParamSpec(False, "replace an existing output file"),
+    "mode": ParamSpec("lockstep", "the loop's mode: lockstep (reliable loop topics) or "
+                      "realtime (best-effort loop topics: blade_ros.topics.loop_qos); the "
+                      "recorder's subscriptions follow it"),
+    "local_topics": ParamSpec([""], "topics written by the process hosting the recorder "
+                              "(Recorder.local_sink) instead of a subscription: the plant "
+                              "node's composed recorder"),
+    "background_writer": ParamSpec(True, "write the file from a thread (the hosting "
+                                   "process's loop never waits for chunk compression or "
+                                   "the disk)"),
     "metadata": ParamSpec([""], "run metadata entries KEY=VALUE stored in the blade_run "
                           "record"),
     "attachments": ParamSpec([""], "files attached to the recording (blade file, design "
@@ -183,6 +196,28 @@ class _TopicSink:
                 self.write(taken[0], taken[1])
 
 
+class LocalSink:
+    """A topic the hosting process writes itself (see `Recorder.local_sink`)."""
+
+    def __init__(self, rec: Recorder, spec: topic_table.TopicSpec, topic: str) -> None:
+        self.rec, self.spec, self.topic = rec, spec, topic
+        self.stats: ChannelStats | None = None
+        self.counter = rec.counters[topic]
+
+    def write(self, data: bytes, log_time: int, publish_time: int, k: int | None) -> None:
+        """Write one serialized message (``k``: its step index, counted; None: none)."""
+        if self.stats is None:
+            qos = [topic_table.qos_settings(
+                topic_table.QosKind.LOOP_REALTIME
+                if self.rec.mode == "realtime" and self.spec.qos is topic_table.QosKind.LOOP
+                else self.spec.qos)]
+            self.stats = self.rec.writer.add_topic(self.topic, self.spec.type_name, qos)
+        if k is not None:
+            self.counter.step(k)
+        self.rec.writer.write(self.stats, data, log_time, publish_time)
+        self.counter.received += 1
+
+
 class Recorder:
     """The recorder around its rclpy node: subscriptions, output file, timers, counters.
 
@@ -231,12 +266,23 @@ class Recorder:
             if not path.is_file():
                 msg = f"attachment {path} is not a readable file"
                 raise RecorderError(msg)
+        self.mode = str(self.params["mode"])
+        if self.mode not in ("lockstep", "realtime"):
+            msg = f"parameter mode={self.mode!r}: expected lockstep or realtime"
+            raise RecorderError(msg)
+        local = set(_clean_list(self.params["local_topics"]))
+        unknown = local - {s.name for s in topic_table.TOPICS}
+        if unknown:
+            msg = (f"parameter local_topics: unknown topics {sorted(unknown)}; the loop's "
+                   f"topics are: {', '.join(s.name for s in topic_table.TOPICS)}")
+            raise RecorderError(msg)
         self.writer = BagWriter(
             Path(output),
             compression=str(self.params["compression"]),
             chunk_size=int(self.params["chunk_size"]),
             overwrite=bool(self.params["overwrite"]),
             library="blade_ros.recorder",
+            background=bool(self.params["background_writer"]),
         )
         self.counters: dict[str, TopicCounter] = {}
         self.incompatible: dict[str, int] = {}
@@ -247,12 +293,18 @@ class Recorder:
         self.subscriptions = []
         from rclpy.event_handler import SubscriptionEventCallbacks
 
+        self.local: dict[str, LocalSink] = {}
         for spec in self.specs:
+            if spec.name in local:
+                topic = topic_table.resolve(spec.name, node.get_namespace())
+                self.counters[topic] = TopicCounter()
+                self.local[spec.name] = LocalSink(self, spec, topic)
+                continue
             sink = _TopicSink(self, spec)
             callback: Any = sink.callback  # rclpy's stub lacks the (msg, info) signature
             sub = node.create_subscription(
                 topic_table.message_class(spec.type_name), spec.name, callback,
-                topic_table.qos_profile(spec.qos, depth=depth), raw=True,
+                topic_table.loop_qos(spec, self.mode, depth=depth), raw=True,
                 event_callbacks=SubscriptionEventCallbacks(
                     incompatible_qos=self._incompatible(sink)),
             )
@@ -271,6 +323,22 @@ class Recorder:
         node.create_timer(
             float(self.params["diagnostics_period"]), self.publish_diagnostics, clock=steady
         )
+
+    def local_sink(self, name: str) -> LocalSink | None:
+        """The sink of table topic ``name`` if it is one of ``local_topics`` being recorded
+        (None otherwise): the host calls ``write(data, log_time, publish_time, k)``."""
+        return self.local.get(name)
+
+    def finish(self, executor: Any) -> None:
+        """End of the run: `drain` on ``executor``, then `finalize`.
+
+        Raises:
+            RecorderError: The file could not be written or finalized.
+        """
+        self.drain(executor)
+        self.finalize()
+        if self.error is not None:
+            raise self.error
 
     # -- set-up ----------------------------------------------------------------------------
     def _write_run_metadata(self) -> None:

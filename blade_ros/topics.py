@@ -38,6 +38,7 @@ __all__ = [
     "TopicSpec",
     "by_name",
     "by_resolved_name",
+    "loop_qos",
     "markdown_table",
     "message_class",
     "qos_profile",
@@ -51,6 +52,8 @@ class QosKind(Enum):
 
     #: Loop data: RELIABLE, KEEP_LAST 1000, VOLATILE (deep history: see `_QOS`).
     LOOP = "loop"
+    #: Loop data in realtime mode (`loop_qos`): BEST_EFFORT, KEEP_LAST 1, VOLATILE.
+    LOOP_REALTIME = "loop_realtime"
     #: ``/clock``: published RELIABLE, KEEP_LAST 1000, VOLATILE, so the recorder gets every
     #: tick; rclpy's time source subscribes BEST_EFFORT depth 1, which a reliable writer serves.
     CLOCK = "clock"
@@ -92,8 +95,10 @@ SENSOR_VOLTAGES = TopicSpec(
     qos=QosKind.LOOP,
     publisher="blade_sim_node",
     description="Noisy sensor output voltages us_k of control step k.",
-    units={"us": "V"},
-    layout={"us": "(n_sensors,): one entry per sensor channel"},
+    units={"us": "V", "applied_ua_dot": "V/s"},
+    layout={"us": "(n_sensors,): one entry per sensor channel",
+            "applied_ua_dot": "(n_actuators,) the rate applied over [k-1, k) for command "
+            "applied_k (zeros when applied_k = -1)"},
 )
 DISTURBANCE = TopicSpec(
     name="disturbance",
@@ -123,7 +128,7 @@ MODAL_ESTIMATE = TopicSpec(
     name="modal_estimate",
     type_name="msgs_schema/msg/ModalEstimate",
     qos=QosKind.LOOP,
-    publisher="estimator_node",
+    publisher="estimator_node (fused: lqr_node, when subscribed)",
     description="Kalman estimate x_hat_k of the reduced design model's modal state.",
     units={
         "x_hat": "modal coordinates of the design model",
@@ -231,6 +236,8 @@ def by_resolved_name(name: str, namespace: str = "/") -> TopicSpec | None:
 _QOS: dict[QosKind, dict[str, Any]] = {
     QosKind.LOOP: {"history": "keep_last", "depth": 1000, "reliability": "reliable",
                    "durability": "volatile"},
+    QosKind.LOOP_REALTIME: {"history": "keep_last", "depth": 1, "reliability": "best_effort",
+                            "durability": "volatile"},
     QosKind.CLOCK: {"history": "keep_last", "depth": 1000, "reliability": "reliable",
                     "durability": "volatile"},
     QosKind.DIAGNOSTICS: {"history": "keep_last", "depth": 10, "reliability": "reliable",
@@ -265,6 +272,22 @@ def qos_profile(kind: QosKind, depth: int | None = None) -> QoSProfile:
     )
 
 
+def loop_qos(spec: TopicSpec, mode: str, depth: int | None = None) -> QoSProfile:
+    """The QoS of a loop endpoint in ``mode`` (publishers and subscribers alike).
+
+    lockstep: the table's (reliable, lossless). realtime: the loop data topics best-effort
+    with a history of one — a late sample is worth nothing to a 1 kHz loop, and a reliable
+    writer's repairs and a deep history only delay the newest one (the audit measured x1.17 on
+    the loop rate); losses show as step gaps, which every node counts. Other topics keep the
+    table's QoS. ``depth`` overrides the history depth (the recorder keeps a deep history on
+    a best-effort subscription).
+    """
+    kind = spec.qos
+    if mode == "realtime" and kind is QosKind.LOOP:
+        kind = QosKind.LOOP_REALTIME
+    return qos_profile(kind, depth=depth)
+
+
 def message_class(type_name: str) -> Any:
     """Import the generated Python class of a ROS type ``pkg/msg/Type``.
 
@@ -292,6 +315,10 @@ def message_class(type_name: str) -> Any:
         raise ImportError(msg) from None
 
 
+def _qos_text(q: dict[str, Any]) -> str:
+    return f"{q['reliability']}, {q['history']} {q['depth']}, {q['durability']}"
+
+
 def markdown_table() -> str:
     """The topic table as Markdown (msgs_schema/README.md embeds it; a test keeps it equal)."""
     lines = [
@@ -299,8 +326,9 @@ def markdown_table() -> str:
         "|---|---|---|---|---|---|",
     ]
     for s in TOPICS:
-        q = _QOS[s.qos]
-        qos = f"{q['reliability']}, {q['history']} {q['depth']}, {q['durability']}"
+        qos = _qos_text(_QOS[s.qos])
+        if s.qos is QosKind.LOOP:
+            qos = f"lockstep: {qos}; realtime: {_qos_text(_QOS[QosKind.LOOP_REALTIME])}"
         units = "; ".join(f"`{k}`: {v}" for k, v in s.units.items()) or "—"
         layout = "; ".join(f"`{k}`: {v}" for k, v in s.layout.items()) or "—"
         lines.append(

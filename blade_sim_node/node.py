@@ -21,7 +21,6 @@ The RMS of the ``rms_node`` (paper node 6) F, M, V, Ω over the run and every co
 
 from __future__ import annotations
 
-import array
 import time
 from pathlib import Path
 from typing import Any
@@ -34,12 +33,12 @@ from blade_model.sampled_loop import UnstableLoopError, predicted_rms, stability
 from blade_node_base.checks import percentiles_us
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
-from blade_node_base.wire import f64, format_frame, pub_options, sub_options, sub_qos
+from blade_node_base.wire import FlatCodec, pub_options, stamp_fields, sub_options, sub_qos
 from blade_ros import topics
 from blade_ros.executor import take_queued
 from blade_ros.params import ParamSpec
 
-__all__ = ["SIM_PARAMETERS", "BladeSimNode"]
+__all__ = ["LOCAL_TOPICS", "SIM_PARAMETERS", "BladeSimNode"]
 
 SIM_PARAMETERS: dict[str, ParamSpec] = {
     "duration": ParamSpec(1.0, "simulated seconds to run, then stop (0: until stopped)"),
@@ -68,6 +67,10 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "start_delay": ParamSpec(0.5, "seconds to wait after the peers are matched"),
     "step_timeout": ParamSpec(10.0, "lockstep: stop with an error when no command arrives "
                               "within this many wall-clock seconds"),
+    "resend_period": ParamSpec(0.25, "lockstep: re-send the sensor message of the step waited "
+                               "for after this many seconds without its command (a node "
+                               "that joined late or lost a message gets it; the others "
+                               "answer a repeated step by repeating their output)"),
     "linger": ParamSpec(False, "after the last step keep the node (and its parameter "
                         "services) up until SIGINT / SIGTERM; the summary file is written at "
                         "the last step either way"),
@@ -76,11 +79,20 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
                             "node"),
     "allow_unstable": ParamSpec(False, "close the loop even when the design's sampled closed "
                                 "loop on this plant is unstable (refused otherwise)"),
+    "record_output": ParamSpec("", "record the run to this MCAP file with a recorder composed "
+                               "into this process (node blade_recorder: its parameters come "
+                               "from its section of the parameters file; the plant's own "
+                               "topics and the commands it receives go to it directly, the "
+                               "other topics through its subscriptions)"),
     "flow_control_steps": ParamSpec(0, "lockstep: every N steps wait until every subscriber "
                                     "acknowledged all messages (0: off; slow: Fast DDS acks "
                                     "come with heartbeats, every N steps costs up to ~3 s)"),
 }
 
+
+#: The topics a recorder composed into the plant's process gets from the plant node directly.
+LOCAL_TOPICS = (topics.SENSOR_VOLTAGES.name, topics.DISTURBANCE.name, topics.PLANT_STATE.name,
+                topics.ACTUATOR_COMMAND.name, topics.CLOCK.name)
 
 _CATCH_UP = 5  # realtime: most steps one timer tick runs to catch up with the wall clock
 
@@ -148,6 +160,7 @@ class BladeSimNode(LoopNode):
         self.w = np.zeros((self.n_el, 6))
         self.cmds: dict[int, np.ndarray[Any, Any]] = {}
         self.applied_index = -1  # command index applied over the last period
+        self.applied_rate = np.zeros(self.n_act)
         self.t_pub: dict[int, int] = {}
         self.latency_ns: list[int] = []
         self.deadline_misses = 0
@@ -194,28 +207,63 @@ class BladeSimNode(LoopNode):
         return spec
 
     def _make_endpoints(self, v: dict[str, Any]) -> None:
-        ActuatorCommand = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
-        Disturbance = topics.message_class(topics.DISTURBANCE.type_name)
-        PlantState = topics.message_class(topics.PLANT_STATE.type_name)
-        SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
         Clock = topics.message_class(topics.CLOCK.type_name)
 
-        def pub(spec: topics.TopicSpec, cls: Any) -> Any:
-            return self.create_publisher(cls, spec.name, topics.qos_profile(spec.qos),
+        def pub(spec: topics.TopicSpec) -> Any:
+            cls = topics.message_class(spec.type_name)
+            return self.create_publisher(cls, spec.name, topics.loop_qos(spec, self.mode),
                                          **pub_options())
 
-        self.msg_cls = (SensorVoltages, Disturbance, PlantState, Clock)
-        self.sensor_pub = pub(topics.SENSOR_VOLTAGES, SensorVoltages)
-        self.dist_pub = pub(topics.DISTURBANCE, Disturbance)
-        self.state_pub = pub(topics.PLANT_STATE, PlantState) if self.state_nodes else None
-        self.clock_pub = pub(topics.CLOCK, Clock)
+        self.codec = {spec.name: FlatCodec(spec.type_name) for spec in (
+            topics.SENSOR_VOLTAGES, topics.DISTURBANCE, topics.PLANT_STATE,
+            topics.ACTUATOR_COMMAND)}
+        self.clock_cls = Clock
+        self.sensor_pub = pub(topics.SENSOR_VOLTAGES)
+        self.dist_pub = pub(topics.DISTURBANCE)
+        self.state_pub = pub(topics.PLANT_STATE) if self.state_nodes else None
+        self.clock_pub = pub(topics.CLOCK)
         self.cmd_sub = self.create_subscription(
-            ActuatorCommand, topics.ACTUATOR_COMMAND.name, self._on_command,
-            sub_qos(topics.ACTUATOR_COMMAND, self.mode, 10), **sub_options())
+            topics.message_class(topics.ACTUATOR_COMMAND.type_name),
+            topics.ACTUATOR_COMMAND.name, self._on_command,
+            sub_qos(topics.ACTUATOR_COMMAND, self.mode), raw=True, **sub_options())
         self.flow_steps = int(v["flow_control_steps"])
         self.step_timeout = float(v["step_timeout"])
+        self.resend_period = float(v["resend_period"])
+        self.resent = 0
+        self.repeated = 0
+        self._last_sensor = b""
+        self._sent_at = 0.0
         self.start_delay = float(v["start_delay"])
-        self._frame = format_frame(self.design.digest)
+        self.recorder: Any = None
+        self.taps: dict[str, Any] = {}
+        output = str(v["record_output"])
+        if output:
+            self._compose_recorder(output)
+
+    def _compose_recorder(self, output: str) -> None:
+        """The recorder in this process (see ``record_output``; its other parameters from
+        its section of the parameters file)."""
+        from blade_ros.errors import RecorderError
+        from blade_ros.recorder import create_recorder
+
+        try:
+            rec = create_recorder(self.context, {"output": output,
+                                                 "local_topics": list(LOCAL_TOPICS)})
+        except (RecorderError, ValueError, ImportError, FileNotFoundError) as exc:
+            raise NodeConfigError(f"parameter record_output={output!r}: {exc}") from None
+        self.compose_recorder(rec)
+
+    def compose_recorder(self, rec: Any) -> None:
+        """Record with ``rec`` (a `blade_ros.recorder.Recorder` whose ``local_topics`` are
+        `LOCAL_TOPICS`): this node hands it its own messages and the commands it receives
+        (`Recorder.local_sink`), and it joins this node's executor as a companion."""
+        self.recorder = rec
+        self.companions.append(rec)
+        for name in LOCAL_TOPICS:
+            sink = rec.local_sink(name)
+            if sink is not None:
+                self.taps[name] = sink
+        self.log.info(f"recording to {rec.writer.path} (recorder in this process)")
 
     # -- start -----------------------------------------------------------------------------
     def _ready(self) -> bool:
@@ -255,51 +303,64 @@ class BladeSimNode(LoopNode):
     # -- one step --------------------------------------------------------------------------
     def _publish_step(self) -> None:
         """Measure, draw w_k and publish step k (same call order as run_direct; the sensor
-        message, which the loop waits for, goes out first)."""
+        message, which the loop waits for, goes out first). Disturbance, plant state and
+        ``/clock`` are built only when someone subscribes or the composed recorder takes
+        them."""
         k = self.k
         plant = self.plant
         us = plant.measure()
         self.w = plant.draw_disturbance()
-        SensorVoltages, Disturbance, PlantState, Clock = self.msg_cls
-        if self.mode == "lockstep":
-            sec, nsec = divmod(round(k * self.dt * 1e9), 1_000_000_000)
-        else:
-            sec, nsec = divmod(time.time_ns(), 1_000_000_000)
-        m = SensorVoltages()
-        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
-        m.header.frame_id = format_frame(self.design.digest, self.applied_index)
-        m.k = k
-        m.us = f64(us)
+        t_ns = round(k * self.dt * 1e9) if self.mode == "lockstep" else time.time_ns()
+        stamp = stamp_fields(t_ns)
+        header = {"stamp": stamp, "frame_id": ""}
+        digest = self.design.digest
+        applied = self.applied_index
+        data = self.codec[topics.SENSOR_VOLTAGES.name].encode({
+            "header": header, "k": k, "us": us, "applied_k": applied,
+            "applied_ua_dot": self.applied_rate, "design": digest})
         self.t_pub[k] = time.perf_counter_ns()
-        self.sensor_pub.publish(m)
+        self.sensor_pub.publish(data)
+        self._last_sensor, self._sent_at = data, time.monotonic()
+        self._tap(topics.SENSOR_VOLTAGES.name, data, t_ns, k)
         if self.mode == "lockstep":  # realtime nodes run on the wall clock
-            c = Clock()
-            c.clock.sec, c.clock.nanosec = sec, nsec
-            self.clock_pub.publish(c)
+            tap = self.taps.get(topics.CLOCK.name)
+            if tap is not None or self.clock_pub.get_subscription_count():
+                c = self.clock_cls()
+                c.clock.sec, c.clock.nanosec = stamp["sec"], stamp["nanosec"]
+                self.clock_pub.publish(c)
+                if tap is not None:
+                    from rclpy.serialization import serialize_message
+
+                    tap.write(serialize_message(c), time.time_ns(), t_ns, None)
         states = plant.node_states()
         self.sumsq += states[0] ** 2
         self.n_pub += 1
-        dm = Disturbance()
-        dm.header.stamp.sec, dm.header.stamp.nanosec = sec, nsec
-        dm.header.frame_id = self._frame
-        dm.k = k
-        dm.n_elements = self.n_el
-        dm.w = f64(self.w.reshape(-1))
-        self.dist_pub.publish(dm)
-        if self.state_pub is not None:
+        name = topics.DISTURBANCE.name
+        if name in self.taps or self.dist_pub.get_subscription_count():
+            data = self.codec[name].encode({
+                "header": header, "k": k, "n_elements": self.n_el, "w": self.w.reshape(-1),
+                "design": digest})
+            self.dist_pub.publish(data)
+            self._tap(name, data, t_ns, k)
+        name = topics.PLANT_STATE.name
+        if self.state_pub is not None and (name in self.taps
+                                           or self.state_pub.get_subscription_count()):
             x = states[self.state_rows]
-            sm = PlantState()
-            sm.header.stamp.sec, sm.header.stamp.nanosec = sec, nsec
-            sm.header.frame_id = self._frame
-            sm.k = k
-            sm.nodes = array.array("I", self.state_nodes)
-            sm.f, sm.m = f64(x[:, 0:3]), f64(x[:, 3:6])
-            sm.v, sm.omega = f64(x[:, 6:9]), f64(x[:, 9:12])
-            self.state_pub.publish(sm)
+            data = self.codec[name].encode({
+                "header": header, "k": k, "nodes": self.state_nodes, "f": x[:, 0:3],
+                "m": x[:, 3:6], "v": x[:, 6:9], "omega": x[:, 9:12], "design": digest})
+            self.state_pub.publish(data)
+            self._tap(name, data, t_ns, k)
+
+    def _tap(self, topic: str, data: bytes, t_ns: int, k: int | None) -> None:
+        tap = self.taps.get(topic)
+        if tap is not None:
+            tap.write(data, time.time_ns(), t_ns, k)
 
     def _advance(self, rate: np.ndarray[Any, Any], index: int) -> None:
         self.plant.advance(rate, self.w)
         self.applied_index = index
+        self.applied_rate = rate
         self.k += 1
         for old in [j for j in self.cmds if j < self.k - self.d - 2]:
             del self.cmds[old]
@@ -310,6 +371,10 @@ class BladeSimNode(LoopNode):
         self.finished_at = time.monotonic()
         self.finished = True
         self.waiting = False
+        # Leave the loop topics: the controller sees the plant gone (no sensor publisher) and
+        # its watchdog stops deciding steps nobody applies.
+        self.destroy_subscription(self.cmd_sub)
+        self.destroy_publisher(self.sensor_pub)
         self._predict()
         self.publish_diagnostics()
         self.write_summary()
@@ -349,7 +414,12 @@ class BladeSimNode(LoopNode):
             self._pump.trigger()
 
     def _watch_lockstep(self) -> None:
-        if self.waiting and time.monotonic() - self.wait_since > self.step_timeout:
+        now = time.monotonic()
+        if self.waiting and self.resend_period > 0 and now - self._sent_at > self.resend_period:
+            self.sensor_pub.publish(self._last_sensor)  # not recorded again
+            self._sent_at = now
+            self.resent += 1
+        if self.waiting and now - self.wait_since > self.step_timeout:
             self.error = (f"no actuator command for step {self.k} within "
                           f"{self.step_timeout:g} s (are estimator and lqr running?)")
             self.fatal = RuntimeError(self.error)
@@ -357,29 +427,48 @@ class BladeSimNode(LoopNode):
             self._finish()
 
     # -- commands --------------------------------------------------------------------------
-    def _on_command(self, msg: Any) -> None:
-        if self.open_loop or self.finished:
-            return
-        t = time.perf_counter_ns()
+    def _command_from(self, data: bytes) -> tuple[int, Any, Any] | None:
+        """(k, rate, message) of a command the plant can use now; None when it is rejected
+        (counted) or repeats one already applied."""
+        try:
+            msg = self.codec[topics.ACTUATOR_COMMAND.name].decode(data)
+        except ValueError as exc:  # CdrError
+            self.burst.reject("undecodable", f"actuator_command: {exc}")
+            return None
         k = int(msg.k)
-        rate = self.accept_vector(topics.ACTUATOR_COMMAND.name, msg.header.frame_id, k,
+        rate = self.accept_vector(topics.ACTUATOR_COMMAND.name, msg.design, k,
                                   msg.ua_dot, self.n_act, "ua_dot")
         if rate is None:
-            return
+            return None
         if k >= self.k + (0 if self.mode == "realtime" else 1):
             self.burst.reject("future_step", f"actuator_command k={k}: the plant is at step "
                               f"{self.k}")
-            return
+            return None
+        if self.mode == "lockstep" and self.k - 2 <= k < self.k:
+            self.repeated += 1  # answer to a re-sent step that had its command already
+            return None
         if k in self.cmds or (self.mode == "lockstep" and (k != self.k or not self.waiting)):
             self.burst.reject("stale_step", f"actuator_command k={k}: already received or "
                               f"past (plant at step {self.k})")
+            return None
+        return k, rate, msg
+
+    def _on_command(self, data: bytes) -> None:
+        if self.open_loop or self.finished:
             return
+        t = time.perf_counter_ns()
+        got = self._command_from(data)
+        if got is None:
+            return
+        k, rate, msg = got
         t0 = self.t_pub.pop(k, None)
         if t0 is not None:
             self.latency_ns.append(t - t0)
         for old in [j for j in self.t_pub if j < k - 1000]:
             del self.t_pub[old]
         self.cmds[k] = rate
+        self._tap(topics.ACTUATOR_COMMAND.name, data,
+                  msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, k)
         if self.mode == "realtime":
             if k < self.k - self.d:
                 self.late_commands += 1
@@ -473,6 +562,7 @@ class BladeSimNode(LoopNode):
             "delay_steps": self.d, "deadline_misses": self.deadline_misses,
             "due_steps": self.due_steps, "on_time_fraction": on_time,
             "late_commands": self.late_commands, "tick_overruns": self.tick_overruns,
+            "resent_sensor_messages": self.resent, "repeated_commands": self.repeated,
             "skipped_periods": self.skipped_periods,
             "realtime_factor": (self.k * self.dt / wall) if wall else None,
             "latency_us": percentiles_us(self.latency_ns),
@@ -482,7 +572,9 @@ class BladeSimNode(LoopNode):
             "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
             "error": self.error, "plant": self.kind, "structural_damping": self.zs,
             "stability": None if self.stability is None else self.stability.as_dict(),
-            "predicted_rms": self._predicted, **self.runtime_counters(),
+            "predicted_rms": self._predicted,
+            "recorded": None if self.recorder is None else self.recorder.counter_summary(),
+            **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:

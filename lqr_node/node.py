@@ -2,28 +2,34 @@
 watchdog (:class:`blade_model.closed_loop.LqrController`,
 :class:`blade_model.closed_loop.Watchdog`).
 
-It publishes ``actuator_command`` of step k when ``modal_estimate`` of step k arrives. It also
-reads the step index of every ``sensor_voltages`` message (header only, not deserialized) so
-it knows which step the plant is at when estimates stop:
+Two topologies (parameter ``estimator``):
 
-- **realtime**: when sensor step k arrives and the newest estimate is more than
-  ``watchdog_periods`` steps old, the command of step k is decided at once (the watchdog trips:
-  zero rate, hold ua for ``watchdog_hold_periods``, then ramp ua to 0 V at
-  ``watchdog_decay_rate``);
-- **lockstep**: the plant waits for command k, so when estimate k has not come
-  ``estimate_timeout`` wall-clock seconds after sensor k (or no estimator is in the graph any
-  more; before the first estimate only the latter) the step is decided without it: from the
-  last estimate while it is at most ``watchdog_periods`` steps old (counted as
-  ``stale_commands``), else by the watchdog.
+- ``external`` (the three-node set): ``modal_estimate`` of step k from the estimator node
+  → ``actuator_command`` of step k;
+- ``internal`` (the *fused controller*): this node subscribes to ``sensor_voltages`` and runs
+  the estimator's code (:class:`estimator_node.core.EstimatorCore`) by a direct call — one
+  hop less per step and one process less; ``modal_estimate`` is still published when someone
+  subscribes (a recorder).
+
+The watchdog runs on this node's own steady timer, independent of the messages it accepts:
+
+- **realtime** (timer every period): when no estimate (or, fused, no sensor step) came for
+  more than ``watchdog_periods`` periods, the steps the plant has reached since are decided
+  at once by the watchdog (zero rate, hold ua for ``watchdog_hold_periods``, then ramp ua to
+  0 V at ``watchdog_decay_rate``) — the plant's step is inferred from the wall clock;
+- **lockstep** (three-node only): the plant waits for command k+1 after command k; when
+  estimate k+1 has not come ``estimate_timeout`` seconds after command k (or no estimator is
+  in the graph any more) the step is decided without it — from the last estimate while it is
+  at most ``watchdog_periods`` steps old (``stale_commands``), else by the watchdog — as long
+  as the plant is in the graph (it removes its sensor publisher when it finishes).
 
 The watchdog reports its trips and recoveries on ``diagnostics`` at once; estimates returning
 reset it (closed-loop control resumes). Malformed estimates (wrong length, NaN/Inf, a step
 from the past or a step already decided) are rejected, counted, logged once per burst.
 
 The stability monitor (:class:`blade_model.closed_loop.StabilityMonitor`) watches the
-innovation energy the estimator reports with each estimate; on sustained growth it trips to
-the same safe state, reports ERROR on ``diagnostics`` and stays tripped until
-``monitor_reset`` is set to true.
+innovation energy of each estimate; on sustained growth it trips to the same safe state,
+reports ERROR on ``diagnostics`` and stays tripped until ``monitor_reset`` is set to true.
 """
 
 from __future__ import annotations
@@ -36,31 +42,30 @@ import numpy as np
 from blade_model.closed_loop import LqrController, StabilityMonitor, Watchdog
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
-from blade_node_base.wire import (
-    f64,
-    format_frame,
-    parse_frame,
-    peek_header,
-    pub_options,
-    sub_options,
-    sub_qos,
-)
+from blade_node_base.wire import f64, pub_options, sub_options, sub_qos
 from blade_ros import topics
 from blade_ros.params import ParamSpec
 
-__all__ = ["LQR_PARAMETERS", "LqrNode"]
+__all__ = ["ESTIMATOR_MODES", "LQR_PARAMETERS", "LqrNode"]
+
+#: Values of the ``estimator`` parameter: the three-node set, or the fused controller.
+ESTIMATOR_MODES = ("external", "internal")
 
 LQR_PARAMETERS: dict[str, ParamSpec] = {
+    "estimator": ParamSpec("external", "external: estimates from the estimator node "
+                           "(three-node set); internal: the fused controller, this node "
+                           "filters sensor_voltages itself (estimator_node's code, called "
+                           "directly)"),
     "rate_limit": ParamSpec(1.0e6, "largest commanded voltage rate |ua_dot| (V/s)"),
     "watchdog_periods": ParamSpec(5, "control periods without a fresh estimate that trip "
                                   "the watchdog"),
     "watchdog_hold_periods": ParamSpec(50, "periods the watchdog holds ua before the decay"),
     "watchdog_decay_rate": ParamSpec(500.0, "rate at which the watchdog ramps ua to 0 V (V/s)"),
     "expected_subscribers": ParamSpec(-1, "matched actuator_command subscriptions to wait "
-                                      "for before the first command (-1: 2, plant and "
-                                      "estimator; +1 for a recorder)"),
-    "estimate_timeout": ParamSpec(0.5, "lockstep: wall-clock seconds to wait for estimate k "
-                                  "after sensor step k before deciding without it"),
+                                      "for before the first command (-1: 1, the plant; +1 "
+                                      "for a recorder process)"),
+    "estimate_timeout": ParamSpec(0.5, "lockstep, three-node: wall-clock seconds to wait for "
+                                  "estimate k+1 after command k before deciding without it"),
     "monitor_window": ParamSpec(100, "stability monitor: steps per window of the innovation "
                                 "energy"),
     "monitor_ratio": ParamSpec(6.0, "stability monitor: trip when a window's innovation energy "
@@ -71,6 +76,8 @@ LQR_PARAMETERS: dict[str, ParamSpec] = {
                                "loop closes again; the reference is learnt anew)"),
 }
 
+_CATCH_UP = 5  # realtime watchdog: most steps one timer tick decides
+
 
 class LqrNode(LoopNode):
     """The LQR node (see the module docstring)."""
@@ -78,13 +85,12 @@ class LqrNode(LoopNode):
     def __init__(self, context: Any = None, name: str = "lqr", **kwargs: Any) -> None:
         super().__init__(name, LQR_PARAMETERS, context=context, **kwargs)
         ActuatorCommand = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
-        ModalEstimate = topics.message_class(topics.MODAL_ESTIMATE.type_name)
-        SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
 
         v = self.values
         des = self.design
         gain = des.array("K")
         self.d = des.params.delay_steps
+        self.dt = des.dt
         self.n_x = des.array("Ad").shape[0]
         self.n_act = gain.shape[0]
         if gain.shape[1] != self.n_x + self.d * self.n_act:
@@ -93,6 +99,11 @@ class LqrNode(LoopNode):
             raise NodeConfigError(msg)
         if des.blade.actuators is None:
             msg = f"design {des.source}: the blade has no actuators"
+            raise NodeConfigError(msg)
+        self.topology = str(v["estimator"])
+        if self.topology not in ESTIMATOR_MODES:
+            msg = (f"parameter estimator={self.topology!r}: expected one of "
+                   f"{', '.join(ESTIMATOR_MODES)}")
             raise NodeConfigError(msg)
         periods = int(v["watchdog_periods"])
         if periods < 1:
@@ -111,89 +122,100 @@ class LqrNode(LoopNode):
                    "> 1, >= 1")
             raise NodeConfigError(msg)
         self.add_on_set_parameters_callback(self._on_parameters)
-        self.msg_cls = ActuatorCommand
         self.pub = self.create_publisher(ActuatorCommand, topics.ACTUATOR_COMMAND.name,
-                                         topics.qos_profile(topics.ACTUATOR_COMMAND.qos),
+                                         topics.loop_qos(topics.ACTUATOR_COMMAND, self.mode),
                                          **pub_options())
-        self.est_sub = self.create_subscription(
-            ModalEstimate, topics.MODAL_ESTIMATE.name, self._on_estimate,
-            sub_qos(topics.MODAL_ESTIMATE, self.mode, 1), **sub_options())
-        self.create_subscription(SensorVoltages, topics.SENSOR_VOLTAGES.name, self._on_sensor,
-                                 sub_qos(topics.SENSOR_VOLTAGES, self.mode, 1), raw=True,
-                                 **sub_options())
-        self.create_timer(0.01, self._check_pending, clock=self.steady)
-        self._frame = format_frame(des.digest)
-        self.pending: dict[int, tuple[Any, float]] = {}  # lockstep: step -> (stamp, since)
-        self.first_sensor: int | None = None
-        self.last_sensor: int | None = None
-        self.last_est: int | None = None
+        self.core: Any = None
+        self.est_out: Any = None
+        self.est_sub: Any = None
+        if self.topology == "internal":
+            from estimator_node.core import EstimatePublisher, EstimatorCore
+
+            self.core = EstimatorCore(self)
+            self.est_out = EstimatePublisher(self)
+            SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
+            self.create_subscription(SensorVoltages, topics.SENSOR_VOLTAGES.name,
+                                     self._on_sensor, sub_qos(topics.SENSOR_VOLTAGES, self.mode),
+                                     **sub_options())
+        else:
+            ModalEstimate = topics.message_class(topics.MODAL_ESTIMATE.type_name)
+            self.est_sub = self.create_subscription(
+                ModalEstimate, topics.MODAL_ESTIMATE.name, self._on_estimate,
+                sub_qos(topics.MODAL_ESTIMATE, self.mode), **sub_options())
+        if self.mode == "realtime":
+            self.create_timer(self.dt, self._watch_realtime, clock=self.steady)
+        elif self.topology == "external":
+            self.create_timer(0.01, self._watch_lockstep, clock=self.steady)
+        self._release_timer: Any = self.create_timer(0.02, self._release, clock=self.steady)
+        self.msg = ActuatorCommand()
+        self.msg.design = des.digest
+        self.last_est: int | None = None  # step of the newest estimate
+        self.last_est_at = 0.0  # steady time it arrived
         self.last_x: np.ndarray[Any, Any] | None = None
         self.decided = -1  # newest step a command was published for
+        self.decided_at = 0.0
         self.commands = 0
         self.stale_commands = 0
         self.fallback_commands = 0
         self.late_estimates = 0
+        self.resent = 0  # commands published again for a repeated step
         expected = int(v["expected_subscribers"])
-        self.expected = 2 if expected < 0 else expected
-        self.held: list[Any] = []  # commands computed before every subscriber matched
+        self.expected = 1 if expected < 0 else expected
+        self.held: list[bytes] = []  # commands computed before every subscriber matched
         self.trip_steps: list[int] = []
         self.recover_steps: list[int] = []
 
     # -- inputs ----------------------------------------------------------------------------
-    def _on_sensor(self, data: bytes) -> None:
-        try:
-            stamp_ns, frame, k = peek_header(data)
-            digest, _ = parse_frame(frame)
-        except ValueError as exc:
-            self.burst.reject("malformed_frame", f"sensor_voltages: {exc}")
+    def _on_sensor(self, msg: Any) -> None:
+        """Fused controller: filter sensor step k, then decide command k."""
+        if self.core.repeats(msg):  # the plant asks again
+            self._repeat(int(msg.k))
             return
-        self.check_digest(digest, topics.SENSOR_VOLTAGES.name)
-        if not self.step_in_order("sensor_voltages", k, self.last_sensor):
+        k = self.core.accept(msg)
+        if k is None:
             return
-        if self.last_sensor is None:
-            self.first_sensor = k
-        self.last_sensor = k
-        if k <= self.decided:
-            return
-        from builtin_interfaces.msg import Time  # type: ignore[import-untyped]
-
-        sec, nsec = divmod(stamp_ns, 1_000_000_000)
-        stamp = Time(sec=sec, nanosec=nsec)
-        if self.mode == "realtime":
-            if k - self._reference() > self.watchdog.periods:
-                self._decide_without_estimate(k, stamp)
-        else:
-            self.pending[k] = (stamp, time.monotonic())
-
-    def _reference(self) -> int:
-        """Step of the newest estimate (before the first one: the first sensor step - 1)."""
-        if self.last_est is not None:
-            return self.last_est
-        return (self.first_sensor if self.first_sensor is not None else 0) - 1
+        self._estimated(k, self.core.x, self.core.kf.innovation_norm, msg.header.stamp)
+        if self.est_out.pub.get_subscription_count():  # after the command: off its path
+            self.est_out.publish(k, msg.header.stamp, self.core)
 
     def _on_estimate(self, msg: Any) -> None:
         k = int(msg.k)
-        x = self.accept_vector(topics.MODAL_ESTIMATE.name, msg.header.frame_id, k, msg.x_hat,
+        x = self.accept_vector(topics.MODAL_ESTIMATE.name, msg.design, k, msg.x_hat,
                                self.n_x, "x_hat")
         if x is None:
             return
+        if k == self.last_est:  # repeated (the plant asked again)
+            self._repeat(k)
+            return
         if not self.step_in_order("modal_estimate", k, self.last_est):
             return
+        self._estimated(k, x, float(msg.innovation_norm), msg.header.stamp)
+
+    def _repeat(self, k: int) -> None:
+        """A repeated step: publish its command again if it is the newest one decided (it
+        may have been lost on the way to the plant)."""
+        if k == self.decided and not self.expected:
+            self.pub.publish(self.msg)
+            self.resent += 1
+
+    def _estimated(self, k: int, x: np.ndarray[Any, Any], innovation: float, stamp: Any
+                   ) -> None:
+        """Decide command k from estimate k (unless the step was decided already)."""
         self.last_est = k
+        self.last_est_at = time.monotonic()
         self.last_x = x
         if k <= self.decided:
             self.late_estimates += 1  # its step was already decided without it
             return
         self._watch(self.watchdog.check(k, k), k)
         was = self.monitor.tripped
-        if self.monitor.update(k, float(msg.innovation_norm)):
+        if self.monitor.update(k, innovation):
             if not was:
                 self._monitor_tripped(k)
             rate = self.ctl.fallback(self.monitor.since_trip)
         else:
             rate = self.ctl.command(x)
-        self.pending.pop(k, None)
-        self._publish(k, msg.header.stamp, rate)
+        self._publish(k, stamp, rate)
 
     def _monitor_tripped(self, k: int) -> None:
         self.log.error(
@@ -214,30 +236,43 @@ class LqrNode(LoopNode):
                                  "loop again")
         return SetParametersResult(successful=True)
 
-    # -- decisions -------------------------------------------------------------------------
-    def _check_pending(self) -> None:
-        """Release held commands; lockstep: decide the steps whose estimate is overdue."""
-        if self.held:
-            self._release()
-        if not self.pending:
+    # -- the watchdog's timers -------------------------------------------------------------
+    def _watch_realtime(self) -> None:
+        """Realtime: decide the steps the plant has reached since the newest estimate, when
+        that estimate is more than ``watchdog_periods`` periods old (wall clock)."""
+        if self.last_est is None:
+            return  # not started: the plant applies zero rate until the first command
+        behind = int((time.monotonic() - self.last_est_at) / self.dt)
+        if behind <= self.watchdog.periods:
             return
-        now = time.monotonic()
-        gone = self.est_sub.get_publisher_count() == 0
-        if self.last_est is None and not gone:
-            # Start-up: the estimator is in the graph but holds its first estimate until its
-            # subscribers (a recorder) have matched, which can take a second or two; deciding
-            # step 0 without it would make a lockstep run depend on discovery timing. The
-            # plant's step_timeout bounds the wait.
-            return
-        for k in sorted(self.pending):
-            stamp, since = self.pending[k]
-            if gone or now - since > self.timeout:
-                del self.pending[k]
-                if k > self.decided:
-                    self._decide_without_estimate(k, stamp)
+        if not self._plant_present():
+            return  # the plant finished or left: nobody applies these steps
+        k_now = self.last_est + behind
+        for k in range(max(self.decided + 1, k_now - _CATCH_UP + 1), k_now + 1):
+            self._decide_without_estimate(k)
 
-    def _decide_without_estimate(self, k: int, stamp: Any) -> None:
-        tripped = self.watchdog.check(k, self._reference())
+    def _watch_lockstep(self) -> None:
+        """Lockstep, three-node: decide step ``decided + 1`` without its estimate if overdue.
+
+        Overdue: ``estimate_timeout`` after the last command, or the estimator left the graph;
+        only while the plant is in the graph. (A SIGKILLed estimator stays in the DDS graph
+        until its lease expires, seconds: the timeout is what catches it.)
+        """
+        if self.last_est is None:
+            return
+        gone = self.est_sub.get_publisher_count() == 0
+        if not gone and time.monotonic() - self.decided_at <= self.timeout:
+            return
+        if self._plant_present():
+            self._decide_without_estimate(self.decided + 1)
+
+    def _plant_present(self) -> bool:
+        """Whether the plant is running: a publisher of ``sensor_voltages`` is in the graph
+        (a graph query, no subscription; the plant removes its publisher when it finishes)."""
+        return self.count_publishers(topics.SENSOR_VOLTAGES.name) > 0
+
+    def _decide_without_estimate(self, k: int) -> None:
+        tripped = self.watchdog.check(k, self.last_est)
         self._watch(tripped, k)
         if self.monitor.tripped:
             rate = self.ctl.fallback(self.monitor.since_trip)
@@ -248,14 +283,19 @@ class LqrNode(LoopNode):
         else:
             rate = self.ctl.command(self.last_x)
             self.stale_commands += 1
-        self._publish(k, stamp, rate)
+        from builtin_interfaces.msg import Time  # type: ignore[import-untyped]
+
+        t_ns = round(k * self.dt * 1e9) if self.mode == "lockstep" else time.time_ns()
+
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        self._publish(k, Time(sec=sec, nanosec=nsec), rate)
 
     def _watch(self, tripped: bool, k: int) -> None:
         was = len(self.trip_steps) > len(self.recover_steps)
         if tripped and not was:
             self.trip_steps.append(k)
             self.log.warning(
-                f"watchdog tripped at step {k}: no estimate since step {self._reference()} "
+                f"watchdog tripped at step {k}: no estimate since step {self.last_est} "
                 f"(> {self.watchdog.periods} periods); zero rate, hold ua "
                 f"{self.watchdog.hold_periods} periods, then decay at "
                 f"{self.watchdog.decay_rate:g} V/s")
@@ -265,25 +305,34 @@ class LqrNode(LoopNode):
             self.log.info(f"watchdog recovered at step {k}: estimates are back")
             self.publish_diagnostics()
 
+    # -- output ----------------------------------------------------------------------------
     def _publish(self, k: int, stamp: Any, rate: np.ndarray[Any, Any]) -> None:
-        m = self.msg_cls()
+        m = self.msg
         m.header.stamp = stamp
-        m.header.frame_id = self._frame
         m.k = k
         m.ua_dot = f64(rate)
         m.ua = f64(self.ctl.ua)
         self.decided = k
+        self.decided_at = time.monotonic()
         self.commands += 1
-        self.held.append(m)
-        self._release()
+        if self.core is not None:
+            self.core.note_command(k, rate)
+        if self.expected:
+            from rclpy.serialization import serialize_message
+
+            self.held.append(serialize_message(m))
+            self._release()
+        else:
+            self.pub.publish(m)
 
     def _release(self) -> None:
         """Publish the held commands once every expected subscriber has matched."""
         if self.expected and self.pub.get_subscription_count() < self.expected:
             return
         self.expected = 0
-        for m in self.held:
-            self.pub.publish(m)
+        self._release_timer.cancel()
+        for data in self.held:
+            self.pub.publish(data)
         self.held.clear()
 
     # -- reporting -------------------------------------------------------------------------
@@ -291,11 +340,15 @@ class LqrNode(LoopNode):
         """The node's counters (diagnostics values and the summary file)."""
         return {
             "node": "lqr", "mode": self.mode, "design": self.design.digest,
+            "estimator": self.topology,
+            **({} if self.core is None else {"estimator_" + k: v
+                                              for k, v in self.core.counters().items()}),
             "commands": self.commands, "last_step": self.decided,
             "watchdog_tripped": self.watchdog.tripped, "watchdog_trips": self.watchdog.trips,
             "trip_steps": self.trip_steps, "recover_steps": self.recover_steps,
             "stale_commands": self.stale_commands, "fallback_commands": self.fallback_commands,
-            "late_estimates": self.late_estimates, "rate_limited": self.ctl.rate_limited,
+            "late_estimates": self.late_estimates, "resent": self.resent,
+            "rate_limited": self.ctl.rate_limited,
             "voltage_limited": self.ctl.voltage_limited,
             "monitor_tripped": self.monitor.tripped, "monitor_trips": self.monitor.trips,
             "monitor_trip_step": self.monitor.trip_step,
@@ -312,7 +365,7 @@ class LqrNode(LoopNode):
                        f"growth; safe state (zero rate / ua decay), step {self.decided}; set "
                        "monitor_reset:=true to re-arm")
         if self.watchdog.tripped:
-            return 1, (f"WATCHDOG: no fresh estimate since step {self._reference()}; "
+            return 1, (f"WATCHDOG: no fresh estimate since step {self.last_est}; "
                        f"commanding zero rate / ua decay (step {self.decided})")
         if self.burst.total:
             return 1, f"step {self.decided}; {self.burst.total} rejected estimates"

@@ -7,3 +7,6 @@ uint64 k
 float64[] ua_dot
 # Resulting actuator voltage per actuator, in V, same layout as ua_dot.
 float64[] ua
+# SHA-256 digest (hex) of the design the publishing node runs (blade content + design
+# parameters, blade_model.control.digest): every loop node refuses another design's messages.
+string design

@@ -8,3 +8,6 @@ uint32 n_elements
 # the resultant force (N) and moment (N*m) applied uniformly along that element,
 # components in the b frame (w = {f^1, m^1, ..., f^N, m^N}).
 float64[] w
+# SHA-256 digest (hex) of the design the publishing node runs (blade content + design
+# parameters, blade_model.control.digest): every loop node refuses another design's messages.
+string design

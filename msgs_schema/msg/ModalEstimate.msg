@@ -9,3 +9,6 @@ float64[] x_hat
 float64 innovation_norm
 # Trace of the estimate error covariance P_k|k (units of x_hat squared).
 float64 covariance_trace
+# SHA-256 digest (hex) of the design the publishing node runs (blade content + design
+# parameters, blade_model.control.digest): every loop node refuses another design's messages.
+string design

@@ -11,3 +11,6 @@ float64[] f
 float64[] m
 float64[] v
 float64[] omega
+# SHA-256 digest (hex) of the design the publishing node runs (blade content + design
+# parameters, blade_model.control.digest): every loop node refuses another design's messages.
+string design

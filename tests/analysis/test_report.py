@@ -133,7 +133,7 @@ def test_fast_decoder_matches_mcap_ros2() -> None:
         pytest.skip(f"msgs_schema definitions not installed: {exc}")
     msg = {"header": {"stamp": {"sec": 3, "nanosec": 7}, "frame_id": "abc"}, "k": 41,
            "nodes": [6, 9], "f": [1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "m": [], "v": [0.5] * 6,
-           "omega": [-1.0] * 6}
+           "omega": [-1.0] * 6, "design": "cafe"}
     name = "msgs_schema/msg/PlantState"
     enc = flat_encoder(defs["PlantState"])
     assert enc is not None
@@ -145,6 +145,8 @@ def test_fast_decoder_matches_mcap_ros2() -> None:
     assert (got.k, got.header.stamp.sec, got.header.stamp.nanosec) == (41, 3, 7)
     for field in ("nodes", "f", "m", "v", "omega"):
         assert list(getattr(got, field)) == list(getattr(ref, field))
+    assert got.design == ref.design == "cafe"
+    assert got.header.frame_id == ref.header.frame_id == "abc"
     assert fast_decoder("string name\nfloat64[] x") is None  # other layouts: mcap_ros2
 
 
@@ -171,7 +173,8 @@ def test_two_runs_in_one_recording_are_refused(tmp_path: Path,
     for k in [*range(50), *range(20)]:
         t = k * 1_000_000
         out.write(ch, enc({"header": {"stamp": {"sec": 0, "nanosec": t}, "frame_id": ""},
-                           "k": k, "us": us[k].tolist()}), t, t)
+                           "k": k, "us": us[k].tolist(), "applied_k": k - 1,
+                           "applied_ua_dot": [0.0] * 24, "design": ""}), t, t)
     out.close()
     with pytest.raises(AnalysisError, match="20 duplicate step indices"):
         read_recording(tmp_path / "two.mcap")

@@ -171,11 +171,17 @@ def test_no_import_cycle_between_modules() -> None:
     assert _cycles(pruned) == []
 
 
+#: The one allowed edge between node packages: the fused controller (lqr_node with
+#: estimator:=internal) runs the estimator's code, which stays in estimator_node.
+FUSED_EDGE = ("lqr_node.node", "estimator_node.core")
+
+
 def test_node_packages_do_not_import_each_other() -> None:
     bad = [f"{i.source}:{i.line} imports {i.target}" for i in IMPORTS
            if _top(i.source) in NODE_PACKAGES and _top(i.target) in NODE_PACKAGES
-           and _top(i.source) != _top(i.target)]
+           and _top(i.source) != _top(i.target) and (i.source, i.target) != FUSED_EDGE]
     assert bad == []
+    assert any((i.source, i.target) == FUSED_EDGE for i in IMPORTS)
 
 
 def test_only_blade_ros_touches_cdr_and_mcap() -> None:

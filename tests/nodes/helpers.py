@@ -18,9 +18,10 @@ DEFAULT_NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
 
 class Probe:
     """Collects the first well-formed message per step k of sensor_voltages and
-    actuator_command, and every diagnostics status (in one rclpy node)."""
+    actuator_command, and every diagnostics status (in one rclpy node); ``mode``: the loop's
+    (realtime loop topics are best-effort, which a reliable reader would not match)."""
 
-    def __init__(self, context: Any, name: str = "probe") -> None:
+    def __init__(self, context: Any, name: str = "probe", mode: str = "lockstep") -> None:
         from rclpy.node import Node
 
         self.node = Node(name, context=context)
@@ -30,12 +31,12 @@ class Probe:
         self.estimate_steps: list[int] = []
         self.node.create_subscription(
             topics.message_class(topics.MODAL_ESTIMATE.type_name), topics.MODAL_ESTIMATE.name,
-            self._on_estimate,
-            topics.qos_profile(topics.MODAL_ESTIMATE.qos))
+            self._on_estimate, topics.loop_qos(topics.MODAL_ESTIMATE, mode, depth=1000))
         for spec, store, field in ((topics.SENSOR_VOLTAGES, self.us, "us"),
                                    (topics.ACTUATOR_COMMAND, self.ua_dot, "ua_dot")):
             self.node.create_subscription(topics.message_class(spec.type_name), spec.name,
-                                          self._keep(store, field), topics.qos_profile(spec.qos))
+                                          self._keep(store, field),
+                                          topics.loop_qos(spec, mode, depth=1000))
         self.node.create_subscription(
             topics.message_class(topics.DIAGNOSTICS.type_name), topics.DIAGNOSTICS.name,
             self._on_diag, topics.qos_profile(topics.DIAGNOSTICS.qos, depth=1000))
@@ -109,9 +110,11 @@ class Saboteur:
         cls = topics.message_class(topics.by_name(topic).type_name)
         m = cls()
         m.k = 0  # a step of the past once the loop runs (and never a future one)
-        m.header.frame_id = self.digest + (" applied=-1" if topic == "sensor_voltages" else "")
+        m.design = self.digest
         if topic == "sensor_voltages":
             m.us = f64(values)
+            m.applied_k = -1
+            m.applied_ua_dot = f64([0.0] * 24)
         elif topic == "modal_estimate":
             m.x_hat = f64(values)
         else:
@@ -124,7 +127,7 @@ class Saboteur:
 class SpinThread:
     """A probe node in its own context, spun by a background thread (multi-process tests)."""
 
-    def __init__(self) -> None:
+    def __init__(self, mode: str = "lockstep") -> None:
         import threading
 
         import rclpy
@@ -133,7 +136,7 @@ class SpinThread:
 
         self.ctx = Context()
         rclpy.init(context=self.ctx)
-        self.probe = Probe(self.ctx)
+        self.probe = Probe(self.ctx, mode=mode)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.probe.node)
         self._stop = False

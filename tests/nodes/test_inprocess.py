@@ -44,7 +44,7 @@ def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_lo
     numbers bit for bit."""
     steps = 300
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=11,
-                     sim={"expected_subscribers": 3}, estimator={"use_sim_time": True},
+                     sim={"expected_subscribers": 2}, estimator={"use_sim_time": True},
                      parameter_services=False, executor=executor)
     out, p = _run_probed(cfg)
     ref = run_direct(plant, design0_loaded, steps, 11, noise=DEFAULT_NOISE)
@@ -141,7 +141,7 @@ def test_bad_input_is_rejected_and_the_loop_is_unaffected(
         return holder["sab"].node
 
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=5,
-                     sim={"expected_subscribers": 3}, parameter_services=False)
+                     sim={"expected_subscribers": 2}, parameter_services=False)
     out = _run(cfg, probe, saboteur)
     sent = holder["sab"].sent
     assert sum(sent.values()) >= 27, sent
@@ -208,7 +208,7 @@ def test_nonlinear_plant_closes_the_loop_like_run_direct(design0: Path, plant: A
     loop with the same plant bit for bit."""
     steps = 150
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=4,
-                     sim={"expected_subscribers": 3, "plant": "nonlinear"},
+                     sim={"expected_subscribers": 2, "plant": "nonlinear"},
                      parameter_services=False)
     out, p = _run_probed(cfg)
     ref = run_direct(plant, design0_loaded, steps, 4, noise=DEFAULT_NOISE,
@@ -229,7 +229,7 @@ def test_stability_monitor_trips_in_process(paper_design: Path, plant: Any) -> N
 
     steps = 3000
     cfg = LoopConfig(str(paper_design), duration=steps / 1000, seed=1,
-                     sim={"allow_unstable": True, "expected_subscribers": 3},
+                     sim={"allow_unstable": True, "expected_subscribers": 2},
                      parameter_services=False, lqr={"diagnostics_period": 0.05})
     out, p = _run_probed(cfg)
     assert out.lqr is not None

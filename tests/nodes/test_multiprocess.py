@@ -39,6 +39,15 @@ def probe() -> Iterator[SpinThread]:
         spin.close()
 
 
+@pytest.fixture
+def realtime_probe() -> Iterator[SpinThread]:
+    spin = SpinThread(mode="realtime")
+    try:
+        yield spin
+    finally:
+        spin.close()
+
+
 def _read(path: Path) -> dict[str, list[Any]]:
     """Per topic the decoded (k, stamp, arrays...) rows in file order; /clock: times."""
     out: dict[str, list[Any]] = {}
@@ -133,7 +142,7 @@ def test_killed_estimator_trips_the_watchdog_and_restart_resumes(
     common = {"design_file": design0}
     p = probe.probe
     sim = _node("blade_sim_node.main", tmp_path, "blade_sim", duration=600.0, **common,
-                expected_subscribers=3)  # estimator, lqr, probe
+                expected_subscribers=2)  # estimator, probe
     # estimate_timeout 0.2 s: a spurious trip needs a 1 s stall of the estimator (five
     # consecutive stale steps); with 0.05 s this VM's 0.1-0.3 s scheduling stalls under a
     # full test run tripped it about once in a few runs (watchdog_trips == 2)
@@ -221,17 +230,20 @@ def _threads_sched(pid: int) -> set[tuple[int, int]]:
 
 
 @pytest.mark.multiprocess
-def test_blade_loop_sigint_stops_every_process(design_d1: Path, probe: SpinThread) -> None:
-    """A realtime loop, its nodes under SCHED_FIFO (every thread of theirs) where this
-    machine allows it; SIGINT stops them all."""
+def test_blade_loop_sigint_stops_every_process(design_d1: Path,
+                                               realtime_probe: SpinThread) -> None:
+    """A realtime loop (default topology: plant + fused controller), its nodes under
+    SCHED_FIFO (every thread of theirs) where this machine allows it; SIGINT stops them all."""
     prio = 13 if fifo_allowed() else 0
     loop = _start_long_loop(design_d1, "--mode", "realtime", "--rt-priority", str(prio))
     try:
-        wait_until(lambda: probe.probe.newest(probe.probe.us) > 100, 120, "the loop to run")
+        probe = realtime_probe.probe
+        wait_until(lambda: probe.newest(probe.us) > 100, 120, "the loop to run")
         kids = _children(loop.pid)
-        assert len(kids) == 3, kids
+        commands = sorted(Path(f"/proc/{k}/cmdline").read_text().split("\0")[2] for k in kids)
+        assert commands == ["blade_sim_node.main", "lqr_node.main"], commands
         policy = os.SCHED_FIFO if prio else os.SCHED_OTHER
-        assert [_threads_sched(k) for k in kids] == [{(policy, prio)}] * 3
+        assert [_threads_sched(k) for k in kids] == [{(policy, prio)}] * 2
         loop.send_signal(signal.SIGINT)
         out, err = loop.communicate(timeout=60)
     finally:

@@ -11,7 +11,8 @@ import pytest
 
 from blade_node_base.checks import BurstLog
 from blade_node_base.errors import NodeConfigError
-from blade_node_base.wire import format_frame, parse_frame, peek_header
+from blade_node_base.wire import FlatCodec
+from blade_ros import topics
 
 
 def test_burst_log_logs_once_per_burst() -> None:
@@ -29,21 +30,30 @@ def test_burst_log_logs_once_per_burst() -> None:
     assert log.counts == {"non_finite": 51, "wrong_length": 1}
 
 
-def test_frame_and_raw_header() -> None:
-    from rclpy.serialization import serialize_message
+def test_flat_codec_round_trips_through_rclpy() -> None:
+    """The plant's bytes (FlatCodec) are what rclpy reads, and rclpy's bytes what it reads:
+    every field of the new layout (design digest, applied command) on both sides."""
+    import numpy as np
+    from rclpy.serialization import deserialize_message, serialize_message
 
-    from blade_ros import topics
+    from blade_node_base.wire import f64
 
+    cls = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
+    codec = FlatCodec(topics.SENSOR_VOLTAGES.type_name)
     digest = "ab" * 32
-    assert parse_frame(format_frame(digest, 41)) == (digest, 41)
-    assert parse_frame(format_frame(digest)) == (digest, None)
-    with pytest.raises(ValueError, match="unknown frame_id field"):
-        parse_frame(digest + " other=1")
-    msg = topics.message_class(topics.SENSOR_VOLTAGES.type_name)()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 500
-    msg.header.frame_id = format_frame(digest, 7)
-    msg.k = 8
-    assert peek_header(serialize_message(msg)) == (3_000_000_500, f"{digest} applied=7", 8)
+    us, rate = np.arange(24) * 0.5, np.arange(24) - 3.0
+    data = codec.encode({"header": {"stamp": {"sec": 3, "nanosec": 500}, "frame_id": ""},
+                         "k": 8, "us": us, "applied_k": 5, "applied_ua_dot": rate,
+                         "design": digest})
+    msg = deserialize_message(data, cls)
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.k) == (3, 500, 8)
+    assert (msg.applied_k, msg.design, msg.header.frame_id) == (5, digest, "")
+    np.testing.assert_array_equal(msg.us, us)
+    np.testing.assert_array_equal(msg.applied_ua_dot, rate)
+    msg.applied_k, msg.k, msg.applied_ua_dot = -1, 9, f64([])
+    back = codec.decode(serialize_message(msg))
+    assert (back.k, back.applied_k, back.design, len(back.applied_ua_dot)) == (9, -1, digest, 0)
+    np.testing.assert_array_equal(back.us, us)
 
 
 @pytest.fixture
@@ -67,11 +77,11 @@ def test_parameters_have_descriptions_and_params_file_and_remap_work(
     params.write_text(f"/**:\n  ros__parameters:\n    watchdog_periods: 7\n"
                       f"    design_file: {design0}\n")
     node = LqrNode(context, cli_args=["--ros-args", "--params-file", str(params), "-r",
-                                      "__node:=lqr2", "-p", "estimate_timeout:=0.25"])
+                                      "__node:=lqr2", "-p", "rate_limit:=2.5e5"])
     try:
         assert node.get_name() == "lqr2"
         assert node.watchdog.periods == 7
-        assert node.timeout == 0.25
+        assert node.ctl.rate_max == 2.5e5
         from blade_node_base.design import DESIGN_PARAMETERS
         from lqr_node.node import LQR_PARAMETERS
 
@@ -97,7 +107,7 @@ def test_design_parameters_must_match_the_design_file(context: Any, design0: Pat
 @pytest.mark.parametrize(("module", "param", "expected"), [
     ("lqr_node.main", "rate_limit:=fast", "expected a float"),
     ("blade_sim_node.main", "duration:=2", "decimal point"),
-    ("estimator_node.main", "command_wait:=[1]", "expected a float"),
+    ("estimator_node.main", "burst_quiet:=[1]", "expected a float"),
 ])
 def test_a_parameter_of_the_wrong_type_is_one_line_and_exit_2(
         module: str, param: str, expected: str) -> None:

@@ -26,9 +26,15 @@ def sample(type_name: str, k: int) -> Any:
         m.header.frame_id = "b" * (k % 5)
     if hasattr(m, "k"):
         m.k = k
+    if hasattr(m, "design"):
+        # length + NUL a multiple of 4: rclpy leaves the trailing CDR padding uninitialised
+        # and the transport zeroes it, so byte comparisons need messages without one
+        m.design = "d" * (3 + 4 * (k % 2))
     name = type_name.rsplit("/", 1)[1]
     if name == "SensorVoltages":
         m.us = [0.25 * k + i for i in range(8)]
+        m.applied_k = k - 1
+        m.applied_ua_dot = [0.5 * k - i for i in range(24)]
     elif name == "Disturbance":
         m.n_elements = 3
         m.w = [float(k * 100 + i) for i in range(18)]

@@ -157,3 +157,39 @@ def test_values_flat_and_mcap_ros2_agree_on_complete_and_cut_files(tmp_path: Pat
             for f in ("us",) if topic == "/sensor_voltages" else ("nodes", "f", "m", "v",
                                                                   "omega"):
                 assert list(getattr(a, f)) == list(getattr(b, f))
+
+
+def test_recordings_from_before_the_design_fields_still_read(tmp_path: Path) -> None:
+    """Interface v2 added ``design`` (and ``applied_k`` / ``applied_ua_dot`` to the sensor
+    message); a file written with the v1 definitions (digest in ``frame_id``) reads as
+    before: the reader decodes by the definition stored in the file."""
+    import numpy as np
+
+    from blade_ros.bag import loop_definitions
+    from blade_ros.cdr import flat_encoder, flat_fields
+
+    new = loop_definitions()["SensorVoltages"]
+    root, sep, nested = new.partition("\n" + "=" * 80)
+    keep = [line for line in root.splitlines()
+            if line.split("#")[0].split()[1:2] not in (["applied_k"], ["applied_ua_dot"],
+                                                         ["design"])]
+    old = "\n".join(keep) + sep + nested
+    assert flat_fields(old) == [("float64[]", "us")]
+    enc = flat_encoder(old)
+    assert enc is not None
+    w = BagWriter(tmp_path / "v1.mcap")
+    ch = w.add_topic("/sensor_voltages", topic_table.SENSOR_VOLTAGES.type_name,
+                     [topic_table.qos_settings(topic_table.QosKind.LOOP)], definition=old,
+                     topic_type_hash="")
+    us = np.arange(30.0).reshape(5, 6)
+    for k in range(5):
+        w.write(ch, enc({"header": {"stamp": {"sec": 0, "nanosec": k * 1000},
+                                    "frame_id": f"{'ab' * 32} applied={k - 1}"},
+                         "k": k, "us": us[k]}), k * 1000, k * 1000)
+    w.close()
+    rec = Recording(tmp_path / "v1.mcap")
+    sv = rec.series("/sensor_voltages")
+    assert sv["k"].tolist() == list(range(5))
+    np.testing.assert_array_equal(sv["us"], us)
+    frames = [msg.header.frame_id for _, msg in rec.decoded()]
+    assert frames[3] == f"{'ab' * 32} applied=2"

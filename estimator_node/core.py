@@ -1,0 +1,141 @@
+"""The estimator's work on the sensor stream, shared by the estimator node and the fused
+controller (the LQR node with ``estimator:=internal``, which calls it directly).
+
+For sensor step k the filter (:class:`blade_model.closed_loop.KalmanEstimator`) predicts with
+the command the plant applied over [k-1, k) — the plant names it in the sensor message itself
+(``applied_k`` and ``applied_ua_dot``), so the estimator needs no command subscription and
+never waits for one — then updates with us_k.
+
+- Missing sensor steps (a gap in k, e.g. a best-effort loss in realtime) are bridged by
+  predict-only steps (counted) with the command that was due then (step m-1-d) if known —
+  from earlier sensor messages or, in the fused controller, its own commands — else the
+  nearest older one.
+- Malformed messages (wrong length, NaN/Inf in ``us`` or ``applied_ua_dot``, a step from
+  the past or a jump beyond ``max_step_jump``) are rejected, counted per reason and logged
+  once per burst by the node (:class:`LoopNode`); a message of another design stops the
+  node (design mismatch).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from blade_model.closed_loop import KalmanEstimator
+from blade_node_base.checks import FloatArray, check_vector
+from blade_node_base.node import LoopNode
+from blade_node_base.wire import f64
+from blade_ros import topics
+
+__all__ = ["EstimatePublisher", "EstimatorCore"]
+
+_KEEP = 8  # commands kept below the newest applied one (bridging uses the nearest older)
+
+
+class EstimatorCore:
+    """The Kalman filter of ``node``'s design over the sensor stream (see the module
+    docstring); the node's checks and counters are used for rejections.
+
+    Attributes:
+        kf: the filter.
+        last_k: newest sensor step filtered (None before the first).
+        x: the newest estimate x̂_{k|k}.
+    """
+
+    def __init__(self, node: LoopNode) -> None:
+        des = node.design
+        ad, bd, c, m = (des.array(n) for n in ("Ad", "Bd", "C", "M"))
+        self.node = node
+        self.kf = KalmanEstimator(ad, bd, c, m, float(np.trace(des.array("P_post"))))
+        self.n_s, self.n_act, self.n_x = c.shape[0], bd.shape[1], ad.shape[0]
+        self.d = des.params.delay_steps
+        self.known: dict[int, FloatArray] = {}  # command index -> the rate applied / sent
+        self.zero = np.zeros(self.n_act)
+        self.last_k: int | None = None
+        self.x: FloatArray = self.kf.x
+        self.estimates = 0
+
+    def note_command(self, j: int, rate: FloatArray) -> None:
+        """Remember command ``j`` (the fused controller's own commands, for bridging)."""
+        self.known[j] = rate
+
+    def _command(self, j: int) -> FloatArray:
+        got = self.known.get(j)
+        if got is not None or j < 0:
+            return self.zero if got is None else got
+        older = [i for i in self.known if i < j]
+        return self.known[max(older)] if older else self.zero
+
+    def repeats(self, msg: Any) -> bool:
+        """Whether ``msg`` repeats the step filtered last (the plant re-sends the step it
+        waits for; the caller answers with the same estimate), after the design check."""
+        if self.last_k is None or int(msg.k) != self.last_k:
+            return False
+        self.node.check_digest(msg.design, topics.SENSOR_VOLTAGES.name)
+        return True
+
+    def accept(self, msg: Any) -> int | None:
+        """Check sensor message ``msg`` and filter it: its step k, or None when rejected."""
+        node = self.node
+        k = int(msg.k)
+        name = topics.SENSOR_VOLTAGES.name
+        us = node.accept_vector(name, msg.design, k, msg.us, self.n_s, "us")
+        if us is None:
+            return None
+        applied = int(msg.applied_k)
+        rate, reason, detail = check_vector(msg.applied_ua_dot, self.n_act, "applied_ua_dot")
+        if rate is None:
+            node.burst.reject(reason, f"{name} k={k}: {detail}")
+            return None
+        if not node.step_in_order(name, k, self.last_k):
+            return None
+        self.update(k, us, applied, rate)
+        return k
+
+    def update(self, k: int, us: FloatArray, applied: int, rate: FloatArray) -> FloatArray:
+        """Filter sensor step ``k`` (checked): bridge a gap, predict with ``rate`` (command
+        ``applied``, -1: none), update with ``us``."""
+        if applied >= 0:
+            self.known[applied] = rate
+        if self.last_k is not None:
+            for m in range(self.last_k + 1, k):  # missing steps: predict only
+                self.kf.step(None, self._command(m - 1 - self.d))
+        self.x = self.kf.step(us, rate)
+        self.last_k = k
+        self.estimates += 1
+        if len(self.known) > 4 * _KEEP:
+            newest = max(self.known)
+            for old in [i for i in self.known if i < newest - _KEEP]:
+                del self.known[old]
+        return self.x
+
+    def counters(self) -> dict[str, Any]:
+        """The filter's counters."""
+        return {"estimates": self.estimates, "last_step": self.last_k,
+                "predict_only": self.kf.predict_only, "innovation_norm": self.kf.innovation_norm}
+
+
+class EstimatePublisher:
+    """``modal_estimate`` of ``node``, one reused message object (no per-step allocation of
+    the message; see :func:`blade_node_base.wire.f64` for the arrays)."""
+
+    def __init__(self, node: LoopNode) -> None:
+        from blade_node_base.wire import pub_options
+
+        cls = topics.message_class(topics.MODAL_ESTIMATE.type_name)
+        self.pub = node.create_publisher(
+            cls, topics.MODAL_ESTIMATE.name,
+            topics.loop_qos(topics.MODAL_ESTIMATE, node.mode), **pub_options())
+        self.msg = cls()
+        self.msg.design = node.design.digest
+
+    def publish(self, k: int, stamp: Any, core: EstimatorCore) -> None:
+        """Publish the estimate of step ``k`` (``stamp``: the sensor message's)."""
+        m = self.msg
+        m.header.stamp = stamp
+        m.k = k
+        m.x_hat = f64(core.x)
+        m.innovation_norm = float(core.kf.innovation_norm)
+        m.covariance_trace = float(core.kf.covariance_trace)
+        self.pub.publish(m)
