@@ -372,8 +372,8 @@ class LqrController:
         out = np.clip(limited, lo, hi)
         self.voltage_limited += int(np.count_nonzero(out != limited))
         self.ua = self.ua + self.dt * out
-        if self.delay_steps:
-            self.history = np.roll(self.history, 1, axis=0)
+        if self.delay_steps:  # shift in place (np.roll allocates: ~45 µs of a 1 ms loop)
+            self.history[1:] = self.history[:-1]
             self.history[0] = out
         return out
 

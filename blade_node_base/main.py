@@ -8,6 +8,7 @@ refused real-time priority), `EXIT_DESIGN_MISMATCH` 4.
 
 from __future__ import annotations
 
+import gc
 import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
@@ -74,6 +75,10 @@ def _run_node(name: str, factory: Callable[[Context], Any], args: list[str]) -> 
         executor.add_node(node)
         for companion in node.companions:
             executor.add_node(companion.node)
+        # Everything built so far (design, numpy, rclpy) lives for the whole run: keep it out
+        # of the cyclic collector's generations, so a full collection during the loop scans
+        # only what the loop allocates.
+        gc.freeze()
         try:
             with profiled(name):
                 while not stop["signal"] and not (node.finished and not node.linger):

@@ -111,6 +111,15 @@ class LoopNode(Node):
             return False
         return True
 
+    def decode(self, codec: Any, topic: str, data: bytes) -> Any:
+        """The message in ``data`` (:class:`blade_node_base.wire.FlatCodec`), or None when the
+        bytes are not one (rejected as ``undecodable``, counted, logged once per burst)."""
+        try:
+            return codec.decode(data)
+        except ValueError as exc:  # blade_ros.cdr.CdrError
+            self.burst.reject("undecodable", f"{topic}: {exc}")
+            return None
+
     def accept_vector(self, topic: str, digest: str, k: int, values: Any, length: int,
                       field: str) -> FloatArray | None:
         """The ``field`` vector of message ``k`` on ``topic``, after the design check

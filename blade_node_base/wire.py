@@ -19,6 +19,7 @@ import numpy as np
 __all__ = [
     "FlatCodec",
     "f64",
+    "header_with",
     "pub_options",
     "stamp_fields",
     "sub_options",
@@ -39,9 +40,9 @@ class FlatCodec:
     definition). The plant publishes these bytes (``publish(bytes)``) and hands the same
     bytes to a recorder in its process; it reads commands from raw subscriptions.
 
-    ``bench/bench_codec.py`` (a sensor message, 24 + 24 doubles): encode ~6.6 µs and decode
-    ~4 µs against ~9-10 µs for an rclpy message object + serialize and ~11 µs to deserialize;
-    and the bytes come for free for recording.
+    ``bench/bench_codec.py`` prints the per-message cost against rclpy's message objects +
+    (de)serialization (here about 2.5x less each way); and the bytes come for free for
+    recording.
     """
 
     def __init__(self, type_name: str) -> None:
@@ -63,6 +64,12 @@ def stamp_fields(t_ns: int) -> dict[str, int]:
     """``{"sec", "nanosec"}`` of a time in ns (a header stamp for :class:`FlatCodec`)."""
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
     return {"sec": sec, "nanosec": nsec}
+
+
+def header_with(stamp: Any) -> dict[str, Any]:
+    """The header of an outgoing loop message (for :class:`FlatCodec`) with the stamp of a
+    received one (any object with ``sec`` and ``nanosec``); ``frame_id`` empty."""
+    return {"stamp": {"sec": int(stamp.sec), "nanosec": int(stamp.nanosec)}, "frame_id": ""}
 
 
 def pub_options() -> dict[str, Any]:

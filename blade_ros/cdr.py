@@ -219,3 +219,4 @@ def flat_encoder(definition: str) -> Callable[[Mapping[str, Any]], bytes] | None
         return bytes(buf)
 
     return encode
+

@@ -36,6 +36,7 @@ __all__ = [
     "DRAIN_LIMIT",
     "EXECUTORS",
     "EXECUTOR_ENV",
+    "POLL_ONLY",
     "PROFILE_ENV",
     "LoopExecutor",
     "make_executor",
@@ -45,6 +46,10 @@ __all__ = [
 
 #: Most messages one subscription hands over per wake-up (the others keep their turn).
 DRAIN_LIMIT = 100
+#: A subscription with this attribute set true is not waited on by `LoopExecutor`: its node
+#: takes the queued messages itself (`take_queued`) when it needs them — the realtime plant
+#: reads its commands at each tick, so a command's arrival costs no wake-up of its own.
+POLL_ONLY = "blade_poll_only"
 
 
 def _run_to_end(result: Any) -> None:
@@ -129,7 +134,7 @@ class LoopExecutor:
         services: list[Any] = []
         waitables: list[Any] = []
         for node in self._nodes:
-            subs += node.subscriptions
+            subs += [s for s in node.subscriptions if not getattr(s, POLL_ONLY, False)]
             timers += node.timers
             guards += node.guards
             clients += node.clients
@@ -311,14 +316,18 @@ PROFILE_ENV = "BLADE_PROFILE_DIR"
 @contextlib.contextmanager
 def profiled(name: str) -> Iterator[None]:
     """Run the block under cProfile if ``$BLADE_PROFILE_DIR`` is set (the spin loop of a
-    process, not its start-up), writing ``$BLADE_PROFILE_DIR/<name>.prof``."""
+    process, not its start-up), writing ``$BLADE_PROFILE_DIR/<name>.prof``.
+
+    The profile counts the thread's CPU time (``time.thread_time``), not wall time: time
+    blocked in a wait is not CPU the loop spends."""
     folder = os.environ.get(PROFILE_ENV)
     if not folder:
         yield
         return
     import cProfile
+    import time
 
-    prof = cProfile.Profile()
+    prof = cProfile.Profile(time.thread_time)
     prof.enable()
     try:
         yield

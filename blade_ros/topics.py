@@ -52,7 +52,7 @@ class QosKind(Enum):
 
     #: Loop data: RELIABLE, KEEP_LAST 1000, VOLATILE (deep history: see `_QOS`).
     LOOP = "loop"
-    #: Loop data in realtime mode (`loop_qos`): BEST_EFFORT, KEEP_LAST 1, VOLATILE.
+    #: Loop data in realtime mode (`loop_qos`): BEST_EFFORT, KEEP_LAST 4, VOLATILE.
     LOOP_REALTIME = "loop_realtime"
     #: ``/clock``: published RELIABLE, KEEP_LAST 1000, VOLATILE, so the recorder gets every
     #: tick; rclpy's time source subscribes BEST_EFFORT depth 1, which a reliable writer serves.
@@ -236,7 +236,7 @@ def by_resolved_name(name: str, namespace: str = "/") -> TopicSpec | None:
 _QOS: dict[QosKind, dict[str, Any]] = {
     QosKind.LOOP: {"history": "keep_last", "depth": 1000, "reliability": "reliable",
                    "durability": "volatile"},
-    QosKind.LOOP_REALTIME: {"history": "keep_last", "depth": 1, "reliability": "best_effort",
+    QosKind.LOOP_REALTIME: {"history": "keep_last", "depth": 4, "reliability": "best_effort",
                             "durability": "volatile"},
     QosKind.CLOCK: {"history": "keep_last", "depth": 1000, "reliability": "reliable",
                     "durability": "volatile"},
@@ -276,9 +276,11 @@ def loop_qos(spec: TopicSpec, mode: str, depth: int | None = None) -> QoSProfile
     """The QoS of a loop endpoint in ``mode`` (publishers and subscribers alike).
 
     lockstep: the table's (reliable, lossless). realtime: the loop data topics best-effort
-    with a history of one — a late sample is worth nothing to a 1 kHz loop, and a reliable
-    writer's repairs and a deep history only delay the newest one (the audit measured x1.17 on
-    the loop rate); losses show as step gaps, which every node counts. Other topics keep the
+    with a short history — a reliable writer's repairs only delay the newest sample of a
+    1 kHz loop (the audit measured x1.17 on the loop rate); losses show as step gaps, which
+    every node counts. The history is 4, not 1: with 1, a reader that stalls for one period
+    drops a step whose command would still have made its deadline of d periods (the
+    estimator bridges the lost step, the plant misses its command). Other topics keep the
     table's QoS. ``depth`` overrides the history depth (the recorder keeps a deep history on
     a best-effort subscription).
     """

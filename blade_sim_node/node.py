@@ -13,7 +13,9 @@ the command of step k - d for a design with loop delay d — plus command noise,
 - **realtime**: a wall-clock timer steps at the loop rate; the command due (step k - d) is
   applied if it has arrived (commands already queued on the subscription are taken first),
   else the newest one received before it (a **deadline miss**, counted; the realtime design
-  needs d >= 1). Latency = sensor publish → command received.
+  needs d >= 1). A command that arrived after its deadline t0 + k dt (its middleware receive
+  timestamp) is applied if it is the one due but is a miss too: late is never on time.
+  Latency = sensor publish → command received (the middleware's receive timestamp).
 
 The RMS of the ``rms_node`` (paper node 6) F, M, V, Ω over the run and every counter go to
 ``diagnostics``, to the summary file and to `counters`.
@@ -30,12 +32,12 @@ import numpy as np
 from blade_model.closed_loop import NoiseSpec, simulated_plant
 from blade_model.names import DIRECTIONS, PLANT_KINDS
 from blade_model.sampled_loop import UnstableLoopError, predicted_rms, stability_for
-from blade_node_base.checks import percentiles_us
+from blade_node_base.checks import Histogram
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
 from blade_node_base.wire import FlatCodec, pub_options, stamp_fields, sub_options, sub_qos
 from blade_ros import topics
-from blade_ros.executor import take_queued
+from blade_ros.executor import POLL_ONLY, take_queued
 from blade_ros.params import ParamSpec
 
 __all__ = ["LOCAL_TOPICS", "SIM_PARAMETERS", "BladeSimNode"]
@@ -162,13 +164,17 @@ class BladeSimNode(LoopNode):
         self.applied_index = -1  # command index applied over the last period
         self.applied_rate = np.zeros(self.n_act)
         self.t_pub: dict[int, int] = {}
-        self.latency_ns: list[int] = []
+        self.latency = Histogram()  # sensor publish -> command received
+        self.tick_late = Histogram()  # realtime: plant step run after its nominal time
         self.deadline_misses = 0
         self.due_steps = 0
         self.late_commands = 0
+        self.late_applied = 0  # commands due that arrived after their deadline (misses)
         self.tick_overruns = 0
         self.skipped_periods = 0
-        self.t0: float | None = None
+        self.t0: float | None = None  # realtime: steady time of step 0's deadline
+        self.wall0 = 0  # the same instant on the system clock (ns; rmw receive timestamps)
+        self.arrived: dict[int, int] = {}  # realtime: command index -> receive time (ns)
         self.sumsq = np.zeros(12)
         self.n_pub = 0
         self.waiting = False
@@ -222,10 +228,13 @@ class BladeSimNode(LoopNode):
         self.dist_pub = pub(topics.DISTURBANCE)
         self.state_pub = pub(topics.PLANT_STATE) if self.state_nodes else None
         self.clock_pub = pub(topics.CLOCK)
+        on_command: Any = self._on_command  # rclpy's stub lacks the (msg, info) signature
         self.cmd_sub = self.create_subscription(
             topics.message_class(topics.ACTUATOR_COMMAND.type_name),
-            topics.ACTUATOR_COMMAND.name, self._on_command,
+            topics.ACTUATOR_COMMAND.name, on_command,
             sub_qos(topics.ACTUATOR_COMMAND, self.mode), raw=True, **sub_options())
+        if self.mode == "realtime":  # commands are taken at each tick (see _realtime_step)
+            setattr(self.cmd_sub, POLL_ONLY, True)
         self.flow_steps = int(v["flow_control_steps"])
         self.step_timeout = float(v["step_timeout"])
         self.resend_period = float(v["resend_period"])
@@ -318,7 +327,7 @@ class BladeSimNode(LoopNode):
         data = self.codec[topics.SENSOR_VOLTAGES.name].encode({
             "header": header, "k": k, "us": us, "applied_k": applied,
             "applied_ua_dot": self.applied_rate, "design": digest})
-        self.t_pub[k] = time.perf_counter_ns()
+        self.t_pub[k] = time.time_ns()  # the clock of the middleware's receive timestamps
         self.sensor_pub.publish(data)
         self._last_sensor, self._sent_at = data, time.monotonic()
         self._tap(topics.SENSOR_VOLTAGES.name, data, t_ns, k)
@@ -364,6 +373,7 @@ class BladeSimNode(LoopNode):
         self.k += 1
         for old in [j for j in self.cmds if j < self.k - self.d - 2]:
             del self.cmds[old]
+            self.arrived.pop(old, None)
         if self.n_steps is not None and self.k >= self.n_steps:
             self._finish()
 
@@ -453,23 +463,24 @@ class BladeSimNode(LoopNode):
             return None
         return k, rate, msg
 
-    def _on_command(self, data: bytes) -> None:
+    def _on_command(self, data: bytes, info: dict[str, Any]) -> None:
         if self.open_loop or self.finished:
             return
-        t = time.perf_counter_ns()
+        t = int(info.get("received_timestamp") or time.time_ns())
         got = self._command_from(data)
         if got is None:
             return
         k, rate, msg = got
         t0 = self.t_pub.pop(k, None)
         if t0 is not None:
-            self.latency_ns.append(t - t0)
+            self.latency.add(t - t0)
         for old in [j for j in self.t_pub if j < k - 1000]:
             del self.t_pub[old]
         self.cmds[k] = rate
         self._tap(topics.ACTUATOR_COMMAND.name, data,
                   msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, k)
         if self.mode == "realtime":
+            self.arrived[k] = t
             if k < self.k - self.d:
                 self.late_commands += 1
             return
@@ -488,11 +499,19 @@ class BladeSimNode(LoopNode):
             return
         now = time.monotonic()
         if self.t0 is None:
-            self.t0 = now
+            # The time grid is the timer's own: this tick's nominal time is the next call's
+            # minus one period (the first callback may come late; a grid started at the
+            # callback would put every later tick early or late by that much, and the
+            # deadlines with it).
+            until = self._tick_timer.time_until_next_call()
+            self.t0 = now + (until or 0) * 1e-9 - self.dt
+            self.t0 = min(self.t0, now)
+            self.wall0 = time.time_ns() - round((now - self.t0) * 1e9)
         due = int((now - self.t0) / self.dt) + 1 - self.k
         if due > _CATCH_UP:
             self.skipped_periods += due - _CATCH_UP
             self.t0 += (due - _CATCH_UP) * self.dt
+            self.wall0 += round((due - _CATCH_UP) * self.dt * 1e9)
             due = _CATCH_UP
         if due > 1:
             self.tick_overruns += due - 1
@@ -504,18 +523,26 @@ class BladeSimNode(LoopNode):
 
     def _realtime_step(self) -> None:
         k = self.k
+        assert self.t0 is not None
+        self.tick_late.add(round((time.monotonic() - self.t0 - k * self.dt) * 1e9))
         if self.open_loop:
             rate, index = np.zeros(self.n_act), -1
         else:
-            # A command that arrived before this step is on time even when the executor has
-            # not handed it over yet (a tick and a command in the same wake-up: timers run
-            # first; catch-up steps run back to back inside one tick).
+            # A command that arrived before this step's deadline is on time even when the
+            # executor has not handed it over yet (a tick and a command in the same wake-up:
+            # timers run first; catch-up steps run back to back inside one tick); one that
+            # arrived after it is applied if it is the one due, but counted as a miss (its
+            # receive timestamp, from the middleware, against the deadline t0 + k dt).
             take_queued(self.cmd_sub)
             due = k - self.d
             if due >= 0:
                 self.due_steps += 1
             if due in self.cmds:
                 rate, index = self.cmds[due], due
+                deadline = self.wall0 + round(k * self.dt * 1e9)
+                if self.arrived.get(due, 0) > deadline:
+                    self.deadline_misses += 1
+                    self.late_applied += 1
             else:
                 older = [j for j in self.cmds if j < due]
                 if due >= 0:
@@ -561,12 +588,13 @@ class BladeSimNode(LoopNode):
             "steps": self.k, "open_loop": self.open_loop, "seed": int(self.values["seed"]),
             "delay_steps": self.d, "deadline_misses": self.deadline_misses,
             "due_steps": self.due_steps, "on_time_fraction": on_time,
-            "late_commands": self.late_commands, "tick_overruns": self.tick_overruns,
+            "late_commands": self.late_commands, "late_applied": self.late_applied,
+            "tick_overruns": self.tick_overruns,
             "resent_sensor_messages": self.resent, "repeated_commands": self.repeated,
             "skipped_periods": self.skipped_periods,
             "realtime_factor": (self.k * self.dt / wall) if wall else None,
-            "latency_us": percentiles_us(self.latency_ns),
-            "latency_samples": len(self.latency_ns),
+            "latency_us": self.latency.summary_us(), "latency_samples": self.latency.n,
+            "tick_lateness_us": self.tick_late.summary_us(),
             "clamp_count": self.plant.clamp_count, "rms_node": self.rms_node,
             "rms": self.rms(), "rejected": dict(self.burst.counts),
             "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
@@ -588,8 +616,3 @@ class BladeSimNode(LoopNode):
         if self.deadline_misses:
             return 1, f"step {self.k}; {self.deadline_misses} deadline misses"
         return 0, f"step {self.k}"
-
-    def latency_samples(self) -> list[int]:
-        """Every latency sample (ns) so far."""
-        return list(self.latency_ns)
-

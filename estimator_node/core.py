@@ -25,7 +25,7 @@ import numpy as np
 from blade_model.closed_loop import KalmanEstimator
 from blade_node_base.checks import FloatArray, check_vector
 from blade_node_base.node import LoopNode
-from blade_node_base.wire import f64
+from blade_node_base.wire import header_with
 from blade_ros import topics
 
 __all__ = ["EstimatePublisher", "EstimatorCore"]
@@ -117,25 +117,22 @@ class EstimatorCore:
 
 
 class EstimatePublisher:
-    """``modal_estimate`` of ``node``, one reused message object (no per-step allocation of
-    the message; see :func:`blade_node_base.wire.f64` for the arrays)."""
+    """``modal_estimate`` of ``node``, encoded by :class:`blade_node_base.wire.FlatCodec`
+    and published as bytes (no rclpy message object per step)."""
 
     def __init__(self, node: LoopNode) -> None:
-        from blade_node_base.wire import pub_options
+        from blade_node_base.wire import FlatCodec, pub_options
 
-        cls = topics.message_class(topics.MODAL_ESTIMATE.type_name)
-        self.pub = node.create_publisher(
-            cls, topics.MODAL_ESTIMATE.name,
-            topics.loop_qos(topics.MODAL_ESTIMATE, node.mode), **pub_options())
-        self.msg = cls()
-        self.msg.design = node.design.digest
+        spec = topics.MODAL_ESTIMATE
+        cls = topics.message_class(spec.type_name)
+        self.pub = node.create_publisher(cls, spec.name, topics.loop_qos(spec, node.mode),
+                                         **pub_options())
+        self.codec = FlatCodec(spec.type_name)
+        self.digest = node.design.digest
 
     def publish(self, k: int, stamp: Any, core: EstimatorCore) -> None:
         """Publish the estimate of step ``k`` (``stamp``: the sensor message's)."""
-        m = self.msg
-        m.header.stamp = stamp
-        m.k = k
-        m.x_hat = f64(core.x)
-        m.innovation_norm = float(core.kf.innovation_norm)
-        m.covariance_trace = float(core.kf.covariance_trace)
-        self.pub.publish(m)
+        self.pub.publish(self.codec.encode({
+            "header": header_with(stamp), "k": k, "x_hat": core.x,
+            "innovation_norm": core.kf.innovation_norm,
+            "covariance_trace": core.kf.covariance_trace, "design": self.digest}))

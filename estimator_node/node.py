@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from blade_node_base.node import LoopNode
-from blade_node_base.wire import sub_options, sub_qos
+from blade_node_base.wire import FlatCodec, sub_options, sub_qos
 from blade_ros import topics
 from blade_ros.params import ParamSpec
 
@@ -32,18 +32,23 @@ class EstimatorNode(LoopNode):
 
     def __init__(self, context: Any = None, name: str = "estimator", **kwargs: Any) -> None:
         super().__init__(name, ESTIMATOR_PARAMETERS, context=context, **kwargs)
-        SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
+        spec = topics.SENSOR_VOLTAGES
         self.core = EstimatorCore(self)
         self.out = EstimatePublisher(self)
-        self.create_subscription(SensorVoltages, topics.SENSOR_VOLTAGES.name, self._on_sensor,
-                                 sub_qos(topics.SENSOR_VOLTAGES, self.mode), **sub_options())
+        self.codec = FlatCodec(spec.type_name)
+        self.create_subscription(topics.message_class(spec.type_name), spec.name,
+                                 self._on_sensor, sub_qos(spec, self.mode), raw=True,
+                                 **sub_options())
         expected = int(self.values["expected_subscribers"])
         self.expected = 1 if expected < 0 else expected
         self.resent = 0  # estimates published again for a repeated sensor step
         self.held: list[Any] = []  # sensor messages before every expected subscriber matched
         self._wait_timer: Any = self.create_timer(0.02, self._release, clock=self.steady)
 
-    def _on_sensor(self, msg: Any) -> None:
+    def _on_sensor(self, data: bytes) -> None:
+        msg = self.decode(self.codec, topics.SENSOR_VOLTAGES.name, data)
+        if msg is None:
+            return
         if self.expected:  # publish nothing before every expected subscriber matched
             self.held.append(msg)
             self._release()

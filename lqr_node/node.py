@@ -35,6 +35,7 @@ reports ERROR on ``diagnostics`` and stays tripped until ``monitor_reset`` is se
 from __future__ import annotations
 
 import time
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -42,7 +43,7 @@ import numpy as np
 from blade_model.closed_loop import LqrController, StabilityMonitor, Watchdog
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
-from blade_node_base.wire import f64, pub_options, sub_options, sub_qos
+from blade_node_base.wire import FlatCodec, header_with, pub_options, sub_options, sub_qos
 from blade_ros import topics
 from blade_ros.params import ParamSpec
 
@@ -127,28 +128,36 @@ class LqrNode(LoopNode):
                                          **pub_options())
         self.core: Any = None
         self.est_out: Any = None
-        self.est_sub: Any = None
+        self.codec = FlatCodec(topics.ACTUATOR_COMMAND.type_name)
         if self.topology == "internal":
             from estimator_node.core import EstimatePublisher, EstimatorCore
 
             self.core = EstimatorCore(self)
             self.est_out = EstimatePublisher(self)
-            SensorVoltages = topics.message_class(topics.SENSOR_VOLTAGES.type_name)
-            self.create_subscription(SensorVoltages, topics.SENSOR_VOLTAGES.name,
-                                     self._on_sensor, sub_qos(topics.SENSOR_VOLTAGES, self.mode),
-                                     **sub_options())
+            spec = topics.SENSOR_VOLTAGES
+            callback = self._on_sensor
         else:
-            ModalEstimate = topics.message_class(topics.MODAL_ESTIMATE.type_name)
-            self.est_sub = self.create_subscription(
-                ModalEstimate, topics.MODAL_ESTIMATE.name, self._on_estimate,
-                sub_qos(topics.MODAL_ESTIMATE, self.mode), **sub_options())
+            spec = topics.MODAL_ESTIMATE
+            callback = self._on_estimate
+        self.in_codec = FlatCodec(spec.type_name)
+        self.in_sub = self.create_subscription(
+            topics.message_class(spec.type_name), spec.name, callback,
+            sub_qos(spec, self.mode), raw=True, **sub_options())
+        # Realtime watchdog: a timer of watchdog_periods periods, reset by every input, so
+        # it costs no wake-up while inputs flow; when it fires, a timer of one period
+        # decides step after step until inputs return.
+        self._wd_timer: Any = None
+        self._step_timer: Any = None
         if self.mode == "realtime":
-            self.create_timer(self.dt, self._watch_realtime, clock=self.steady)
+            self._wd_timer = self.create_timer(periods * self.dt, self._watch_realtime,
+                                               clock=self.steady)
+            self._step_timer = self.create_timer(self.dt, self._watch_realtime,
+                                                 clock=self.steady)
+            self._step_timer.cancel()
         elif self.topology == "external":
             self.create_timer(0.01, self._watch_lockstep, clock=self.steady)
         self._release_timer: Any = self.create_timer(0.02, self._release, clock=self.steady)
-        self.msg = ActuatorCommand()
-        self.msg.design = des.digest
+        self.last_command = b""
         self.last_est: int | None = None  # step of the newest estimate
         self.last_est_at = 0.0  # steady time it arrived
         self.last_x: np.ndarray[Any, Any] | None = None
@@ -166,8 +175,11 @@ class LqrNode(LoopNode):
         self.recover_steps: list[int] = []
 
     # -- inputs ----------------------------------------------------------------------------
-    def _on_sensor(self, msg: Any) -> None:
+    def _on_sensor(self, data: bytes) -> None:
         """Fused controller: filter sensor step k, then decide command k."""
+        msg = self.decode(self.in_codec, topics.SENSOR_VOLTAGES.name, data)
+        if msg is None:
+            return
         if self.core.repeats(msg):  # the plant asks again
             self._repeat(int(msg.k))
             return
@@ -178,7 +190,10 @@ class LqrNode(LoopNode):
         if self.est_out.pub.get_subscription_count():  # after the command: off its path
             self.est_out.publish(k, msg.header.stamp, self.core)
 
-    def _on_estimate(self, msg: Any) -> None:
+    def _on_estimate(self, data: bytes) -> None:
+        msg = self.decode(self.in_codec, topics.MODAL_ESTIMATE.name, data)
+        if msg is None:
+            return
         k = int(msg.k)
         x = self.accept_vector(topics.MODAL_ESTIMATE.name, msg.design, k, msg.x_hat,
                                self.n_x, "x_hat")
@@ -195,7 +210,7 @@ class LqrNode(LoopNode):
         """A repeated step: publish its command again if it is the newest one decided (it
         may have been lost on the way to the plant)."""
         if k == self.decided and not self.expected:
-            self.pub.publish(self.msg)
+            self.pub.publish(self.last_command)
             self.resent += 1
 
     def _estimated(self, k: int, x: np.ndarray[Any, Any], innovation: float, stamp: Any
@@ -204,6 +219,10 @@ class LqrNode(LoopNode):
         self.last_est = k
         self.last_est_at = time.monotonic()
         self.last_x = x
+        if self._wd_timer is not None:
+            self._wd_timer.reset()
+            if not self._step_timer.is_canceled():
+                self._step_timer.cancel()
         if k <= self.decided:
             self.late_estimates += 1  # its step was already decided without it
             return
@@ -246,7 +265,10 @@ class LqrNode(LoopNode):
         if behind <= self.watchdog.periods:
             return
         if not self._plant_present():
+            self._step_timer.cancel()
             return  # the plant finished or left: nobody applies these steps
+        if self._step_timer.is_canceled():
+            self._step_timer.reset()
         k_now = self.last_est + behind
         for k in range(max(self.decided + 1, k_now - _CATCH_UP + 1), k_now + 1):
             self._decide_without_estimate(k)
@@ -260,7 +282,7 @@ class LqrNode(LoopNode):
         """
         if self.last_est is None:
             return
-        gone = self.est_sub.get_publisher_count() == 0
+        gone = self.in_sub.get_publisher_count() == 0
         if not gone and time.monotonic() - self.decided_at <= self.timeout:
             return
         if self._plant_present():
@@ -283,12 +305,9 @@ class LqrNode(LoopNode):
         else:
             rate = self.ctl.command(self.last_x)
             self.stale_commands += 1
-        from builtin_interfaces.msg import Time  # type: ignore[import-untyped]
-
         t_ns = round(k * self.dt * 1e9) if self.mode == "lockstep" else time.time_ns()
-
         sec, nsec = divmod(t_ns, 1_000_000_000)
-        self._publish(k, Time(sec=sec, nanosec=nsec), rate)
+        self._publish(k, SimpleNamespace(sec=sec, nanosec=nsec), rate)
 
     def _watch(self, tripped: bool, k: int) -> None:
         was = len(self.trip_steps) > len(self.recover_steps)
@@ -307,23 +326,19 @@ class LqrNode(LoopNode):
 
     # -- output ----------------------------------------------------------------------------
     def _publish(self, k: int, stamp: Any, rate: np.ndarray[Any, Any]) -> None:
-        m = self.msg
-        m.header.stamp = stamp
-        m.k = k
-        m.ua_dot = f64(rate)
-        m.ua = f64(self.ctl.ua)
+        data = self.codec.encode({"header": header_with(stamp), "k": k, "ua_dot": rate,
+                                  "ua": self.ctl.ua, "design": self.design.digest})
+        self.last_command = data
         self.decided = k
         self.decided_at = time.monotonic()
         self.commands += 1
         if self.core is not None:
             self.core.note_command(k, rate)
         if self.expected:
-            from rclpy.serialization import serialize_message
-
-            self.held.append(serialize_message(m))
+            self.held.append(data)
             self._release()
         else:
-            self.pub.publish(m)
+            self.pub.publish(data)
 
     def _release(self) -> None:
         """Publish the held commands once every expected subscriber has matched."""

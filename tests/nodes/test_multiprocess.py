@@ -78,7 +78,7 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
         print(f"\nrun {i}: {time.monotonic() - t0:.1f} s wall, summary {summary}")
         assert set(summary) == {"steps", "deadline_misses", "latency_us", "rms_node6",
                                 "predicted_rms_node6", "verdict", "reasons"}
-        assert set(summary["latency_us"]) == {"p50", "p99", "max"}
+        assert set(summary["latency_us"]) == {"p50", "p99", "p99.9", "max"}
         for key in ("rms_node6", "predicted_rms_node6"):
             assert {k: len(v) for k, v in summary[key].items()} == {
                 "F": 3, "M": 3, "V": 3, "Omega": 3}
