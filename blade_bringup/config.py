@@ -103,7 +103,10 @@ class LoopConfig:
                "expected_subscribers": (0 if self.open_loop else 1) + rec,
                "expected_recorders": rec,
                "linger": True,  # run_processes stops it (in-process runs ignore it)
-               **({"start_delay": 1.0} if separate else {}),
+               # after its peers matched: a recorder process needs a moment more for the
+               # other nodes' topics; otherwise every node holds its output until its own
+               # subscribers matched, so a short settle suffices
+               "start_delay": 1.0 if separate else 0.1,
                **({"record_output": str(self.record)} if composed else {})}
         out = {"blade_sim": {**sim, **self.sim}}
         if self.open_loop:

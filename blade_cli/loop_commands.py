@@ -37,6 +37,16 @@ REALTIME_DELAY_STEPS = 2
 DEFAULT_TOPOLOGY = {"lockstep": "three-node", "realtime": "fused"}
 
 
+#: ``--delay-steps auto`` picks the smallest delay with at least this fraction on time.
+AUTO_ON_TIME = 0.999
+
+
+def _delay_steps(text: str) -> int | str:
+    if text == "auto":
+        return text
+    return nonneg_int(text)
+
+
 def register(sub: Subcommands) -> None:
     """Add `loop`."""
     p = sub.add_parser(
@@ -81,9 +91,13 @@ def register(sub: Subcommands) -> None:
     g.add_argument("--blade", default="atr", help="blade for the computed design (atr)")
     g.add_argument("--structural-damping", type=float, default=None, metavar="Z",
                    help="zeta_s of plant and design (default 0 as in the paper)")
-    g.add_argument("--delay-steps", type=nonneg_int, default=None, metavar="D",
+    g.add_argument("--delay-steps", type=_delay_steps, default=None, metavar="D|auto",
                    help=f"loop delay the design compensates (default: 0 lockstep, "
-                   f"{REALTIME_DELAY_STEPS} realtime)")
+                   f"{REALTIME_DELAY_STEPS} realtime); auto (realtime): a short calibration "
+                   "run measures when the commands arrive, the smallest D with >= "
+                   f"{100 * AUTO_ON_TIME:g} %% of them on time is designed for and used")
+    g.add_argument("--calibration", type=POSITIVE, default=3.0, metavar="S",
+                   help="seconds of the --delay-steps auto calibration run (default 3)")
     g.add_argument("--plant", choices=PLANT_KINDS, default="linear",
                    help="simulated plant: the full-order linear model (exact ZOH, default), "
                    "reduced (the design's modes only: the design model as the plant) or the full "
@@ -148,6 +162,11 @@ def cmd_loop(args: argparse.Namespace) -> int:
     if args.record is not None and args.record.exists() and not args.force:
         return error(f"{args.record} exists (use --force to overwrite)")
     try:
+        if args.delay_steps == "auto":
+            if args.design is not None:
+                return error("--delay-steps auto designs for the measured delay: it cannot "
+                             "be combined with --design")
+            args.delay_steps = _calibrate(args)
         design_file = _design_file(args)
         _check_stability(design_file, args.plant, args.allow_unstable)
     except UnstableLoopError as exc:
@@ -155,6 +174,65 @@ def cmd_loop(args: argparse.Namespace) -> int:
     except (BladeError, ValueError, OSError) as exc:
         return error(str(exc))
     return _run(args, design_file)
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    """``--delay-steps auto``: the smallest loop delay whose commands arrive on time in at
+    least `AUTO_ON_TIME` of the steps of a short realtime run (lockstep: 0, it waits)."""
+    from blade_bringup import LoopConfig, LoopError, run_processes
+    from blade_node_base.errors import NodeError
+
+    if args.mode != "realtime":
+        print("blade loop: --delay-steps auto: lockstep waits for every command, delay 0",
+              file=sys.stderr)
+        return 0
+    probe = argparse.Namespace(**{**vars(args), "delay_steps": REALTIME_DELAY_STEPS})
+    design_file = _design_file(probe)
+    cfg = LoopConfig(design_file, mode="realtime", duration=args.calibration, seed=args.seed,
+                     sim={"plant": args.plant, "allow_unstable": args.allow_unstable},
+                     log_level="warn", topology=_topology(args))
+    print(f"blade loop: --delay-steps auto: {args.calibration:g} s calibration run "
+          f"({cfg.topology}, d = {REALTIME_DELAY_STEPS})", file=sys.stderr, flush=True)
+    try:
+        summary = run_processes(cfg)
+    except (LoopError, NodeError) as exc:
+        msg = f"--delay-steps auto: the calibration run failed: {exc}"
+        raise ValueError(msg) from None
+    by_delay = {int(d): f for d, f in (summary.sim.get("on_time_by_delay") or {}).items()}
+    if not by_delay:
+        msg = "--delay-steps auto: the calibration run received no commands"
+        raise ValueError(msg)
+    age = summary.sim["command_age_us"]
+    good = [d for d, f in sorted(by_delay.items()) if f >= AUTO_ON_TIME]
+    chosen = good[0] if good else max(by_delay, key=lambda d: (by_delay[d], -d))
+    table = ", ".join(f"d={d}: {100 * f:.2f} %" for d, f in sorted(by_delay.items()))
+    print(f"blade loop: command arrival after its step (us): p50 {age['p50']:.0f}, p99 "
+          f"{age['p99']:.0f}, p99.9 {age['p99.9']:.0f}, max {age['max']:.0f}; on time by "
+          f"delay: {table}", file=sys.stderr)
+    if good:
+        print(f"blade loop: --delay-steps auto: d = {chosen} (the smallest with >= "
+              f"{100 * AUTO_ON_TIME:g} % on time)", file=sys.stderr)
+    else:
+        print(f"blade loop: warning: --delay-steps auto: no delay up to {max(by_delay)} has "
+              f"{100 * AUTO_ON_TIME:g} % of the commands on time on this machine now; using "
+              f"d = {chosen} ({100 * by_delay[chosen]:.2f} %)", file=sys.stderr)
+    _print_damping(args, chosen)
+    return chosen
+
+
+def _print_damping(args: argparse.Namespace, d: int) -> None:
+    """The closed-loop modal damping of the design for delay ``d`` (computed or cached)."""
+    import numpy as np
+
+    from blade_model.designfile import load_design
+
+    df = load_design(_design_file(argparse.Namespace(**{**vars(args), "delay_steps": d})))
+    freq = np.asarray(df.closed_loop_freq) / (2 * np.pi)
+    zeta = np.asarray(df.closed_loop_damping)
+    rows = "  ".join(f"{c} {f:.1f} Hz {z:.4f}" for c, f, z in
+                     zip(df.classes, freq, zeta, strict=True))
+    print(f"blade loop: design for d = {d}: closed-loop damping ratio per mode: {rows}",
+          file=sys.stderr)
 
 
 def _check_stability(design_file: str, kind: str, allow_unstable: bool) -> None:
@@ -168,7 +246,10 @@ def _check_stability(design_file: str, kind: str, allow_unstable: bool) -> None:
 
     df = load_design(design_file)
     omega = df.params.omega
-    plant = build_plant(df.blade, None if omega is None else np.array(omega))
+
+    def plant() -> Any:
+        return build_plant(df.blade, None if omega is None else np.array(omega))
+
     st = stability_for(df, plant, kind, df.params.structural_damping)
     require_stable(st, allow_unstable)
     if not st.stable:

@@ -50,7 +50,6 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment
 
 from .discrete import zoh
 from .modal import ModalModel, Modes
@@ -158,6 +157,8 @@ def modal_damping(a: FloatArray, reference: FloatArray, dt: float | None = None,
     part = part / np.maximum(energy.sum(axis=0, keepdims=True), 1e-300)
     near = np.abs(np.abs(s[osc])[None, :] / reference[:, None] - 1.0) < 0.25
     part = np.where(near, part, part * 1e-6)
+    from scipy.optimize import linear_sum_assignment  # here: scipy.optimize takes ~0.2 s
+
     rows, cols = linear_sum_assignment(-part)  # one eigenvalue per mode, most participating
     freq = np.full(n_modes, np.nan)
     zeta = np.full(n_modes, np.nan)

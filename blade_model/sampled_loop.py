@@ -30,6 +30,8 @@ from .names import PLANT_KINDS
 from .sensorchain import AntiAliasFilter, with_filter
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from .closed_loop import NoiseSpec
     from .plant import Plant
 
@@ -333,15 +335,20 @@ class UnstableLoopError(BladeError, ValueError):
             "runtime stability monitor then trips to the safe state on sustained growth)")
 
 
-def stability_for(des: Any, plant: Plant, kind: str, structural_damping: float
-                  ) -> LoopStability:
+def stability_for(des: Any, plant: Plant | Callable[[], Plant], kind: str,
+                  structural_damping: float) -> LoopStability:
     """The stability of ``des`` (a `Design` or `DesignFile`) on the sim loop's plant of
     ``kind`` with ζs = ``structural_damping``: the design's own record when it covers that
-    plant (the nonlinear plant has the linear plant's linearization), else computed."""
+    plant (the nonlinear plant has the linear plant's linearization), else computed.
+
+    ``plant`` may be a function that builds it: it is called only when the record does not
+    cover the plant (building the ATR plant takes most of a second).
+    """
     key = "linear" if kind == "nonlinear" else kind
     rec: LoopStability | None = des.stability.get(key)
     if rec is None or rec.structural_damping != structural_damping:
-        rec = loop_stability(des, plant, key, structural_damping, des.filter)
+        built = plant() if callable(plant) else plant
+        rec = loop_stability(des, built, key, structural_damping, des.filter)
     return dataclasses.replace(rec, plant_kind=kind)
 
 

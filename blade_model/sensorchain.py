@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import scipy.signal as ss
 from numpy.typing import NDArray
 
 __all__ = ["NO_FILTER", "AntiAliasFilter", "parse_filter", "with_filter"]
@@ -55,6 +54,8 @@ class AntiAliasFilter:
 
     def single_channel(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(Af, Bf, Cf) of one channel: (order, order), (order, 1), (1, order)."""
+        import scipy.signal as ss  # here: importing scipy.signal takes ~0.4 s (scipy.stats)
+
         z, p, k = ss.butter(self.order, 2 * np.pi * self.corner_hz, analog=True, output="zpk")
         a, b, c, d = ss.zpk2ss(z, p, k)
         if np.any(d):  # a Butterworth low-pass is strictly proper

@@ -13,8 +13,8 @@ process with its ``record_output`` parameter): `create_recorder` gives a `Record
 ``node`` goes on that process's executor; after the run, `Recorder.finish` (drain, then
 finalize). The topics in ``local_topics`` are not subscribed: the host hands their serialized
 messages to `Recorder.local_sink` sinks (no DDS delivery; the plant's own topics and the
-commands it received). With ``background_writer`` (default) a thread writes the file, so the
-host's loop never waits for chunk compression or the disk.
+commands it received). ``background_writer`` moves the writes to a thread; measured, that is
+slower (the GIL hand-over per message costs more than the write itself), so it is off.
 
 - Every message is written as received (no decoding); log time = receive time (rmw reception
   timestamp), publish time = send time (rmw source timestamp; the header stamp if the RMW gives
@@ -97,9 +97,10 @@ PARAMETERS: dict[str, ParamSpec] = {
     "local_topics": ParamSpec([""], "topics written by the process hosting the recorder "
                               "(Recorder.local_sink) instead of a subscription: the plant "
                               "node's composed recorder"),
-    "background_writer": ParamSpec(True, "write the file from a thread (the hosting "
-                                   "process's loop never waits for chunk compression or "
-                                   "the disk)"),
+    "background_writer": ParamSpec(False, "write the file from a thread instead of in the "
+                                   "callbacks (off by default: under the GIL the hand-over "
+                                   "costs more than the writes; bench/bench_topology.py "
+                                   "prints both)"),
     "metadata": ParamSpec([""], "run metadata entries KEY=VALUE stored in the blade_run "
                           "record"),
     "attachments": ParamSpec([""], "files attached to the recording (blade file, design "

@@ -40,7 +40,7 @@ from blade_ros import topics
 from blade_ros.executor import POLL_ONLY, take_queued
 from blade_ros.params import ParamSpec
 
-__all__ = ["LOCAL_TOPICS", "SIM_PARAMETERS", "BladeSimNode"]
+__all__ = ["LOCAL_TOPICS", "MAX_DELAY_STEPS", "SIM_PARAMETERS", "BladeSimNode"]
 
 SIM_PARAMETERS: dict[str, ParamSpec] = {
     "duration": ParamSpec(1.0, "simulated seconds to run, then stop (0: until stopped)"),
@@ -95,6 +95,9 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
 #: The topics a recorder composed into the plant's process gets from the plant node directly.
 LOCAL_TOPICS = (topics.SENSOR_VOLTAGES.name, topics.DISTURBANCE.name, topics.PLANT_STATE.name,
                 topics.ACTUATOR_COMMAND.name, topics.CLOCK.name)
+
+#: Largest loop delay ``on_time_by_delay`` reports (and ``--delay-steps auto`` may choose).
+MAX_DELAY_STEPS = 8
 
 _CATCH_UP = 5  # realtime: most steps one timer tick runs to catch up with the wall clock
 
@@ -157,6 +160,15 @@ class BladeSimNode(LoopNode):
                 "before step k is applied, every step will be a deadline miss; use a "
                 "delay-aware design (delay_steps >= 1)")
         self._make_endpoints(v)
+        # The prediction of a run of known length is computed in a thread while the peers
+        # start (numpy's products release the GIL), and taken at the end of the run.
+        self._prediction: Any = None
+        if self.n_steps is not None:
+            import concurrent.futures
+
+            pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="predict")
+            self._prediction = pool.submit(self._predicted_rms, self.n_steps)
+            pool.shutdown(wait=False)
         # loop state
         self.k = 0
         self.w = np.zeros((self.n_el, 6))
@@ -166,6 +178,9 @@ class BladeSimNode(LoopNode):
         self.t_pub: dict[int, int] = {}
         self.latency = Histogram()  # sensor publish -> command received
         self.tick_late = Histogram()  # realtime: plant step run after its nominal time
+        # realtime: command k's receive time after step k's nominal time: on time for a loop
+        # delay d when below d periods (what --delay-steps auto calibrates on)
+        self.command_age = Histogram()
         self.deadline_misses = 0
         self.due_steps = 0
         self.late_commands = 0
@@ -385,7 +400,7 @@ class BladeSimNode(LoopNode):
         # its watchdog stops deciding steps nobody applies.
         self.destroy_subscription(self.cmd_sub)
         self.destroy_publisher(self.sensor_pub)
-        self._predict()
+        self._predict(self.k)
         self.publish_diagnostics()
         self.write_summary()
         self.log.info(f"finished {self.k} steps")
@@ -481,6 +496,7 @@ class BladeSimNode(LoopNode):
                   msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, k)
         if self.mode == "realtime":
             self.arrived[k] = t
+            self.command_age.add(t - self.wall0 - round(k * self.dt * 1e9))
             if k < self.k - self.d:
                 self.late_commands += 1
             return
@@ -559,13 +575,21 @@ class BladeSimNode(LoopNode):
         return {"F": r[0:3].tolist(), "M": r[3:6].tolist(), "V": r[6:9].tolist(),
                 "Omega": r[9:12].tolist()}
 
-    def _predict(self) -> None:
-        """The RMS the linear analysis predicts for this run's noise and length, closed (the
-        design's controller; not in open loop) and open loop, at ``rms_node``
-        (:func:`blade_model.sampled_loop.predicted_rms`; the nonlinear plant's
-        linearization). Computed once, after the last step (a second or two)."""
-        if self._predicted is not None or self.k == 0:
+    def _predict(self, steps: int) -> None:
+        """Set the prediction for the ``steps`` run (the one computed at start-up if the run
+        had that length, else computed now)."""
+        if steps == 0:
             return
+        if self._prediction is not None and self.n_steps == steps:
+            self._predicted = self._prediction.result()
+        else:
+            self._predicted = self._predicted_rms(steps)
+
+    def _predicted_rms(self, steps: int) -> dict[str, dict[str, list[float]]]:
+        """The RMS the linear analysis predicts for this run's noise and ``steps``, closed
+        (the design's controller; not in open loop) and open loop, at ``rms_node``
+        (:func:`blade_model.sampled_loop.predicted_rms`; the nonlinear plant's
+        linearization); about half a second."""
         kind = "linear" if self.kind == "nonlinear" else self.kind
         df = self.design.file
         out = {}
@@ -573,9 +597,9 @@ class BladeSimNode(LoopNode):
             if name == "closed" and ctl is None:
                 continue
             r = predicted_rms(ctl, self.linear_plant, kind, self.zs, df.filter, self.noise,
-                              self.k, self.dt, df.params.modes, self.rms_node)
+                              steps, self.dt, df.params.modes, self.rms_node)
             out[name] = {key: val.tolist() for key, val in r.items()}
-        self._predicted = out
+        return out
 
     def counters(self) -> dict[str, Any]:
         """The node's counters (diagnostics values and the summary file)."""
@@ -595,6 +619,10 @@ class BladeSimNode(LoopNode):
             "realtime_factor": (self.k * self.dt / wall) if wall else None,
             "latency_us": self.latency.summary_us(), "latency_samples": self.latency.n,
             "tick_lateness_us": self.tick_late.summary_us(),
+            "command_age_us": self.command_age.summary_us(),
+            "on_time_by_delay": {str(d): self.command_age.fraction_below(d * self.dt * 1e9)
+                                 for d in range(1, MAX_DELAY_STEPS + 1)
+                                 } if self.command_age.n else None,
             "clamp_count": self.plant.clamp_count, "rms_node": self.rms_node,
             "rms": self.rms(), "rejected": dict(self.burst.counts),
             "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
