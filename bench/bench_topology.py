@@ -182,11 +182,22 @@ def _norm(v: list[float]) -> float:
     return float(np.linalg.norm(v))
 
 
+def _auto_delay(on_time_by_delay: dict[str, float] | None) -> int | None:
+    """The delay ``blade loop --delay-steps auto`` would choose from a run's figures."""
+    from blade_cli.loop_commands import AUTO_ON_TIME
+
+    good = [int(d) for d, f in (on_time_by_delay or {}).items() if f >= AUTO_ON_TIME]
+    return min(good) if good else None
+
+
 def realtime(seconds: float, d: int, tmp: Path, busy: bool) -> None:
     from blade_model.control import DesignParameters
 
-    design = _design(DesignParameters(rate_hz=1000.0, structural_damping=0.008,
-                                      delay_steps=d))
+    def design_for_delay(delay: int) -> str:
+        return _design(DesignParameters(rate_hz=1000.0, structural_damping=0.008,
+                                        delay_steps=delay))
+
+    design = design_for_delay(d)
     opened = loop_run(design, "fused", "lockstep", seconds, tmp, record=False,
                       open_loop=True).sim["rms"]
     cases = [(False, "quiet")] + ([(True, "one-core busy loop beside it")] if busy else [])
@@ -198,18 +209,25 @@ def realtime(seconds: float, d: int, tmp: Path, busy: bool) -> None:
             hog = subprocess.Popen([sys.executable, "-c", "import time\nend = time.time() + "
                                     f"{2 * seconds + 120}\nwhile time.time() < end: pass"])
         try:
-            for top in TOPOLOGIES:
-                s = loop_run(design, top, "realtime", seconds, tmp)
+            cases_rt: list[tuple[str, int]] = [(top, d) for top in TOPOLOGIES]
+            for top, delay in cases_rt:
+                s = loop_run(design if delay == d else design_for_delay(delay), top,
+                             "realtime", seconds, tmp)
                 sim = s.sim
+                auto = _auto_delay(sim.get("on_time_by_delay"))
+                if top == "three-node" and delay == d and auto is not None and auto != d:
+                    cases_rt.append((top, auto))  # again at the delay auto would choose
                 frac = sim["on_time_fraction"]
                 lat, late = sim["latency_us"], sim["tick_lateness_us"]
                 trips = s.lqr["watchdog_trips"] if s.lqr else 0
                 ratio = {k: _norm(sim["rms"][k]) / _norm(opened[k]) for k in ("F", "M")}
-                print(f"  {top:<10}: on time within d {100 * frac:.3f} % ({sim['deadline_misses']}"
-                      f" misses of {sim['due_steps']}); latency p50/p99/p99.9/max "
-                      f"{lat['p50']:.0f}/{lat['p99']:.0f}/{lat['p99.9']:.0f}/{lat['max']:.0f} us; "
+                print(f"  {top:<10} d = {delay}: on time {100 * frac:.3f} % "
+                      f"({sim['deadline_misses']} misses of {sim['due_steps']}); latency "
+                      f"p50/p99/p99.9/max {lat['p50']:.0f}/{lat['p99']:.0f}/"
+                      f"{lat['p99.9']:.0f}/{lat['max']:.0f} us; "
                       f"tick lateness p50/p99/p99.9 {late['p50']:.0f}/{late['p99']:.0f}/"
-                      f"{late['p99.9']:.0f} us; watchdog trips {trips}; node 6 RMS closed/open "
+                      f"{late['p99.9']:.0f} us; auto would choose d = {auto}; watchdog trips "
+                      f"{trips}; node 6 RMS closed/open "
                       f"|F| {ratio['F']:.3f} |M| {ratio['M']:.3f}; verdict {s.verdict()[0]}; "
                       "CPU per step "
                       + ", ".join(f"{k} {v:.3f}" for k, v in s.cpu_ms_per_step.items()) + " ms",

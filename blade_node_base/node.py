@@ -25,7 +25,11 @@ from .design import DESIGN_PARAMETERS, MODES, NodeDesign, load_node_design
 from .errors import DesignMismatchError, NodeConfigError
 from .wire import pub_options
 
-__all__ = ["LoopNode"]
+__all__ = ["HELD_MAX", "LoopNode"]
+
+#: Most outgoing messages a node holds before its expected subscribers have matched (older
+#: ones are dropped and counted: a subscriber that never matches must not grow the node).
+HELD_MAX = 1000
 
 
 class LoopNode(Node):

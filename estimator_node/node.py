@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from blade_node_base.node import LoopNode
+from blade_node_base.node import HELD_MAX, LoopNode
 from blade_node_base.wire import FlatCodec, sub_options, sub_qos
 from blade_ros import topics
 from blade_ros.params import ParamSpec
@@ -42,7 +42,8 @@ class EstimatorNode(LoopNode):
         expected = int(self.values["expected_subscribers"])
         self.expected = 1 if expected < 0 else expected
         self.resent = 0  # estimates published again for a repeated sensor step
-        self.held: list[Any] = []  # sensor messages before every expected subscriber matched
+        self.held: list[Any] = []
+        self.dropped_before_start = 0  # sensor messages before every expected subscriber matched
         self._wait_timer: Any = self.create_timer(0.02, self._release, clock=self.steady)
 
     def _on_sensor(self, data: bytes) -> None:
@@ -51,6 +52,9 @@ class EstimatorNode(LoopNode):
             return
         if self.expected:  # publish nothing before every expected subscriber matched
             self.held.append(msg)
+            if len(self.held) > HELD_MAX:  # bounded: the oldest go (counted)
+                del self.held[0]
+                self.dropped_before_start += 1
             self._release()
             return
         self._estimate(msg)
@@ -80,6 +84,7 @@ class EstimatorNode(LoopNode):
         return {
             "node": "estimator", "mode": self.mode, "design": self.design.digest,
             **self.core.counters(), "resent": self.resent,
+            "dropped_before_start": self.dropped_before_start,
             "rejected": dict(self.burst.counts), **self.runtime_counters(),
         }
 

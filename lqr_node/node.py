@@ -42,7 +42,7 @@ import numpy as np
 
 from blade_model.closed_loop import LqrController, StabilityMonitor, Watchdog
 from blade_node_base.errors import NodeConfigError
-from blade_node_base.node import LoopNode
+from blade_node_base.node import HELD_MAX, LoopNode
 from blade_node_base.wire import FlatCodec, header_with, pub_options, sub_options, sub_qos
 from blade_ros import topics
 from blade_ros.params import ParamSpec
@@ -171,6 +171,7 @@ class LqrNode(LoopNode):
         expected = int(v["expected_subscribers"])
         self.expected = 1 if expected < 0 else expected
         self.held: list[bytes] = []  # commands computed before every subscriber matched
+        self.dropped_before_start = 0
         self.trip_steps: list[int] = []
         self.recover_steps: list[int] = []
 
@@ -336,6 +337,9 @@ class LqrNode(LoopNode):
             self.core.note_command(k, rate)
         if self.expected:
             self.held.append(data)
+            if len(self.held) > HELD_MAX:  # bounded: the oldest go (counted)
+                del self.held[0]
+                self.dropped_before_start += 1
             self._release()
         else:
             self.pub.publish(data)
@@ -363,6 +367,7 @@ class LqrNode(LoopNode):
             "trip_steps": self.trip_steps, "recover_steps": self.recover_steps,
             "stale_commands": self.stale_commands, "fallback_commands": self.fallback_commands,
             "late_estimates": self.late_estimates, "resent": self.resent,
+            "dropped_before_start": self.dropped_before_start,
             "rate_limited": self.ctl.rate_limited,
             "voltage_limited": self.ctl.voltage_limited,
             "monitor_tripped": self.monitor.tripped, "monitor_trips": self.monitor.trips,

@@ -66,6 +66,27 @@ def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_lo
     assert not out.lqr["use_sim_time"]
 
 
+def test_fused_controller_equals_run_direct(design0: Path, plant: Any,
+                                           design0_loaded: Any) -> None:
+    """The fused topology (the LQR node runs the estimator's code directly): the same
+    numbers as run_direct, bit for bit, with one node less; it publishes modal_estimate only
+    because the probe subscribes to it."""
+    steps = 300
+    cfg = LoopConfig(str(design0), duration=steps / 1000, seed=11, topology="fused",
+                     sim={"expected_subscribers": 2}, parameter_services=False)
+    out, p = _run_probed(cfg)
+    ref = run_direct(plant, design0_loaded, steps, 11, noise=DEFAULT_NOISE)
+    np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
+    np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
+    assert out.estimator is None
+    assert out.lqr is not None
+    assert out.lqr["estimator"] == "internal"
+    assert out.lqr["estimator_estimates"] == steps
+    assert out.lqr["estimator_predict_only"] == 0
+    assert out.lqr["commands"] == steps
+    assert sorted(p.estimate_steps) == list(range(steps))
+
+
 def _ratios(closed: dict[str, list[float]], opened: dict[str, list[float]]) -> dict[str, float]:
     return {k: float(np.linalg.norm(opened[k]) / np.linalg.norm(closed[k])) for k in closed}
 

@@ -64,18 +64,21 @@ def _read(path: Path) -> dict[str, list[Any]]:
 @pytest.mark.multiprocess
 def test_recorded_runs_have_every_step_and_are_bit_identical(
         tmp_path: Path, design0: Path) -> None:
-    """`blade loop` (3 processes + recorder), closed loop, 2 s."""
+    """`blade loop`, closed loop, 2 s, recorded (the recorder in the plant's process): the
+    three-node set, then the fused controller — both recordings complete from k = 0 and
+    identical, and equal to run_direct."""
     steps, seed = 2000, 5
     runs = []
-    for i in (1, 2):
+    for i, topology in ((1, "three-node"), (2, "fused")):
         out = tmp_path / f"run{i}.mcap"
         t0 = time.monotonic()
         res = subprocess.run([BLADE, "loop", "--duration", "2", "--record", str(out), "--seed",
-                              str(seed), "--design", str(design0), "--json"],
+                              str(seed), "--design", str(design0), "--json", "--topology",
+                              topology],
                              capture_output=True, text=True, timeout=600, check=False)
         assert res.returncode == 0, res.stderr
         summary = json.loads(res.stdout)
-        print(f"\nrun {i}: {time.monotonic() - t0:.1f} s wall, summary {summary}")
+        print(f"\nrun {i} ({topology}): {time.monotonic() - t0:.1f} s wall, summary {summary}")
         assert set(summary) == {"steps", "deadline_misses", "latency_us", "rms_node6",
                                 "predicted_rms_node6", "verdict", "reasons"}
         assert set(summary["latency_us"]) == {"p50", "p99", "p99.9", "max"}
@@ -108,6 +111,9 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
     meta = Recording(tmp_path / "run1.mcap").metadata()
     assert {"node_parameters:/blade_sim", "node_parameters:/estimator",
             "node_parameters:/lqr"} <= set(meta)
+    meta2 = Recording(tmp_path / "run2.mcap").metadata()
+    assert "node_parameters:/estimator" not in meta2
+    assert "internal" in meta2["node_parameters:/lqr"]["estimator"]
     assert meta["blade_run"]["user.loop.seed"] == str(seed)
 
 
