@@ -42,6 +42,14 @@ class LoopConfig:
             default scheduler), realtime mode only (ValueError otherwise): every thread of
             the three node processes (the recorder, off the loop's critical path, keeps the
             default scheduler), or of this process while an in-process run lasts.
+        topology: `TOPOLOGIES`.
+        recorder_place: `RECORDER_PLACES` (multi-process runs; in-process runs always
+            compose it into the plant node).
+        record_estimates: also record ``modal_estimate``. Off by default: the estimates are
+            a deterministic function of what is recorded (the sensor messages carry the
+            command the plant applied; the design file is attached), and receiving them
+            costs the plant's process a DDS delivery per step (the largest part of the
+            recording's CPU there).
     """
 
     design_file: str
@@ -64,6 +72,7 @@ class LoopConfig:
     rt_priority: int = 0
     topology: str = "three-node"
     recorder_place: str = "plant"
+    record_estimates: bool = False
 
     def __post_init__(self) -> None:
         if self.topology not in TOPOLOGIES:
@@ -111,7 +120,7 @@ class LoopConfig:
         out = {"blade_sim": {**sim, **self.sim}}
         if self.open_loop:
             return out
-        estimates = 1 if self.record else 0  # recorded estimates: one more subscriber
+        estimates = 1 if self.record and self.record_estimates else 0  # one more subscriber
         if fused:
             out["lqr"] = {**common, "estimator": "internal", "expected_subscribers": 1 + rec,
                           **self.lqr}
@@ -127,7 +136,12 @@ class LoopConfig:
                 "loop.seed": str(self.seed), "loop.open_loop": str(self.open_loop).lower(),
                 "loop.plant": str(self.sim.get("plant", "linear")),
                 "loop.topology": self.topology, **self.metadata}
+        from blade_ros import topics
+
+        names = [s.name for s in topics.TOPICS
+                 if self.record_estimates or s is not topics.MODAL_ESTIMATE]
         return {"output": str(self.record), "overwrite": self.overwrite, "mode": self.mode,
+                "topics": names,
                 "node_parameters": self.parameter_services,
                 "metadata": [f"{k}={v}" for k, v in meta.items()],
                 "attachments": [self.design_file], **self.recorder}

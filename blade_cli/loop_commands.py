@@ -75,6 +75,10 @@ def register(sub: Subcommands) -> None:
     p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
                    help="record every loop topic to FILE.mcap (rosbag2 layout)")
     p.add_argument("--force", action="store_true", help="overwrite the --record file")
+    p.add_argument("--record-estimates", action="store_true",
+                   help="also record modal_estimate (left out by default: the estimates "
+                   "follow from the recorded sensor messages and the attached design, and "
+                   "receiving them costs the plant's process a delivery per step)")
     p.add_argument("--seed", type=nonneg_int, default=0, help="noise seed (default 0)")
     p.add_argument("--in-process", action="store_true",
                    help="all nodes in this process on one executor (blade_ros.executor."
@@ -282,7 +286,8 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
                          overwrite=args.force, sim=sim, timeout=args.timeout,
                          parameter_services=not args.in_process, log_level="warn",
                          rt_priority=args.rt_priority, topology=_topology(args),
-                         recorder_place=args.recorder)
+                         recorder_place=args.recorder,
+                         record_estimates=args.record_estimates)
     except ValueError as exc:
         return error(str(exc))
     try:

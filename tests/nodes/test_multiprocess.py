@@ -74,7 +74,7 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
         t0 = time.monotonic()
         res = subprocess.run([BLADE, "loop", "--duration", "2", "--record", str(out), "--seed",
                               str(seed), "--design", str(design0), "--json", "--topology",
-                              topology],
+                              topology, "--record-estimates"],
                              capture_output=True, text=True, timeout=600, check=False)
         assert res.returncode == 0, res.stderr
         summary = json.loads(res.stdout)
