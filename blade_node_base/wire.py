@@ -1,5 +1,6 @@
-"""The loop messages on the wire: float arrays for message fields, the plant's flat codec,
-and the endpoint options and QoS of the loop topics.
+"""The loop messages on the wire: the flat codec the nodes publish and read them with, header
+helpers, float arrays for rclpy message fields, and the endpoint options (the QoS of each
+topic and mode is :func:`blade_ros.topics.loop_qos`).
 
 **Design digest on the wire.** Every loop message a node publishes carries the SHA-256 digest
 of the design it runs (:func:`blade_model.control.digest`: blade content + design parameters)
@@ -23,7 +24,6 @@ __all__ = [
     "pub_options",
     "stamp_fields",
     "sub_options",
-    "sub_qos",
 ]
 
 
@@ -89,13 +89,3 @@ def sub_options() -> dict[str, Any]:
     from rclpy.event_handler import SubscriptionEventCallbacks
 
     return {"event_callbacks": SubscriptionEventCallbacks(use_default_callbacks=False)}
-
-
-def sub_qos(spec: Any, mode: str) -> Any:
-    """QoS of a loop subscription in ``mode`` (:func:`blade_ros.topics.loop_qos`): lockstep
-    reliable and lossless; realtime best-effort depth 1, so a node that fell behind takes the
-    newest message instead of working through a backlog (losses show as step gaps: the
-    estimator bridges them by predict-only steps, the plant counts deadline misses)."""
-    from blade_ros import topics
-
-    return topics.loop_qos(spec, mode)

@@ -35,7 +35,7 @@ from blade_model.sampled_loop import UnstableLoopError, predicted_rms, stability
 from blade_node_base.checks import Histogram
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
-from blade_node_base.wire import FlatCodec, pub_options, stamp_fields, sub_options, sub_qos
+from blade_node_base.wire import FlatCodec, pub_options, stamp_fields, sub_options
 from blade_ros import topics
 from blade_ros.executor import POLL_ONLY, take_queued
 from blade_ros.params import ParamSpec
@@ -247,7 +247,7 @@ class BladeSimNode(LoopNode):
         self.cmd_sub = self.create_subscription(
             topics.message_class(topics.ACTUATOR_COMMAND.type_name),
             topics.ACTUATOR_COMMAND.name, on_command,
-            sub_qos(topics.ACTUATOR_COMMAND, self.mode), raw=True, **sub_options())
+            topics.loop_qos(topics.ACTUATOR_COMMAND, self.mode), raw=True, **sub_options())
         if self.mode == "realtime":  # commands are taken at each tick (see _realtime_step)
             setattr(self.cmd_sub, POLL_ONLY, True)
         self.flow_steps = int(v["flow_control_steps"])

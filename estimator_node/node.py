@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from blade_node_base.node import HELD_MAX, LoopNode
-from blade_node_base.wire import FlatCodec, sub_options, sub_qos
+from blade_node_base.wire import FlatCodec, sub_options
 from blade_ros import topics
 from blade_ros.params import ParamSpec
 
@@ -37,7 +37,7 @@ class EstimatorNode(LoopNode):
         self.out = EstimatePublisher(self)
         self.codec = FlatCodec(spec.type_name)
         self.create_subscription(topics.message_class(spec.type_name), spec.name,
-                                 self._on_sensor, sub_qos(spec, self.mode), raw=True,
+                                 self._on_sensor, topics.loop_qos(spec, self.mode), raw=True,
                                  **sub_options())
         expected = int(self.values["expected_subscribers"])
         self.expected = 1 if expected < 0 else expected

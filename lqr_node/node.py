@@ -43,7 +43,7 @@ import numpy as np
 from blade_model.closed_loop import LqrController, StabilityMonitor, Watchdog
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import HELD_MAX, LoopNode
-from blade_node_base.wire import FlatCodec, header_with, pub_options, sub_options, sub_qos
+from blade_node_base.wire import FlatCodec, header_with, pub_options, sub_options
 from blade_ros import topics
 from blade_ros.params import ParamSpec
 
@@ -142,7 +142,7 @@ class LqrNode(LoopNode):
         self.in_codec = FlatCodec(spec.type_name)
         self.in_sub = self.create_subscription(
             topics.message_class(spec.type_name), spec.name, callback,
-            sub_qos(spec, self.mode), raw=True, **sub_options())
+            topics.loop_qos(spec, self.mode), raw=True, **sub_options())
         # Realtime watchdog: a timer of watchdog_periods periods, reset by every input, so
         # it costs no wake-up while inputs flow; when it fires, a timer of one period
         # decides step after step until inputs return.
