@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -165,13 +166,17 @@ def test_killed_estimator_trips_the_watchdog_and_restart_resumes(
         est.wait()
         wait_until(lambda: any(n.startswith("lqr") and "WATCHDOG" in msg
                                for n, _, msg, _ in p.diag), 60, "the watchdog on diagnostics")
-        # Read the dead estimator's last step only now: every estimate it sent has reached the
-        # probe by the time the watchdog tripped (read at the kill, the probe could lag).
-        last_estimate = max(p.estimate_steps)
-        wait_until(lambda: p.newest(p.ua_dot) > last_estimate + periods + 60, 60,
-                   "the plant to keep stepping")
         trip = [(lvl, msg) for n, lvl, msg, _ in p.diag if n.startswith("lqr")
                 and "WATCHDOG" in msg]
+        # The last estimate the LQR received, from its trip report: the probe's own copy can
+        # lag (a CI run had the probe 132 steps behind when the SIGKILL took the estimator's
+        # undelivered estimates with it), and it can never be ahead.
+        found = re.search(r"no fresh estimate since step (\d+)", trip[0][1])
+        assert found is not None, trip[0][1]
+        last_estimate = int(found.group(1))
+        assert max(p.estimate_steps) <= last_estimate
+        wait_until(lambda: p.newest(p.ua_dot) > last_estimate + periods + 60, 60,
+                   "the plant to keep stepping")
         assert trip[0][0] == 1  # WARN
         first_zero = min(k for k, v in p.ua_dot.items() if k > last_estimate
                          and not np.any(v))
