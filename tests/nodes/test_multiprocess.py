@@ -114,7 +114,9 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
             "node_parameters:/lqr"} <= set(meta)
     meta2 = Recording(tmp_path / "run2.mcap").metadata()
     assert "node_parameters:/estimator" not in meta2
-    assert "internal" in meta2["node_parameters:/lqr"]["estimator"]
+    # (the node-parameter snapshot is best effort; the run's own record is not)
+    assert meta2["blade_run"]["user.loop.topology"] == "fused"
+    assert meta["blade_run"]["user.loop.topology"] == "three-node"
     assert meta["blade_run"]["user.loop.seed"] == str(seed)
 
 
