@@ -208,10 +208,7 @@ class LocalSink:
     def write(self, data: bytes, log_time: int, publish_time: int, k: int | None) -> None:
         """Write one serialized message (``k``: its step index, counted; None: none)."""
         if self.stats is None:
-            qos = [topic_table.qos_settings(
-                topic_table.QosKind.LOOP_REALTIME
-                if self.rec.mode == "realtime" and self.spec.qos is topic_table.QosKind.LOOP
-                else self.spec.qos)]
+            qos = [topic_table.qos_settings(topic_table.loop_qos_kind(self.spec, self.rec.mode))]
             self.stats = self.rec.writer.add_topic(self.topic, self.spec.type_name, qos)
         if k is not None:
             self.counter.step(k)

@@ -39,6 +39,7 @@ __all__ = [
     "by_name",
     "by_resolved_name",
     "loop_qos",
+    "loop_qos_kind",
     "markdown_table",
     "message_class",
     "qos_profile",
@@ -284,10 +285,14 @@ def loop_qos(spec: TopicSpec, mode: str, depth: int | None = None) -> QoSProfile
     table's QoS. ``depth`` overrides the history depth (the recorder keeps a deep history on
     a best-effort subscription).
     """
-    kind = spec.qos
-    if mode == "realtime" and kind is QosKind.LOOP:
-        kind = QosKind.LOOP_REALTIME
-    return qos_profile(kind, depth=depth)
+    return qos_profile(loop_qos_kind(spec, mode), depth=depth)
+
+
+def loop_qos_kind(spec: TopicSpec, mode: str) -> QosKind:
+    """The QoS profile kind of a loop endpoint in ``mode`` (see `loop_qos`)."""
+    if mode == "realtime" and spec.qos is QosKind.LOOP:
+        return QosKind.LOOP_REALTIME
+    return spec.qos
 
 
 def message_class(type_name: str) -> Any:
