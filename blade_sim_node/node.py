@@ -160,15 +160,6 @@ class BladeSimNode(LoopNode):
                 "before step k is applied, every step will be a deadline miss; use a "
                 "delay-aware design (delay_steps >= 1)")
         self._make_endpoints(v)
-        # The prediction of a run of known length is computed in a thread while the peers
-        # start (numpy's products release the GIL), and taken at the end of the run.
-        self._prediction: Any = None
-        if self.n_steps is not None:
-            import concurrent.futures
-
-            pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="predict")
-            self._prediction = pool.submit(self._predicted_rms, self.n_steps)
-            pool.shutdown(wait=False)
         # loop state
         self.k = 0
         self.w = np.zeros((self.n_el, 6))
@@ -576,13 +567,12 @@ class BladeSimNode(LoopNode):
                 "Omega": r[9:12].tolist()}
 
     def _predict(self, steps: int) -> None:
-        """Set the prediction for the ``steps`` run (the one computed at start-up if the run
-        had that length, else computed now)."""
-        if steps == 0:
-            return
-        if self._prediction is not None and self.n_steps == steps:
-            self._predicted = self._prediction.result()
-        else:
+        """Set the prediction for the ``steps`` run, at its end.
+
+        Not in a thread at start-up: that thread shared the plant's lazily built model with
+        the next node's construction, and a test run hung in both, spinning.
+        """
+        if steps:
             self._predicted = self._predicted_rms(steps)
 
     def _predicted_rms(self, steps: int) -> dict[str, dict[str, list[float]]]:
