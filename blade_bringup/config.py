@@ -45,6 +45,13 @@ class LoopConfig:
         topology: `TOPOLOGIES`.
         recorder_place: `RECORDER_PLACES` (multi-process runs; in-process runs always
             compose it into the plant node).
+        key_file: the run's loop key (`blade_node_base.auth`; None: `run_processes` /
+            `run_in_process` create one for the run, readable by its owner only).
+        launch_prefix: per node name (``blade_sim``, ``estimator``, ``lqr``, ``recorder``), a
+            command prefix for its process (e.g. ``["ip", "netns", "exec", "hostA"]``: the
+            multi-host test runs the nodes in two network namespaces).
+        node_env: per node name, environment variables of its process (e.g. its
+            ``ROS_STATIC_PEERS``).
         record_estimates: also record ``modal_estimate``. Off by default: the estimates are
             a deterministic function of what is recorded (the sensor messages carry the
             command the plant applied; the design file is attached), and receiving them
@@ -73,6 +80,9 @@ class LoopConfig:
     topology: str = "three-node"
     recorder_place: str = "plant"
     record_estimates: bool = False
+    key_file: str | None = None
+    launch_prefix: dict[str, list[str]] = dataclasses.field(default_factory=dict)
+    node_env: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.topology not in TOPOLOGIES:
@@ -99,7 +109,8 @@ class LoopConfig:
     def node_parameters(self, *, in_process: bool = False) -> dict[str, dict[str, Any]]:
         """ROS parameters of each node, by node name (``in_process``: every node in one
         process: `run_in_process` composes the recorder into the plant node itself)."""
-        common = {"design_file": self.design_file, "mode": self.mode}
+        common = {"design_file": self.design_file, "mode": self.mode,
+                  **({"auth_key_file": self.key_file} if self.key_file else {})}
         separate = self.recorder_process() and not in_process
         composed = bool(self.record) and not separate and not in_process
         fused = self.topology == "fused"

@@ -6,12 +6,15 @@ The executor is `blade_ros.executor.LoopExecutor` unless ``LoopConfig.executor``
 
 from __future__ import annotations
 
+import dataclasses
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 from .config import LoopConfig
 from .errors import LoopError
-from .summary import LoopSummary
+from .summary import LoopSummary, rejections_text
 
 __all__ = ["run_in_process"]
 
@@ -32,13 +35,17 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
         context: an initialised rclpy Context to use (default: a new one, shut down after).
 
     Raises:
-        DesignMismatchError, NodeConfigError: from the nodes; LoopError: timeout, a refused
+        NodeConfigError: from the nodes; LoopError: timeout, a node's fatal error, a refused
         ``cfg.rt_priority``.
     """
+    from blade_node_base.auth import write_key
     from blade_ros.rtsched import SchedulingError, realtime_priority
 
     try:
-        with realtime_priority(cfg.rt_priority):
+        with tempfile.TemporaryDirectory(prefix="blade-key-") as tmp, \
+                realtime_priority(cfg.rt_priority):
+            if cfg.key_file is None:  # the run's own key
+                cfg = dataclasses.replace(cfg, key_file=str(write_key(Path(tmp) / "loop.key")))
             return _run_in_process(cfg, extra_nodes, context)
     except SchedulingError as exc:
         raise LoopError(str(exc)) from None
@@ -90,9 +97,10 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
             _settle(executor)
             for n in nodes[1:]:
                 if n.fatal is not None:
-                    raise n.fatal
+                    raise LoopError(f"{n.get_name()}: {n.fatal}")
             if sim.fatal is not None:
-                raise LoopError(str(sim.fatal))
+                others = rejections_text({n.get_name(): n.counters() for n in nodes[1:]})
+                raise LoopError(f"{sim.fatal}" + (f"; {others}" if others else ""))
             sim.finish_companions(executor)
             rec = None  # destroyed by finish_companions
             if sim.fatal is not None:

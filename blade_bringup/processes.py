@@ -31,11 +31,12 @@ from typing import Any
 
 import yaml
 
+from blade_node_base.auth import write_key
 from blade_ros.session import stop_on_signals
 
 from .config import LoopConfig
 from .errors import LoopError
-from .summary import LoopSummary
+from .summary import LoopSummary, rejections_text
 
 __all__ = ["child_environment", "run_processes"]
 
@@ -108,7 +109,9 @@ def _start(name: str, cmd: list[str], workdir: Path, cfg: LoopConfig,
 
     log = workdir / f"{name}.log"
     env = child_environment(cfg.executor)
+    env.update(cfg.node_env.get(name, {}))
     env[RT_PRIORITY_ENV] = str(rt_priority)
+    cmd = [*cfg.launch_prefix.get(name, []), *cmd]
     if cfg.profile_dir is not None:
         from blade_ros.executor import PROFILE_ENV
 
@@ -150,6 +153,8 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
         with tempfile.TemporaryDirectory(prefix="blade-loop-") as tmp:
             return run_processes(cfg, tmp)
     wd = Path(workdir)
+    if cfg.key_file is None:  # the run's own key, in the run's private directory
+        cfg = dataclasses.replace(cfg, key_file=str(write_key(wd / "loop.key")))
     params = cfg.node_parameters()
     for name, values in params.items():
         values["summary_file"] = str(wd / f"{name}.json")
@@ -230,7 +235,9 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
         elif not failure and not interrupted:
             failure = f"{c.name} wrote no summary (exit code {c.proc.returncode}):\n{c.tail()}"
     if not failure and summaries.get("blade_sim", {}).get("error"):
-        failure = f"blade_sim: {summaries['blade_sim']['error']}"
+        rejected = rejections_text({n: c for n, c in summaries.items() if n != "blade_sim"})
+        failure = (f"blade_sim: {summaries['blade_sim']['error']}"
+                   + (f"; {rejected}" if rejected else ""))
     if failure:
         raise LoopError(failure)
     if "blade_sim" not in summaries:

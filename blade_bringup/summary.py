@@ -5,12 +5,24 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-__all__ = ["ON_TIME_MIN", "REALTIME_FACTOR_MIN", "LoopSummary"]
+__all__ = ["HOSTILE_REASONS", "ON_TIME_MIN", "REALTIME_FACTOR_MIN", "LoopSummary",
+           "rejections_text"]
 
 #: A realtime closed loop with fewer commands on time than this is DEGRADED.
 ON_TIME_MIN = 0.99
 #: A realtime run whose plant kept less than this fraction of wall-clock speed is DEGRADED.
 REALTIME_FACTOR_MIN = 0.9
+#: Rejection reasons that mean another participant feeds the loop (or a node runs another
+#: design): any of them makes a run DEGRADED.
+HOSTILE_REASONS = ("unauthenticated", "banned_writer", "foreign_writer", "foreign_design")
+
+
+def rejections_text(counters: dict[str, dict[str, Any] | None]) -> str:
+    """``"estimator rejected {...}; lqr rejected {...}"`` for the nodes that rejected
+    messages (empty when none did): what a failed run's error adds."""
+    parts = [f"{name} rejected {c['rejected']}" for name, c in counters.items()
+             if c and c.get("rejected")]
+    return "; ".join(parts)
 
 
 @dataclasses.dataclass
@@ -33,9 +45,37 @@ class LoopSummary:
             "open" if self.sim["open_loop"] else "closed")
         return out
 
+    def nodes(self) -> dict[str, dict[str, Any]]:
+        """Every node's counters, by node name."""
+        return {name: c for name, c in (("blade_sim", self.sim), ("estimator", self.estimator),
+                                        ("lqr", self.lqr)) if c is not None}
+
     def verdict(self) -> tuple[str, list[str]]:
-        """("OK" | "DEGRADED", reasons): a run that lost control says so."""
+        """("OK" | "DEGRADED", reasons): a run that lost control, fell short, fell behind or
+        was fed by someone else says so."""
         reasons = []
+        requested = self.sim.get("requested_steps")
+        if requested and self.sim["steps"] < requested:
+            reasons.append(f"ran {self.sim['steps']} of the {requested} steps requested")
+        hostile = {name: {r: n for r, n in c.get("rejected", {}).items()
+                          if r in HOSTILE_REASONS}
+                   for name, c in self.nodes().items()}
+        hostile = {name: h for name, h in hostile.items() if h}
+        if hostile:
+            reasons.append(f"rejected messages from another participant or design: {hostile} "
+                           "(someone else publishes on the loop topics, or a node runs "
+                           "another design)")
+        resyncs = {name: c["resyncs"] for name, c in self.nodes().items() if c.get("resyncs")}
+        if resyncs:
+            reasons.append(f"inputs lost for more than max_step_jump steps, resynchronised: "
+                           f"{resyncs}")
+        if self.sim.get("safe_trips"):
+            reasons.append(f"the plant applied its own safe state {self.sim['safe_trips']} "
+                           f"times ({self.sim.get('safe_steps', 0)} steps without a fresh "
+                           "command)")
+        if self.sim.get("slew_count"):
+            reasons.append(f"actuator slew limit applied {self.sim['slew_count']} times "
+                           "(commands beyond the amplifiers' rate)")
         if self.lqr is not None:
             if self.lqr.get("monitor_trips"):
                 reasons.append(f"stability monitor tripped at step "
@@ -60,14 +100,30 @@ class LoopSummary:
         return ("DEGRADED" if reasons else "OK"), reasons
 
     def as_json(self) -> dict[str, Any]:
-        """The ``blade loop --json`` object: ``steps``, ``deadline_misses``, ``latency_us``
-        {p50, p99, max}, ``rms_node6`` {F, M, V, Omega} (measured), ``predicted_rms_node6``
-        (the same, predicted by the linear analysis), ``verdict`` and its ``reasons``."""
+        """The ``blade loop --json`` object: ``steps`` (and ``requested_steps``),
+        ``deadline_misses``, ``on_time_fraction`` (realtime), ``latency_us`` {p50, p99,
+        p99.9, max}, ``rms_node6`` {F, M, V, Omega} (measured), ``predicted_rms_node6`` (the
+        same, predicted by the linear analysis), ``counters`` (clamps, slew limits, safe-state
+        and watchdog and monitor trips, resynchronisations, rejections by node and reason),
+        ``verdict`` and its ``reasons``."""
         verdict, reasons = self.verdict()
-        return {"steps": self.sim["steps"], "deadline_misses": self.sim["deadline_misses"],
-                "latency_us": self.sim["latency_us"], "rms_node6": self.sim["rms"],
-                "predicted_rms_node6": self.predicted(), "verdict": verdict,
-                "reasons": reasons}
+        s, lqr = self.sim, self.lqr or {}
+        counters = {
+            "clamp_count": s["clamp_count"], "slew_count": s.get("slew_count", 0),
+            "safe_trips": s.get("safe_trips", 0), "watchdog_trips": lqr.get("watchdog_trips", 0),
+            "monitor_trips": lqr.get("monitor_trips", 0),
+            "lqr_rate_limited": lqr.get("rate_limited", 0),
+            "lqr_voltage_limited": lqr.get("voltage_limited", 0),
+            "resyncs": {n: c.get("resyncs", 0) for n, c in self.nodes().items()},
+            "rejected": {n: c.get("rejected", {}) for n, c in self.nodes().items()},
+        }
+        return {"steps": s["steps"], "requested_steps": s.get("requested_steps"),
+                "deadline_misses": s["deadline_misses"],
+                "on_time_fraction": s.get("on_time_fraction"),
+                "realtime_factor": s.get("realtime_factor"),
+                "latency_us": s["latency_us"], "rms_node6": s["rms"],
+                "predicted_rms_node6": self.predicted(), "counters": counters,
+                "verdict": verdict, "reasons": reasons}
 
     def text(self) -> str:
         """The human-readable summary."""
@@ -93,7 +149,8 @@ class LoopSummary:
         lat = s["latency_us"]
         lines.append(f"latency sensor publish -> command received (us): p50 {lat['p50']:.0f}"
                      f"  p99 {lat['p99']:.0f}  max {lat['max']:.0f}")
-        clamps = f"clamps: plant ua clamp {s['clamp_count']}"
+        clamps = (f"clamps: plant ua clamp {s['clamp_count']}, slew limit "
+                  f"{s.get('slew_count', 0)}, safe state {s.get('safe_trips', 0)} trips")
         if self.lqr is not None:
             clamps += (f", lqr rate-limited {self.lqr['rate_limited']}, voltage-limited "
                        f"{self.lqr['voltage_limited']}; watchdog trips "

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from blade_model.names import PLANT_KINDS
+from blade_ros.session import DISCOVERY_RANGES
 
 from .common import (
     EXIT_DEGRADED,
@@ -120,7 +121,58 @@ def register(sub: Subcommands) -> None:
                    metavar="HZ", help="low-pass corner of the disturbance (default: white)")
     g.add_argument("--timeout", type=POSITIVE, default=None, metavar="S",
                    help="wall-clock limit of the run (default 120 + 60 x duration)")
+    n = p.add_argument_group(
+        "network (isolated by default: a private ROS domain, discovery on this host only; an "
+        "exported ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE is honoured)")
+    n.add_argument("--domain", type=nonneg_int, default=None, metavar="ID",
+                   help="ROS domain id of the run (default: $ROS_DOMAIN_ID, else a private "
+                   "one)")
+    n.add_argument("--discovery", choices=tuple(DISCOVERY_RANGES), default=None,
+                   help="subnet: multicast discovery on the LAN; localhost (default unless "
+                   "$ROS_AUTOMATIC_DISCOVERY_RANGE is set): this host only; peers: only the "
+                   "--peers hosts (ROS_STATIC_PEERS, no multicast)")
+    n.add_argument("--peers", default=None, metavar="HOST,...",
+                   help="hosts of the other nodes (ROS_STATIC_PEERS; implies --discovery "
+                   "peers)")
+    n.add_argument("--key", type=Path, default=None, metavar="KEY_FILE",
+                   help="the run's message-authentication key (default: a new one per run, "
+                   "in the run's private directory; `blade keygen` makes one to share with "
+                   "nodes started by hand)")
     p.set_defaults(func=cmd_loop)
+
+    k = sub.add_parser(
+        "keygen", help="create a loop key file (message authentication of the loop topics)",
+        description="Write a new random key (32 bytes, hex) to KEY_FILE with mode 0600; give "
+        "it to every node of a loop run by hand (`-p auth_key_file:=KEY_FILE` or "
+        "BLADE_LOOP_KEY_FILE) and to `blade loop --key`. An existing file is never "
+        "overwritten.")
+    k.add_argument("key_file", type=Path, metavar="KEY_FILE")
+    k.set_defaults(func=cmd_keygen)
+
+
+def cmd_keygen(args: argparse.Namespace) -> int:
+    """`blade keygen KEY_FILE`."""
+    from blade_node_base.auth import write_key
+
+    try:
+        write_key(args.key_file)
+    except FileExistsError:
+        return error(f"{args.key_file} exists (a key file is never overwritten)")
+    except OSError as exc:
+        return error(f"{args.key_file}: {exc.strerror or exc}")
+    print(f"wrote {args.key_file} (mode 0600)")
+    return 0
+
+
+def _network(args: argparse.Namespace) -> None:
+    """Settle this process's ROS environment (its node processes inherit it)."""
+    import os
+
+    from blade_ros.session import loop_environment
+
+    peers = [h for h in (args.peers or "").split(",") if h]
+    os.environ.update(loop_environment(dict(os.environ), domain=args.domain,
+                                       discovery=args.discovery, peers=peers))
 
 
 def _design_file(args: argparse.Namespace) -> str:
@@ -162,10 +214,16 @@ def _design_file(args: argparse.Namespace) -> str:
 def cmd_loop(args: argparse.Namespace) -> int:
     from blade_model.errors import BladeError
     from blade_model.sampled_loop import UnstableLoopError
+    from blade_node_base.errors import NodeConfigError
 
     if args.record is not None and args.record.exists() and not args.force:
         return error(f"{args.record} exists (use --force to overwrite)")
     try:
+        _network(args)
+        if args.key is not None:
+            from blade_node_base.auth import read_key
+
+            read_key(args.key)  # a clear error now, not one per node
         if args.delay_steps == "auto":
             if args.design is not None:
                 return error("--delay-steps auto designs for the measured delay: it cannot "
@@ -175,7 +233,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
         _check_stability(design_file, args.plant, args.allow_unstable)
     except UnstableLoopError as exc:
         return error(str(exc), EXIT_UNSTABLE)
-    except (BladeError, ValueError, OSError) as exc:
+    except (BladeError, ValueError, OSError, NodeConfigError) as exc:
         return error(str(exc))
     return _run(args, design_file)
 
@@ -287,7 +345,8 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
                          parameter_services=not args.in_process, log_level="warn",
                          rt_priority=args.rt_priority, topology=_topology(args),
                          recorder_place=args.recorder,
-                         record_estimates=args.record_estimates)
+                         record_estimates=args.record_estimates,
+                         key_file=None if args.key is None else str(args.key))
     except ValueError as exc:
         return error(str(exc))
     try:

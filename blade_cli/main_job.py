@@ -69,9 +69,9 @@ def cmd_main_job(args: argparse.Namespace) -> int:
     ]
     # A private DDS domain on loopback: another loop running on this machine must not leak
     # into the recordings (a mixed recording is refused by the analysis).
-    env = dict(os.environ)
-    env.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    from blade_ros.session import loop_environment
+
+    env = loop_environment(dict(os.environ))
     t0 = time.perf_counter()
     for i, (name, cmd) in enumerate(steps, 1):
         print(f"[{i}/{len(steps)}] {name}: {' '.join(cmd[2:])}", flush=True)

@@ -20,6 +20,7 @@ Signals are perturbations about the steady state (``us`` from AC-coupled piezo s
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -100,6 +101,10 @@ class SimulatedPlant:
         self.k = 0
         self.v_max = plant.layout.max_voltage
         self.clamp_count = 0
+        #: Slew limit of the actuators' amplifiers, |u̇a| (V/s), applied to every rate before
+        #: the voltage clamp (inf: none); limited channel-steps are counted in ``slew_count``.
+        self.rate_max = math.inf
+        self.slew_count = 0
         self.mask = noise.mask(self.n_el)
         bw = noise.disturbance_bandwidth_hz
         self._w_pole = 0.0 if bw is None else float(np.exp(-2 * np.pi * bw * self.dt))
@@ -147,10 +152,14 @@ class SimulatedPlant:
 
     def advance(self, ua_dot: FloatArray, w: FloatArray) -> FloatArray:
         """Apply ``ua_dot`` (+ command noise) and ``w`` over one period; returns the rate
-        actually applied (after the voltage clamp)."""
+        actually applied (after the slew limit and the voltage clamp)."""
         rate = np.asarray(ua_dot, dtype=float)
         if self.noise.command_std:
             rate = rate + self.rng.normal(0.0, self.noise.command_std, rate.shape)
+        if self.rate_max < math.inf:  # the amplifier's slew limit, whatever was commanded
+            slewed = np.clip(rate, -self.rate_max, self.rate_max)
+            self.slew_count += int(np.count_nonzero(slewed != rate))
+            rate = slewed
         lo = (-self.v_max - self.ua) / self.dt
         hi = (self.v_max - self.ua) / self.dt
         applied: FloatArray = np.clip(rate, lo, hi)
@@ -292,12 +301,20 @@ class KalmanEstimator:
         self.covariance_trace = covariance_trace
         self.innovation_norm = 0.0
         self.predict_only = 0
+        self.restarts = 0
         self.started = False
 
     @classmethod
     def from_design(cls, des: Design) -> KalmanEstimator:
         """The filter of ``des`` (its Ad, Bd, C and gain M), started from x̂ = 0."""
         return cls(des.Ad, des.Bd, des.C, des.M, float(np.trace(des.P_post)))
+
+    def restart(self) -> None:
+        """Start again from x̂ = 0 with the next measurement (after a gap too long to bridge:
+        the steady-state gain brings the estimate back within a few filter time constants)."""
+        self.x = np.zeros_like(self.x)
+        self.started = False
+        self.restarts += 1
 
     def step(self, us: FloatArray | None, applied: FloatArray | None) -> FloatArray:
         """``x̂_{k|k}`` from ``x̂_{k-1|k-1}``, the applied rate u̇a_{k-1} and ``us_k``."""
@@ -384,15 +401,21 @@ class LqrController:
         return self._limit(-self.K @ x_hat)
 
     def fallback(self, since: int | None = None) -> FloatArray:
-        """The safe command: zero rate (hold ua) for the watchdog's ``hold_periods``, then ua
-        ramped to 0 V at its ``decay_rate``; ``since``: periods in the safe state (default
-        the watchdog's count since its trip)."""
+        """The safe command (`safe_rate` of the watchdog's hold and decay); ``since``: periods
+        in the safe state (default the watchdog's count since its trip)."""
         n = self.watchdog.since_trip if since is None else since
-        if n <= self.watchdog.hold_periods:
-            return self._limit(np.zeros_like(self.ua))
-        step = self.watchdog.decay_rate * self.dt
-        target = self.ua - np.clip(self.ua, -step, step)
-        return self._limit((target - self.ua) / self.dt)
+        return self._limit(safe_rate(self.ua, n, self.watchdog, self.dt))
+
+
+def safe_rate(ua: FloatArray, since: int, watchdog: Watchdog, dt: float) -> FloatArray:
+    """The safe state's voltage rate after ``since`` periods in it: zero (hold ua) for the
+    watchdog's ``hold_periods``, then ua ramped to 0 V at its ``decay_rate`` (V/s)."""
+    if since <= watchdog.hold_periods:
+        return np.zeros_like(ua)
+    step = watchdog.decay_rate * dt
+    target = ua - np.clip(ua, -step, step)
+    out: FloatArray = (target - ua) / dt
+    return out
 
 
 @dataclasses.dataclass

@@ -10,18 +10,14 @@ from __future__ import annotations
 
 from .errors import (
     EXIT_CONFIG,
-    EXIT_DESIGN_MISMATCH,
     EXIT_ERROR,
-    DesignMismatchError,
     NodeConfigError,
     NodeError,
 )
 
 __all__ = [
     "EXIT_CONFIG",
-    "EXIT_DESIGN_MISMATCH",
     "EXIT_ERROR",
-    "DesignMismatchError",
     "NodeConfigError",
     "NodeError",
 ]

@@ -6,10 +6,10 @@ digest (:func:`blade_model.designfile.design_for`). With a design file, a design
 parameter left at its "unset" default takes the file's value and an explicitly set one must
 equal it (else :class:`~blade_node_base.errors.NodeConfigError`).
 
-A node that receives a loop message of another design refuses it
-(:class:`~blade_node_base.errors.DesignMismatchError`, naming both digests): a loop whose
+A node that receives a loop message of another design rejects it (``foreign_design``,
+counted, ERROR on ``diagnostics``, the first one logged with both digests): a loop whose
 nodes run different designs (a different blade, rate, structural damping, delay ...) never
-runs.
+closes, and nothing a peer sends stops a node.
 """
 
 from __future__ import annotations
@@ -57,8 +57,14 @@ DESIGN_PARAMETERS: dict[str, ParamSpec] = {
     "diagnostics_period": ParamSpec(1.0, "seconds (wall clock) between diagnostics messages"),
     "burst_quiet": ParamSpec(1.0, "seconds without a rejected message that end a burst "
                              "(rejections are logged once per burst)"),
-    "max_step_jump": ParamSpec(1000, "largest accepted forward jump of the step index k "
-                               "(a larger one is rejected as malformed)"),
+    "max_step_jump": ParamSpec(1000, "largest forward jump of the step index k accepted as "
+                               "a gap (bridged); a larger one from the pinned writer whose "
+                               "stamps agree is a resynchronisation (the filter restarts)"),
+    "auth_key_file": ParamSpec("", "the run's loop key (a file readable by its owner only, "
+                               "`blade keygen FILE`; blade loop makes one per run); empty: "
+                               "$BLADE_LOOP_KEY_FILE"),
+    "authenticate": ParamSpec(True, "sign the loop messages and accept only authenticated "
+                              "ones (false: anyone on the domain can feed the loop)"),
 }
 
 

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 __all__ = [
     "EXIT_CONFIG",
-    "EXIT_DESIGN_MISMATCH",
     "EXIT_ERROR",
-    "DesignMismatchError",
     "NodeConfigError",
     "NodeError",
 ]
@@ -14,7 +12,6 @@ __all__ = [
 #: Process exit codes of a loop node (``ros2 run``): 0 clean, then these.
 EXIT_ERROR = 1
 EXIT_CONFIG = 2
-EXIT_DESIGN_MISMATCH = 4
 
 
 class NodeError(Exception):
@@ -24,6 +21,3 @@ class NodeError(Exception):
 class NodeConfigError(NodeError, ValueError):
     """A node's parameters are invalid or inconsistent (the message names the parameter)."""
 
-
-class DesignMismatchError(NodeError, RuntimeError):
-    """A peer publishes loop messages of another design (names both digests and the topic)."""

@@ -3,7 +3,8 @@
 Every option is a ROS parameter: ``--ros-args -p name:=value``, ``--params-file FILE``,
 remapping (``-r from:=to``, ``-r __node:=name``) and ``-p use_sim_time:=true`` work as for
 any rclpy node. Exit codes: 0 clean, `EXIT_ERROR` 1, `EXIT_CONFIG` 2 (bad parameters, a
-refused real-time priority), `EXIT_DESIGN_MISMATCH` 4.
+refused real-time priority, a missing or unsafe loop key). Nothing a peer sends ends a
+node: messages it cannot accept are rejected and counted.
 """
 
 from __future__ import annotations
@@ -15,9 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from .errors import (
     EXIT_CONFIG,
-    EXIT_DESIGN_MISMATCH,
     EXIT_ERROR,
-    DesignMismatchError,
     NodeConfigError,
 )
 
@@ -83,9 +82,6 @@ def _run_node(name: str, factory: Callable[[Context], Any], args: list[str]) -> 
             with profiled(name):
                 while not stop["signal"] and not (node.finished and not node.linger):
                     executor.spin_once(timeout_sec=0.1)
-        except DesignMismatchError as exc:
-            print(f"{name}: {exc}", file=sys.stderr, flush=True)
-            code = EXIT_DESIGN_MISMATCH
         except NodeConfigError as exc:
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
             code = EXIT_CONFIG

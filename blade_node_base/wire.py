@@ -13,9 +13,13 @@ readable: readers decode by the definition stored in the file.
 from __future__ import annotations
 
 import array
-from typing import Any
+import struct
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .auth import Authenticator
 
 __all__ = [
     "FlatCodec",
@@ -45,8 +49,8 @@ class FlatCodec:
     recording.
     """
 
-    def __init__(self, type_name: str) -> None:
-        from blade_ros.cdr import flat_decoder, flat_encoder
+    def __init__(self, type_name: str, auth: Authenticator | None = None) -> None:
+        from blade_ros.cdr import flat_decoder, flat_encoder, flat_fields
         from blade_ros.msgdefs import full_definition
 
         definition = full_definition(type_name)
@@ -54,10 +58,32 @@ class FlatCodec:
         if enc is None or dec is None:
             msg = f"{type_name}: not a flat-layout message"
             raise ValueError(msg)
+        self.signed = (flat_fields(definition) or [("", "")])[-1] == ("string", "auth")
         #: ``decode(bytes)``: the message (attribute access, arrays as numpy views); raises
         #: `blade_ros.cdr.CdrError` (a ValueError) for bytes that are not plain CDR of it.
-        self.encode, self.decode = enc, dec
+        self.decode = dec
+        self._encode = enc
         self.type_name = type_name
+        self.auth = auth if self.signed else None
+
+    def encode(self, fields: dict[str, Any]) -> bytes:
+        """The bytes of the message ``fields`` (every field but ``auth``, which is the tag
+        of the run key, `blade_node_base.auth`, or empty when authentication is off)."""
+        if not self.signed:
+            return self._encode(fields)
+        data = self._encode({**fields, "auth": ""})
+        if self.auth is None:
+            return data
+        signed = data[:-5]  # the empty auth string: uint32 length 1 + its NUL
+        tag = self.auth.tag(signed).encode() + b"\0"
+        return signed + struct.pack("<I", len(tag)) + tag
+
+    def authentic(self, data: bytes, msg: Any) -> bool:
+        """Whether decoded ``msg`` (of bytes ``data``) carries a valid tag (always true when
+        this codec has no key: authentication off)."""
+        if self.auth is None:
+            return True
+        return self.auth.valid(data[:msg._tail], msg.auth)
 
 
 def stamp_fields(t_ns: int) -> dict[str, int]:

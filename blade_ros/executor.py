@@ -28,6 +28,8 @@ import os
 from collections.abc import Coroutine, Iterator
 from typing import TYPE_CHECKING, Any
 
+from .sourcetake import WITH_SOURCE, available, take_with_source
+
 if TYPE_CHECKING:
     from rclpy.context import Context
     from rclpy.node import Node
@@ -289,17 +291,22 @@ class LoopExecutor:
 
 def take_queued(sub: Any, limit: int = DRAIN_LIMIT) -> int:
     """Run ``sub``'s callback on each message already queued on it (at most ``limit``);
-    returns how many (what the executor does for a ready subscription)."""
+    returns how many (what the executor does for a ready subscription). A raw subscription
+    with `blade_ros.sourcetake.WITH_SOURCE` set gets the publisher's GID in its info."""
     from rclpy.exceptions import InvalidHandle
     from rclpy.subscription import Subscription
 
     handle = sub.handle
     info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
+    source = info and getattr(sub, WITH_SOURCE, False) and not available()
     ran = 0
     for _ in range(limit):
         try:
-            with handle:
-                taken = handle.take_message(sub.msg_type, sub.raw)
+            if source:  # the publisher's GID too (blade_ros.sourcetake)
+                taken = take_with_source(sub)
+            else:
+                with handle:
+                    taken = handle.take_message(sub.msg_type, sub.raw)
         except InvalidHandle:  # destroyed by an earlier callback
             break
         if taken is None:

@@ -1,4 +1,5 @@
-"""One rclpy session per process: a private Context, SIGINT/SIGTERM turned into a stop flag.
+"""One rclpy session per process: a private Context, SIGINT/SIGTERM turned into a stop flag;
+the isolated ROS environment of a loop run (`loop_environment`).
 
 The recorder, replay and the loop nodes all run this way: rclpy's own signal handlers are
 off (``SignalHandlerOptions.NO``) so that a signal only sets ``stop["signal"]`` and the
@@ -9,6 +10,7 @@ context is shut down. The previous handlers are restored on exit.
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 from collections.abc import Iterator, Sequence
 from types import FrameType
@@ -55,3 +57,50 @@ def ros_session(args: Sequence[str]) -> Iterator[tuple[Any, dict[str, int]]]:
     finally:
         if context.ok():
             rclpy.shutdown(context=context)
+
+
+#: ``--discovery`` values and the ``ROS_AUTOMATIC_DISCOVERY_RANGE`` each sets. ``peers``:
+#: no multicast discovery at all; the participants find each other only through
+#: ``ROS_STATIC_PEERS`` (the hosts named with ``--peers``).
+DISCOVERY_RANGES = {"subnet": "SUBNET", "localhost": "LOCALHOST", "peers": "OFF"}
+#: The private domains a run picks from when ``ROS_DOMAIN_ID`` is not set (never 0, the
+#: domain every stock ROS 2 process joins).
+PRIVATE_DOMAINS = range(1, 101)
+
+
+def loop_environment(base: dict[str, str], *, domain: int | None = None,
+                     discovery: str | None = None, peers: Sequence[str] = ()
+                     ) -> dict[str, str]:
+    """The ROS environment of a loop run: ``base`` with its domain and discovery settled.
+
+    Isolation by default: without an explicit ``domain`` or a ``ROS_DOMAIN_ID`` in ``base``
+    the run gets a private domain (from `PRIVATE_DOMAINS`, by process id); without an
+    explicit ``discovery`` or ``ROS_AUTOMATIC_DISCOVERY_RANGE`` in ``base`` discovery stays
+    on this host (``LOCALHOST``). Settings the user exported are honoured, as ROS users
+    expect. ``peers`` (host names or addresses) become ``ROS_STATIC_PEERS`` and imply
+    ``discovery="peers"`` unless another range is given.
+
+    Raises:
+        ValueError: a domain outside 0..232 or an unknown discovery value.
+    """
+    env = dict(base)
+    if domain is not None:
+        if not 0 <= domain <= 232:
+            msg = f"--domain {domain}: a ROS domain id is 0..232 (Fast DDS port mapping)"
+            raise ValueError(msg)
+        env["ROS_DOMAIN_ID"] = str(domain)
+    elif not env.get("ROS_DOMAIN_ID"):
+        env["ROS_DOMAIN_ID"] = str(PRIVATE_DOMAINS[os.getpid() % len(PRIVATE_DOMAINS)])
+    if discovery is None and peers:
+        discovery = "peers"
+    if discovery is not None:
+        if discovery not in DISCOVERY_RANGES:
+            msg = (f"--discovery {discovery!r}: expected one of "
+                   f"{', '.join(DISCOVERY_RANGES)}")
+            raise ValueError(msg)
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = DISCOVERY_RANGES[discovery]
+    elif not env.get("ROS_AUTOMATIC_DISCOVERY_RANGE"):
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if peers:
+        env["ROS_STATIC_PEERS"] = ";".join(peers)
+    return env

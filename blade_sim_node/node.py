@@ -29,15 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.closed_loop import NoiseSpec, simulated_plant
+from blade_model.closed_loop import NoiseSpec, Watchdog, safe_rate, simulated_plant
 from blade_model.names import DIRECTIONS, PLANT_KINDS
 from blade_model.sampled_loop import UnstableLoopError, predicted_rms, stability_for
 from blade_node_base.checks import Histogram
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
-from blade_node_base.wire import FlatCodec, pub_options, stamp_fields, sub_options
+from blade_node_base.wire import pub_options, stamp_fields
 from blade_ros import topics
-from blade_ros.executor import POLL_ONLY, take_queued
+from blade_ros.executor import take_queued
 from blade_ros.params import ParamSpec
 
 __all__ = ["LOCAL_TOPICS", "MAX_DELAY_STEPS", "SIM_PARAMETERS", "BladeSimNode"]
@@ -86,6 +86,16 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
                                "from its section of the parameters file; the plant's own "
                                "topics and the commands it receives go to it directly, the "
                                "other topics through its subscriptions)"),
+    "slew_limit": ParamSpec(1.0e6, "the actuator amplifiers' slew limit |ua_dot| (V/s), "
+                            "applied by the plant to every command whatever its sender "
+                            "(counted; the lqr's rate_limit is the same by default)"),
+    "command_timeout_periods": ParamSpec(5, "realtime: periods without a fresh command after "
+                                         "which the plant applies the safe state itself (zero "
+                                         "rate, hold ua, then decay to 0 V)"),
+    "safe_hold_periods": ParamSpec(50, "realtime safe state: periods ua is held before the "
+                                   "decay"),
+    "safe_decay_rate": ParamSpec(500.0, "realtime safe state: rate at which ua decays to "
+                                 "0 V (V/s)"),
     "flow_control_steps": ParamSpec(0, "lockstep: every N steps wait until every subscriber "
                                     "acknowledged all messages (0: off; slow: Fast DDS acks "
                                     "come with heartbeats, every N steps costs up to ~3 s)"),
@@ -146,6 +156,18 @@ class BladeSimNode(LoopNode):
         except (ValueError, BladeError) as exc:
             raise NodeConfigError(str(exc)) from None
         self.kind, self.zs, self.noise, self.linear_plant = kind, zs, noise, plant
+        slew = float(v["slew_limit"])
+        if not slew > 0:
+            msg = f"parameter slew_limit={slew:g}: must be > 0 (V/s)"
+            raise NodeConfigError(msg)
+        self.plant.rate_max = slew
+        timeout = int(v["command_timeout_periods"])
+        if timeout < 1:
+            msg = f"parameter command_timeout_periods={timeout}: must be >= 1"
+            raise NodeConfigError(msg)
+        self.safe = Watchdog(timeout, int(v["safe_hold_periods"]),
+                             float(v["safe_decay_rate"]))
+        self.safe_steps = 0
         self.stability = None if self.open_loop else stability_for(des.file, plant, kind, zs)
         if self.stability is not None and not self.stability.stable:
             if not bool(v["allow_unstable"]):
@@ -226,7 +248,7 @@ class BladeSimNode(LoopNode):
             return self.create_publisher(cls, spec.name, topics.loop_qos(spec, self.mode),
                                          **pub_options())
 
-        self.codec = {spec.name: FlatCodec(spec.type_name) for spec in (
+        self.codec = {spec.name: self.make_codec(spec) for spec in (
             topics.SENSOR_VOLTAGES, topics.DISTURBANCE, topics.PLANT_STATE,
             topics.ACTUATOR_COMMAND)}
         self.clock_cls = Clock
@@ -234,13 +256,9 @@ class BladeSimNode(LoopNode):
         self.dist_pub = pub(topics.DISTURBANCE)
         self.state_pub = pub(topics.PLANT_STATE) if self.state_nodes else None
         self.clock_pub = pub(topics.CLOCK)
-        on_command: Any = self._on_command  # rclpy's stub lacks the (msg, info) signature
-        self.cmd_sub = self.create_subscription(
-            topics.message_class(topics.ACTUATOR_COMMAND.type_name),
-            topics.ACTUATOR_COMMAND.name, on_command,
-            topics.loop_qos(topics.ACTUATOR_COMMAND, self.mode), raw=True, **sub_options())
-        if self.mode == "realtime":  # commands are taken at each tick (see _realtime_step)
-            setattr(self.cmd_sub, POLL_ONLY, True)
+        # realtime: commands are taken at each tick (see _realtime_step)
+        self.cmd_sub = self.input(topics.ACTUATOR_COMMAND, self._on_command,
+                                  poll_only=self.mode == "realtime")
         self.flow_steps = int(v["flow_control_steps"])
         self.step_timeout = float(v["step_timeout"])
         self.resend_period = float(v["resend_period"])
@@ -436,24 +454,24 @@ class BladeSimNode(LoopNode):
             self._sent_at = now
             self.resent += 1
         if self.waiting and now - self.wait_since > self.step_timeout:
+            rejected = dict(self.burst.counts)
             self.error = (f"no actuator command for step {self.k} within "
-                          f"{self.step_timeout:g} s (are estimator and lqr running?)")
+                          f"{self.step_timeout:g} s (are estimator and lqr running?"
+                          + (f" rejected commands: {rejected}" if rejected else "") + ")")
             self.fatal = RuntimeError(self.error)
             self.log.error(self.error)
             self._finish()
 
     # -- commands --------------------------------------------------------------------------
-    def _command_from(self, data: bytes) -> tuple[int, Any, Any] | None:
+    def _command_from(self, data: bytes, info: dict[str, Any]) -> tuple[int, Any, Any] | None:
         """(k, rate, message) of a command the plant can use now; None when it is rejected
         (counted) or repeats one already applied."""
-        try:
-            msg = self.codec[topics.ACTUATOR_COMMAND.name].decode(data)
-        except ValueError as exc:  # CdrError
-            self.burst.reject("undecodable", f"actuator_command: {exc}")
+        name = topics.ACTUATOR_COMMAND.name
+        msg = self.admit(self.codec[name], name, data, info)
+        if msg is None:
             return None
         k = int(msg.k)
-        rate = self.accept_vector(topics.ACTUATOR_COMMAND.name, msg.design, k,
-                                  msg.ua_dot, self.n_act, "ua_dot")
+        rate = self.accept_vector(name, k, msg.ua_dot, self.n_act, "ua_dot")
         if rate is None:
             return None
         if k >= self.k + (0 if self.mode == "realtime" else 1):
@@ -473,7 +491,7 @@ class BladeSimNode(LoopNode):
         if self.open_loop or self.finished:
             return
         t = int(info.get("received_timestamp") or time.time_ns())
-        got = self._command_from(data)
+        got = self._command_from(data, info)
         if got is None:
             return
         k, rate, msg = got
@@ -556,8 +574,32 @@ class BladeSimNode(LoopNode):
                     self.deadline_misses += 1
                 index = max(older) if older else -1
                 rate = self.cmds[index] if older else np.zeros(self.n_act)
+            rate = self._safe_state(due, index, rate)
         self._publish_step()
         self._advance(rate, index)
+
+    def _safe_state(self, due: int, index: int, rate: np.ndarray[Any, Any]
+                    ) -> np.ndarray[Any, Any]:
+        """Realtime: the rate to apply for the command ``due`` when the newest command at hand
+        is ``index`` — ``rate``, unless no fresh command came for ``command_timeout_periods``
+        periods (a dead controller or a cut link): then the plant's own safe state (zero
+        rate, hold ua, then decay to 0 V; trips counted, recovery when commands return).
+        Before the first command the plant applies zero rate anyway."""
+        if index < 0 or due < 0:
+            return rate
+        was = self.safe.tripped
+        if not self.safe.check(due, index):
+            if was:
+                self.log.info(f"commands are back at step {self.k}: safe state left")
+            return rate
+        if not was:
+            self.log.warning(f"no fresh command since command {index} (> "
+                             f"{self.safe.periods} periods) at step {self.k}: safe state (zero "
+                             f"rate, hold ua {self.safe.hold_periods} periods, then decay at "
+                             f"{self.safe.decay_rate:g} V/s)")
+            self.publish_diagnostics()
+        self.safe_steps += 1
+        return safe_rate(self.plant.ua, self.safe.since_trip, self.safe, self.dt)
 
     # -- reporting -------------------------------------------------------------------------
     def rms(self) -> dict[str, list[float]]:
@@ -599,7 +641,8 @@ class BladeSimNode(LoopNode):
         on_time = (1.0 - self.deadline_misses / self.due_steps) if self.due_steps else None
         return {
             "node": "blade_sim", "mode": self.mode, "design": self.design.digest,
-            "steps": self.k, "open_loop": self.open_loop, "seed": int(self.values["seed"]),
+            "steps": self.k, "requested_steps": self.n_steps,
+            "open_loop": self.open_loop, "seed": int(self.values["seed"]),
             "delay_steps": self.d, "deadline_misses": self.deadline_misses,
             "due_steps": self.due_steps, "on_time_fraction": on_time,
             "late_commands": self.late_commands, "late_applied": self.late_applied,
@@ -613,24 +656,33 @@ class BladeSimNode(LoopNode):
             "on_time_by_delay": {str(d): self.command_age.fraction_below(d * self.dt * 1e9)
                                  for d in range(1, MAX_DELAY_STEPS + 1)
                                  } if self.command_age.n else None,
-            "clamp_count": self.plant.clamp_count, "rms_node": self.rms_node,
+            "clamp_count": self.plant.clamp_count, "slew_count": self.plant.slew_count,
+            "safe_trips": self.safe.trips, "safe_steps": self.safe_steps,
+            "safe_tripped": self.safe.tripped, "rms_node": self.rms_node,
             "rms": self.rms(), "rejected": dict(self.burst.counts),
             "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
             "error": self.error, "plant": self.kind, "structural_damping": self.zs,
             "stability": None if self.stability is None else self.stability.as_dict(),
             "predicted_rms": self._predicted,
             "recorded": None if self.recorder is None else self.recorder.counter_summary(),
-            **self.runtime_counters(),
+            **self.security_counters(), **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:
-        """(level 0 OK / 1 WARN / 2 ERROR, message): WARN on rejected commands, deadline misses."""
+        """(level 0 OK / 1 WARN / 2 ERROR, message): ERROR on a run error, hostile inputs
+        (unauthenticated, foreign writer or design) or in the safe state; WARN on other
+        rejected commands and deadline misses."""
         if self.error:
             return 2, self.error
+        hostile = self.security_status()
+        if hostile is not None:
+            return hostile[0], f"step {self.k}; {hostile[1]}"
+        if self.safe.tripped:
+            return 2, (f"SAFE STATE since step {self.k - self.safe.since_trip}: no fresh "
+                       f"command for > {self.safe.periods} periods")
         if self.started_at is None:
             return 0, f"waiting for {self.expected} subscribers / the lqr"
-        if self.burst.total:
-            return 1, f"step {self.k}; {self.burst.total} rejected commands"
-        if self.deadline_misses:
-            return 1, f"step {self.k}; {self.deadline_misses} deadline misses"
-        return 0, f"step {self.k}"
+        warnings = [f"{n} {what}" for n, what in ((self.burst.total, "rejected commands"),
+                                                   (self.deadline_misses, "deadline misses"))
+                    if n]
+        return (1 if warnings else 0), "; ".join([f"step {self.k}", *warnings])

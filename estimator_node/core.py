@@ -10,10 +10,13 @@ never waits for one — then updates with us_k.
   predict-only steps (counted) with the command that was due then (step m-1-d) if known —
   from earlier sensor messages or, in the fused controller, its own commands — else the
   nearest older one.
-- Malformed messages (wrong length, NaN/Inf in ``us`` or ``applied_ua_dot``, a step from
-  the past or a jump beyond ``max_step_jump``) are rejected, counted per reason and logged
-  once per burst by the node (:class:`LoopNode`); a message of another design stops the
-  node (design mismatch).
+- A gap beyond ``max_step_jump`` from the pinned writer whose stamps agree (the plant went
+  on while this node heard nothing: a cut link) restarts the filter at the new step
+  (``restarts``) instead of rejecting every later message.
+- Messages are admitted first by the node (:meth:`LoopNode.admit`: authentication, the
+  pinned writer, the design); malformed ones (wrong length, NaN/Inf in ``us`` or
+  ``applied_ua_dot``, a step from the past, a step ahead of its stamps) are rejected,
+  counted per reason and logged once per burst.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ class EstimatorCore:
         self.known: dict[int, FloatArray] = {}  # command index -> the rate applied / sent
         self.zero = np.zeros(self.n_act)
         self.last_k: int | None = None
+        self.last_stamp = 0  # ns, of step last_k
         self.x: FloatArray = self.kf.x
         self.estimates = 0
 
@@ -68,19 +72,18 @@ class EstimatorCore:
         return self.known[max(older)] if older else self.zero
 
     def repeats(self, msg: Any) -> bool:
-        """Whether ``msg`` repeats the step filtered last (the plant re-sends the step it
-        waits for; the caller answers with the same estimate), after the design check."""
-        if self.last_k is None or int(msg.k) != self.last_k:
-            return False
-        self.node.check_digest(msg.design, topics.SENSOR_VOLTAGES.name)
-        return True
+        """Whether admitted ``msg`` repeats the step filtered last (the plant re-sends the
+        step it waits for; the caller answers with the same estimate)."""
+        return self.last_k is not None and int(msg.k) == self.last_k
 
     def accept(self, msg: Any) -> int | None:
-        """Check sensor message ``msg`` and filter it: its step k, or None when rejected."""
+        """Check admitted sensor message ``msg`` (`LoopNode.admit`) and filter it: its step
+        k, or None when rejected. After a resynchronisation (a gap beyond
+        ``max_step_jump`` whose stamps agree) the filter restarts at k."""
         node = self.node
         k = int(msg.k)
         name = topics.SENSOR_VOLTAGES.name
-        us = node.accept_vector(name, msg.design, k, msg.us, self.n_s, "us")
+        us = node.accept_vector(name, k, msg.us, self.n_s, "us")
         if us is None:
             return None
         applied = int(msg.applied_k)
@@ -88,8 +91,14 @@ class EstimatorCore:
         if rate is None:
             node.burst.reject(reason, f"{name} k={k}: {detail}")
             return None
-        if not node.step_in_order(name, k, self.last_k):
+        order = node.step_in_order(name, msg, self.last_k, self.last_stamp)
+        if not order:
             return None
+        if order == "resync":
+            self.kf.restart()
+            self.known.clear()
+            self.last_k = None
+        self.last_stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         self.update(k, us, applied, rate)
         return k
 
@@ -113,7 +122,8 @@ class EstimatorCore:
     def counters(self) -> dict[str, Any]:
         """The filter's counters."""
         return {"estimates": self.estimates, "last_step": self.last_k,
-                "predict_only": self.kf.predict_only, "innovation_norm": self.kf.innovation_norm}
+                "predict_only": self.kf.predict_only, "restarts": self.kf.restarts,
+                "innovation_norm": self.kf.innovation_norm}
 
 
 class EstimatePublisher:
@@ -121,13 +131,13 @@ class EstimatePublisher:
     and published as bytes (no rclpy message object per step)."""
 
     def __init__(self, node: LoopNode) -> None:
-        from blade_node_base.wire import FlatCodec, pub_options
+        from blade_node_base.wire import pub_options
 
         spec = topics.MODAL_ESTIMATE
         cls = topics.message_class(spec.type_name)
         self.pub = node.create_publisher(cls, spec.name, topics.loop_qos(spec, node.mode),
                                          **pub_options())
-        self.codec = FlatCodec(spec.type_name)
+        self.codec = node.make_codec(spec)
         self.digest = node.design.digest
 
     def publish(self, k: int, stamp: Any, core: EstimatorCore) -> None:

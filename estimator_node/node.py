@@ -12,7 +12,6 @@ from __future__ import annotations
 from typing import Any
 
 from blade_node_base.node import HELD_MAX, LoopNode
-from blade_node_base.wire import FlatCodec, sub_options
 from blade_ros import topics
 from blade_ros.params import ParamSpec
 
@@ -35,10 +34,8 @@ class EstimatorNode(LoopNode):
         spec = topics.SENSOR_VOLTAGES
         self.core = EstimatorCore(self)
         self.out = EstimatePublisher(self)
-        self.codec = FlatCodec(spec.type_name)
-        self.create_subscription(topics.message_class(spec.type_name), spec.name,
-                                 self._on_sensor, topics.loop_qos(spec, self.mode), raw=True,
-                                 **sub_options())
+        self.in_codec = self.make_codec(spec)
+        self.input(spec, self._on_sensor)
         expected = int(self.values["expected_subscribers"])
         self.expected = 1 if expected < 0 else expected
         self.resent = 0  # estimates published again for a repeated sensor step
@@ -46,8 +43,8 @@ class EstimatorNode(LoopNode):
         self.dropped_before_start = 0  # sensor messages before every expected subscriber matched
         self._wait_timer: Any = self.create_timer(0.02, self._release, clock=self.steady)
 
-    def _on_sensor(self, data: bytes) -> None:
-        msg = self.decode(self.codec, topics.SENSOR_VOLTAGES.name, data)
+    def _on_sensor(self, data: bytes, info: dict[str, Any]) -> None:
+        msg = self.admit(self.in_codec, topics.SENSOR_VOLTAGES.name, data, info)
         if msg is None:
             return
         if self.expected:  # publish nothing before every expected subscriber matched
@@ -85,13 +82,17 @@ class EstimatorNode(LoopNode):
             "node": "estimator", "mode": self.mode, "design": self.design.digest,
             **self.core.counters(), "resent": self.resent,
             "dropped_before_start": self.dropped_before_start,
-            "rejected": dict(self.burst.counts), **self.runtime_counters(),
+            "rejected": dict(self.burst.counts), **self.security_counters(),
+            **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:
-        """(level 0 OK / 1 WARN / 2 ERROR, message): WARN on rejected messages or
-        predict-only steps."""
+        """(level 0 OK / 1 WARN / 2 ERROR, message): ERROR on unauthenticated, foreign-writer
+        or foreign-design messages; WARN on other rejections or predict-only steps."""
         last, bridged = self.core.last_k, self.core.kf.predict_only
+        hostile = self.security_status()
+        if hostile is not None:
+            return hostile[0], f"step {last}; {hostile[1]}"
         if self.burst.total or bridged:
             return 1, (f"step {last}; rejected {self.burst.total}, predict-only {bridged}")
         return 0, f"step {last}"

@@ -43,7 +43,7 @@ import numpy as np
 from blade_model.closed_loop import LqrController, StabilityMonitor, Watchdog
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import HELD_MAX, LoopNode
-from blade_node_base.wire import FlatCodec, header_with, pub_options, sub_options
+from blade_node_base.wire import header_with, pub_options
 from blade_ros import topics
 from blade_ros.params import ParamSpec
 
@@ -128,7 +128,7 @@ class LqrNode(LoopNode):
                                          **pub_options())
         self.core: Any = None
         self.est_out: Any = None
-        self.codec = FlatCodec(topics.ACTUATOR_COMMAND.type_name)
+        self.codec = self.make_codec(topics.ACTUATOR_COMMAND)
         if self.topology == "internal":
             from estimator_node.core import EstimatePublisher, EstimatorCore
 
@@ -139,10 +139,9 @@ class LqrNode(LoopNode):
         else:
             spec = topics.MODAL_ESTIMATE
             callback = self._on_estimate
-        self.in_codec = FlatCodec(spec.type_name)
-        self.in_sub = self.create_subscription(
-            topics.message_class(spec.type_name), spec.name, callback,
-            topics.loop_qos(spec, self.mode), raw=True, **sub_options())
+        self.in_codec = self.make_codec(spec)
+        self.in_topic = spec.name
+        self.in_sub = self.input(spec, callback)
         # Realtime watchdog: a timer of watchdog_periods periods, reset by every input, so
         # it costs no wake-up while inputs flow; when it fires, a timer of one period
         # decides step after step until inputs return.
@@ -159,6 +158,7 @@ class LqrNode(LoopNode):
         self._release_timer: Any = self.create_timer(0.02, self._release, clock=self.steady)
         self.last_command = b""
         self.last_est: int | None = None  # step of the newest estimate
+        self.last_est_stamp = 0  # its stamp (ns)
         self.last_est_at = 0.0  # steady time it arrived
         self.last_x: np.ndarray[Any, Any] | None = None
         self.decided = -1  # newest step a command was published for
@@ -176,35 +176,41 @@ class LqrNode(LoopNode):
         self.recover_steps: list[int] = []
 
     # -- inputs ----------------------------------------------------------------------------
-    def _on_sensor(self, data: bytes) -> None:
+    def _on_sensor(self, data: bytes, info: dict[str, Any]) -> None:
         """Fused controller: filter sensor step k, then decide command k."""
-        msg = self.decode(self.in_codec, topics.SENSOR_VOLTAGES.name, data)
+        msg = self.admit(self.in_codec, self.in_topic, data, info)
         if msg is None:
             return
         if self.core.repeats(msg):  # the plant asks again
             self._repeat(int(msg.k))
             return
+        restarts = self.core.kf.restarts
         k = self.core.accept(msg)
         if k is None:
             return
+        if self.core.kf.restarts != restarts:  # resynchronised after a long gap
+            self.ctl.history[:] = 0.0
         self._estimated(k, self.core.x, self.core.kf.innovation_norm, msg.header.stamp)
         if self.est_out.pub.get_subscription_count():  # after the command: off its path
             self.est_out.publish(k, msg.header.stamp, self.core)
 
-    def _on_estimate(self, data: bytes) -> None:
-        msg = self.decode(self.in_codec, topics.MODAL_ESTIMATE.name, data)
+    def _on_estimate(self, data: bytes, info: dict[str, Any]) -> None:
+        msg = self.admit(self.in_codec, self.in_topic, data, info)
         if msg is None:
             return
         k = int(msg.k)
-        x = self.accept_vector(topics.MODAL_ESTIMATE.name, msg.design, k, msg.x_hat,
-                               self.n_x, "x_hat")
+        x = self.accept_vector(self.in_topic, k, msg.x_hat, self.n_x, "x_hat")
         if x is None:
             return
         if k == self.last_est:  # repeated (the plant asked again)
             self._repeat(k)
             return
-        if not self.step_in_order("modal_estimate", k, self.last_est):
+        order = self.step_in_order(self.in_topic, msg, self.last_est, self.last_est_stamp)
+        if not order:
             return
+        if order == "resync":
+            self.ctl.history[:] = 0.0  # the commands in flight before the gap are long gone
+        self.last_est_stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         self._estimated(k, x, float(msg.innovation_norm), msg.header.stamp)
 
     def _repeat(self, k: int) -> None:
@@ -374,16 +380,21 @@ class LqrNode(LoopNode):
             "monitor_trip_step": self.monitor.trip_step,
             "monitor_max_ratio": self.monitor.max_ratio,
             "max_abs_ua": float(np.abs(self.ctl.ua).max()),
-            "rejected": dict(self.burst.counts), **self.runtime_counters(),
+            "rejected": dict(self.burst.counts), **self.security_counters(),
+            **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:
         """(level 0 OK / 1 WARN / 2 ERROR, message): ERROR while the stability monitor is
-        tripped, WARN while the watchdog is tripped or on rejected estimates."""
+        tripped or on unauthenticated, foreign-writer or foreign-design inputs; WARN while
+        the watchdog is tripped or on other rejected inputs."""
         if self.monitor.tripped:
             return 2, (f"STABILITY MONITOR tripped at step {self.monitor.trip_step}: sustained "
                        f"growth; safe state (zero rate / ua decay), step {self.decided}; set "
                        "monitor_reset:=true to re-arm")
+        hostile = self.security_status()
+        if hostile is not None:
+            return hostile[0], f"step {self.decided}; {hostile[1]}"
         if self.watchdog.tripped:
             return 1, (f"WATCHDOG: no fresh estimate since step {self.last_est}; "
                        f"commanding zero rate / ua decay (step {self.decided})")

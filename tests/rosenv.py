@@ -2,15 +2,22 @@
 
 Each test directory gets its own DDS domain range (derived from the pytest process id, so
 parallel runs on one machine do not see each other's topics); discovery stays on localhost;
-this venv is on the ament prefix path (the interfaces and `ros2 run` layout live there).
+this venv is on the ament prefix path (the interfaces and `ros2 run` layout live there);
+nodes the tests start by hand find a loop key of the test session in $BLADE_LOOP_KEY_FILE
+(`blade loop` and `run_in_process` make their own per run).
 """
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import sys
+import tempfile
 
 import pytest
+
+from blade_node_base.auth import KEY_ENV, write_key
 
 
 def configure(domain_base: int) -> str | None:
@@ -18,6 +25,10 @@ def configure(domain_base: int) -> str | None:
     and the msgs_schema interfaces import."""
     os.environ["ROS_DOMAIN_ID"] = str(domain_base + os.getpid() % 100)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if not os.environ.get(KEY_ENV):
+        directory = tempfile.mkdtemp(prefix="blade-test-key-")
+        atexit.register(shutil.rmtree, directory, ignore_errors=True)
+        os.environ[KEY_ENV] = str(write_key(os.path.join(directory, "loop.key")))
     prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     if sys.prefix not in prefixes:
         os.environ["AMENT_PREFIX_PATH"] = os.pathsep.join([sys.prefix, *prefixes])

@@ -10,3 +10,6 @@ float64[] ua
 # SHA-256 digest (hex) of the design the publishing node runs (blade content + design
 # parameters, blade_model.control.digest): every loop node refuses another design's messages.
 string design
+# Authentication tag: HMAC-SHA256 (hex) under the run's key of the topic name and every byte
+# of this message before this field (blade_node_base.auth); empty when authentication is off.
+string auth

@@ -71,24 +71,31 @@ def f64(values: Any) -> array.array[float]:
 
 
 class Saboteur:
-    """Publishes malformed messages (correct design digest) on the loop topics: wrong length,
-    NaN / Inf, and steps from the past, cycling through them on a wall-clock timer."""
+    """Publishes malformed messages (correct design digest) on the loop topics from its own
+    writers: wrong length, NaN / Inf, and steps from the past, cycling through them on a
+    wall-clock timer. With ``key`` (the run's) they carry valid authentication tags — an
+    insider, or a replay from another participant; without, none."""
 
     KINDS = ("wrong_length", "non_finite", "stale_step")
 
     def __init__(self, context: Any, digest: str, n_x: int, active: Callable[[], bool],
-                 period: float = 0.005) -> None:
+                 period: float = 0.005, key: bytes | None = None) -> None:
         from rclpy.clock import Clock
         from rclpy.clock_type import ClockType
         from rclpy.node import Node
 
+        from blade_node_base.auth import Authenticator
+        from blade_node_base.wire import FlatCodec
+
         self.node = Node("saboteur", context=context)
         self.digest = digest
         self.n_x = n_x
+        specs = (topics.SENSOR_VOLTAGES, topics.MODAL_ESTIMATE, topics.ACTUATOR_COMMAND)
         self.pubs = {s.name: self.node.create_publisher(topics.message_class(s.type_name),
                                                        s.name, topics.qos_profile(s.qos))
-                     for s in (topics.SENSOR_VOLTAGES, topics.MODAL_ESTIMATE,
-                               topics.ACTUATOR_COMMAND)}
+                     for s in specs}
+        self.codecs = {s.name: FlatCodec(s.type_name, None if key is None
+                                         else Authenticator(key, s.name)) for s in specs}
         self.sent: dict[tuple[str, str], int] = {}
         self.active = active
         self.i = 0
@@ -107,20 +114,16 @@ class Saboteur:
             values = values[:-1]
         elif kind == "non_finite":
             values[3] = float("nan") if self.i % 2 else float("inf")
-        cls = topics.message_class(topics.by_name(topic).type_name)
-        m = cls()
-        m.k = 0  # a step of the past once the loop runs (and never a future one)
-        m.design = self.digest
+        # k = 0: a step of the past once the loop runs (and never a future one)
+        fields: dict[str, Any] = {"header": {"stamp": {"sec": 0, "nanosec": 0}}, "k": 0,
+                                  "design": self.digest}
         if topic == "sensor_voltages":
-            m.us = f64(values)
-            m.applied_k = -1
-            m.applied_ua_dot = f64([0.0] * 24)
+            fields.update(us=values, applied_k=-1, applied_ua_dot=[0.0] * 24)
         elif topic == "modal_estimate":
-            m.x_hat = f64(values)
+            fields.update(x_hat=values, innovation_norm=0.0, covariance_trace=0.0)
         else:
-            m.ua_dot = f64(values)
-            m.ua = f64([0.0] * len(values))
-        self.pubs[topic].publish(m)
+            fields.update(ua_dot=values, ua=[0.0] * len(values))
+        self.pubs[topic].publish(self.codecs[topic].encode(fields))
         self.sent[(topic, kind)] = self.sent.get((topic, kind), 0) + 1
 
 

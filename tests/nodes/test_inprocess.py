@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from blade_bringup import LoopConfig, LoopSummary, run_in_process
+from blade_bringup import LoopConfig, LoopError, LoopSummary, run_in_process
 from blade_model.closed_loop import run_direct
 
 from ..rosenv import fifo_allowed
@@ -136,15 +136,20 @@ def test_closed_loop_lowers_node6_rms(design0: Path, paper_design: Path, plant: 
         assert r["Omega"] > 1.0
 
 
-def test_bad_input_is_rejected_and_the_loop_is_unaffected(
-        design0: Path, plant: Any, design0_loaded: Any) -> None:
-    """Wrong length, NaN/Inf and stale steps on sensor_voltages,
-    modal_estimate and actuator_command are rejected and counted by every node that reads
-    them, nothing crashes, and the loop's result is exactly the undisturbed one."""
+@pytest.mark.parametrize("keyed", [False, True], ids=["no-key", "run-key"])
+def test_hostile_writer_is_rejected_and_the_loop_is_unaffected(
+        design0: Path, plant: Any, design0_loaded: Any, tmp_path: Path, keyed: bool) -> None:
+    """Another participant publishes on sensor_voltages, modal_estimate and actuator_command
+    (the design's digest; wrong lengths, NaN/Inf, stale steps). Without the run key its
+    messages are rejected as unauthenticated and its writers banned; with the key (an
+    insider, a replay) as foreign writers (the legitimate ones are pinned). Nothing crashes,
+    and the loop's result is exactly the undisturbed one."""
     from blade_model.designfile import load_design
+    from blade_node_base.auth import read_key, write_key
 
     steps = 600
     holder: dict[str, Any] = {}
+    key_file = write_key(tmp_path / "loop.key")
 
     def probe(ctx: Any) -> Any:
         holder["probe"] = Probe(ctx)
@@ -153,16 +158,18 @@ def test_bad_input_is_rejected_and_the_loop_is_unaffected(
     def saboteur(ctx: Any) -> Any:
         import rclpy.node
 
-        def active() -> bool:
-            return len(holder["probe"].us) > 20
+        def active() -> bool:  # while the loop runs (afterwards its writers have left the
+            return 20 < len(holder["probe"].us) < steps - 10  # graph: a keyed writer repins)
 
         digest = load_design(design0).digest
-        holder["sab"] = Saboteur(ctx, digest, design0_loaded.Ad.shape[0], active)
+        holder["sab"] = Saboteur(ctx, digest, design0_loaded.Ad.shape[0], active,
+                                 key=read_key(key_file) if keyed else None)
         assert isinstance(holder["sab"].node, rclpy.node.Node)
         return holder["sab"].node
 
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=5,
-                     sim={"expected_subscribers": 2}, parameter_services=False)
+                     sim={"expected_subscribers": 2}, parameter_services=False,
+                     key_file=str(key_file))
     out = _run(cfg, probe, saboteur)
     sent = holder["sab"].sent
     assert sum(sent.values()) >= 27, sent
@@ -174,27 +181,78 @@ def test_bad_input_is_rejected_and_the_loop_is_unaffected(
     assert out.lqr is not None
     est, lqr, sim = out.estimator["rejected"], out.lqr["rejected"], out.sim["rejected"]
     print(f"\nrejected: estimator {est}, lqr {lqr}, blade_sim {sim}; sent {sent}")
-    for kind in ("wrong_length", "non_finite", "stale_step"):
-        assert est.get(kind, 0) > 0, est  # sensor_voltages and actuator_command
-        assert lqr.get(kind, 0) > 0, lqr  # modal_estimate (and stale sensor steps)
-        if kind != "stale_step":
-            assert sim.get(kind, 0) > 0, sim  # actuator_command
-    assert sim.get("stale_step", 0) > 0
+    for counts in (est, lqr, sim):
+        if keyed:
+            assert set(counts) == {"foreign_writer"}, counts
+        else:
+            assert counts.get("unauthenticated", 0) == 1, counts  # then banned
+            assert counts.get("banned_writer", 0) > 0, counts
+            assert set(counts) == {"unauthenticated", "banned_writer"}, counts
     assert out.estimator["predict_only"] == 0
+    verdict, reasons = out.verdict()
+    assert verdict == "DEGRADED"
+    assert any("another participant" in r for r in reasons), reasons
 
 
-def test_design_mismatch_is_refused(design0: Path) -> None:
-    """A plant computed for 500 Hz with estimator/lqr on the 1 kHz design: refused."""
-    from blade_node_base.errors import DesignMismatchError
+def test_malformed_input_from_the_pinned_writer_is_rejected(design0: Path) -> None:
+    """Authenticated messages of the pinned writer that are malformed (wrong length, NaN/Inf,
+    a stale step, a stamp that is not the step's sim time, another design): each rejected
+    with its reason; a good one after them is accepted."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
 
+    from estimator_node.node import EstimatorNode
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = EstimatorNode(ctx, parameter_overrides=[
+        Parameter("design_file", value=str(design0)),  # type: ignore[no-untyped-call]
+        Parameter("expected_subscribers", value=0)])  # type: ignore[no-untyped-call]
+    try:
+        codec = node.in_codec
+        gid = {"publisher_gid": bytes(16)}
+        digest = node.design.digest
+
+        def send(k: int, us: list[float], stamp_ns: int | None = None,
+                 design: str = digest) -> None:
+            t = round(k * node.design.dt * 1e9) if stamp_ns is None else stamp_ns
+            node._on_sensor(codec.encode({
+                "header": {"stamp": {"sec": t // 10**9, "nanosec": t % 10**9}}, "k": k,
+                "us": us, "applied_k": -1, "applied_ua_dot": [0.0] * 24, "design": design}),
+                gid)
+
+        good = [1e-3] * 24
+        send(0, good)
+        send(1, good[:-1])
+        send(1, [*good[:3], float("nan"), *good[4:]])
+        send(0, good)  # a repeat: answered, not rejected
+        send(1, good, stamp_ns=5)
+        send(1, good, design="0" * 64)
+        send(1, good)
+        counts = node.burst.counts
+        assert counts == {"wrong_length": 1, "non_finite": 1, "stamp_mismatch": 1,
+                          "foreign_design": 1}, counts
+        assert node.core.last_k == 1
+        assert node.core.estimates == 2
+        assert node.status()[0] == 2  # foreign design: ERROR on diagnostics
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+def test_design_mismatch_never_closes_the_loop(design0: Path) -> None:
+    """A plant computed for 500 Hz with estimator/lqr on the 1 kHz design: its messages are
+    rejected (no node stops on what a peer sends), the loop never closes, and the run's
+    error says why."""
     cfg = LoopConfig(str(design0), duration=0.05, parameter_services=False)
-    cfg.sim = {"design_file": "", "blade": "atr", "rate_hz": 500.0}
-    with pytest.raises(DesignMismatchError) as info:
+    cfg.sim = {"design_file": "", "blade": "atr", "rate_hz": 500.0, "step_timeout": 2.0}
+    with pytest.raises(LoopError) as info:
         _run(cfg)
     text = str(info.value)
     print(f"\n{text}")
-    assert "refusing sensor_voltages messages of design" in text
-    assert "1000 Hz" in text
+    assert "no actuator command for step 0" in text
+    assert "foreign_design" in text
 
 
 def test_realtime_mode_counts_deadlines_and_latency(design_d1: Path) -> None:

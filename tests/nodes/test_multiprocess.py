@@ -80,8 +80,11 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
         assert res.returncode == 0, res.stderr
         summary = json.loads(res.stdout)
         print(f"\nrun {i} ({topology}): {time.monotonic() - t0:.1f} s wall, summary {summary}")
-        assert set(summary) == {"steps", "deadline_misses", "latency_us", "rms_node6",
-                                "predicted_rms_node6", "verdict", "reasons"}
+        assert set(summary) == {"steps", "requested_steps", "deadline_misses",
+                                "on_time_fraction", "realtime_factor", "latency_us",
+                                "rms_node6", "predicted_rms_node6", "counters", "verdict",
+                                "reasons"}
+        assert summary["requested_steps"] == steps
         assert set(summary["latency_us"]) == {"p50", "p99", "p99.9", "max"}
         for key in ("rms_node6", "predicted_rms_node6"):
             assert {k: len(v) for k, v in summary[key].items()} == {

@@ -1,0 +1,149 @@
+"""Who may feed the loop: per-run message authentication and writer pinning.
+
+The Fast DDS of this platform has no DDS Security (no SROS2), and the loop messages are
+readable by every participant of the domain, digest included. So the loop protects itself:
+
+- **Message authentication.** Every run has a secret key (32 random bytes, a file of hex
+  readable by its owner only — `write_key`; ``blade loop`` creates one per run, ``ros2 run``
+  nodes get its path as the parameter ``auth_key_file`` or the environment variable
+  `KEY_ENV`). Every loop message (``sensor_voltages``, ``modal_estimate``,
+  ``actuator_command``) ends with the field ``auth``: HMAC-SHA256 (hex) of the topic name
+  and the message's serialized bytes before that field — header stamp, step k, every value
+  and the design digest. A message without a valid tag is rejected (``unauthenticated``);
+  altering any byte invalidates it; an old message replayed is rejected by the step checks
+  (stale, or a step already applied), and a recording replayed into a later run by the key.
+- **Writer pinning** (`WriterPin`): each loop subscriber pins the publisher GID of the first
+  authenticated message on its topic and rejects every other writer (``foreign_writer``) —
+  a replay of captured messages from another participant, or a second node with the key.
+  The pin moves only when the pinned writer has left the graph (a restarted node), and says
+  so. A writer whose messages fail authentication is banned for the run: its later messages
+  are dropped by a set lookup before they are decoded (``banned_writer``), so a flood costs
+  little (the pinned GID is never banned: a spoofed GID must not lock the real writer out).
+
+``bench/bench_auth.py`` prints the cost per step (sign + verify + pin) and the lockstep
+throughput with and without authentication.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import os
+import secrets
+import stat
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from .errors import NodeConfigError
+
+__all__ = ["KEY_BYTES", "KEY_ENV", "Authenticator", "WriterPin", "read_key", "write_key"]
+
+#: Environment variable naming the key file (when the parameter ``auth_key_file`` is empty).
+KEY_ENV = "BLADE_LOOP_KEY_FILE"
+#: Bytes of key.
+KEY_BYTES = 32
+_TAG_HEX = 2 * hashlib.sha256().digest_size
+
+
+def write_key(path: str | os.PathLike[str]) -> Path:
+    """Create a new key file at ``path`` (mode 0600, created exclusively: an existing file is
+    never overwritten); returns its path.
+
+    Raises:
+        FileExistsError: ``path`` exists.
+    """
+    out = Path(path)
+    fd = os.open(out, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(secrets.token_hex(KEY_BYTES) + "\n")
+    return out
+
+
+def read_key(path: str | os.PathLike[str]) -> bytes:
+    """The key in file ``path``.
+
+    Raises:
+        NodeConfigError: the file is missing, readable by others than its owner, or not
+            `KEY_BYTES` bytes of hex (the message names the file and what was expected).
+    """
+    p = Path(path)
+    try:
+        st = p.stat()
+        text = p.read_text().strip()
+    except OSError as exc:
+        msg = f"loop key {p}: {exc.strerror or exc}"
+        raise NodeConfigError(msg) from None
+    if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
+        msg = (f"loop key {p}: mode {stat.S_IMODE(st.st_mode):04o}, must be readable by its "
+               f"owner only (chmod 600 {p})")
+        raise NodeConfigError(msg)
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        key = b""
+    if len(key) != KEY_BYTES:
+        msg = f"loop key {p}: expected {2 * KEY_BYTES} hex characters (`blade keygen FILE`)"
+        raise NodeConfigError(msg)
+    return key
+
+
+class Authenticator:
+    """HMAC-SHA256 tags of one topic's messages under one run key."""
+
+    def __init__(self, key: bytes, topic: str) -> None:
+        if len(key) != KEY_BYTES:
+            msg = f"key of {len(key)} bytes, expected {KEY_BYTES}"
+            raise ValueError(msg)
+        self._key = key
+        self._topic = topic.encode() + b"\0"
+
+    def tag(self, signed: bytes) -> str:
+        """The tag (hex) of a message whose bytes before its ``auth`` field are ``signed``."""
+        return hmac.digest(self._key, self._topic + signed, "sha256").hex()
+
+    def valid(self, signed: bytes, tag: str) -> bool:
+        """Whether ``tag`` is the tag of ``signed`` (constant-time comparison)."""
+        return len(tag) == _TAG_HEX and hmac.compare_digest(self.tag(signed), tag)
+
+
+class WriterPin:
+    """The pinned writer of one input topic (see the module docstring).
+
+    Args:
+        writers: the GIDs of the topic's publishers in the graph now (called at most every
+            ``refresh`` seconds, only when another writer's authenticated message arrives).
+    """
+
+    def __init__(self, writers: Callable[[], set[bytes]], refresh: float = 0.5) -> None:
+        self.pinned: bytes | None = None
+        self.repins = 0
+        self.banned: set[bytes] = set()
+        self._writers = writers
+        self._refresh = refresh
+        self._seen: set[bytes] = set()
+        self._seen_at = -1e9
+
+    def ban(self, gid: bytes | None) -> None:
+        """Ban ``gid`` (its message failed authentication) unless it is the pinned one."""
+        if gid is not None and gid != self.pinned:
+            self.banned.add(gid)
+
+    def admit(self, gid: bytes) -> str:
+        """"" when an authenticated message of ``gid`` may pass (pinning the first writer,
+        or moving the pin when the pinned writer has left the graph: ``"repinned"``);
+        ``"foreign_writer"`` when another writer is pinned and still present."""
+        if gid == self.pinned:
+            return ""
+        if self.pinned is None:
+            self.pinned = gid
+            return ""
+        now = time.monotonic()
+        if now - self._seen_at > self._refresh or self.pinned not in self._seen:
+            self._seen, self._seen_at = self._writers(), now
+        if self.pinned in self._seen:
+            return "foreign_writer"
+        self.pinned = gid
+        self.repins += 1
+        self.banned.discard(gid)
+        return "repinned"
