@@ -141,8 +141,9 @@ class LoopNode(Node):
               ) -> Any:
         """The message in ``data`` if it may enter the loop, else None (rejected, counted per
         reason, logged once per burst): in this order — a banned writer (dropped before
-        decoding), undecodable bytes, a missing or wrong authentication tag (the writer is
-        banned), another writer than the pinned one, another design."""
+        decoding), undecodable bytes or a missing or wrong authentication tag (the writer is
+        banned, unless it is the pinned one), another writer than the pinned one, another
+        design."""
         gid = info.get("publisher_gid")
         pin = self.pins[topic]
         if gid is not None and gid in pin.banned:
@@ -151,6 +152,7 @@ class LoopNode(Node):
             return None
         msg = self.decode(codec, topic, data)
         if msg is None:
+            pin.ban(gid)
             return None
         if not codec.authentic(data, msg):
             self.burst.reject("unauthenticated", f"{topic} k={msg.k}: no valid "

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import struct
 import time
 from typing import Any
 
@@ -65,7 +66,8 @@ def main() -> int:
         data = codec.encode({"header": header(k), "k": k, "ua_dot": [rate] * 24,
                              "ua": [0.0] * 24, "design": digest})
         if codec.auth is None:  # a made-up tag in place of the empty one
-            data = data[:-65] + b"f" * 64 + b"\0"
+            tag = b"f" * 64 + b"\0"
+            data = data[:-5] + struct.pack("<I", len(tag)) + tag
         return data
 
     def on_sensor(data: bytes) -> None:
