@@ -21,6 +21,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -44,6 +45,8 @@ __all__ = ["child_environment", "run_processes"]
 _MODULES = {"blade_sim": "blade_sim_node.main", "estimator": "estimator_node.main",
             "lqr": "lqr_node.main"}
 _PR_SET_PDEATHSIG = 1
+_WORKDIR_PREFIX = "blade-loop-"
+_OWNER_FILE = "owner.pid"  # the pid of the run that owns a private directory
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
@@ -124,6 +127,22 @@ def _start(name: str, cmd: list[str], workdir: Path, cfg: LoopConfig,
     return _Child(name, proc, log)
 
 
+def _remove_stale_workdirs() -> None:
+    """Remove the private directories of earlier runs whose process is gone (a SIGKILLed
+    ``blade loop`` cannot remove its own; its nodes die with it, PR_SET_PDEATHSIG)."""
+    for d in Path(tempfile.gettempdir()).glob(_WORKDIR_PREFIX + "*"):
+        try:
+            pid = int((d / _OWNER_FILE).read_text())
+        except (OSError, ValueError):
+            continue  # not ours, or being created
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except PermissionError:
+            continue  # alive, another user's
+
+
 def _stop(children: list[_Child], grace: float) -> None:
     for c in children:
         if c.proc.poll() is None:
@@ -150,7 +169,9 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
         LoopError: a node failed (its exit code and the end of its log), or the timeout.
     """
     if workdir is None:
-        with tempfile.TemporaryDirectory(prefix="blade-loop-") as tmp:
+        _remove_stale_workdirs()
+        with tempfile.TemporaryDirectory(prefix=_WORKDIR_PREFIX) as tmp:
+            (Path(tmp) / _OWNER_FILE).write_text(f"{os.getpid()}\n")
             return run_processes(cfg, tmp)
     wd = Path(workdir)
     if cfg.key_file is None:  # the run's own key, in the run's private directory

@@ -71,6 +71,25 @@ def test_voltage_clamp_is_exact_and_counted(plant: Plant) -> None:
     assert sim.clamp_count == 24
 
 
+def test_plant_slew_limit_applies_whatever_the_sender(plant: Plant) -> None:
+    """The amplifiers' slew limit at the plant (1e6 V/s, 1 ms periods): 0 -> +1500 V in one
+    step becomes +1000 V; +1000 -> -1500 V becomes 0 V; each limited channel-step counted,
+    before the voltage clamp (which then has nothing to do)."""
+    sim = SimulatedLinearPlant(plant, 1e-3, 0.0, QUIET, seed=0)
+    sim.rate_max = 1e6
+    sim.advance(np.full(24, 1.5e6), np.zeros((12, 6)))  # asks for +1500 V in 1 ms
+    np.testing.assert_allclose(sim.ua, 1000.0)
+    assert sim.slew_count == 24
+    applied = sim.advance(np.full(24, -2.5e6), np.zeros((12, 6)))  # asks for -1500 V
+    np.testing.assert_allclose(applied, -1e6)
+    np.testing.assert_allclose(sim.ua, 0.0, atol=1e-9)
+    assert sim.slew_count == 48
+    assert sim.clamp_count == 0
+    sim.advance(np.full(24, 5e5), np.zeros((12, 6)))  # within the limit: untouched
+    np.testing.assert_allclose(sim.ua, 500.0)
+    assert sim.slew_count == 48
+
+
 def test_controller_limits_and_watchdog() -> None:
     k = np.eye(2)
     ctl = LqrController(k, 1e-3, v_max=10.0, rate_max=5000.0)

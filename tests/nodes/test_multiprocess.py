@@ -10,6 +10,7 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -294,6 +295,9 @@ def test_node_crash_stops_the_loop_and_sigkill_leaves_no_orphans(
         wait_until(lambda: len(_children(loop.pid)) == 3, 60, "the node processes")
         kids = _children(loop.pid)
         time.sleep(1.0)
+        workdirs = [d for d in Path(tempfile.gettempdir()).glob("blade-loop-*")
+                    if (d / "owner.pid").is_file()
+                    and (d / "owner.pid").read_text().strip() == str(loop.pid)]
         loop.kill()
         loop.wait()
         wait_until(lambda: not [k for k in kids if _alive(k)], 30, "the orphans to exit")
@@ -302,6 +306,15 @@ def test_node_crash_stops_the_loop_and_sigkill_leaves_no_orphans(
             if _alive(k):
                 os.kill(k, signal.SIGKILL)
     assert n0 >= 100
+    # its private directory (key, logs) is left behind by the SIGKILL; the next run's
+    # start removes it (its owner is dead)
+    assert len(workdirs) == 1
+    assert workdirs[0].is_dir()
+    res = subprocess.run([BLADE, "loop", "--duration", "0.05", "--design", str(design0),
+                          "--open-loop"], capture_output=True, text=True, timeout=300,
+                         check=False)
+    assert res.returncode == 0, res.stderr
+    assert not workdirs[0].exists()
 
 
 def _executable(package: str, name: str) -> Path:
@@ -332,6 +345,43 @@ def test_ros2_run_executables_take_ros_args_and_report_bad_parameters(tmp_path: 
     assert "missing.npz: no such design file" in errs["blade_sim"]
     assert "parameter mode='fast'" in errs["estimator"]
     assert "parameter omega=[1.0, 2.0]" in errs["lqr"]
+
+
+@pytest.mark.multiprocess
+def test_stalled_controller_makes_the_plant_safe_and_the_run_degraded(design_d1: Path) -> None:
+    """Realtime three-node run; the LQR process is stopped (SIGSTOP) for 0.5 s mid-run: the
+    plant applies its own safe state after command_timeout_periods, the deadline misses and
+    the LQR's watchdog are counted, `blade loop` exits 5 with a DEGRADED verdict naming
+    them, and the counters are in --json."""
+    loop = subprocess.Popen([BLADE, "loop", "--mode", "realtime", "--duration", "4",
+                             "--topology", "three-node", "--design", str(design_d1),
+                             "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        wait_until(lambda: len(_children(loop.pid)) == 3, 60, "the node processes")
+        names = {k: Path(f"/proc/{k}/cmdline").read_text() for k in _children(loop.pid)}
+        lqr = next(k for k, c in names.items() if "lqr_node.main" in c)
+        time.sleep(3.0)  # start-up, then about a second of the run
+        os.kill(lqr, signal.SIGSTOP)
+        time.sleep(0.5)
+        os.kill(lqr, signal.SIGCONT)
+        out, err = loop.communicate(timeout=120)
+    finally:
+        if loop.poll() is None:
+            loop.kill()
+    assert loop.returncode == 5, err
+    summary = json.loads(out)
+    c = summary["counters"]
+    print(f"\nstalled lqr: on time {summary['on_time_fraction']}, counters {c}, reasons "
+          f"{summary['reasons']}")
+    assert summary["verdict"] == "DEGRADED"
+    assert summary["steps"] == summary["requested_steps"] == 4000
+    assert c["safe_trips"] >= 1
+    assert summary["deadline_misses"] >= 300  # about 0.5 s of 1 kHz steps
+    assert summary["on_time_fraction"] < 0.99
+    text = " ".join(summary["reasons"])
+    assert "safe state" in text
+    assert "on time" in text
 
 
 @pytest.mark.multiprocess
