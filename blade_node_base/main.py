@@ -10,6 +10,7 @@ node: messages it cannot accept are rejected and counted.
 from __future__ import annotations
 
 import gc
+import os
 import sys
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
@@ -47,8 +48,15 @@ def run_main(name: str, factory: Callable[[Context], Any],
 
     ``$BLADE_RT_PRIORITY`` (`blade_ros.rtsched`) > 0 runs every thread of the process under
     SCHED_FIFO at that priority, set before rclpy starts its DDS threads (they inherit it).
+
+    Discovery stays on this host unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set (SUBNET
+    for a multi-host loop, or OFF with ``ROS_STATIC_PEERS``): a node started by hand does not
+    announce itself to the whole LAN by default.
     """
     from blade_ros.rtsched import SchedulingError, realtime_priority
+
+    if not os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE"):
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
     try:
         with realtime_priority():
