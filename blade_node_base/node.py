@@ -121,9 +121,14 @@ class LoopNode(Node):
         publisher's GID (`blade_ros.sourcetake`); its writer is pinned by `admit`."""
         from blade_ros import topics
         from blade_ros.executor import POLL_ONLY
-        from blade_ros.sourcetake import WITH_SOURCE
+        from blade_ros.sourcetake import WITH_SOURCE, available
 
         from .wire import sub_options
+
+        why = available()
+        if why and not self.pins:
+            self.log.warning(f"publisher GIDs unavailable ({why}): inputs cannot be pinned to "
+                             "their writer (counted as unpinned); authentication still holds")
 
         sub = self.create_subscription(
             topics.message_class(spec.type_name), spec.name, callback,

@@ -54,7 +54,7 @@ class FlatCodec:
         from blade_ros.msgdefs import full_definition
 
         definition = full_definition(type_name)
-        enc, dec = flat_encoder(definition), flat_decoder(definition)
+        enc, dec = flat_encoder(definition), flat_decoder(definition, tail=True)
         if enc is None or dec is None:
             msg = f"{type_name}: not a flat-layout message"
             raise ValueError(msg)

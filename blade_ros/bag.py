@@ -232,7 +232,7 @@ class BagWriter:
                 if item:
                     self._write(*item)
                 else:
-                    self._io(self._writer.flush)
+                    self._flush_now()
             except RecorderError:
                 pass  # kept in self._failed: the next call raises it
             finally:
@@ -386,12 +386,26 @@ class BagWriter:
         self._io(self._file.flush)
 
     def flush(self) -> None:
-        """Close the chunk in progress and push it to the OS (bounds what a SIGKILL loses);
-        background mode: queued behind the messages."""
+        """Close the chunk in progress, write it with its message indexes, and flush the Python
+        file object to the OS (background mode: queued behind the messages).
+
+        This bounds what a SIGKILL of the writing process loses to the messages written since
+        the last flush: once flushed, the bytes are in the kernel's page cache, which outlives
+        the process. There is deliberately no fsync: it would only protect against a kernel
+        crash or power loss (the kernel writes dirty pages back within seconds anyway), at
+        the cost of a disk round trip per flush.
+
+        Raises:
+            RecorderError: Writing failed (or had failed before).
+        """
         if self._queue is not None:
             self._enqueue(())
             return
-        self._io(self._writer.flush)
+        self._flush_now()
+
+    def _flush_now(self) -> None:
+        self._io(self._writer.flush)  # mcap: ends the chunk, writes it, flushes the stream
+        self._io(self._file.flush)  # explicit, whatever the mcap version does
 
     def close(self, custom_data: dict[str, str] | None = None) -> None:
         """Write the ``rosbag2`` metadata record and the summary, then close the file.
@@ -468,8 +482,8 @@ def write_loop_series(
 
     For recordings that no ROS graph produced (direct-call loop runs, synthetic data, tests):
     step k is published at sim time k·dt (header stamp, log and publish time); the messages
-    are encoded by `blade_ros.cdr.flat_encoder` from the installed definitions. The file is
-    replaced if it exists.
+    are encoded by `blade_ros.cdr.flat_encoder` from the installed definitions (string fields
+    empty: no design digest, no authentication tag). The file is replaced if it exists.
 
     Args:
         path: Output file.
@@ -493,16 +507,26 @@ def write_loop_series(
     import numpy as np
 
     from blade_ros import topics
-    from blade_ros.cdr import flat_encoder
+    from blade_ros.cdr import flat_encoder, flat_fields
 
     series = {"SensorVoltages": us, "Disturbance": w, "ActuatorCommand": ua,
               "PlantState": node_states}
     defs = loop_definitions()
-    enc: dict[str, Any] = {name: flat_encoder(d) for name, d in defs.items()}
-    odd = [name for name, e in enc.items() if e is None]
+    flat = {name: flat_encoder(d) for name, d in defs.items()}
+    odd = [name for name, e in flat.items() if e is None]
     if odd:
         msg = f"installed definitions of {', '.join(odd)} do not have the flat layout"
         raise ValueError(msg)
+
+    def blank_strings(name: str) -> Any:
+        """The encoder of ``name`` with its string fields empty unless given (``design``;
+        ``auth``: no authentication outside a ROS graph)."""
+        encode = flat[name]
+        assert encode is not None
+        blanks = {f: "" for t, f in flat_fields(defs[name]) or [] if t == "string"}
+        return lambda m: encode({**blanks, **m})
+
+    enc: dict[str, Any] = {name: blank_strings(name) for name in defs}
     out = BagWriter(Path(path), overwrite=True, library=library)
     qos = [topics.qos_settings(topics.QosKind.LOOP)]
     try:

@@ -109,13 +109,14 @@ def _align(pos: int, n: int) -> int:
     return 4 + ((pos - 4 + n - 1) & ~(n - 1))
 
 
-def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
+def flat_decoder(definition: str, *, tail: bool = False
+                 ) -> Callable[[bytes], SimpleNamespace] | None:
     """A vectorized decoder of a flat-layout message (see `flat_fields`), else None.
 
     The decoded value has attribute access like mcap_ros2's (``msg.header.stamp.sec``,
-    ``msg.k``, ``msg.us``); arrays are read-only numpy views of the bytes; ``msg._tail`` is
-    the offset of the last field (its alignment included in what precedes it: the bytes a
-    trailing ``auth`` tag covers, `blade_node_base.auth`). The decoder
+    ``msg.k``, ``msg.us``); arrays are read-only numpy views of the bytes. With ``tail``,
+    ``msg._tail`` is the offset of the last field (its alignment included in what precedes
+    it: the bytes a trailing ``auth`` tag covers, `blade_node_base.auth`). The decoder
     raises `CdrError` (a ValueError) for bytes that are not little-endian plain CDR of the
     layout (truncated, corrupt, another type) — a reader then falls back to mcap_ros2, a
     node rejects the message.
@@ -124,6 +125,7 @@ def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
     rest = flat_fields(definition)
     if rest is None:
         return None
+    keep_tail = tail
 
     def decode(data: bytes) -> SimpleNamespace:
         try:
@@ -140,15 +142,15 @@ def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
         (k,) = struct.unpack_from("<Q", data, pos)
         pos += 8
         vals: dict[str, Any] = {}
-        tail = pos
+        last = pos
         for typ, name in rest:
             if typ in _SCALAR:
                 fmt, size = _SCALAR[typ]
-                pos = tail = _align(pos, size)
+                pos = last = _align(pos, size)
                 (vals[name],) = struct.unpack_from(fmt, data, pos)
                 pos += size
             elif typ == "string":
-                pos = tail = _align(pos, 4)
+                pos = last = _align(pos, 4)
                 (n,) = struct.unpack_from("<I", data, pos)
                 if n < 1 or pos + 4 + n > len(data):
                     msg = f"string field {name}: length {n} does not fit the message"
@@ -157,7 +159,7 @@ def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
                 pos += 4 + n
             else:
                 dtype, size = _ARRAY[typ]
-                pos = tail = _align(pos, 4)
+                pos = last = _align(pos, 4)
                 (count,) = struct.unpack_from("<I", data, pos)
                 pos += 4
                 if count:
@@ -166,8 +168,10 @@ def flat_decoder(definition: str) -> Callable[[bytes], SimpleNamespace] | None:
                 pos += size * count
         stamp = SimpleNamespace(sec=sec, nanosec=nanosec)
         frame = data[16:15 + slen].decode() if slen else ""
+        if keep_tail:
+            vals["_tail"] = last
         return SimpleNamespace(header=SimpleNamespace(stamp=stamp, frame_id=frame), k=k,
-                               _tail=tail, **vals)
+                               **vals)
 
     return decode
 

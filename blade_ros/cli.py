@@ -35,7 +35,8 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--chunk-size", type=int, default=None, metavar="BYTES",
                         help="uncompressed chunk size (default 786432)")
     parser.add_argument("--flush-period", type=float, default=None, metavar="S",
-                        help="close and flush the open chunk every S seconds (default 1.0)")
+                        help="close and flush the open chunk every S seconds: a SIGKILL loses "
+                             "at most the last S seconds of messages (default 0.1)")
     parser.add_argument("--meta", action="append", default=None, metavar="KEY=VALUE",
                         help="run metadata stored in the file (repeatable)")
     parser.add_argument("--attach", action="append", default=None, metavar="FILE",
@@ -46,7 +47,8 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-node-parameters", action="store_true",
                         help="do not store the other nodes' parameters at the end")
     parser.add_argument("--recover", type=Path, default=None, metavar="FILE.mcap",
-                        help="repair a recording whose recorder was killed, then exit")
+                        help="rewrite a recording whose recorder was killed as a complete "
+                             "file (default -o: FILE.recovered.mcap), then exit")
     parser.add_argument("--ros-args", nargs=argparse.REMAINDER, default=[],
                         help="ROS arguments (-p name:=value, -r from:=to, --params-file F)")
 
@@ -78,6 +80,12 @@ def record_command(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
+    """``blade record --recover FILE [-o OUT] [--force]``: `blade_ros.mcap_read.recover`.
+
+    The output is a complete rosbag2-layout MCAP (summary, indexes, footer) that rosbags,
+    mcap_ros2 and ``mcap info`` open; keep the ``.mcap`` suffix (rosbags picks its storage
+    reader by it).
+    """
     from blade_ros.errors import BladeRosError
     from blade_ros.mcap_read import recover
 
@@ -89,7 +97,8 @@ def _recover(args: argparse.Namespace) -> int:
         print(f"blade record --recover: {exc}", file=sys.stderr)
         return 1
     total = sum(counts.values())
-    print(f"blade record --recover: wrote {total} messages ({counts}) to {dst}", file=sys.stderr)
+    print(f"blade record --recover: wrote {total} messages ({counts}) to {dst}, a complete "
+          "file", file=sys.stderr)
     return 0
 
 

@@ -8,10 +8,14 @@ ROS installation is needed: decoding uses ``mcap_ros2`` (its public ``DecoderFac
 A complete file (with a summary) is read through its indexes (``mcap.reader.SeekingReader``):
 topics from the summary, messages chunk by chunk, metadata and attachments by their index.
 
-A file whose writer was killed (SIGKILL, power loss) has no summary; `Recording` then reads it
-as a stream and stops at the first incomplete record, so every completed chunk is returned
-(`Recording.complete` is False and `Recording.truncation` says where reading stopped).
-`recover` rewrites such a file as a complete one.
+A file whose writer was killed (SIGKILL, power loss) has no summary and no footer; `Recording`
+then reads it as a stream and stops at the first incomplete record, so every completed chunk
+is returned (`Recording.complete` is False and `Recording.truncation` says where reading
+stopped). Opening such a file logs one warning, `Recording.recover_hint`, naming the file and
+the fix: ``blade record --recover FILE`` (`recover`) rewrites it as a complete one, which the
+indexed readers need (rosbags, mcap_ros2, ``mcap info``: "File end magic is invalid"). Every
+error this module raises about an incomplete file names the file; those the rewrite cures
+say so with that command.
 
 Example (offline analysis)::
 
@@ -25,7 +29,9 @@ This module and `blade_ros.bag` are the only ones that open MCAP files.
 from __future__ import annotations
 
 import json
+import logging
 import re
+import shlex
 import struct
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -46,7 +52,17 @@ from blade_ros.errors import McapReadError
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["RecordedMessage", "RecordedTopic", "Recording", "recover"]
+__all__ = ["RecordedMessage", "RecordedTopic", "Recording", "recover", "recover_command"]
+
+_log = logging.getLogger(__name__)
+#: The 8 bytes an MCAP file starts and (once finished) ends with.
+_MAGIC = b"\x89MCAP0\r\n"
+_READ_ERRORS = (McapError, EOFError, ValueError, struct.error)
+
+
+def recover_command(path: str | Path) -> str:
+    """The command that rewrites recording ``path`` as a complete file (shell-quoted)."""
+    return f"blade record --recover {shlex.quote(str(path))}"
 
 
 @dataclass(frozen=True)
@@ -94,37 +110,78 @@ class Recording:
 
     Args:
         path: The ``.mcap`` file.
+        quiet: Do not log `recover_hint` when the file is incomplete (`recover` itself).
+
+    Attributes:
+        path: The file.
+        complete: Whether it has a readable summary (False: read as a stream, see
+            `truncation`).
+        truncation: Why the file is incomplete and, once read, where reading stopped (None
+            for a complete file).
 
     Raises:
-        McapReadError: The file does not exist, is not MCAP, or has no ``ros2`` profile.
+        McapReadError: The file does not exist, is empty, not MCAP, cut inside its header, or
+            has no ``ros2`` profile.
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, quiet: bool = False) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             msg = f"recording {self.path} does not exist or is not a file"
             raise McapReadError(msg)
         self.truncation: str | None = None
         with self.path.open("rb") as f:
+            head = f.read(len(_MAGIC))
+            size = f.seek(0, 2)
+            f.seek(max(0, size - len(_MAGIC)))
+            finished = size >= 2 * len(_MAGIC) and f.read() == _MAGIC
+            f.seek(0)
+            if not head:
+                msg = (f"{self.path} is empty: its writer stopped before the MCAP header "
+                       "(nothing to recover)")
+                raise McapReadError(msg)
+            if not _MAGIC.startswith(head):
+                msg = f"{self.path} is not an MCAP file (it does not start with the MCAP magic)"
+                raise McapReadError(msg)
             try:
                 reader = SeekingReader(f)
                 header = reader.get_header()
-            except McapError as exc:
-                msg = f"{self.path} is not an MCAP file ({exc})"
+            except _READ_ERRORS as exc:
+                if finished:
+                    msg = f"{self.path} is not an MCAP file ({type(exc).__name__}: {exc})"
+                else:
+                    msg = (f"{self.path} ends inside its MCAP header: its writer was killed "
+                           "as it started (nothing to recover)")
                 raise McapReadError(msg) from None
             if header.profile != "ros2":
                 msg = f"{self.path} has MCAP profile {header.profile!r}, expected 'ros2'"
                 raise McapReadError(msg)
-            try:
-                summary = reader.get_summary()
-            except (McapError, EOFError, ValueError, struct.error) as exc:
-                summary = None
-                self.truncation = f"no readable summary ({type(exc).__name__}: {exc})"
+            summary = None
+            if not finished:
+                self.truncation = "no footer: its writer was killed or did not finish"
+            else:
+                try:
+                    summary = reader.get_summary()
+                except _READ_ERRORS as exc:
+                    self.truncation = f"no readable summary ({type(exc).__name__}: {exc})"
         self.complete = summary is not None
         self._summary = summary
         if summary is None and self.truncation is None:
             self.truncation = "no summary section"
+        self._missing = self.truncation  # what the file lacks (truncation adds where it ends)
         self._topics: dict[str, RecordedTopic] | None = None
+        if not self.complete and not quiet:
+            _log.warning("%s", self.recover_hint)
+
+    @property
+    def recover_hint(self) -> str | None:
+        """One line for an incomplete file: the file, what is missing, and the command that
+        rewrites it as a complete one (`recover_command`); None for a complete file."""
+        if self.complete:
+            return None
+        return (f"{self.path} is incomplete ({self.truncation}); run "
+                f"`{recover_command(self.path)}` to rewrite it as a complete file (rosbags and "
+                "other indexed readers need one; blade_ros reads its completed chunks)")
 
     def _records(self) -> Iterator[Any]:
         """Every record in file order; stops quietly at a truncated tail (noted in truncation)."""
@@ -136,12 +193,13 @@ class Recording:
                     record = next(it)
                 except StopIteration:
                     return
-                except (McapError, EOFError, ValueError, struct.error) as exc:
+                except _READ_ERRORS as exc:
                     # A record cut short raises one of these from the stream parser.
                     if self.complete:
                         msg = f"{self.path} is corrupt: {type(exc).__name__}: {exc}"
                         raise McapReadError(msg) from None
-                    self.truncation = f"stopped at an incomplete record ({type(exc).__name__})"
+                    self.truncation = (f"{self._missing}; reading stopped at an incomplete "
+                                       f"record ({type(exc).__name__})")
                     return
                 yield record
 
@@ -366,7 +424,10 @@ class Recording:
         """The recorder's per-topic counters (received, gaps, out_of_order, undecodable)."""
         meta = self.metadata().get("blade_recorder")
         if meta is None:
-            msg = f"{self.path} has no blade_recorder record (not finalized; try --recover)"
+            why = ("it is incomplete: its recorder was killed" if not self.complete
+                   else "its recorder did not finalize it, or it is not a blade recording")
+            msg = (f"{self.path} has no blade_recorder record ({why}); run "
+                   f"`{recover_command(self.path)}` to recompute the counters from its messages")
             raise McapReadError(msg)
         counters: dict[str, dict[str, int]] = json.loads(meta["counters"])
         return counters
@@ -389,13 +450,17 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> dic
 
     Raises:
         McapReadError: ``src`` cannot be read.
-        RecorderError: ``dst`` cannot be written.
+        RecorderError: ``dst`` cannot be written, or is ``src`` itself.
     """
     from blade_ros.bag import BagWriter
     from blade_ros.cdr import CdrError, stamp_and_step
     from blade_ros.counters import TopicCounter
+    from blade_ros.errors import RecorderError
 
-    rec = Recording(src)
+    rec = Recording(src, quiet=True)
+    if Path(dst).resolve() == rec.path.resolve():
+        msg = f"{dst}: the recovered file cannot replace its source {src}; choose another -o"
+        raise RecorderError(msg)
     out = BagWriter(Path(dst), overwrite=overwrite, library="blade_ros.recover")
     stats: dict[str, Any] = {}
     counters: dict[str, TopicCounter] = {}
@@ -406,7 +471,10 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> dic
             elif isinstance(record, Attachment):
                 out.add_attachment(record.name, record.data, record.media_type, record.log_time)
             elif isinstance(record, McapMessage):
-                ch = channels[record.channel_id]
+                ch = channels.get(record.channel_id)
+                if ch is None:
+                    msg = f"{rec.path}: message on unknown channel {record.channel_id}"
+                    raise McapReadError(msg)
                 st = stats.get(ch.topic)
                 if st is None:
                     st = out.add_topic(

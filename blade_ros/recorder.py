@@ -28,9 +28,19 @@ slower (the GIL hand-over per message costs more than the write itself), so it i
   ``attachments`` (e.g. the blade file) are written at start; the parameters of the other
   nodes in the graph are written at the end (``node_parameters`` records).
 - SIGINT / SIGTERM: the file is finalized (summary, statistics, ``rosbag2`` record) and valid.
-  SIGKILL: the chunk in progress is lost, every completed chunk (closed at ``chunk_size`` or
-  every ``flush_period`` seconds) stays readable — `blade_ros.mcap_read` reads such a file, and
-  ``blade record --recover FILE`` rewrites it as a complete file.
+- SIGKILL (or a segfault): **a SIGKILL loses at most the last flush_period of messages**
+  (default `DEFAULT_FLUSH_PERIOD`, 0.1 s: 100 steps of a 1 kHz loop), plus those still on
+  their way to the recorder (not yet taken from DDS: a few ms, see ``batch_period``) and the
+  flush timer's lateness (one executor turn). Every ``flush_period`` seconds the open chunk is
+  closed, written and the Python file object flushed to the OS (`blade_ros.bag.BagWriter.
+  flush`; a chunk also closes at ``chunk_size`` bytes); the page cache outlives the killed
+  process, so no fsync is needed for this bound (fsync would only guard against a kernel crash
+  or power loss). bench/bench_recorder_flush.py measures the cost of the period: 0.1 s against
+  1.0 s, within 3 % in throughput and 0.3 % in file size.
+  Such a file has every completed chunk but no summary or footer: `blade_ros.mcap_read`
+  reads it (and names the fix), indexed readers (rosbags, mcap_ros2, ``mcap info``) refuse it
+  ("File end magic is invalid") until ``blade record --recover FILE`` rewrites it as a
+  complete file.
 """
 
 from __future__ import annotations
@@ -58,6 +68,7 @@ if TYPE_CHECKING:
     from rclpy.node import Node
 
 __all__ = [
+    "DEFAULT_FLUSH_PERIOD",
     "EXIT_ERROR",
     "EXIT_USAGE",
     "NODE_NAME",
@@ -74,6 +85,9 @@ EXIT_USAGE = 2
 #: The recorder's node name (the section of a parameters file it reads).
 NODE_NAME = "blade_recorder"
 _DRAIN_LIMIT = 200
+#: Default ``flush_period`` (s): what a SIGKILL may lose (bench/bench_recorder_flush.py: 0.1 s
+#: costs under 3 % throughput and 0.3 % file size against 1.0 s).
+DEFAULT_FLUSH_PERIOD = 0.1
 
 #: The recorder's ROS parameters.
 PARAMETERS: dict[str, ParamSpec] = {
@@ -82,8 +96,10 @@ PARAMETERS: dict[str, ParamSpec] = {
                         "table)"),
     "compression": ParamSpec("none", "chunk compression: none | zstd | lz4"),
     "chunk_size": ParamSpec(DEFAULT_CHUNK_SIZE, "uncompressed bytes that close a chunk"),
-    "flush_period": ParamSpec(1.0, "seconds after which an open chunk is closed and flushed "
-                              "(SIGKILL loss)"),
+    "flush_period": ParamSpec(DEFAULT_FLUSH_PERIOD, "seconds after which the open chunk is "
+                              "closed and flushed to the OS: a SIGKILL loses at most the last "
+                              "flush_period of messages (plus those not yet delivered to the "
+                              "recorder)"),
     "diagnostics_period": ParamSpec(1.0, "seconds between diagnostics messages"),
     "depth": ParamSpec(10000, "history depth of the recorder's subscriptions"),
     "batch_period": ParamSpec(0.005, "seconds the recorder sleeps after a wake-up that took "
@@ -274,6 +290,11 @@ class Recorder:
             msg = (f"parameter local_topics: unknown topics {sorted(unknown)}; the loop's "
                    f"topics are: {', '.join(s.name for s in topic_table.TOPICS)}")
             raise RecorderError(msg)
+        flush_period = float(self.params["flush_period"])
+        if not flush_period > 0:
+            msg = (f"parameter flush_period={flush_period}: expected a positive number of "
+                   "seconds (what a SIGKILL may lose)")
+            raise RecorderError(msg)
         self.writer = BagWriter(
             Path(output),
             compression=str(self.params["compression"]),
@@ -317,7 +338,7 @@ class Recorder:
         from rclpy.clock_type import ClockType
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        node.create_timer(float(self.params["flush_period"]), self._flush, clock=steady)
+        node.create_timer(flush_period, self._flush, clock=steady)
         node.create_timer(
             float(self.params["diagnostics_period"]), self.publish_diagnostics, clock=steady
         )
@@ -389,6 +410,8 @@ class Recorder:
         return profiles or [topic_table.qos_settings(spec.qos)]
 
     def _flush(self) -> None:
+        """Flush timer (every ``flush_period``): close the open chunk and hand it to the OS,
+        so that a SIGKILL loses at most the messages since (see the module docstring)."""
         if self.error is None and self.writer.message_count:
             self.writer.flush()
 

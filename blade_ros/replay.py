@@ -152,7 +152,7 @@ def replay(
     if not rate > 0:
         msg = f"rate must be positive, got {rate}"
         raise ReplayError(msg)
-    rec = Recording(path)
+    rec = Recording(path, quiet=True)  # an incomplete file is reported below, once
     selected = _select(rec, topics)
     remap = remap or {}
     if clock:
@@ -215,8 +215,8 @@ def replay(
                 gc.enable()
         stats.duration_s = (last - t0) / 1e9
         if rec.truncation and not rec.complete:
-            print(f"blade replay: {rec.path} is truncated ({rec.truncation}); "
-                  "replayed its readable part", file=sys.stderr)
+            print(f"blade replay: {rec.recover_hint}; replayed its readable part",
+                  file=sys.stderr)
         # Let reliable writers deliver what is still queued before the node goes away.
         deadline = time.monotonic() + 2.0
         while time.monotonic() < deadline and not all(

@@ -174,7 +174,7 @@ def test_two_runs_in_one_recording_are_refused(tmp_path: Path,
         t = k * 1_000_000
         out.write(ch, enc({"header": {"stamp": {"sec": 0, "nanosec": t}, "frame_id": ""},
                            "k": k, "us": us[k].tolist(), "applied_k": k - 1,
-                           "applied_ua_dot": [0.0] * 24, "design": ""}), t, t)
+                           "applied_ua_dot": [0.0] * 24, "design": "", "auth": ""}), t, t)
     out.close()
     with pytest.raises(AnalysisError, match="20 duplicate step indices"):
         read_recording(tmp_path / "two.mcap")

@@ -172,7 +172,7 @@ def test_recordings_from_before_the_design_fields_still_read(tmp_path: Path) -> 
     root, sep, nested = new.partition("\n" + "=" * 80)
     keep = [line for line in root.splitlines()
             if line.split("#")[0].split()[1:2] not in (["applied_k"], ["applied_ua_dot"],
-                                                         ["design"])]
+                                                         ["design"], ["auth"])]
     old = "\n".join(keep) + sep + nested
     assert flat_fields(old) == [("float64[]", "us")]
     enc = flat_encoder(old)

@@ -40,6 +40,10 @@ def write_loop_recording(path: Path, steps: int, dt_ns: int = 1_000_000) -> None
     w.close()
 
 
+def _pad4(data: bytes) -> bytes:
+    return data + bytes(-len(data) % 4)
+
+
 def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     # The requirement is a timing error within 1 ms on a quiet machine; on a loaded one (other
     # jobs on the two cores) the bound is loosened and the test says so. bench/bench_replay.py
@@ -60,11 +64,13 @@ def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     got = list(Recording(copy).messages())
     assert len(got) == len(src) == 3 * 1500
     # Receive order across different topics is up to DDS; the send order is the replay's.
+    # Fast DDS pads a serialized payload to a multiple of 4 bytes on the wire (321 -> 324
+    # here): the received bytes are the sent ones plus that padding.
     by_send = sorted(got, key=lambda m: m.publish_time)
-    assert [(m.topic, m.data) for m in by_send] == [(m.topic, m.data) for m in src]
+    assert [(m.topic, m.data) for m in by_send] == [(m.topic, _pad4(m.data)) for m in src]
     for topic in {m.topic for m in src}:
         assert [m.data for m in got if m.topic == topic] == [
-            m.data for m in src if m.topic == topic]
+            _pad4(m.data) for m in src if m.topic == topic]
     # Timing error of message i: its time offset against the original's, minus the median
     # offset (the replay starts at an arbitrary wall time; a stall before the first message
     # must not shift every later one).
