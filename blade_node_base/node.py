@@ -139,6 +139,17 @@ class LoopNode(Node):
         self.pins[spec.name] = WriterPin(lambda: self._writers(spec.name))
         return sub
 
+    def make_watchdog(self, periods: str, hold: str, decay: str) -> Any:
+        """A `blade_model.closed_loop.Watchdog` from the parameters named ``periods`` (>= 1),
+        ``hold`` (periods) and ``decay`` (V/s)."""
+        from blade_model.closed_loop import Watchdog
+
+        n = int(self.values[periods])
+        if n < 1:
+            msg = f"parameter {periods}={n}: must be >= 1"
+            raise NodeConfigError(msg)
+        return Watchdog(n, int(self.values[hold]), float(self.values[decay]))
+
     def _writers(self, topic: str) -> set[bytes]:
         return {bytes(e.endpoint_gid) for e in self.get_publishers_info_by_topic(topic)}
 

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.closed_loop import NoiseSpec, Watchdog, safe_rate, simulated_plant
+from blade_model.closed_loop import NoiseSpec, safe_rate, simulated_plant
 from blade_model.names import DIRECTIONS, PLANT_KINDS
 from blade_model.sampled_loop import UnstableLoopError, predicted_rms, stability_for
 from blade_node_base.checks import Histogram
@@ -161,12 +161,8 @@ class BladeSimNode(LoopNode):
             msg = f"parameter slew_limit={slew:g}: must be > 0 (V/s)"
             raise NodeConfigError(msg)
         self.plant.rate_max = slew
-        timeout = int(v["command_timeout_periods"])
-        if timeout < 1:
-            msg = f"parameter command_timeout_periods={timeout}: must be >= 1"
-            raise NodeConfigError(msg)
-        self.safe = Watchdog(timeout, int(v["safe_hold_periods"]),
-                             float(v["safe_decay_rate"]))
+        self.safe = self.make_watchdog("command_timeout_periods", "safe_hold_periods",
+                                       "safe_decay_rate")
         self.safe_steps = 0
         self.stability = None if self.open_loop else stability_for(des.file, plant, kind, zs)
         if self.stability is not None and not self.stability.stable:

@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.closed_loop import LqrController, StabilityMonitor, Watchdog
+from blade_model.closed_loop import LqrController, StabilityMonitor
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import HELD_MAX, LoopNode
 from blade_node_base.wire import header_with, pub_options
@@ -106,12 +106,9 @@ class LqrNode(LoopNode):
             msg = (f"parameter estimator={self.topology!r}: expected one of "
                    f"{', '.join(ESTIMATOR_MODES)}")
             raise NodeConfigError(msg)
-        periods = int(v["watchdog_periods"])
-        if periods < 1:
-            msg = f"parameter watchdog_periods={periods}: must be >= 1"
-            raise NodeConfigError(msg)
-        self.watchdog = Watchdog(periods, int(v["watchdog_hold_periods"]),
-                                 float(v["watchdog_decay_rate"]))
+        self.watchdog = self.make_watchdog("watchdog_periods", "watchdog_hold_periods",
+                                           "watchdog_decay_rate")
+        periods = self.watchdog.periods
         self.ctl = LqrController(gain, des.dt, des.blade.actuators.max_voltage,
                                  float(v["rate_limit"]), self.watchdog, delay_steps=self.d)
         self.timeout = float(v["estimate_timeout"])
