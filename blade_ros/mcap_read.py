@@ -421,7 +421,8 @@ class Recording:
         }
 
     def counters(self) -> dict[str, dict[str, int]]:
-        """The recorder's per-topic counters (received, gaps, out_of_order, undecodable)."""
+        """The recorder's per-topic counters (received, gaps, out_of_order, repeats,
+        undecodable)."""
         meta = self.metadata().get("blade_recorder")
         if meta is None:
             why = ("it is incomplete: its recorder was killed" if not self.complete

@@ -51,9 +51,15 @@ def realtime_probe() -> Iterator[SpinThread]:
 
 
 def _read(path: Path) -> dict[str, list[Any]]:
-    """Per topic the decoded (k, stamp, arrays...) rows in file order; /clock: times."""
+    """Per topic the decoded (k, stamp, arrays...) rows in file order; /clock: times. A
+    message repeating the previous one of its topic byte for byte is a lockstep re-send (the
+    plant asked again for a step under load; the estimator answered again): left out."""
     out: dict[str, list[Any]] = {}
+    last: dict[str, bytes] = {}
     for m, msg in Recording(path).decoded():
+        if last.get(m.topic) == m.data:
+            continue
+        last[m.topic] = m.data
         if m.topic in FIELDS:
             row = (int(msg.k), msg.header.stamp.sec, msg.header.stamp.nanosec,
                    *(np.asarray(getattr(msg, f), dtype=float) for f in FIELDS[m.topic]))

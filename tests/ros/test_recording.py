@@ -134,7 +134,7 @@ def test_file_has_the_rosbag2_layout(recording: Any) -> None:
     for topic, msgs in sent.items():
         if topic_table.by_resolved_name(topic).has_step_index:  # type: ignore[union-attr]
             assert counters[topic] == {"received": len(msgs), "gaps": 0, "out_of_order": 0,
-                                       "undecodable": 0}
+                                       "repeats": 0, "undecodable": 0}
 
 
 def test_step_gaps_are_counted_in_the_file(ros_context: Any, tmp_path: Path) -> None:
@@ -307,5 +307,5 @@ def test_the_recorder_runs_on_another_process_executor(ros_context: Any, tmp_pat
     assert recording.complete
     assert [msg.k for _, msg in recording.decoded()] == list(range(30))
     assert recording.counters()["/sensor_voltages"] == {
-        "received": 30, "gaps": 0, "out_of_order": 0, "undecodable": 0}
+        "received": 30, "gaps": 0, "out_of_order": 0, "repeats": 0, "undecodable": 0}
     assert recording.metadata()["blade_run"]["user.run"] == "inproc"
