@@ -95,6 +95,9 @@ class LoopSummary:
                                "the plant fell behind the wall clock")
         if self.sim.get("clamp_count"):
             reasons.append(f"actuator voltage clamped {self.sim['clamp_count']} times")
+        if self.lqr is not None and self.lqr.get("voltage_limited"):
+            reasons.append(f"the controller held its commands at the voltage limit "
+                           f"{self.lqr['voltage_limited']} times (saturated actuators)")
         if self.interrupted:
             reasons.append("interrupted before the end of the run")
         return ("DEGRADED" if reasons else "OK"), reasons

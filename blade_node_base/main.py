@@ -49,9 +49,10 @@ def run_main(name: str, factory: Callable[[Context], Any],
     ``$BLADE_RT_PRIORITY`` (`blade_ros.rtsched`) > 0 runs every thread of the process under
     SCHED_FIFO at that priority, set before rclpy starts its DDS threads (they inherit it).
 
-    Discovery stays on this host unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set (SUBNET
-    for a multi-host loop, or OFF with ``ROS_STATIC_PEERS``): a node started by hand does not
-    announce itself to the whole LAN by default.
+    Discovery stays on this host unless ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is set (a
+    multi-host loop: SUBNET, or keep LOCALHOST and name the other hosts in
+    ``ROS_STATIC_PEERS``): a node started by hand does not announce itself to the whole LAN
+    by default.
     """
     from blade_ros.rtsched import SchedulingError, realtime_priority
 

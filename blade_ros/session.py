@@ -59,10 +59,11 @@ def ros_session(args: Sequence[str]) -> Iterator[tuple[Any, dict[str, int]]]:
             rclpy.shutdown(context=context)
 
 
-#: ``--discovery`` values and the ``ROS_AUTOMATIC_DISCOVERY_RANGE`` each sets. ``peers``:
-#: no multicast discovery at all; the participants find each other only through
-#: ``ROS_STATIC_PEERS`` (the hosts named with ``--peers``).
-DISCOVERY_RANGES = {"subnet": "SUBNET", "localhost": "LOCALHOST", "peers": "OFF"}
+#: ``--discovery`` values and the ``ROS_AUTOMATIC_DISCOVERY_RANGE`` each sets. ``peers``: no
+#: multicast; unicast discovery of the ``ROS_STATIC_PEERS`` hosts (``--peers``) and of this
+#: host. (Not ``OFF``: rmw_fastrtps then ignores the static peers — verified across a veth
+#: pair, tests/nodes/test_multihost.py.)
+DISCOVERY_RANGES = {"subnet": "SUBNET", "localhost": "LOCALHOST", "peers": "LOCALHOST"}
 #: The private domains a run picks from when ``ROS_DOMAIN_ID`` is not set (never 0, the
 #: domain every stock ROS 2 process joins).
 PRIVATE_DOMAINS = range(1, 101)

@@ -63,7 +63,8 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "state_nodes": ParamSpec([6], "1-based FE nodes published on plant_state ([0]: none)"),
     "rms_node": ParamSpec(6, "FE node whose F, M, V, Omega RMS is reported (paper: 6)"),
     "expected_subscribers": ParamSpec(-1, "sensor_voltages subscriptions to wait for before "
-                                      "step 0 (-1: 2 closed loop, 0 open loop; +1 recorder)"),
+                                      "step 0 (-1: 1 closed loop — the estimator, or the "
+                                      "fused controller — 0 open loop; +1 recorder)"),
     "expected_recorders": ParamSpec(0, "matched subscriptions to wait for on disturbance, "
                                     "plant_state and /clock before step 0 (1 with a recorder)"),
     "start_delay": ParamSpec(0.5, "seconds to wait after the peers are matched"),
@@ -199,6 +200,7 @@ class BladeSimNode(LoopNode):
         self.t0: float | None = None  # realtime: steady time of step 0's deadline
         self.wall0 = 0  # the same instant on the system clock (ns; rmw receive timestamps)
         self.arrived: dict[int, int] = {}  # realtime: command index -> receive time (ns)
+        self.newest_command = -1  # realtime: newest command index received (safe state)
         self.sumsq = np.zeros(12)
         self.n_pub = 0
         self.waiting = False
@@ -208,7 +210,7 @@ class BladeSimNode(LoopNode):
         self.ready_since: float | None = None
         self.error: str = ""
         expected = int(v["expected_subscribers"])
-        self.expected = (0 if self.open_loop else 2) if expected < 0 else expected
+        self.expected = (0 if self.open_loop else 1) if expected < 0 else expected
         self.expected_recorders = int(v["expected_recorders"])
         self._start_timer: Any = self.create_timer(0.02, self._try_start, clock=self.steady)
         self._pump: Any = self.create_guard_condition(self._pump_step)
@@ -501,6 +503,7 @@ class BladeSimNode(LoopNode):
                   msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, k)
         if self.mode == "realtime":
             self.arrived[k] = t
+            self.newest_command = max(self.newest_command, k)
             self.command_age.add(t - self.wall0 - round(k * self.dt * 1e9))
             if k < self.k - self.d:
                 self.late_commands += 1
@@ -580,7 +583,10 @@ class BladeSimNode(LoopNode):
         is ``index`` — ``rate``, unless no fresh command came for ``command_timeout_periods``
         periods (a dead controller or a cut link): then the plant's own safe state (zero
         rate, hold ua, then decay to 0 V; trips counted, recovery when commands return).
-        Before the first command the plant applies zero rate anyway."""
+        Before the first command the plant applies zero rate anyway. ``index`` is -1 once the
+        commands at hand have aged out (`_advance` keeps the last few): the newest command
+        ever received is the reference then."""
+        index = max(index, self.newest_command)
         if index < 0 or due < 0:
             return rate
         was = self.safe.tripped

@@ -139,13 +139,14 @@ class LqrNode(LoopNode):
         self.in_codec = self.make_codec(spec)
         self.in_topic = spec.name
         self.in_sub = self.input(spec, callback)
-        # Realtime watchdog: a timer of watchdog_periods periods, reset by every input, so
-        # it costs no wake-up while inputs flow; when it fires, a timer of one period
-        # decides step after step until inputs return.
+        # Realtime watchdog: a timer of watchdog_periods + 1 periods (its first firing must
+        # find more than watchdog_periods periods passed), reset by every input, so it costs
+        # no wake-up while inputs flow; when it fires, a timer of one period decides step
+        # after step until inputs return.
         self._wd_timer: Any = None
         self._step_timer: Any = None
         if self.mode == "realtime":
-            self._wd_timer = self.create_timer(periods * self.dt, self._watch_realtime,
+            self._wd_timer = self.create_timer((periods + 1) * self.dt, self._watch_realtime,
                                                clock=self.steady)
             self._step_timer = self.create_timer(self.dt, self._watch_realtime,
                                                  clock=self.steady)

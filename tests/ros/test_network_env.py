@@ -30,7 +30,9 @@ def test_explicit_choices_win() -> None:
     assert (env["ROS_DOMAIN_ID"], env["ROS_AUTOMATIC_DISCOVERY_RANGE"]) == ("42", "SUBNET")
     env = loop_environment(base, peers=["10.0.0.2", "hostb"])
     assert env["ROS_STATIC_PEERS"] == "10.0.0.2;hostb"
-    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "OFF"  # --peers implies --discovery peers
+    # --peers implies --discovery peers: LOCALHOST (no multicast) + the static peers; OFF
+    # would make rmw_fastrtps ignore the peers
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert base == {"ROS_DOMAIN_ID": "7", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
 
 
