@@ -5,16 +5,14 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-__all__ = ["HOSTILE_REASONS", "ON_TIME_MIN", "REALTIME_FACTOR_MIN", "LoopSummary",
-           "rejections_text"]
+from blade_node_base.auth import HOSTILE_REASONS
+
+__all__ = ["ON_TIME_MIN", "REALTIME_FACTOR_MIN", "LoopSummary", "rejections_text"]
 
 #: A realtime closed loop with fewer commands on time than this is DEGRADED.
 ON_TIME_MIN = 0.99
 #: A realtime run whose plant kept less than this fraction of wall-clock speed is DEGRADED.
 REALTIME_FACTOR_MIN = 0.9
-#: Rejection reasons that mean another participant feeds the loop (or a node runs another
-#: design): any of them makes a run DEGRADED.
-HOSTILE_REASONS = ("unauthenticated", "banned_writer", "foreign_writer", "foreign_design")
 
 
 def rejections_text(counters: dict[str, dict[str, Any] | None]) -> str:

@@ -37,12 +37,16 @@ from pathlib import Path
 
 from .errors import NodeConfigError
 
-__all__ = ["KEY_BYTES", "KEY_ENV", "Authenticator", "WriterPin", "read_key", "write_key"]
+__all__ = ["HOSTILE_REASONS", "KEY_BYTES", "KEY_ENV", "Authenticator", "WriterPin", "read_key",
+           "write_key"]
 
 #: Environment variable naming the key file (when the parameter ``auth_key_file`` is empty).
 KEY_ENV = "BLADE_LOOP_KEY_FILE"
 #: Bytes of key.
 KEY_BYTES = 32
+#: Rejection reasons that mean another participant feeds the loop (or a node runs another
+#: design): ERROR on the node's ``diagnostics``, and a DEGRADED run.
+HOSTILE_REASONS = ("unauthenticated", "banned_writer", "foreign_writer", "foreign_design")
 _TAG_HEX = 2 * hashlib.sha256().digest_size
 
 

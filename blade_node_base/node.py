@@ -21,7 +21,7 @@ from rclpy.node import Node
 from blade_ros.errors import ParameterError
 from blade_ros.params import ParamSpec, declare
 
-from .auth import KEY_ENV, Authenticator, WriterPin, read_key
+from .auth import HOSTILE_REASONS, KEY_ENV, Authenticator, WriterPin, read_key
 from .checks import BurstLog, FloatArray, check_vector
 from .design import DESIGN_PARAMETERS, MODES, NodeDesign, load_node_design
 from .errors import NodeConfigError
@@ -33,9 +33,6 @@ __all__ = ["HELD_MAX", "LoopNode"]
 #: ones are dropped and counted: a subscriber that never matches must not grow the node).
 HELD_MAX = 1000
 
-#: Rejection reasons that mean another participant feeds the loop or a node runs another
-#: design: ERROR on ``diagnostics`` and a DEGRADED run.
-_HOSTILE = ("foreign_design", "unauthenticated", "banned_writer", "foreign_writer")
 #: Realtime: how far a step index may run ahead of its stamps (ns) before it is poisoned.
 _STAMP_SLACK_NS = 50_000_000
 
@@ -280,7 +277,7 @@ class LoopNode(Node):
         """ERROR while messages of another design or unauthenticated ones arrive (the loop is
         misconfigured or attacked), None otherwise."""
         c = self.burst.counts
-        bad = {r: c[r] for r in _HOSTILE if c.get(r)}
+        bad = {r: c[r] for r in HOSTILE_REASONS if c.get(r)}
         if not bad:
             return None
         return 2, "rejected " + ", ".join(f"{n} {r}" for r, n in bad.items())
