@@ -36,7 +36,7 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
                         help="uncompressed chunk size (default 786432)")
     parser.add_argument("--flush-period", type=float, default=None, metavar="S",
                         help="close and flush the open chunk every S seconds: a SIGKILL loses "
-                             "at most the last S seconds of messages (default 0.1)")
+                             "at most the last S seconds of messages (default 0.25)")
     parser.add_argument("--meta", action="append", default=None, metavar="KEY=VALUE",
                         help="run metadata stored in the file (repeatable)")
     parser.add_argument("--attach", action="append", default=None, metavar="FILE",

@@ -29,14 +29,17 @@ slower (the GIL hand-over per message costs more than the write itself), so it i
   nodes in the graph are written at the end (``node_parameters`` records).
 - SIGINT / SIGTERM: the file is finalized (summary, statistics, ``rosbag2`` record) and valid.
 - SIGKILL (or a segfault): **a SIGKILL loses at most the last flush_period of messages**
-  (default `DEFAULT_FLUSH_PERIOD`, 0.1 s: 100 steps of a 1 kHz loop), plus those still on
+  (default `DEFAULT_FLUSH_PERIOD`, 0.25 s: 250 steps of a 1 kHz loop), plus those still on
   their way to the recorder (not yet taken from DDS: a few ms, see ``batch_period``) and the
   flush timer's lateness (one executor turn). Every ``flush_period`` seconds the open chunk is
   closed, written and the Python file object flushed to the OS (`blade_ros.bag.BagWriter.
   flush`; a chunk also closes at ``chunk_size`` bytes); the page cache outlives the killed
   process, so no fsync is needed for this bound (fsync would only guard against a kernel crash
   or power loss). bench/bench_recorder_flush.py measures the cost of the period: 0.1 s against
-  1.0 s, within 3 % in throughput and 0.3 % in file size.
+  1.0 s, within 3 % in throughput and 0.3 % in file size. The period is not shorter because
+  every chunk costs memory until the file is closed: the mcap writer keeps one chunk index
+  per chunk for the summary, ~0.78 kB each with the loop's topics (measured: 4.6 MB per 10
+  minutes at 0.1 s, 1.8 MB at 0.25 s), and a recorder must stay flat over long runs.
   Such a file has every completed chunk but no summary or footer: `blade_ros.mcap_read`
   reads it (and names the fix), indexed readers (rosbags, mcap_ros2, ``mcap info``) refuse it
   ("File end magic is invalid") until ``blade record --recover FILE`` rewrites it as a
@@ -85,9 +88,9 @@ EXIT_USAGE = 2
 #: The recorder's node name (the section of a parameters file it reads).
 NODE_NAME = "blade_recorder"
 _DRAIN_LIMIT = 200
-#: Default ``flush_period`` (s): what a SIGKILL may lose (bench/bench_recorder_flush.py: 0.1 s
-#: costs under 3 % throughput and 0.3 % file size against 1.0 s).
-DEFAULT_FLUSH_PERIOD = 0.1
+#: Default ``flush_period`` (s): what a SIGKILL may lose, against the memory every chunk
+#: keeps until the file closes (see the module docstring).
+DEFAULT_FLUSH_PERIOD = 0.25
 
 #: The recorder's ROS parameters.
 PARAMETERS: dict[str, ParamSpec] = {

@@ -41,12 +41,12 @@ KILL_PHASE = 0.9
 SV = topic_table.SENSOR_VOLTAGES
 
 
-def test_default_flush_period_bounds_the_loss_to_100_ms() -> None:
+def test_default_flush_period_bounds_the_loss_to_250_ms() -> None:
     import argparse
 
     from blade_ros.cli import add_record_arguments
 
-    assert PARAMETERS["flush_period"].default == DEFAULT_FLUSH_PERIOD <= 0.1
+    assert PARAMETERS["flush_period"].default == DEFAULT_FLUSH_PERIOD <= 0.25
     assert "a SIGKILL loses at most" in PARAMETERS["flush_period"].description
     parser = argparse.ArgumentParser()
     add_record_arguments(parser)
