@@ -130,6 +130,24 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
     assert meta["blade_run"]["user.loop.seed"] == str(seed)
 
 
+@pytest.mark.multiprocess
+def test_recorder_process_has_every_topic_from_step_0(design0: Path, tmp_path: Path) -> None:
+    """The recorder as a process of its own (`--recorder process`, estimates too): no
+    start-up race — every loop topic is complete from k = 0, with no gap or repeat."""
+    steps = 1000
+    out = tmp_path / "proc.mcap"
+    res = subprocess.run([BLADE, "loop", "--duration", str(steps / 1000), "--record", str(out),
+                          "--recorder", "process", "--record-estimates", "--design",
+                          str(design0), "--json"],
+                         capture_output=True, text=True, timeout=600, check=False)
+    assert res.returncode == 0, res.stderr
+    rec = _read(out)
+    for topic in LOOP_TOPICS:
+        assert [r[0] for r in rec[topic]] == list(range(steps)), topic
+    counters = Recording(out).counters()
+    assert all(c["gaps"] == 0 and c["out_of_order"] == 0 for c in counters.values()), counters
+
+
 def _node(module: str, workdir: Path, name: str, **params: Any) -> subprocess.Popen[bytes]:
     args = [sys.executable, "-m", module, "--ros-args"]
     for k, v in params.items():
