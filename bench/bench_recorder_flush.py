@@ -17,8 +17,12 @@ number of flushes, and the cost relative to the first period; then the smallest 
 ``--tolerance`` (default 10 %) of the first in size and in CPU throughput (the wall-clock
 figure is printed next to it; on a shared machine it is the noisier one).
 
+``--memory S`` measures instead what each chunk costs in memory: the recorder's RSS growth
+over ``S`` sim seconds (600: a 10-minute run) per period, each in a fresh process.
+
 Run: ``python bench/bench_recorder_flush.py [--seconds 5] [--reps 7] [--periods 1.0 0.1]
-[--compression none]`` (in the project's venv, after tools/setup_ros.sh). Uses its own
+[--compression none]``, ``python bench/bench_recorder_flush.py --memory 600 --periods 1.0
+0.25 0.1`` (in the project's venv, after tools/setup_ros.sh). Uses its own
 ROS_DOMAIN_ID (the recorder's node joins a domain, nothing is published).
 """
 
@@ -131,6 +135,44 @@ def record(ctx: Any, steps: list[tuple[int, list[bytes]]], period: float, out: P
     return n / elapsed, n / cpu, out.stat().st_size, flushes
 
 
+def _rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024 / 1e6
+    return float("nan")
+
+
+def memory(ctx: Any, period: float, seconds: float, out: Path) -> tuple[float, int]:
+    """RSS growth (MB) of ``seconds`` of the loop stream written through a local-sink
+    recorder flushing every ``period`` s of sim time, counted from its 50th chunk on, and
+    the chunks written: what each chunk keeps in memory until the file closes (the mcap
+    writer's chunk index for the summary)."""
+    from blade_ros.recorder import create_recorder
+
+    steps = stream(min(seconds, 1.0))  # one second of messages, written over and over
+    names = [s.name for s in STREAM]
+    rec = create_recorder(ctx, {"output": str(out), "topics": names, "local_topics": names,
+                                "flush_period": period, "node_parameters": False,
+                                "overwrite": True})
+    sinks = [rec.local_sink(n) for n in names]
+    every = max(1, round(period * RATE_HZ))
+    flushes, rss0, t_ns = 0, float("nan"), 0
+    for k in range(round(seconds * RATE_HZ)):
+        for sink, data in zip(sinks, steps[k % len(steps)][1], strict=True):
+            sink.write(data, t_ns, t_ns, k)  # type: ignore[union-attr]
+        t_ns += 1_000_000_000 // RATE_HZ
+        if (k + 1) % every == 0:
+            rec.writer.flush()
+            flushes += 1
+            if flushes == 50:
+                rss0 = _rss_mb()
+    growth = _rss_mb() - rss0
+    rec.finalize()
+    rec.node.destroy_node()  # type: ignore[no-untyped-call]
+    return growth, flushes - 50
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0, help="sim seconds of data")
@@ -143,9 +185,15 @@ def main() -> int:
     parser.add_argument("--dir", type=Path, default=None, help="where to write the files")
     parser.add_argument("--source", type=Path, default=None, metavar="RUN.mcap",
                         help="the loop messages of this recording instead of synthetic ones")
+    parser.add_argument("--memory", type=float, default=0.0, metavar="S",
+                        help="instead: the recorder's RSS growth over S sim seconds (600: a "
+                        "10-minute run) per flush period, one process per period")
     args = parser.parse_args()
 
     import rclpy
+
+    if args.memory:
+        return _memory_main(args)
 
     steps = (stream(args.seconds) if args.source is None
              else recorded_stream(args.source, args.seconds))
@@ -194,6 +242,30 @@ def main() -> int:
               f"throughput and size: {min(ok)} s")
     else:
         print(f"no flush_period is within {args.tolerance:.0%} of {ref} s")
+    return 0
+
+
+def _memory_main(args: argparse.Namespace) -> int:
+    """``--memory S``: each period in a fresh process (RSS is per process)."""
+    import subprocess
+
+    if len(args.periods) > 1:
+        for p in args.periods:
+            subprocess.run([sys.executable, __file__, "--memory", str(args.memory),
+                            "--periods", str(p)], check=True)
+        return 0
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
+            growth, chunks = memory(ctx, args.periods[0], args.memory, Path(tmp) / "m.mcap")
+    finally:
+        rclpy.shutdown(context=ctx)
+    print(f"flush_period {args.periods[0]:g} s, {args.memory:g} s of the loop stream: RSS "
+          f"growth {growth:.2f} MB over {chunks} chunks ({growth * 1e6 / chunks:.0f} B per "
+          "chunk)")
     return 0
 
 

@@ -38,8 +38,10 @@ slower (the GIL hand-over per message costs more than the write itself), so it i
   or power loss). bench/bench_recorder_flush.py measures the cost of the period: 0.1 s against
   1.0 s, within 3 % in throughput and 0.3 % in file size. The period is not shorter because
   every chunk costs memory until the file is closed: the mcap writer keeps one chunk index
-  per chunk for the summary, ~0.78 kB each with the loop's topics (measured: 4.6 MB per 10
-  minutes at 0.1 s, 1.8 MB at 0.25 s), and a recorder must stay flat over long runs.
+  per chunk for the summary, ~0.78 kB each with the loop's topics (``python
+  bench/bench_recorder_flush.py --memory 600 --periods 1.0 0.25 0.1``: RSS growth over 10
+  minutes 1.7 MB at 1 s, 1.8 MB at 0.25 s, 4.6 MB at 0.1 s), and a recorder must stay flat
+  over long runs.
   Such a file has every completed chunk but no summary or footer: `blade_ros.mcap_read`
   reads it (and names the fix), indexed readers (rosbags, mcap_ros2, ``mcap info``) refuse it
   ("File end magic is invalid") until ``blade record --recover FILE`` rewrites it as a
