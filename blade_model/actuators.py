@@ -45,6 +45,10 @@ PATTERN = np.array([[1.0, 1.0, 1.0, 1.0],
                     [1.0, -1.0, 1.0, -1.0]])
 STRAIN_ROWS = (0, 3, 4, 5)  # positions of γ1, κ1, κ2, κ3 in the 6-vector (γ, κ)
 STRAIN_KEYS = ("gamma1", "kappa1", "kappa2", "kappa3")
+#: The keys of a blade file's ``actuators:`` and ``sensors:`` mappings.
+ACTUATOR_KEYS = ("stations", "elements_per_station", "afcs_per_station", "max_voltage",
+                 "max_strain")
+SENSOR_KEYS = ("gain", "noise_std", "anti_alias")
 AFC_NAMES = ("upper-front", "upper-aft", "lower-front", "lower-aft")
 
 
@@ -135,6 +139,7 @@ def sensor_matrices(disc: Discretization, layout: ActuatorLayout,
 def parse_actuators(r: Any, data: Any) -> ActuatorLayout:
     """Validate an ``actuators:`` mapping (``r`` is the blade file reader)."""
     act = r.mapping(data, "actuators")
+    r.known_keys(act, ACTUATOR_KEYS, "actuators")
 
     def count(key: str) -> int:
         v = r.require(act, key, f"actuators.{key}")
@@ -150,10 +155,7 @@ def parse_actuators(r: Any, data: Any) -> ActuatorLayout:
                     "actuators.max_voltage", positive=True)
     strains = r.mapping(r.require(act, "max_strain", "actuators.max_strain"),
                         "actuators.max_strain")
-    unknown = set(strains) - set(STRAIN_KEYS)
-    if unknown:
-        raise r.fail(f"actuators.max_strain.{sorted(unknown)[0]}",
-                     f"unknown key; expected {', '.join(STRAIN_KEYS)}")
+    r.known_keys(strains, STRAIN_KEYS, "actuators.max_strain")
     eps = np.array([r.number(r.require(strains, k, f"actuators.max_strain.{k}"),
                              f"actuators.max_strain.{k}", positive=True) for k in STRAIN_KEYS])
     return ActuatorLayout(count("stations"), count("elements_per_station"), vmax, eps)
@@ -162,6 +164,7 @@ def parse_actuators(r: Any, data: Any) -> ActuatorLayout:
 def parse_sensors(r: Any, data: Any) -> SensorSpec:
     """Validate a ``sensors:`` mapping."""
     sen = r.mapping(data, "sensors")
+    r.known_keys(sen, SENSOR_KEYS, "sensors")
     gain = r.number(r.require(sen, "gain", "sensors.gain"), "sensors.gain", positive=True)
     noise = r.number(sen.get("noise_std", 0.0), "sensors.noise_std", nonneg=True)
     raw = sen.get("anti_alias", NO_FILTER)

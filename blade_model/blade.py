@@ -23,10 +23,11 @@ they are read (e.g. ``actuators:``).
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import json
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -45,6 +46,11 @@ FloatArray = NDArray[np.float64]
 
 STIFFNESS_KEYS = ("EA", "GA2", "GA3", "GJ", "EI2", "EI3")
 INERTIA_KEYS = ("I11", "I22", "I33")
+#: The keys a blade file may have, per mapping (anything else is refused: a typo is lost
+#: data); the actuators' and sensors' are in `blade_model.actuators`.
+TOP_KEYS = ("name", "span", "elements", "section", "motion", "actuators", "sensors")
+SECTION_KEYS = ("stiffness", "flexibility", "mass_per_length", "mass_center_offset", "inertia")
+MOTION_KEYS = ("angular_velocity", "root_velocity")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,6 +193,17 @@ class _Reader:
             raise self.fail(key, f"expected a mapping, got {type(data).__name__}")
         return data
 
+    def known_keys(self, data: Mapping[str, Any], allowed: Sequence[str], path: str) -> None:
+        """Refuse a key of ``data`` not in ``allowed`` (a typo would be lost data), naming
+        the nearest valid key; ``path``: the mapping's key path ("" for the top level)."""
+        for key in data:
+            if key in allowed:
+                continue
+            near = difflib.get_close_matches(str(key), allowed, n=1, cutoff=0.6)
+            hint = f"did you mean {near[0]!r}? " if near else ""
+            raise self.fail(f"{path}.{key}" if path else str(key),
+                            f"unknown key; {hint}expected one of {', '.join(allowed)}")
+
     def require(self, data: Mapping[str, Any], key: str, path: str) -> Any:
         if key not in data:
             raise self.fail(path, "missing (required)")
@@ -256,13 +273,8 @@ def _parse_flexibility(r: _Reader, sec: Mapping[str, Any]) -> FloatArray:
         return r.spd(flex, "section.flexibility", "the 6x6 flexibility [[R, S], [S^T, T]]")
     k = sec["stiffness"]
     if isinstance(k, Mapping):
-        allowed = (*STIFFNESS_KEYS, "tension_center", "shear_center")
-        unknown = set(k) - set(allowed)
-        if unknown:
-            raise r.fail(
-                f"section.stiffness.{sorted(unknown)[0]}",
-                f"unknown key; expected some of {', '.join(allowed)}",
-            )
+        r.known_keys(k, (*STIFFNESS_KEYS, "tension_center", "shear_center"),
+                     "section.stiffness")
         diag = [
             r.number(r.require(k, name, f"section.stiffness.{name}"),
                      f"section.stiffness.{name}", positive=True)
@@ -281,12 +293,7 @@ def _parse_flexibility(r: _Reader, sec: Mapping[str, Any]) -> FloatArray:
 def _parse_inertia(r: _Reader, sec: Mapping[str, Any]) -> FloatArray:
     value = r.require(sec, "inertia", "section.inertia")
     if isinstance(value, Mapping):
-        unknown = set(value) - {*INERTIA_KEYS, "I23"}
-        if unknown:
-            raise r.fail(
-                f"section.inertia.{sorted(unknown)[0]}",
-                "unknown key; expected I11, I22, I33 (and optionally I23)",
-            )
+        r.known_keys(value, (*INERTIA_KEYS, "I23"), "section.inertia")
         i11, i22, i33 = (
             r.number(r.require(value, n, f"section.inertia.{n}"), f"section.inertia.{n}",
                      positive=True)
@@ -302,6 +309,7 @@ def _parse_inertia(r: _Reader, sec: Mapping[str, Any]) -> FloatArray:
 def parse_section(r: _Reader, sec_any: Any) -> Section:
     """Validate a ``section:`` mapping into a :class:`Section`."""
     sec = r.mapping(sec_any, "section")
+    r.known_keys(sec, SECTION_KEYS, "section")
     flex = _parse_flexibility(r, sec)
     mu = r.number(r.require(sec, "mass_per_length", "section.mass_per_length"),
                   "section.mass_per_length", positive=True)
@@ -323,6 +331,7 @@ def blade_from_dict(data: Any, source: str = "<dict>") -> Blade:
     """
     r = _Reader(source)
     top = r.mapping(data, "<top level>")
+    r.known_keys(top, TOP_KEYS, "")
     name = top.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise r.fail("name", "expected a non-empty string")
@@ -332,6 +341,7 @@ def blade_from_dict(data: Any, source: str = "<dict>") -> Blade:
         raise r.fail("elements", f"expected a positive integer, got {elements_raw!r}")
     section = parse_section(r, r.require(top, "section", "section"))
     motion_map = r.mapping(top.get("motion", {}), "motion")
+    r.known_keys(motion_map, MOTION_KEYS, "motion")
     motion = Motion(
         r.array(motion_map.get("angular_velocity", [0.0, 0.0, 0.0]), "motion.angular_velocity",
                 (3,)),

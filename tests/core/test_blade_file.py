@@ -126,6 +126,13 @@ _NONPD = np.diag([1e-10, 1e-10, 1e-10, 1e-4, 5e-5, -2.5e-7]).tolist()
         ("section.inertia", [[1.0, 0.0], [0.0, 1.0]], "section.inertia", "shape (3, 3)"),
         ("motion.angular_velocity", [0.0, 72.0], "motion.angular_velocity", "shape (3,)"),
         ("section.flexibility", _NONSYM, "section", "exactly one"),
+        # unknown keys are refused (a typo is lost data), with the nearest valid key
+        ("section.mass_centre_offset", [1e-3, 0.0], "section.mass_centre_offset",
+         "did you mean 'mass_center_offset'?"),
+        ("extra_key", 1, "extra_key", "unknown key; expected one of name, span"),
+        ("motion.angular_velocty", [0.0, 0.0, 1.0], "motion.angular_velocty",
+         "did you mean 'angular_velocity'?"),
+        ("section.inertia.I12", 0.0, "section.inertia.I12", "unknown key"),
     ],
 )
 def test_bad_files_name_the_key(path: str, value: Any, key: str, expected: str) -> None:
