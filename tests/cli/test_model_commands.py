@@ -92,3 +92,20 @@ def test_bad_vector_argument(capsys: pytest.CaptureFixture[str]) -> None:
         main(["modes", "table1", "--omega", "1,2"])
     assert info.value.code == 2
     assert "three" in capsys.readouterr().err
+
+
+def test_closed_pipe_ends_quietly() -> None:
+    """``blade modes table1 --json | true``: the reader is gone before the output (``true``
+    exits at once, the command needs a second to start); the command stops without a
+    traceback, with the shell's SIGPIPE status (128 + 13)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    blade = str(Path(sys.prefix) / "bin" / "blade")
+    res = subprocess.run(f"'{blade}' modes table1 --count 30 --json | true; "
+                         "echo \" ${PIPESTATUS[0]}\"", shell=True, executable="/bin/bash",
+                         capture_output=True, text=True, timeout=120, check=False)
+    assert "Traceback" not in res.stderr, res.stderr
+    assert "BrokenPipe" not in res.stderr, res.stderr
+    assert res.stdout.endswith(" 141\n"), res.stdout
