@@ -27,6 +27,7 @@ from blade_model.closed_loop import LoopResult
 from blade_model.control import Design, controllability
 from blade_model.control import design as make_design
 from blade_model.designfile import DesignFile
+from blade_model.jsonsafe import strict
 from blade_model.plant import Plant, build_plant
 from blade_model.validation import table4_paper
 
@@ -372,7 +373,8 @@ def write_report(an: Analysis, out_dir: str | Path, *, campbell_speeds: int = 13
         progress("figures", j / len(figs))
         written.append((_render(make(), out / name), caption))
     progress("figures", 1.0)
-    (out / "analysis.json").write_text(json.dumps(json_summary(an), indent=2, default=float))
+    (out / "analysis.json").write_text(json.dumps(strict(json_summary(an)), indent=2,
+                                                  allow_nan=False))
     page = _page(an, rows_c, rows_o, written)
     (out / "index.html").write_text(page)
     return out / "index.html"

@@ -94,22 +94,11 @@ positive_int = integer_at_least(1)
 
 def print_json(data: Any) -> None:
     """Write ``data`` as strict JSON to stdout: numpy arrays and scalars converted, and
-    non-finite numbers (NaN, ±inf, e.g. a latency that was not measured) written as null."""
+    non-finite numbers (NaN, ±inf, e.g. a latency that was not measured) written as null
+    (`blade_model.jsonsafe.strict`)."""
+    from blade_model.jsonsafe import strict
 
-    def clean(obj: Any) -> Any:
-        if isinstance(obj, dict):
-            return {k: clean(v) for k, v in obj.items()}
-        if isinstance(obj, list | tuple):
-            return [clean(v) for v in obj]
-        if isinstance(obj, np.ndarray):
-            return clean(obj.tolist())
-        if isinstance(obj, np.generic):
-            return clean(obj.item())
-        if isinstance(obj, float) and not np.isfinite(obj):
-            return None
-        return obj
-
-    json.dump(clean(data), sys.stdout, indent=2, allow_nan=False)
+    json.dump(strict(data), sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
 
 

@@ -15,9 +15,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from rclpy.node import Node
 
+from blade_model.jsonsafe import strict
 from blade_ros.errors import ParameterError
 from blade_ros.params import ParamSpec, declare
 
@@ -292,7 +292,8 @@ class LoopNode(Node):
         st.name = f"{self.get_name()}: {self.get_fully_qualified_name()}"
         st.message = message
         st.hardware_id = self.design.digest
-        st.values = [KeyValue(key=k, value=json.dumps(v) if not isinstance(v, str) else v)
+        st.values = [KeyValue(key=k, value=v if isinstance(v, str)
+                              else json.dumps(strict(v), allow_nan=False))
                      for k, v in self.counters().items()]
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -306,7 +307,7 @@ class LoopNode(Node):
             return
         out = Path(path)
         tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(json.dumps(self.counters(), indent=1, default=_json_default))
+        tmp.write_text(json.dumps(strict(self.counters()), indent=1, allow_nan=False))
         tmp.replace(out)
 
     def close(self) -> None:
@@ -329,11 +330,3 @@ class LoopNode(Node):
             c.node.destroy_node()
         self.companions.clear()
 
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    msg = f"not JSON serializable: {type(obj).__name__}"
-    raise TypeError(msg)

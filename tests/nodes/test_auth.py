@@ -83,3 +83,4 @@ def test_pin_keeps_the_first_writer_until_it_leaves() -> None:
     assert pin.pinned == b
     assert pin.banned == set()
     assert pin.repins == 1
+

@@ -124,3 +124,38 @@ def test_a_parameter_of_the_wrong_type_is_one_line_and_exit_2(
     name = param.partition(":=")[0]
     assert f"parameter {name}" in lines[0]
     assert expected in lines[0]
+
+
+def test_node_summary_file_is_strict_json(design0: Path, tmp_path: Path) -> None:
+    """A counter that is NaN or inf (a latency never measured) is null in the summary file,
+    which a strict JSON reader accepts."""
+    import json
+
+    import numpy as np
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from estimator_node.node import EstimatorNode
+
+    out = tmp_path / "est.json"
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = EstimatorNode(ctx, parameter_overrides=[
+        Parameter("design_file", value=str(design0)),  # type: ignore[no-untyped-call]
+        Parameter("summary_file", value=str(out))])  # type: ignore[no-untyped-call]
+    try:
+        counters = node.counters()
+        node.counters = lambda: {**counters, "nan": float("nan"),  # type: ignore[method-assign]
+                                 "inf": np.float64("inf"), "arr": np.array([1.0, np.nan])}
+        node.write_summary()
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+    def refuse(name: str) -> None:
+        raise ValueError(name)
+
+    data = json.loads(out.read_text(), parse_constant=refuse)
+    assert (data["nan"], data["inf"], data["arr"]) == (None, None, [1.0, None])
+    assert data["node"] == "estimator"
