@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 from blade_node_base.auth import HOSTILE_REASONS
@@ -147,9 +148,9 @@ class LoopSummary:
                          f"realtime factor {s.get('realtime_factor') or 0.0:.3f}")
         else:
             lines.append("deadline misses: 0 (lockstep waits for every command)")
-        lat = s["latency_us"]
-        lines.append(f"latency sensor publish -> command received (us): p50 {lat['p50']:.0f}"
-                     f"  p99 {lat['p99']:.0f}  max {lat['max']:.0f}")
+        lat = s["latency_us"]  # nothing measured (open loop): NaN, null in a summary file
+        lines.append("latency sensor publish -> command received (us): " + "  ".join(
+            f"{q} {_us(lat[q])}" for q in ("p50", "p99", "max")))
         clamps = (f"clamps: plant ua clamp {s['clamp_count']}, slew limit "
                   f"{s.get('slew_count', 0)}, safe state {s.get('safe_trips', 0)} trips")
         if self.lqr is not None:
@@ -186,6 +187,10 @@ class LoopSummary:
             lines.append(f"recorded to {self.record}")
         lines.append(f"verdict: {verdict}" + (f" — {'; '.join(reasons)}" if reasons else ""))
         return "\n".join(lines)
+
+
+def _us(x: float | None) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.0f}"
 
 
 def _norm(v: list[float]) -> float:

@@ -154,7 +154,7 @@ PLANT_STATE = TopicSpec(
     },
 )
 DIAGNOSTICS = TopicSpec(
-    name="diagnostics",
+    name="/diagnostics",  # absolute, as REP-107 tools expect, whatever the node's namespace
     type_name="diagnostic_msgs/msg/DiagnosticArray",
     qos=QosKind.DIAGNOSTICS,
     publisher="every node",
@@ -214,8 +214,8 @@ def by_name(name: str) -> TopicSpec:
     Raises:
         KeyError: Not a topic of the table; the message lists the known names.
     """
-    for spec in TOPICS:
-        if name in (spec.name, resolve(spec.name)):
+    for spec in TOPICS:  # with or without the leading slash at the root namespace
+        if name.lstrip("/") == spec.name.lstrip("/"):
             return spec
     known = ", ".join(spec.name for spec in TOPICS)
     msg = f"unknown topic {name!r}; the loop's topics are: {known}"

@@ -57,7 +57,10 @@ def test_topic_table_is_consistent() -> None:
     names = [s.name for s in topic_table.TOPICS]
     assert len(set(names)) == len(names)
     for spec in topic_table.TOPICS:
-        assert spec.name == "/clock" or not spec.name.startswith("/"), spec.name
+        # the loop topics are relative (a namespace moves them); /clock and /diagnostics are
+        # absolute, as ROS tools expect
+        assert spec.name in ("/clock", "/diagnostics") or not spec.name.startswith("/"), spec
+        assert topic_table.by_name(spec.name.lstrip("/")) is spec
         topic_table.message_class(spec.type_name)
         assert topic_table.by_name(spec.name) is spec
         assert topic_table.by_resolved_name(topic_table.resolve(spec.name)) is spec

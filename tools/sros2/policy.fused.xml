@@ -11,7 +11,7 @@
             <topic>disturbance</topic>
             <topic>plant_state</topic>
             <topic>/clock</topic>
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
           </topics>
@@ -31,13 +31,13 @@
         </profile>
         <profile ns="/" node="blade_recorder">
           <topics publish="ALLOW">
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>modal_estimate</topic>
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>
           <services reply="ALLOW">
@@ -64,7 +64,7 @@
           <topics publish="ALLOW">
             <topic>actuator_command</topic>
             <topic>modal_estimate</topic>
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
           </topics>
@@ -88,7 +88,7 @@
       <profiles>
         <profile ns="/" node="blade_recorder">
           <topics publish="ALLOW">
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
           </topics>
@@ -98,7 +98,7 @@
             <topic>modal_estimate</topic>
             <topic>actuator_command</topic>
             <topic>plant_state</topic>
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>
           <services reply="ALLOW">

@@ -11,7 +11,7 @@
             <topic>disturbance</topic>
             <topic>plant_state</topic>
             <topic>/clock</topic>
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
           </topics>
@@ -31,13 +31,13 @@
         </profile>
         <profile ns="/" node="blade_recorder">
           <topics publish="ALLOW">
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
           </topics>
           <topics subscribe="ALLOW">
             <topic>modal_estimate</topic>
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>
           <services reply="ALLOW">
@@ -65,7 +65,7 @@
         <profile ns="/" node="estimator">
           <topics publish="ALLOW">
             <topic>modal_estimate</topic>
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
           </topics>
@@ -90,7 +90,7 @@
         <profile ns="/" node="lqr">
           <topics publish="ALLOW">
             <topic>actuator_command</topic>
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>modal_estimate</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
@@ -116,7 +116,7 @@
       <profiles>
         <profile ns="/" node="blade_recorder">
           <topics publish="ALLOW">
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
           </topics>
@@ -126,7 +126,7 @@
             <topic>modal_estimate</topic>
             <topic>actuator_command</topic>
             <topic>plant_state</topic>
-            <topic>diagnostics</topic>
+            <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>
           <services reply="ALLOW">
