@@ -135,5 +135,18 @@ run_logged cmake --install "$build_dir"
 "$PY" -m blade_ros.ament_layout --prefix "$VENV" --python "$PY" ||
     die "installing the ament index layout into $VENV failed"
 
+# --- activation: the venv's ament index for ament_index_python (`source VENV/bin/activate`) --
+activate="$VENV/bin/activate"
+if [ -f "$activate" ] && ! grep -q 'active-blade-loop: ament index' "$activate"; then
+    cat >>"$activate" <<'EOF'
+# active-blade-loop: ament index of this venv (tools/setup_ros.sh), for ament_index_python
+case ":${AMENT_PREFIX_PATH:-}:" in
+    *":$VIRTUAL_ENV:"*) ;;
+    *) AMENT_PREFIX_PATH="$VIRTUAL_ENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
+       export AMENT_PREFIX_PATH ;;
+esac
+EOF
+fi
+
 echo "$stamp" >"$stamp_file"
 echo "setup_ros: ROS 2 interfaces and ros2-run layout installed in $VENV" >&2

@@ -119,3 +119,19 @@ def test_recorder_module_is_a_plain_ros_process(tmp_path: Path) -> None:
                              capture_output=True, text=True, timeout=60, check=False)
         assert res.returncode == 2, res.stderr
         assert says in res.stderr
+
+
+def test_activation_puts_the_venv_on_the_ament_prefix_path() -> None:
+    """``source .venv/bin/activate`` alone (no AMENT_PREFIX_PATH exported) is enough for
+    ament_index_python to find the node packages (tools/setup_ros.sh patches activate)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("AMENT_PREFIX_PATH",
+                                                             "VIRTUAL_ENV")}
+    code = ("from ament_index_python import get_package_prefix; "
+            "print(get_package_prefix('lqr_node'))")
+    res = subprocess.run(["bash", "-c", f"source '{sys.prefix}/bin/activate' && python -c "
+                          f"\"{code}\" && echo \"$AMENT_PREFIX_PATH\""],
+                         env=env, capture_output=True, text=True, timeout=60, check=False)
+    assert res.returncode == 0, res.stderr
+    prefix, path = res.stdout.split()
+    assert prefix == sys.prefix
+    assert path.split(":")[0] == sys.prefix
