@@ -84,7 +84,6 @@ class _Rcl:
         if rc != _RET_OK:
             msg = f"rcutils_uint8_array_init failed ({rc})"
             raise OSError(msg)
-        weakref.finalize(arr, self.rcutils.rcutils_uint8_array_fini, ctypes.byref(arr))
         return arr
 
 
@@ -118,6 +117,9 @@ class _State:
     def __init__(self, lib: _Rcl) -> None:
         self.arr = lib.buffer()
         self.info = _MessageInfo()
+        # Freed with this state (the subscription's): a finalizer keyed on the buffer itself
+        # would keep it alive through its own argument until the interpreter exits.
+        weakref.finalize(self, lib.rcutils.rcutils_uint8_array_fini, ctypes.byref(self.arr))
 
 
 def take_with_source(sub: Any) -> tuple[bytes, dict[str, Any]] | None:
