@@ -111,6 +111,11 @@ class LoopConfig:
         process: `run_in_process` composes the recorder into the plant node itself)."""
         common = {"design_file": self.design_file, "mode": self.mode,
                   **({"auth_key_file": self.key_file} if self.key_file else {})}
+        # One clock per run: in lockstep the estimator and the LQR follow the plant's /clock
+        # (their diagnostics are stamped in sim time, the LQR's watchdog decides only steps
+        # the plant reached); the plant is the clock, the recorder reads it from the plant's
+        # stamps (blade_ros.recorder.SimClock).
+        clocked = {"use_sim_time": self.mode == "lockstep"}
         separate = self.recorder_process() and not in_process
         composed = bool(self.record) and not separate and not in_process
         fused = self.topology == "fused"
@@ -133,12 +138,12 @@ class LoopConfig:
             return out
         estimates = 1 if self.record and self.record_estimates else 0  # one more subscriber
         if fused:
-            out["lqr"] = {**common, "estimator": "internal", "expected_subscribers": 1 + rec,
-                          **self.lqr}
+            out["lqr"] = {**common, **clocked, "estimator": "internal",
+                          "expected_subscribers": 1 + rec, **self.lqr}
         else:
-            out["estimator"] = {**common, "expected_subscribers": 1 + estimates,
+            out["estimator"] = {**common, **clocked, "expected_subscribers": 1 + estimates,
                                 **self.estimator}
-            out["lqr"] = {**common, "expected_subscribers": 1 + rec, **self.lqr}
+            out["lqr"] = {**common, **clocked, "expected_subscribers": 1 + rec, **self.lqr}
         return out
 
     def recorder_parameters(self) -> dict[str, Any]:

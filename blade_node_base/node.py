@@ -296,9 +296,14 @@ class LoopNode(Node):
                               else json.dumps(strict(v), allow_nan=False))
                      for k, v in self.counters().items()]
         arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.header.stamp = self.diagnostics_stamp()
         arr.status = [st]
         self._diag_pub.publish(arr)
+
+    def diagnostics_stamp(self) -> Any:
+        """Stamp of this node's diagnostics: the node's ROS clock (sim time under
+        ``use_sim_time``, which the bringup sets in lockstep: one clock per recording)."""
+        return self.get_clock().now().to_msg()
 
     def write_summary(self) -> None:
         """Write :meth:`counters` to ``summary_file`` (atomically) if one is set."""

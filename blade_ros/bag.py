@@ -32,14 +32,18 @@ from blade_ros.errors import RecorderError
 from blade_ros.msgdefs import full_definition, type_hash
 
 __all__ = [
+    "BAG_METADATA",
     "COMPRESSIONS",
     "DEFAULT_CHUNK_SIZE",
     "INFINITE_DURATION",
     "LOOP_SERIES_TOPICS",
     "BagWriter",
     "ChannelStats",
+    "bag_layout",
     "loop_definitions",
     "qos_yaml",
+    "read_bag_metadata",
+    "resolve_bag",
     "rosbag2_metadata_yaml",
     "write_loop_series",
 ]
@@ -49,6 +53,8 @@ DEFAULT_CHUNK_SIZE = 786_432
 #: Chunk compressions accepted by `BagWriter`.
 COMPRESSIONS = {"none": CompressionType.NONE, "zstd": CompressionType.ZSTD,
                 "lz4": CompressionType.LZ4}
+#: The metadata file of a rosbag2 bag folder.
+BAG_METADATA = "metadata.yaml"
 #: RMW_DURATION_INFINITE as rosbag2 writes it.
 INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
 
@@ -116,7 +122,7 @@ def rosbag2_metadata_yaml(
     start = min(starts) if starts else 0
     duration = (max(ends) - start) if ends else 0
     total = sum(c.count for c in channels)
-    comp = "" if compression == "none" else compression
+    del compression  # MCAP chunk compression is the storage's own, not rosbag2's: see below
     data: dict[str, Any] = {
         "version": 9,
         "storage_identifier": "mcap",
@@ -136,8 +142,11 @@ def rosbag2_metadata_yaml(
             }
             for c in channels
         ],
-        "compression_format": comp,
-        "compression_mode": "" if not comp else "FILE",
+        # rosbag2's compression (FILE / MESSAGE mode) wraps whole files or messages; the
+        # MCAP storage's chunk compression is invisible to it, so both fields stay empty
+        # (a reader that trusted "zstd"/"FILE" would try to decompress a plain .mcap).
+        "compression_format": "",
+        "compression_mode": "",
         "relative_file_paths": [file_name],
         "files": [
             {
@@ -153,6 +162,79 @@ def rosbag2_metadata_yaml(
     return yaml.safe_dump(data, sort_keys=False)
 
 
+def bag_layout(output: Path) -> tuple[Path | None, Path]:
+    """Where a recording goes: ``(bag folder, MCAP file)``.
+
+    ``NAME`` (no ``.mcap`` suffix) is a rosbag2 bag folder, as ``ros2 bag record -o NAME -s
+    mcap`` writes it: ``NAME/metadata.yaml`` and ``NAME/NAME_0.mcap``. ``FILE.mcap`` (or an
+    existing non-directory path such as a device) is a single MCAP file (folder None); it
+    carries the same metadata in its ``rosbag2`` record.
+    """
+    output = Path(output)
+    if output.suffix == ".mcap" or (output.exists() and not output.is_dir()):
+        return None, output
+    return output, output / f"{output.name}_0.mcap"
+
+
+def read_bag_metadata(folder: Path) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` mapping of a bag folder's ``metadata.yaml``.
+
+    Raises:
+        RecorderError: No ``metadata.yaml``, or not rosbag2 bag metadata.
+    """
+    path = Path(folder) / BAG_METADATA
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        msg = f"{folder}: no {BAG_METADATA} (not a finished rosbag2 bag folder)"
+        raise RecorderError(msg) from None
+    except OSError as exc:
+        msg = f"{path}: cannot read it: {exc.strerror or exc}"
+        raise RecorderError(msg) from None
+    try:
+        info = yaml.safe_load(text)["rosbag2_bagfile_information"]
+    except (yaml.YAMLError, TypeError, KeyError) as exc:
+        msg = (f"{path}: not rosbag2 bag metadata (expected a rosbag2_bagfile_information "
+               f"mapping: {exc})")
+        raise RecorderError(msg) from None
+    if not isinstance(info, dict):
+        msg = f"{path}: rosbag2_bagfile_information is not a mapping"
+        raise RecorderError(msg)
+    return info
+
+
+def resolve_bag(path: str | Path) -> Path:
+    """The MCAP file of a recording given as a bag folder or as the file itself.
+
+    A folder's file is the one its ``metadata.yaml`` names (one file: the recorder does not
+    split); a folder without it (a recorder killed before it finished) holds one ``*.mcap``.
+
+    Raises:
+        RecorderError: No such path, or a folder that is not a bag of one MCAP file.
+    """
+    path = Path(path)
+    if not path.exists():
+        msg = f"{path}: no such recording (expected a bag folder or a .mcap file)"
+        raise RecorderError(msg)
+    if not path.is_dir():
+        return path
+    if (path / BAG_METADATA).is_file():
+        info = read_bag_metadata(path)
+        files = info.get("relative_file_paths") or []
+        if info.get("storage_identifier") != "mcap" or len(files) != 1:
+            msg = (f"{path / BAG_METADATA}: expected one MCAP file (storage_identifier mcap, "
+                   f"one relative_file_paths entry), found {info.get('storage_identifier')!r} "
+                   f"with {len(files)} files")
+            raise RecorderError(msg)
+        return path / str(files[0])
+    found = sorted(path.glob("*.mcap"))
+    if len(found) != 1:
+        msg = (f"{path}: not a bag folder (no {BAG_METADATA}"
+               + (f" and {len(found)} .mcap files)" if found else ", no .mcap file)"))
+        raise RecorderError(msg)
+    return found[0]
+
+
 @dataclass
 class _State:
     schemas: dict[str, int] = field(default_factory=dict)
@@ -164,7 +246,9 @@ class BagWriter:
     """An MCAP file in rosbag2 layout, written message by message.
 
     Args:
-        path: Output file (``.mcap``). Its directory must exist.
+        path: Output: a bag folder ``NAME`` (created, with ``metadata.yaml`` and
+            ``NAME_0.mcap`` when closed) or a single file ``FILE.mcap`` (`bag_layout`). Its
+            parent directory must exist.
         compression: ``none``, ``zstd`` or ``lz4`` (per chunk).
         chunk_size: Uncompressed chunk size that closes a chunk (bytes).
         overwrite: Replace an existing file instead of refusing.
@@ -195,12 +279,15 @@ class BagWriter:
         if chunk_size <= 0:
             msg = f"chunk_size must be positive, got {chunk_size}"
             raise ValueError(msg)
-        self.path = Path(path)
+        #: The bag folder (None: a single MCAP file) and the MCAP file written.
+        self.bag_dir, self.path = bag_layout(Path(path))
         self.compression = compression
         self._messages = 0
         self._failed: str | None = None
         self._closed = False
         self._state = _State()
+        if self.bag_dir is not None:
+            self._make_bag_dir(self.bag_dir, overwrite)
         self._file = self._open(self.path, overwrite)
         self._writer = Writer(
             self._file,
@@ -245,6 +332,35 @@ class BagWriter:
         """Wait until every queued message is written (background mode)."""
         if self._queue is not None:
             self._idle.wait()
+
+    @staticmethod
+    def _make_bag_dir(folder: Path, overwrite: bool) -> None:
+        """Create bag folder ``folder`` (``overwrite``: an existing bag folder is emptied of
+        its metadata and MCAP files; a folder holding anything else is refused)."""
+        parent = folder.parent if str(folder.parent) else Path()
+        if not parent.is_dir():
+            msg = f"cannot create bag folder {folder}: directory {parent} does not exist"
+            raise RecorderError(msg)
+        try:
+            folder.mkdir()
+            return
+        except FileExistsError:
+            if not overwrite:
+                msg = (f"output {folder} already exists (choose another name or overwrite "
+                       "it)")
+                raise RecorderError(msg) from None
+        except OSError as exc:
+            msg = f"cannot create bag folder {folder}: {exc.strerror or exc}"
+            raise RecorderError(msg) from None
+        entries = list(folder.iterdir())
+        others = [e.name for e in entries
+                  if not e.name.startswith(BAG_METADATA) and e.suffix != ".mcap"]
+        if others:
+            msg = (f"cannot overwrite {folder}: it holds more than a bag ({', '.join(others[:3])}"
+                   f"{' ...' if len(others) > 3 else ''})")
+            raise RecorderError(msg)
+        for e in entries:
+            e.unlink()
 
     @staticmethod
     def _open(path: Path, overwrite: bool) -> IO[bytes]:
@@ -435,6 +551,8 @@ class BagWriter:
                 self._io(self._writer.finish)
                 self._io(self._file.flush)
                 self._io(os.fsync, self._file.fileno())
+                if self.bag_dir is not None:
+                    self._io(self._write_bag_metadata, meta)
         finally:
             self._closed = True
             try:
@@ -444,6 +562,20 @@ class BagWriter:
                     self._failed = f"closing {self.path} failed: {exc.strerror or exc}"
         if self._failed is not None:
             raise RecorderError(self._failed)
+
+
+    def _write_bag_metadata(self, serialized: str) -> None:
+        """The bag folder's ``metadata.yaml``: the same BagMetadata as the file's ``rosbag2``
+        record, inside rosbag2's ``rosbag2_bagfile_information`` key (written after the MCAP
+        file is complete, atomically)."""
+        assert self.bag_dir is not None
+        info = {"rosbag2_bagfile_information": yaml.safe_load(serialized)}
+        tmp = self.bag_dir / (BAG_METADATA + ".tmp")
+        with open(tmp, "w") as f:
+            yaml.safe_dump(info, f, sort_keys=False)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.bag_dir / BAG_METADATA)
 
 
 #: The loop topics `write_loop_series` writes: (topic, type), in channel order.

@@ -23,7 +23,8 @@ import numpy as np
 
 from blade_ros.errors import BladeRosError
 
-__all__ = ["CdrError", "flat_decoder", "flat_encoder", "flat_fields", "stamp_and_step"]
+__all__ = ["CdrError", "flat_decoder", "flat_encoder", "flat_fields", "leading_stamp",
+           "stamp_and_step"]
 
 _LE = struct.Struct("<iII")
 _BE = struct.Struct(">iII")
@@ -40,6 +41,22 @@ _HEAD = [("std_msgs/Header", "header"), ("uint64", "k")]
 
 class CdrError(BladeRosError, ValueError):
     """The bytes are not a CDR message starting with a Header and a uint64 step index."""
+
+
+def leading_stamp(data: bytes) -> int:
+    """The ``builtin_interfaces/Time`` a serialized message starts with (ns): the header stamp
+    of a message whose first field is ``std_msgs/Header`` (the loop messages,
+    ``diagnostic_msgs/DiagnosticArray``), the time of a ``rosgraph_msgs/Clock``.
+
+    Raises:
+        CdrError: Shorter than encapsulation + Time, or an unknown encapsulation.
+    """
+    if len(data) < 12 or data[0] != 0 or data[1] not in (0, 1):
+        msg = (f"CDR message of {len(data)} bytes does not start with an XCDR1 "
+               f"encapsulation and a Time")
+        raise CdrError(msg)
+    sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
+    return int(sec) * 1_000_000_000 + int(nanosec)
 
 
 def stamp_and_step(data: bytes) -> tuple[int, int]:

@@ -34,6 +34,9 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
                         help="chunk compression (default none)")
     parser.add_argument("--chunk-size", type=int, default=None, metavar="BYTES",
                         help="uncompressed chunk size (default 786432)")
+    parser.add_argument("--clock", choices=("auto", "sim", "wall"), default=None,
+                        help="log times: sim (the plant's stamps), wall (receive times), auto "
+                             "(default: sim for a lockstep loop, wall in realtime)")
     parser.add_argument("--flush-period", type=float, default=None, metavar="S",
                         help="close and flush the open chunk every S seconds: a SIGKILL loses "
                              "at most the last S seconds of messages (default 0.25)")
@@ -64,6 +67,7 @@ def record_command(args: argparse.Namespace) -> int:
         ("compression", args.compression),
         ("chunk_size", args.chunk_size),
         ("flush_period", args.flush_period),
+        ("clock", args.clock),
         ("metadata", args.meta),
         ("attachments", None if args.attach is None else [str(p) for p in args.attach]),
     ):

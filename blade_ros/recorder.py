@@ -16,9 +16,11 @@ messages to `Recorder.local_sink` sinks (no DDS delivery; the plant's own topics
 commands it received). ``background_writer`` moves the writes to a thread; measured, that is
 slower (the GIL hand-over per message costs more than the write itself), so it is off.
 
-- Every message is written as received (no decoding); log time = receive time (rmw reception
-  timestamp), publish time = send time (rmw source timestamp; the header stamp if the RMW gives
-  none).
+- Every message is written as received (no decoding). One clock per recording: in lockstep
+  sim time — log time = the plant's sim time when the message arrived (`SimClock`), publish
+  time = its header stamp, diagnostics stamped in sim time, as every lockstep node runs under
+  ``use_sim_time``; in realtime wall time — log time = receive time (rmw reception timestamp),
+  publish time = send time (rmw source timestamp; the header stamp if the RMW gives none).
 - Counters: per topic the messages received and, from the step index ``k`` every msgs_schema
   message carries, the number of missing steps (gaps) and of repeated / out-of-order steps
   (`blade_ros.counters.TopicCounter`). They are published on ``diagnostics`` every
@@ -63,7 +65,7 @@ from typing import TYPE_CHECKING, Any
 from blade_model import provenance
 from blade_ros import topics as topic_table
 from blade_ros.bag import DEFAULT_CHUNK_SIZE, INFINITE_DURATION, BagWriter, ChannelStats
-from blade_ros.cdr import CdrError, stamp_and_step
+from blade_ros.cdr import CdrError, leading_stamp, stamp_and_step
 from blade_ros.counters import TopicCounter
 from blade_ros.errors import RecorderError
 from blade_ros.params import ParamSpec, declare
@@ -115,6 +117,9 @@ PARAMETERS: dict[str, ParamSpec] = {
     "mode": ParamSpec("lockstep", "the loop's mode: lockstep (reliable loop topics) or "
                       "realtime (best-effort loop topics: blade_ros.topics.loop_qos); the "
                       "recorder's subscriptions follow it"),
+    "clock": ParamSpec("auto", "log times: sim (the plant's sim time, blade_ros.recorder."
+                       "SimClock) | wall (receive times) | auto (sim in lockstep, wall in "
+                       "realtime): one clock per recording"),
     "local_topics": ParamSpec([""], "topics written by the process hosting the recorder "
                               "(Recorder.local_sink) instead of a subscription: the plant "
                               "node's composed recorder"),
@@ -190,8 +195,8 @@ class _TopicSink:
     def write(self, data: bytes, info: dict[str, Any]) -> None:
         """Count and write one message."""
         counter = self.counter
-        log_time = info.get("received_timestamp") or time.time_ns()
-        publish_time = info.get("source_timestamp") or 0
+        rec = self.rec
+        stamp: int | None = None
         if self.step_index:
             try:
                 stamp, k = stamp_and_step(data)
@@ -199,8 +204,18 @@ class _TopicSink:
                 counter.undecodable += 1
             else:
                 counter.step(k)
-                publish_time = publish_time or stamp
-        self.rec.writer.write(self.stats, data, log_time, publish_time or log_time)
+        elif rec.sim_clock is not None:
+            try:
+                stamp = leading_stamp(data)
+            except CdrError:
+                counter.undecodable += 1
+        if rec.sim_clock is not None:
+            log_time = rec.sim_clock.receive(self.spec.name, stamp)
+            publish_time = stamp if stamp is not None else log_time
+        else:
+            log_time = info.get("received_timestamp") or time.time_ns()
+            publish_time = info.get("source_timestamp") or stamp or log_time
+        rec.writer.write(self.stats, data, log_time, publish_time)
         counter.received += 1
 
     def callback(self, data: bytes, info: dict[str, Any]) -> None:
@@ -233,8 +248,34 @@ class LocalSink:
             self.stats = self.rec.writer.add_topic(self.topic, self.spec.type_name, qos)
         if k is not None:
             self.counter.step(k)
+        if self.rec.sim_clock is not None:
+            log_time = self.rec.sim_clock.receive(self.spec.name, publish_time)
         self.rec.writer.write(self.stats, data, log_time, publish_time)
         self.counter.received += 1
+
+
+class SimClock:
+    """The recorder's clock in lockstep: sim time, as a node under ``use_sim_time`` sees it
+    with the plant as the clock source — the newest stamp of the plant's own topics
+    (``/clock``, ``sensor_voltages``, ``disturbance``, ``plant_state``; any stamp when none of
+    them is recorded). Every message is logged at this clock when received, so log times
+    never decrease in the file (no overlapping chunks) and span the sim time of the run; a
+    message of another node is logged at the plant's time it arrived (its own stamp is its
+    publish time). A peer's stamp cannot move this clock: only the plant's topics do.
+    """
+
+    SOURCES = frozenset({"/clock", "sensor_voltages", "disturbance", "plant_state"})
+
+    def __init__(self, recorded: Sequence[str]) -> None:
+        self.sources = self.SOURCES & set(recorded) or frozenset(recorded)
+        self.now = 0
+
+    def receive(self, topic: str, stamp: int | None) -> int:
+        """Log time (ns) of a message of table topic ``topic`` stamped ``stamp`` (None: no
+        readable stamp) received now."""
+        if stamp is not None and stamp > self.now and topic in self.sources:
+            self.now = stamp
+        return self.now
 
 
 class Recorder:
@@ -289,6 +330,14 @@ class Recorder:
         if self.mode not in ("lockstep", "realtime"):
             msg = f"parameter mode={self.mode!r}: expected lockstep or realtime"
             raise RecorderError(msg)
+        #: One clock per recording: sim time (`SimClock`; ``clock`` auto in lockstep), else
+        #: None (wall time: the middleware's receive timestamps).
+        clock = str(self.params["clock"])
+        if clock not in ("auto", "sim", "wall"):
+            msg = f"parameter clock={clock!r}: expected auto, sim or wall"
+            raise RecorderError(msg)
+        sim = clock == "sim" or (clock == "auto" and self.mode == "lockstep")
+        self.sim_clock = SimClock([s.name for s in self.specs]) if sim else None
         local = set(_clean_list(self.params["local_topics"]))
         unknown = local - {s.name for s in topic_table.TOPICS}
         if unknown:
@@ -373,6 +422,7 @@ class Recorder:
         run["recorder.parameters"] = json.dumps(self.params)
         run["recorder.use_sim_time"] = str(
             self.node.get_parameter("use_sim_time").value).lower()
+        run["recorder.clock"] = "sim" if self.sim_clock is not None else "wall"
         run["recorder.start_time_ns"] = str(now)
         for path in self.attachments:
             data = path.read_bytes()
@@ -450,7 +500,13 @@ class Recorder:
             values += [KeyValue(key=f"{topic} {k}", value=str(v)) for k, v in c.as_dict().items()]
         status.values = values
         arr = DiagnosticArray()
-        arr.header.stamp = self.node.get_clock().now().to_msg()
+        if self.sim_clock is not None:
+            from builtin_interfaces.msg import Time  # type: ignore[import-untyped]
+
+            sec, nanosec = divmod(self.sim_clock.now, 1_000_000_000)
+            arr.header.stamp = Time(sec=sec, nanosec=nanosec)
+        else:
+            arr.header.stamp = self.node.get_clock().now().to_msg()
         arr.status = [status]
         self.diag_pub.publish(arr)
 

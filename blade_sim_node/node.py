@@ -181,6 +181,7 @@ class BladeSimNode(LoopNode):
         self._make_endpoints(v)
         # loop state
         self.k = 0
+        self.t_step_ns = 0  # stamp of the newest step published (lockstep: its sim time)
         self.w = np.zeros((self.n_el, 6))
         self.cmds: dict[int, np.ndarray[Any, Any]] = {}
         self.applied_index = -1  # command index applied over the last period
@@ -342,6 +343,7 @@ class BladeSimNode(LoopNode):
         us = plant.measure()
         self.w = plant.draw_disturbance()
         t_ns = round(k * self.dt * 1e9) if self.mode == "lockstep" else time.time_ns()
+        self.t_step_ns = t_ns
         stamp = stamp_fields(t_ns)
         header = {"stamp": stamp, "frame_id": ""}
         digest = self.design.digest
@@ -382,6 +384,16 @@ class BladeSimNode(LoopNode):
                 "m": x[:, 3:6], "v": x[:, 6:9], "omega": x[:, 9:12], "design": digest})
             self.state_pub.publish(data)
             self._tap(name, data, t_ns, k)
+
+    def diagnostics_stamp(self) -> Any:
+        """Lockstep: the sim time of the newest step published (the plant is the clock the
+        other nodes follow under ``use_sim_time``); realtime: the wall clock."""
+        if self.mode != "lockstep":
+            return super().diagnostics_stamp()
+        from builtin_interfaces.msg import Time  # type: ignore[import-untyped]
+
+        sec, nanosec = divmod(self.t_step_ns, 1_000_000_000)
+        return Time(sec=sec, nanosec=nanosec)
 
     def _tap(self, topic: str, data: bytes, t_ns: int, k: int | None) -> None:
         tap = self.taps.get(topic)

@@ -290,8 +290,21 @@ class LqrNode(LoopNode):
         gone = self.in_sub.get_publisher_count() == 0
         if not gone and time.monotonic() - self.decided_at <= self.timeout:
             return
-        if self._plant_present():
+        if self._plant_reached(self.decided + 1):
             self._decide_without_estimate(self.decided + 1)
+
+    def _plant_reached(self, k: int) -> bool:
+        """Lockstep: whether the plant has published step ``k`` and waits for its command.
+
+        Under ``use_sim_time`` (the bringup sets it in lockstep) the node's clock is the
+        plant's ``/clock``: step ``k`` is reached when the clock shows k dt, so the watchdog
+        never decides a step the plant has not reached (nor one after its last). Without it,
+        only the graph can tell: the plant is present (a publisher of ``sensor_voltages``) —
+        a graph update can lag a finished plant by a fraction of a second, when the watchdog
+        may decide a few steps nobody applies."""
+        if bool(self.get_parameter("use_sim_time").value):
+            return self.get_clock().now().nanoseconds >= round(k * self.dt * 1e9)
+        return self._plant_present()
 
     def _plant_present(self) -> bool:
         """Whether the plant is running: a publisher of ``sensor_voltages`` is in the graph

@@ -44,8 +44,8 @@ def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_lo
     numbers bit for bit."""
     steps = 300
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=11,
-                     sim={"expected_subscribers": 2}, estimator={"use_sim_time": True},
-                     parameter_services=False, executor=executor)
+                     sim={"expected_subscribers": 2}, parameter_services=False,
+                     executor=executor)
     out, p = _run_probed(cfg)
     ref = run_direct(plant, design0_loaded, steps, 11, noise=DEFAULT_NOISE)
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
@@ -61,9 +61,10 @@ def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_lo
     assert out.lqr["commands"] == steps
     assert out.lqr["watchdog_trips"] == 0
     assert out.sim["latency_samples"] == steps
-    assert out.estimator["use_sim_time"]  # follows /clock: the time of the last step
-    assert out.estimator["node_time_ns"] == (steps - 1) * 1_000_000
-    assert not out.lqr["use_sim_time"]
+    # One clock: in lockstep the bringup puts both on the plant's /clock (the last step's time)
+    for node in (out.estimator, out.lqr):
+        assert node["use_sim_time"]
+        assert node["node_time_ns"] == (steps - 1) * 1_000_000
 
 
 def test_fused_controller_equals_run_direct(design0: Path, plant: Any,

@@ -54,7 +54,8 @@ def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     original = tmp_path / "orig.mcap"
     write_loop_recording(original, steps=1500)
     copy = tmp_path / "replayed.mcap"
-    proc = start_recorder(copy, topics=[s.name for s in REPLAY_SPECS])
+    # Receive timing is measured on the wall clock: the copy logs receive times.
+    proc = start_recorder(copy, "--clock", "wall", topics=[s.name for s in REPLAY_SPECS])
     try:
         stats = replay(original, rate=1.0, wait_subscribers=20.0, delay=0.5)
     finally:
