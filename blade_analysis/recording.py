@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import tempfile
+import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -38,6 +40,8 @@ if TYPE_CHECKING:
     from blade_model.closed_loop import LoopResult
 
 __all__ = ["RunData", "read_recording", "write_recording"]
+
+_log = logging.getLogger(__name__)
 
 SENSOR, DISTURBANCE, COMMAND, PLANT_STATE = (
     "sensor_voltages", "disturbance", "actuator_command", "plant_state")
@@ -59,6 +63,9 @@ class RunData:
         blade: the blade (from an attachment or the caller) or None.
         design: the design file (from an attachment) or None.
         open_loop: True/False when known (metadata ``mode``), else None.
+        incomplete: for a recording without a usable summary (its writer was killed), its
+            `blade_ros.mcap_read.Recording.recover_hint`: what is missing, where reading
+            stopped and the ``blade record --recover`` command; None for a complete one.
     """
 
     source: str
@@ -72,6 +79,7 @@ class RunData:
     blade: Blade | None = None
     design: DesignFile | None = None
     open_loop: bool | None = None
+    incomplete: str | None = None
 
     @property
     def n_samples(self) -> int:
@@ -117,23 +125,41 @@ def _ordered(rows: list[tuple[int, Any]], what: str, path: Path) -> list[Any]:
     return [r[1] for r in rows]
 
 
-def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR,)
-                   ) -> RunData:
+def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR,),
+                   quiet: bool = False) -> RunData:
     """Read the loop topics of a recording (see the module docstring).
 
+    An incomplete recording (its writer was killed) is read up to where it ends, and it and
+    a recording recovered from one (``blade record --recover``) are cut to the steps every
+    recorded series has; `RunData.incomplete` says so and names the fix, and is logged as a
+    warning unless ``quiet`` (the caller reports it).
+
     Raises:
-        AnalysisError: unreadable file, a required topic missing or empty, inconsistent
-            sample counts; the message names the file and the topic.
+        AnalysisError: unreadable or damaged file, a required topic missing or empty,
+            inconsistent sample counts; the message names the file and the topic, and for an
+            incomplete file also says so and names ``blade record --recover``.
     """
     from blade_ros.errors import McapReadError
     from blade_ros.mcap_read import Recording
 
     p = Path(path)
     try:
-        rec = Recording(p)
-        names = list(rec.topics())
+        rec = Recording(p, quiet=True)
     except McapReadError as exc:
         raise AnalysisError(str(exc)) from None
+    if rec.recover_hint is not None and not quiet:
+        _log.warning("%s", rec.recover_hint)
+
+    def failed(msg: str) -> AnalysisError:
+        """``msg``, plus for an incomplete file what it lacks and the fix (the likely cause of
+        a topic missing or too short)."""
+        hint = rec.recover_hint  # where reading stopped is known only once it was read
+        return AnalysisError(msg if hint is None else f"{msg}; {hint}")
+
+    try:
+        names = list(rec.topics())
+    except McapReadError as exc:
+        raise failed(str(exc)) from None
     wanted = {}
     for base in (SENSOR, DISTURBANCE, COMMAND, PLANT_STATE):
         hit = [t for t in names if _match(t, base)]
@@ -143,7 +169,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
         if req not in wanted.values():
             msg = (f"{p}: topic {req!r} not recorded (topics: {', '.join(sorted(names))})"
                    if names else f"{p}: no topics recorded")
-            raise AnalysisError(msg)
+            raise failed(msg)
     rows: dict[str, list[tuple[int, Any]]] = {b: [] for b in wanted.values()}
     stamps: list[tuple[int, int]] = []
     try:
@@ -165,13 +191,17 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
         metadata = rec.metadata()
         attachments = rec.attachments()
     except McapReadError as exc:
-        raise AnalysisError(str(exc)) from None
+        raise failed(str(exc)) from None
     us_rows = _ordered(rows[SENSOR], SENSOR, p)
     if len(us_rows) < 10:
         msg = f"{p}: topic {SENSOR!r} has only {len(us_rows)} messages"
-        raise AnalysisError(msg)
-    us = np.vstack(us_rows)
-    n = us.shape[0]
+        raise failed(msg)
+    n = len(us_rows)
+    if rec.recover_hint is not None or "blade_recover" in metadata:
+        # a file cut short (or recovered from one) ends each topic at its own last message:
+        # keep the steps every recorded series has
+        n = min([n, *(len(rows[b]) for b in (DISTURBANCE, COMMAND) if rows.get(b))])
+    us = np.vstack(us_rows[:n])
 
     def series(base: str) -> FloatArray | None:
         if base not in rows or not rows[base]:
@@ -179,7 +209,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
         arr = np.vstack(_ordered(rows[base], base, p))
         if arr.shape[0] < n:
             msg = f"{p}: topic {base!r} has {arr.shape[0]} messages, {SENSOR!r} {n}"
-            raise AnalysisError(msg)
+            raise failed(msg)
         out: FloatArray = arr[:n]
         return out
 
@@ -200,7 +230,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
     if blade is None and design is not None:
         blade = design.blade
     return RunData(str(p), dt, us, w, ua, node_states, nodes, metadata, blade, design,
-                   open_loop)
+                   open_loop, rec.recover_hint)
 
 
 def _sampling_period(run_meta: dict[str, str], stamps: list[tuple[int, int]],
@@ -239,6 +269,7 @@ def _attached(attachments: dict[str, tuple[str, bytes]], path: Path
             except (ValueError, UnicodeDecodeError):
                 blade = None
         elif name.endswith(".npz") and design is None:
+            where = f"{path}:{name}"  # name the recording, not the temporary copy
             with tempfile.TemporaryDirectory() as tmp:
                 f = Path(tmp) / name
                 f.write_bytes(data)
@@ -246,7 +277,12 @@ def _attached(attachments: dict[str, tuple[str, bytes]], path: Path
                     loaded = load_design(f)
                 except DesignFileError:
                     continue
-            where = f"{path}:{name}"  # name the recording, not the temporary copy
+                except (zipfile.BadZipFile, EOFError, KeyError, ValueError) as exc:
+                    # numpy reads the members lazily: a damaged archive fails past load_design's
+                    # own checks (an attachment written without a CRC, else mcap_read refuses it)
+                    msg = (f"{where}: the attached design file is damaged "
+                           f"({type(exc).__name__}: {exc})")
+                    raise AnalysisError(msg) from None
             design = dataclasses.replace(
                 loaded, path=where, blade=blade_from_dict(loaded.meta["blade"], where))
     return blade, design

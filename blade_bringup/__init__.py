@@ -9,7 +9,7 @@ no rclpy.
 from __future__ import annotations
 
 from .config import LoopConfig
-from .errors import EXIT_INTERRUPTED, LoopError
+from .errors import EXIT_INTERRUPTED, LoopConfigError, LoopError
 from .inprocess import run_in_process
 from .processes import child_environment, run_processes
 from .summary import LoopSummary
@@ -17,6 +17,7 @@ from .summary import LoopSummary
 __all__ = [
     "EXIT_INTERRUPTED",
     "LoopConfig",
+    "LoopConfigError",
     "LoopError",
     "LoopSummary",
     "child_environment",

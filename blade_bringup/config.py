@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 __all__ = ["RECORDER_PLACES", "TOPOLOGIES", "LoopConfig"]
@@ -57,6 +58,8 @@ class LoopConfig:
             command the plant applied; the design file is attached), and receiving them
             costs the plant's process a DDS delivery per step (the largest part of the
             recording's CPU there).
+        progress: called about twice a second while the loop runs with (steps done, steps
+            requested) (None: no progress).
     """
 
     design_file: str
@@ -83,6 +86,7 @@ class LoopConfig:
     key_file: str | None = None
     launch_prefix: dict[str, list[str]] = dataclasses.field(default_factory=dict)
     node_env: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
+    progress: Callable[[int, int], None] | None = None
 
     def __post_init__(self) -> None:
         if self.topology not in TOPOLOGIES:

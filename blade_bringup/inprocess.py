@@ -14,6 +14,7 @@ from typing import Any
 
 from .config import LoopConfig
 from .errors import LoopError
+from .processes import check_record_output
 from .summary import LoopSummary, rejections_text
 
 __all__ = ["run_in_process"]
@@ -36,18 +37,22 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
 
     Raises:
         NodeConfigError: from the nodes; LoopError: timeout, a node's fatal error, a refused
-        ``cfg.rt_priority``.
+        ``cfg.rt_priority``, an unusable ``cfg.record`` before any node starts
+        (`blade_bringup.processes.check_record_output`), a recording that fails (e.g. a full
+        disk).
     """
     from blade_node_base.auth import write_key
+    from blade_ros.errors import RecorderError
     from blade_ros.rtsched import SchedulingError, realtime_priority
 
+    check_record_output(cfg)
     try:
         with tempfile.TemporaryDirectory(prefix="blade-key-") as tmp, \
                 realtime_priority(cfg.rt_priority):
             if cfg.key_file is None:  # the run's own key
                 cfg = dataclasses.replace(cfg, key_file=str(write_key(Path(tmp) / "loop.key")))
             return _run_in_process(cfg, extra_nodes, context)
-    except SchedulingError as exc:
+    except (SchedulingError, RecorderError) as exc:  # the recorder's name the file
         raise LoopError(str(exc)) from None
 
 
@@ -89,8 +94,12 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
                 sim.compose_recorder(rec)
                 executor.add_node(rec.node)
             end = time.monotonic() + cfg.wall_limit()
+            shown = 0.0
             while not sim.finished and not stop["signal"]:
                 executor.spin_once(timeout_sec=0.1)
+                if cfg.progress is not None and time.monotonic() - shown >= 0.5:
+                    shown = time.monotonic()
+                    cfg.progress(sim.k, sim.n_steps or 0)
                 if time.monotonic() > end:
                     msg = f"the loop did not finish within {cfg.wall_limit():g} s"
                     raise LoopError(msg)

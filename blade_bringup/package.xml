@@ -7,11 +7,22 @@
   <maintainer email="maintainers@active-blade-loop.org">active-blade-loop maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
+  <exec_depend>blade_node_base</exec_depend>
   <exec_depend>blade_sim_node</exec_depend>
   <exec_depend>estimator_node</exec_depend>
   <exec_depend>lqr_node</exec_depend>
   <exec_depend>blade_recorder</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- launch/loop.launch.py: ros2 launch blade_bringup loop.launch.py -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
+
+  <!-- pip-only (no rosdep key): blade_ros (and through it blade_model), the libraries this
+       package imports, come with the active-blade-loop distribution of this repository
+       (`pip install` the repository), which also brings their Python requirements
+       (pyproject.toml). -->
 
   <export>
     <build_type>ament_python</build_type>

@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -36,10 +37,10 @@ from blade_node_base.auth import write_key
 from blade_ros.session import stop_on_signals
 
 from .config import LoopConfig
-from .errors import LoopError
+from .errors import LoopConfigError, LoopError
 from .summary import LoopSummary, rejections_text
 
-__all__ = ["child_environment", "run_processes"]
+__all__ = ["check_record_output", "child_environment", "run_processes"]
 
 
 _MODULES = {"blade_sim": "blade_sim_node.main", "estimator": "estimator_node.main",
@@ -143,6 +144,16 @@ def _remove_stale_workdirs() -> None:
             continue  # alive, another user's
 
 
+def _report_progress(progress: Callable[[int, int], None], path: Path) -> None:
+    """Hand the plant's ``progress_file`` ("k n_steps") to ``progress`` (nothing yet: no
+    call; the file is replaced atomically, so a read sees a whole line)."""
+    try:
+        k, n = (int(x) for x in path.read_text().split())
+    except (OSError, ValueError):
+        return
+    progress(k, n)
+
+
 def _stop(children: list[_Child], grace: float) -> None:
     for c in children:
         if c.proc.poll() is None:
@@ -157,6 +168,38 @@ def _stop(children: list[_Child], grace: float) -> None:
             c.proc.wait()
 
 
+def check_record_output(cfg: LoopConfig) -> None:
+    """Refuse a recording the recorder could not create, before any node starts.
+
+    `run_processes` and `run_in_process` both call it first: the recorder opens
+    ``cfg.record`` only once its node is up (composed into the plant node, as a process of its
+    own, or on the in-process executor), so a bad path would otherwise surface only after the
+    nodes started, as a node's failure. The rules are `blade_ros.bag.BagWriter`'s, which still
+    reports what only writing shows (e.g. a full disk).
+
+    Raises:
+        LoopConfigError: the directory it goes in does not exist or cannot be written, it exists
+            and ``cfg.overwrite`` is off, or it is a ``.mcap`` path that is a directory; one
+            line naming it.
+    """
+    if not cfg.record:
+        return
+    path = Path(cfg.record)
+    parent = path.parent
+    where = path if path.exists() else parent
+    if not parent.is_dir():
+        msg = f"cannot record to {path}: directory {parent} does not exist"
+    elif path.exists() and not cfg.overwrite:
+        msg = f"cannot record to {path}: it already exists (overwrite it, e.g. --force)"
+    elif path.suffix == ".mcap" and path.is_dir():
+        msg = f"cannot record to {path}: it is a directory"
+    elif not os.access(where, os.W_OK | (os.X_OK if where.is_dir() else 0)):
+        msg = f"cannot record to {path}: {where} is not writable"
+    else:
+        return
+    raise LoopConfigError(msg)
+
+
 def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     """The nodes (+ the recorder) as separate processes; see the module docstring.
 
@@ -166,8 +209,10 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
             temporary directory, removed afterwards).
 
     Raises:
-        LoopError: a node failed (its exit code and the end of its log), or the timeout.
+        LoopError: a node failed (its exit code and the end of its log), or the timeout; an
+            unusable ``cfg.record`` before any node starts (`check_record_output`).
     """
+    check_record_output(cfg)
     if workdir is None:
         _remove_stale_workdirs()
         with tempfile.TemporaryDirectory(prefix=_WORKDIR_PREFIX) as tmp:
@@ -181,6 +226,9 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
         values["summary_file"] = str(wd / f"{name}.json")
     ready = wd / "blade_sim.ready"  # the plant creates it when it starts stepping
     params["blade_sim"]["ready_file"] = str(ready)
+    progress_file = wd / "progress"
+    if cfg.progress is not None:
+        params["blade_sim"]["progress_file"] = str(progress_file)
     param_file = wd / "run_params.yaml"
     sections = {name: {"ros__parameters": values} for name, values in params.items()}
     if cfg.record:  # the recorder (process or composed) reads its own section of the file
@@ -232,6 +280,8 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
                 if time.monotonic() > end:
                     failure = f"the loop did not finish within {cfg.wall_limit():g} s"
                     break
+                if cfg.progress is not None:
+                    _report_progress(cfg.progress, progress_file)
                 time.sleep(0.05)
         finally:
             # After a complete run the recorder stops first: it stores the (still running)

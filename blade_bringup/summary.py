@@ -26,7 +26,9 @@ def rejections_text(counters: dict[str, dict[str, Any] | None]) -> str:
 
 @dataclasses.dataclass
 class LoopSummary:
-    """What a run reports: each node's counters (their summary files) and the wall time."""
+    """What a run reports: each node's counters (their summary files) and the wall times:
+    ``wall_time_s`` of the bringup (node start-up, run, shutdown), ``command_time_s`` of the
+    whole command when the caller measured it (`blade loop`: design, start-up, everything)."""
 
     sim: dict[str, Any]
     estimator: dict[str, Any] | None
@@ -35,6 +37,7 @@ class LoopSummary:
     record: str | None = None
     interrupted: bool = False
     cpu_ms_per_step: dict[str, float] = dataclasses.field(default_factory=dict)
+    command_time_s: float | None = None
 
     def predicted(self) -> dict[str, list[float]] | None:
         """The linear prediction of this run's node RMS (closed loop, or open loop for an
@@ -123,6 +126,8 @@ class LoopSummary:
                 "deadline_misses": s["deadline_misses"],
                 "on_time_fraction": s.get("on_time_fraction"),
                 "realtime_factor": s.get("realtime_factor"),
+                "loop_wall_s": s.get("wall_time_s"), "bringup_wall_s": self.wall_time_s,
+                "command_wall_s": self.command_time_s,
                 "latency_us": s["latency_us"], "rms_node6": s["rms"],
                 "predicted_rms_node6": self.predicted(), "counters": counters,
                 "verdict": verdict, "reasons": reasons}
@@ -136,8 +141,10 @@ class LoopSummary:
                  f"design {s['design'][:12]} (delay_steps {s['delay_steps']}"
                  + (f", SCHED_FIFO {s['rt_priority']}" if s.get("rt_priority") else "")
                  + "); loop "
-                 f"{s.get('wall_time_s') or 0.0:.2f} s wall ({rate:.0f} steps/s), total "
-                 f"{self.wall_time_s:.1f} s"]
+                 f"{s.get('wall_time_s') or 0.0:.2f} s wall ({rate:.0f} steps/s); nodes up "
+                 f"to down {self.wall_time_s:.1f} s"
+                 + (f"; command total {self.command_time_s:.1f} s wall"
+                    if self.command_time_s is not None else "")]
         if s["mode"] == "realtime":
             frac = s.get("on_time_fraction")
             lines.append(f"deadline misses: {s['deadline_misses']} of {s['due_steps']} due "

@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import TYPE_CHECKING
 
 from .common import Subcommands, error, positive_int, print_json
+
+if TYPE_CHECKING:
+    from blade_analysis.recording import RunData
 
 
 def register(sub: Subcommands) -> None:
@@ -14,8 +18,10 @@ def register(sub: Subcommands) -> None:
     p = sub.add_parser(
         "analyze", help="identify frequencies and damping ratios of a recording (input–output "
         "with the recorded disturbance, output-only as cross-check); report directory")
-    p.add_argument("recording", metavar="RUN.mcap", help="recording of the loop topics")
-    p.add_argument("--baseline", metavar="OPEN.mcap", help="open-loop recording to compare")
+    p.add_argument("recording", metavar="RUN",
+                   help="recording of the loop topics: a bag folder or its .mcap file")
+    p.add_argument("--baseline", metavar="OPEN",
+                   help="open-loop recording to compare (bag folder or .mcap)")
     p.add_argument("-o", "--output", metavar="REPORT_DIR",
                    help="write the report (index.html, analysis.json, PNG figures) here")
     p.add_argument("--json", action="store_true", help="print the identified modes as JSON")
@@ -49,6 +55,16 @@ def _table(doc: dict[str, object]) -> str:
     return "\n".join(lines)
 
 
+def _about(message: str, runs: list[RunData]) -> str:
+    """An analysis error as one line that names the recording(s) it is about, and for an
+    incomplete recording what it lacks and the ``blade record --recover`` command (the likely
+    reason for e.g. too few samples)."""
+    if not any(r.source in message for r in runs):
+        message = " and ".join(r.source for r in runs) + f": {message}"
+    hints = [r.incomplete for r in runs if r.incomplete is not None]
+    return "; ".join([" ".join(message.split()), *hints])
+
+
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Run `blade analyze` (identification, comparison, report); returns the exit code."""
     from blade_analysis.errors import AnalysisError
@@ -66,17 +82,30 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         design = load_design(args.design) if args.design else None
         blade = load_blade(args.blade) if args.blade else None
         progress("reading " + args.recording, 0.0)
-        run = read_recording(args.recording)
-        base = read_recording(args.baseline) if args.baseline else None
+        run = read_recording(args.recording, quiet=True)
+        base = read_recording(args.baseline, quiet=True) if args.baseline else None
         progress("reading " + args.recording, 1.0)
+    except (AnalysisError, DesignFileError, BladeError, OSError) as exc:
+        return error(str(exc))  # these name the file
+    runs = [r for r in (run, base) if r is not None]
+    try:
         an = analyze(run, base, design=design, blade=blade,
                      settings=Settings(segments=args.segments), progress=progress)
-        page = None
-        if args.output:
+    except (AnalysisError, DesignFileError, BladeError) as exc:
+        return error(_about(str(exc), runs))
+    page = None
+    if args.output:
+        try:
             page = write_report(an, args.output, campbell_speeds=args.campbell_speeds,
                                 progress=progress)
-    except (AnalysisError, DesignFileError, BladeError, OSError) as exc:
-        return error(str(exc))
+        except AnalysisError as exc:  # names the report directory
+            return error(str(exc))
+        except OSError as exc:
+            return error(f"{exc.filename or args.output}: cannot write the report "
+                         f"({exc.strerror or exc})")
+    for r in runs:
+        if r.incomplete is not None:
+            print(f"blade analyze: warning: {r.incomplete}", file=sys.stderr)
     doc = json_summary(an)
     if args.json:
         print_json({k: v for k, v in doc.items() if k != "provenance"})

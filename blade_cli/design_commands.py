@@ -179,10 +179,15 @@ def cmd_controllability(args: argparse.Namespace) -> int:
         return error(str(exc))
 
 
+def _speeds(values: list[float]) -> str:
+    return ", ".join(f"{v:g}" for v in values)
+
+
 def _controllability(args: argparse.Namespace) -> int:
     blade = load_blade(args.blade)
     table: dict[str, dict[str, list[Any]]] = {}
     order: list[str] = []
+    present: dict[str, list[float]] = {}  # the speeds at which a class is among the modes
     for om in args.omega_sweep:
         c = controllability(build_plant(blade, np.array([0.0, 0.0, om])), args.modes)
         for cls, m, ps in zip(c.classes, c.measure, c.per_station, strict=True):
@@ -191,12 +196,24 @@ def _controllability(args: argparse.Namespace) -> int:
                 order.append(cls)
             table[cls]["measure"].append(float(m))
             table[cls]["per_station"].append(ps.tolist())
+            present.setdefault(cls, []).append(float(om))
     omegas = [float(x) for x in args.omega_sweep]
     complete = [cls for cls in order if len(table[cls]["measure"]) == len(omegas)]
+    # A mode whose frequency crosses another's over the sweep is among the first --modes
+    # modes at some speeds only: a column would have holes, so it is left out, and said so.
+    dropped: list[dict[str, Any]] = [{"class": cls, "omega_present": present[cls],
+                "omega_absent": [om for om in omegas if om not in present[cls]]}
+               for cls in order if cls not in complete]
     if args.json:
-        print_json({"blade": blade.name, "omega": omegas,
-                    "modes": [{"class": cls, **table[cls]} for cls in complete]})
+        print_json({"blade": blade.name, "omega": omegas, "n_modes": args.modes,
+                    "modes": [{"class": cls, **table[cls]} for cls in complete],
+                    "dropped": dropped})
         return 0
+    for d in dropped:
+        print(f"note: {d['class']} is among the first {args.modes} modes at omega "
+              f"{_speeds(d['omega_present'])} rad/s only (another mode takes its place at "
+              f"{_speeds(d['omega_absent'])}): left out of the table; raise --modes to "
+              f"include it", file=sys.stderr)
     print(f"{blade.name}: modal controllability (modal amplitude in sqrt(J) at full voltage)")
     print(f"{'omega':>6} " + " ".join(f"{cls:>9}" for cls in complete))
     for i, om in enumerate(omegas):

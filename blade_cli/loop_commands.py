@@ -7,9 +7,11 @@ rclpy and the nodes are imported only when the command runs, so ``blade --help``
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import time
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from blade_model.names import PLANT_KINDS
 from blade_ros.session import DISCOVERY_RANGES
@@ -40,6 +42,60 @@ DEFAULT_TOPOLOGY = {"lockstep": "three-node", "realtime": "fused"}
 
 #: ``--delay-steps auto`` picks the smallest delay with at least this fraction on time.
 AUTO_ON_TIME = 0.999
+
+
+def command_wall_time() -> float:
+    """Seconds since this process started (Linux: its start time in /proc against the boot
+    clock), so a summary's total includes interpreter start-up and imports; elsewhere, since
+    this module was imported."""
+    try:
+        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+        start = int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22: starttime
+        return time.clock_gettime(time.CLOCK_BOOTTIME) - start
+    except (OSError, ValueError, IndexError, AttributeError):
+        return time.monotonic() - _IMPORTED
+
+
+_IMPORTED = time.monotonic()
+
+
+class StepProgress:
+    """``blade loop`` progress on a terminal: steps, rate and ETA, redrawn in place on
+    stderr about twice a second (`LoopConfig.progress`); nothing when stderr is not a
+    terminal (logs and pipes get the summary only)."""
+
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self.stream = sys.stderr if stream is None else stream
+        self.t0: float | None = None
+        self.k0 = 0
+        self.drawn = False
+        self.last: tuple[int, float] = (-1, 0.0)
+
+    def __call__(self, k: int, n: int) -> None:
+        now = time.monotonic()
+        if k == self.last[0] and now - self.last[1] < 1.0:
+            return  # nothing new (the bringup may ask more often than the plant reports)
+        self.last = (k, now)
+        if self.t0 is None or k < self.k0:
+            self.t0, self.k0 = now, k
+        rate = (k - self.k0) / (now - self.t0) if now > self.t0 else 0.0
+        line = f"blade loop: step {k}" + (f"/{n} ({100 * k / n:.0f} %)" if n else "")
+        if rate > 0:
+            line += f", {rate:.0f} steps/s"
+            if n:
+                line += f", ETA {(n - k) / rate:.0f} s"
+        elif k == 0:
+            line += ", waiting for the nodes to start"
+        self.stream.write("\r" + line.ljust(72))
+        self.stream.flush()
+        self.drawn = True
+
+    def clear(self) -> None:
+        """Erase the progress line (before the summary)."""
+        if self.drawn:
+            self.stream.write("\r" + " " * 72 + "\r")
+            self.stream.flush()
+            self.drawn = False
 
 
 def _delay_steps(text: str) -> int | str:
@@ -73,8 +129,11 @@ def register(sub: Subcommands) -> None:
                    "its own")
     p.add_argument("--open-loop", action="store_true",
                    help="zero voltage rate: only the plant node runs")
-    p.add_argument("--record", type=Path, default=None, metavar="FILE.mcap",
-                   help="record every loop topic to FILE.mcap (rosbag2 layout)")
+    p.add_argument("--record", type=Path, default=None, metavar="BAG",
+                   help="record every loop topic: a rosbag2 bag folder BAG (metadata.yaml + "
+                        "BAG_0.mcap, zstd chunks), or a single file if BAG ends in .mcap")
+    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                   help="MCAP chunk compression of the recording (default zstd)")
     p.add_argument("--force", action="store_true", help="overwrite the --record file")
     p.add_argument("--record-estimates", action="store_true",
                    help="also record modal_estimate (left out by default: the estimates "
@@ -326,6 +385,7 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
     from blade_bringup import (
         EXIT_INTERRUPTED,
         LoopConfig,
+        LoopConfigError,
         LoopError,
         run_in_process,
         run_processes,
@@ -346,13 +406,22 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
                          rt_priority=args.rt_priority, topology=_topology(args),
                          recorder_place=args.recorder,
                          record_estimates=args.record_estimates,
+                         recorder={"compression": args.compression},
                          key_file=None if args.key is None else str(args.key))
     except ValueError as exc:
         return error(str(exc))
+    progress = StepProgress() if sys.stderr.isatty() else None
+    cfg.progress = progress
     try:
         summary = run_in_process(cfg) if args.in_process else run_processes(cfg)
+    except LoopConfigError as exc:
+        return error(str(exc))
     except (LoopError, NodeError) as exc:
         return error(str(exc), 1)
+    finally:
+        if progress is not None:
+            progress.clear()
+    summary.command_time_s = command_wall_time()
     if args.json:
         print_json(summary.as_json())
     else:

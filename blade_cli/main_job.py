@@ -7,9 +7,9 @@ damping of both recordings and writes the report. Each step is the public `blade
 subcommand, run as a child process, so the job is exactly what a user can do by hand:
 
     blade design --structural-damping Z -o OUT/design.npz
-    blade loop --design OUT/design.npz --open-loop --duration S --record OUT/open.mcap --in-process
-    blade loop --design OUT/design.npz --duration S --record OUT/closed.mcap --in-process
-    blade analyze OUT/closed.mcap --baseline OUT/open.mcap --design OUT/design.npz -o OUT/report
+    blade loop --design OUT/design.npz --open-loop --duration S --record OUT/open --in-process
+    blade loop --design OUT/design.npz --duration S --record OUT/closed --in-process
+    blade analyze OUT/closed --baseline OUT/open --design OUT/design.npz -o OUT/report
 """
 
 from __future__ import annotations
@@ -59,12 +59,12 @@ def cmd_main_job(args: argparse.Namespace) -> int:
                           "-o", str(design))),
         ("open-loop run", _blade("loop", "--design", str(design), "--open-loop", "--duration",
                                  str(args.duration), "--seed", str(args.seed), "--record",
-                                 str(out / "open.mcap"), "--force", *where)),
+                                 str(out / "open"), "--force", *where)),
         ("closed-loop run", _blade("loop", "--design", str(design), "--duration",
                                    str(args.duration), "--seed", str(args.seed), "--record",
-                                   str(out / "closed.mcap"), "--force", *where)),
-        ("analysis", _blade("analyze", str(out / "closed.mcap"), "--baseline",
-                            str(out / "open.mcap"), "--design", str(design), "-o",
+                                   str(out / "closed"), "--force", *where)),
+        ("analysis", _blade("analyze", str(out / "closed"), "--baseline",
+                            str(out / "open"), "--design", str(design), "-o",
                             str(out / "report"))),
     ]
     # A private DDS domain on loopback: another loop running on this machine must not leak

@@ -22,10 +22,10 @@ def register(subparsers: Any) -> None:
     """Add the ``record`` and ``replay`` subcommands to the `blade` parser."""
     rec: argparse.ArgumentParser = subparsers.add_parser(
         "record",
-        help="record the loop topics to a rosbag2-layout MCAP file",
+        help="record the loop topics to a rosbag2 bag folder",
         description=(
-            "Record the loop topics (raw CDR) to FILE.mcap in rosbag2 layout until SIGINT or "
-            "SIGTERM; --recover repairs a file whose recorder was killed."
+            "Record the loop topics (raw CDR) to a rosbag2 bag folder (or FILE.mcap) until "
+            "SIGINT or SIGTERM; --recover repairs a recording whose recorder was killed."
         ),
     )
     add_record_arguments(rec)
@@ -33,7 +33,8 @@ def register(subparsers: Any) -> None:
     rep: argparse.ArgumentParser = subparsers.add_parser(
         "replay",
         help="publish a recording back with its original timing",
-        description="Publish FILE.mcap back with its original timing (scaled by --rate).",
+        description="Publish a recording (bag folder or .mcap) back with its original timing "
+        "(scaled by --rate).",
     )
     add_replay_arguments(rep)
     rep.set_defaults(func=replay_command)

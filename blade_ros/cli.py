@@ -26,12 +26,14 @@ __all__ = [
 
 def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``blade record`` (each also a recorder ROS parameter)."""
-    parser.add_argument("-o", "--output", type=Path, default=None, metavar="FILE.mcap",
-                        help="output file (with --recover: the repaired file)")
+    parser.add_argument("-o", "--output", type=Path, default=None, metavar="BAG",
+                        help="output: a rosbag2 bag folder NAME (NAME/metadata.yaml + "
+                             "NAME/NAME_0.mcap) or a single FILE.mcap (with --recover: the "
+                             "repaired recording)")
     parser.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
                         help="topics to record (default: every topic of blade_ros.topics)")
     parser.add_argument("--compression", choices=("none", "zstd", "lz4"), default=None,
-                        help="chunk compression (default none)")
+                        help="MCAP chunk compression (default zstd)")
     parser.add_argument("--chunk-size", type=int, default=None, metavar="BYTES",
                         help="uncompressed chunk size (default 786432)")
     parser.add_argument("--clock", choices=("auto", "sim", "wall"), default=None,
@@ -49,9 +51,10 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="overwrite the output file")
     parser.add_argument("--no-node-parameters", action="store_true",
                         help="do not store the other nodes' parameters at the end")
-    parser.add_argument("--recover", type=Path, default=None, metavar="FILE.mcap",
-                        help="rewrite a recording whose recorder was killed as a complete "
-                             "file (default -o: FILE.recovered.mcap), then exit")
+    parser.add_argument("--recover", type=Path, default=None, metavar="BAG",
+                        help="rewrite a recording whose recorder was killed (or that is "
+                             "damaged) as a complete one, keeping what it can read (default "
+                             "-o: BAG.recovered, FILE.recovered.mcap for a file), then exit")
     parser.add_argument("--ros-args", nargs=argparse.REMAINDER, default=[],
                         help="ROS arguments (-p name:=value, -r from:=to, --params-file F)")
 
@@ -84,19 +87,25 @@ def record_command(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    """``blade record --recover FILE [-o OUT] [--force]``: `blade_ros.mcap_read.recover`.
+    """``blade record --recover BAG|FILE [-o OUT] [--force]``: `blade_ros.mcap_read.recover`.
 
-    The output is a complete rosbag2-layout MCAP (summary, indexes, footer) that rosbags,
-    mcap_ros2 and ``mcap info`` open; keep the ``.mcap`` suffix (rosbags picks its storage
-    reader by it).
+    The output is a complete recording (summary, indexes, footer) that rosbags, mcap_ros2 and
+    ``mcap info`` open: a bag folder ``BAG.recovered`` (with ``metadata.yaml``) for a bag
+    folder, ``FILE.recovered.mcap`` for a file, or ``-o``. Exit 2: the input cannot be read;
+    1: the output cannot be written.
     """
-    from blade_ros.errors import BladeRosError
+    from blade_ros.errors import BladeRosError, McapReadError
     from blade_ros.mcap_read import recover
 
     src: Path = args.recover
-    dst: Path = args.output or src.with_name(src.stem + ".recovered.mcap")
+    default = (src.with_name(src.name + ".recovered") if src.is_dir()
+               else src.with_name(src.stem + ".recovered.mcap"))
+    dst: Path = args.output or default
     try:
         counts = recover(src, dst, overwrite=args.force)
+    except McapReadError as exc:  # the input: a usage error
+        print(f"blade record --recover: {exc}", file=sys.stderr)
+        return 2
     except BladeRosError as exc:
         print(f"blade record --recover: {exc}", file=sys.stderr)
         return 1
@@ -108,7 +117,7 @@ def _recover(args: argparse.Namespace) -> int:
 
 def add_replay_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``blade replay``."""
-    parser.add_argument("file", type=Path, help="recording (.mcap)")
+    parser.add_argument("file", type=Path, help="recording: a bag folder or its .mcap file")
     speed = parser.add_mutually_exclusive_group()
     speed.add_argument("--rate", type=float, default=1.0, help="time scale (default 1.0)")
     speed.add_argument("--fast", action="store_true", help="publish as fast as possible")

@@ -17,6 +17,16 @@ indexed readers need (rosbags, mcap_ros2, ``mcap info``: "File end magic is inva
 error this module raises about an incomplete file names the file; those the rewrite cures
 say so with that command.
 
+A damaged file (bytes overwritten, not just cut short) is refused with one `McapReadError`,
+``FILE: not a readable MCAP recording (what failed, and at which byte)``, never a parser's own
+exception: chunks and attachments are checked against their CRCs, the summary against the
+footer's (a summary that fails it is not used: the file is then read as a stream, as an
+incomplete one). A record that runs past the end of the file is a truncation in a file
+without a footer, damage in one with. `recover` keeps what precedes the damage: it stops at
+the first chunk that fails its CRC or record it cannot parse (so the messages it keeps have
+no hole), and leaves out an attachment that fails its CRC (both noted in its
+``blade_recover`` record and logged).
+
 Example (offline analysis)::
 
     rec = Recording("run.mcap")
@@ -33,6 +43,7 @@ import logging
 import re
 import shlex
 import struct
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,14 +51,16 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Attachment, Channel, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Metadata, Schema
 from mcap.records import Message as McapMessage
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
+from blade_ros.bag import resolve_bag
 from blade_ros.cdr import flat_decoder
-from blade_ros.errors import McapReadError
+from blade_ros.errors import McapReadError, RecorderError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -57,7 +70,38 @@ __all__ = ["RecordedMessage", "RecordedTopic", "Recording", "recover", "recover_
 _log = logging.getLogger(__name__)
 #: The 8 bytes an MCAP file starts and (once finished) ends with.
 _MAGIC = b"\x89MCAP0\r\n"
-_READ_ERRORS = (McapError, EOFError, ValueError, struct.error)
+#: Opcode (1 byte) and length (8) in front of every record.
+_PREFIX = 9
+#: The Footer record (prefix, summary start, summary offset start, summary CRC).
+_FOOTER_SIZE = _PREFIX + 20
+_OPCODES = frozenset(int(op) for op in Opcode)
+#: What the mcap parser raises on bytes that are not a valid record: its own errors, a read
+#: past the end, a bad UTF-8 string or CRC (ValueError), a short buffer (struct.error), an
+#: absurd length (OverflowError, MemoryError), an unknown id (KeyError), a failed lz4 / zstd
+#: decompression (RuntimeError, zstandard.ZstdError).
+_READ_ERRORS: tuple[type[BaseException], ...] = (
+    McapError, EOFError, ValueError, struct.error, OverflowError, MemoryError, KeyError,
+    IndexError, RuntimeError)
+try:
+    from zstandard import ZstdError
+except ImportError:  # pragma: no cover - zstandard is a dependency of mcap's zstd support
+    pass
+else:
+    _READ_ERRORS = (*_READ_ERRORS, ZstdError)
+#: What mcap_ros2's decoder raises on bytes that do not fit the definition.
+_DECODE_ERRORS = (ValueError, RuntimeError, struct.error, IndexError, KeyError, TypeError,
+                  OverflowError, McapError)
+
+
+def _cause(exc: BaseException) -> str:
+    """``Type: message`` of ``exc`` on one line (shortened: a parser may quote whole buffers)."""
+    if isinstance(exc, CRCValidationError):
+        return (f"the {type(exc.record).__name__} fails its CRC (stored 0x{exc.expected:08x}, "
+                f"computed 0x{exc.actual:08x})")
+    text = " ".join(str(exc).split())
+    if len(text) > 160:
+        text = text[:157] + "..."
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def recover_command(path: str | Path) -> str:
@@ -109,70 +153,137 @@ class Recording:
     """A recording on disk, read lazily.
 
     Args:
-        path: The ``.mcap`` file.
+        path: The recording: a rosbag2 bag folder (its MCAP file is read, `blade_ros.bag.
+            resolve_bag`) or the ``.mcap`` file.
         quiet: Do not log `recover_hint` when the file is incomplete (`recover` itself).
 
     Attributes:
-        path: The file.
+        path: The MCAP file.
         complete: Whether it has a readable summary (False: read as a stream, see
             `truncation`).
         truncation: Why the file is incomplete and, once read, where reading stopped (None
             for a complete file).
+        skipped: The damaged attachments `recover` left out.
+        damage: Where `recover` stopped at a damaged record, or None.
 
     Raises:
-        McapReadError: The file does not exist, is empty, not MCAP, cut inside its header, or
-            has no ``ros2`` profile.
+        McapReadError: The file does not exist, is not a regular file, cannot be read, is
+            empty, not MCAP, cut inside its header, has a damaged header, or has no ``ros2``
+            profile; ``FILE: not a readable MCAP recording (why)``. Reading it later raises
+            the same for damage found on the way (see the module docstring).
     """
 
     def __init__(self, path: str | Path, *, quiet: bool = False) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            msg = f"recording {self.path} does not exist or is not a file"
+        if not self.path.exists():
+            msg = f"{self.path}: recording does not exist"
             raise McapReadError(msg)
-        self.truncation: str | None = None
-        with self.path.open("rb") as f:
-            head = f.read(len(_MAGIC))
-            size = f.seek(0, 2)
-            f.seek(max(0, size - len(_MAGIC)))
-            finished = size >= 2 * len(_MAGIC) and f.read() == _MAGIC
-            f.seek(0)
-            if not head:
-                msg = (f"{self.path} is empty: its writer stopped before the MCAP header "
-                       "(nothing to recover)")
-                raise McapReadError(msg)
-            if not _MAGIC.startswith(head):
-                msg = f"{self.path} is not an MCAP file (it does not start with the MCAP magic)"
-                raise McapReadError(msg)
+        if self.path.is_dir():  # a rosbag2 bag folder: its MCAP file
             try:
-                reader = SeekingReader(f)
-                header = reader.get_header()
-            except _READ_ERRORS as exc:
-                if finished:
-                    msg = f"{self.path} is not an MCAP file ({type(exc).__name__}: {exc})"
-                else:
-                    msg = (f"{self.path} ends inside its MCAP header: its writer was killed "
-                           "as it started (nothing to recover)")
-                raise McapReadError(msg) from None
-            if header.profile != "ros2":
-                msg = f"{self.path} has MCAP profile {header.profile!r}, expected 'ros2'"
-                raise McapReadError(msg)
-            summary = None
-            if not finished:
-                self.truncation = "no footer: its writer was killed or did not finish"
-            else:
-                try:
-                    summary = reader.get_summary()
-                except _READ_ERRORS as exc:
-                    self.truncation = f"no readable summary ({type(exc).__name__}: {exc})"
+                self.path = resolve_bag(self.path)
+            except RecorderError as exc:
+                raise McapReadError(str(exc)) from None
+        if not self.path.is_file():
+            what = "a directory" if self.path.is_dir() else "not a regular file"
+            raise self._unreadable(f"it is {what}, not an .mcap file")
+        self.truncation: str | None = None
+        self.skipped: list[str] = []
+        self.damage: str | None = None
+        try:
+            summary, finished = self._open()
+        except OSError as exc:
+            msg = f"{self.path}: cannot read it ({exc.strerror or exc})"
+            raise McapReadError(msg) from None
         self.complete = summary is not None
         self._summary = summary
         if summary is None and self.truncation is None:
-            self.truncation = "no summary section"
+            self.truncation = ("no summary section" if finished else
+                               "no footer: its writer was killed or did not finish")
         self._missing = self.truncation  # what the file lacks (truncation adds where it ends)
         self._topics: dict[str, RecordedTopic] | None = None
         if not self.complete and not quiet:
             _log.warning("%s", self.recover_hint)
 
+    def _unreadable(self, what: str, *, salvageable: bool = False) -> McapReadError:
+        """The error for a file that cannot be read: ``FILE: not a readable MCAP recording
+        (what)``, naming `recover` when it would keep the rest (``salvageable``)."""
+        fix = (f"; `{recover_command(self.path)}` keeps what it can read" if salvageable
+               else "")
+        return McapReadError(f"{self.path}: not a readable MCAP recording ({what}){fix}")
+
+    def _open(self) -> tuple[Any, bool]:
+        """Check magic and header, read the summary if the file has a sound one.
+
+        Returns:
+            (the summary or None, whether the file ends with the MCAP magic); sets `truncation`
+            when the summary is unusable.
+        """
+        with self.path.open("rb") as f:
+            self._size = size = f.seek(0, 2)
+            f.seek(0)
+            head = f.read(len(_MAGIC) + _PREFIX)
+            f.seek(max(0, size - len(_MAGIC)))
+            finished = size >= 2 * len(_MAGIC) and f.read() == _MAGIC
+            if not head:
+                raise self._unreadable("the file is empty: its writer stopped before the MCAP "
+                                       "header; nothing to recover")
+            if not _MAGIC.startswith(head[:len(_MAGIC)]):
+                raise self._unreadable("it is not an MCAP file: it does not start with the "
+                                       "MCAP magic")
+            cut = ("it ends inside its MCAP header: its writer was killed as it started; "
+                   "nothing to recover")
+            if len(head) < len(_MAGIC) + _PREFIX:
+                raise self._unreadable(cut)
+            opcode, length = struct.unpack("<BQ", head[len(_MAGIC):])
+            if opcode != Opcode.HEADER:
+                raise self._unreadable(f"byte {len(_MAGIC)} is opcode 0x{opcode:02x}, not the "
+                                       "Header record that follows the magic: the file is "
+                                       "corrupt")
+            if len(head) + length > size:
+                raise self._unreadable(
+                    cut if not finished else
+                    f"its Header record claims {length} bytes, more than the file has")
+            f.seek(0)
+            try:
+                reader = SeekingReader(f)
+                header = reader.get_header()
+            except _READ_ERRORS as exc:
+                raise self._unreadable(f"corrupt Header record: {_cause(exc)}") from None
+            if header.profile != "ros2":
+                msg = f"{self.path} has MCAP profile {header.profile!r}, expected 'ros2'"
+                raise McapReadError(msg)
+            if not finished:
+                return None, False
+            fault = self._summary_fault(f, size)
+            if fault is not None:
+                self.truncation = fault
+                return None, True
+            try:
+                return reader.get_summary(), True
+            except _READ_ERRORS as exc:
+                self.truncation = f"no readable summary ({_cause(exc)})"
+                return None, True
+
+    @staticmethod
+    def _summary_fault(f: Any, size: int) -> str | None:
+        """Why the footer or the summary of a file ending in the magic cannot be trusted (None:
+        they can, or there is no summary)."""
+        if size < len(_MAGIC) + _FOOTER_SIZE + len(_MAGIC):
+            return "no footer (the file is too short for one)"
+        f.seek(size - len(_MAGIC) - _FOOTER_SIZE)
+        opcode, _, start, _, crc = struct.unpack("<BQQQI", f.read(_FOOTER_SIZE))
+        if opcode != Opcode.FOOTER:
+            return "no readable footer: the end magic does not follow a Footer record"
+        end = size - len(_MAGIC) - 4  # the summary CRC covers the bytes up to its own field
+        if start == 0:
+            return None
+        if not len(_MAGIC) < start < end:
+            return f"its footer points to a summary at byte {start}, outside the file"
+        if crc:
+            f.seek(start)
+            if zlib.crc32(f.read(end - start)) != crc:
+                return "its summary section fails its CRC"
+        return None
     @property
     def recover_hint(self) -> str | None:
         """One line for an incomplete file: the file, what is missing, and the command that
@@ -183,25 +294,93 @@ class Recording:
                 f"`{recover_command(self.path)}` to rewrite it as a complete file (rosbags and "
                 "other indexed readers need one; blade_ros reads its completed chunks)")
 
-    def _records(self) -> Iterator[Any]:
-        """Every record in file order; stops quietly at a truncated tail (noted in truncation)."""
+    def _records(self, *, salvage: bool = False) -> Iterator[Any]:
+        """Every record of the data section in file order (chunks opened, CRCs checked).
+
+        A truncated tail ends the iteration quietly (noted in `truncation`); damage raises
+        `McapReadError`, or with ``salvage`` (`recover`) ends the iteration at a chunk that
+        fails its CRC or a record that does not parse (`damage`) and skips an attachment that
+        fails its CRC (`skipped`).
+        """
+        size = self._size
         with self.path.open("rb") as f:
-            reader = StreamReader(f, skip_magic=False)
-            it = iter(reader.records)
+            it = iter(StreamReader(f, skip_magic=False, emit_chunks=True).records)
+            start = len(_MAGIC)  # where the next record begins
             while True:
                 try:
                     record = next(it)
                 except StopIteration:
                     return
                 except _READ_ERRORS as exc:
-                    # A record cut short raises one of these from the stream parser.
-                    if self.complete:
-                        msg = f"{self.path} is corrupt: {type(exc).__name__}: {exc}"
-                        raise McapReadError(msg) from None
-                    self.truncation = (f"{self._missing}; reading stopped at an incomplete "
-                                       f"record ({type(exc).__name__})")
+                    cut = None if self.complete else self._cut_short(f, start)
+                    if cut is not None:
+                        where = ("at the end of the file" if start >= size else
+                                 f"at byte {start} of {size}, inside {cut} cut short")
+                        self.truncation = f"{self._missing}; reading stopped {where}"
+                        return
+                    where = f"corrupt record at byte {start} of {size}: {_cause(exc)}"
+                    if not salvage:
+                        raise self._unreadable(where, salvageable=True) from None
+                    self._stop(where)
                     return
-                yield record
+                at, start = start, f.tell()
+                if isinstance(record, (DataEnd, Footer)):
+                    return  # the summary section follows: copies and indexes only
+                fault = None
+                if isinstance(record, Chunk):
+                    try:
+                        inner = breakup_chunk(record, validate_crc=True)
+                    except _READ_ERRORS as exc:
+                        fault = f"Chunk record at byte {at}: {_cause(exc)}"
+                    else:
+                        yield from inner
+                        continue
+                elif isinstance(record, Attachment):
+                    why = self._attachment_fault(record, at)
+                    if why is not None:
+                        fault = f"Attachment {record.name!r} at byte {at}: it {why}"
+                if fault is None:
+                    yield record
+                elif not salvage:
+                    raise self._unreadable(f"corrupt {fault}", salvageable=True)
+                elif isinstance(record, Chunk):
+                    self._stop(f"corrupt {fault}")
+                    return
+                else:
+                    self.skipped.append(fault)
+
+    def _stop(self, where: str) -> None:
+        """`recover` stops reading at damage ``where`` (noted in `damage` and `truncation`)."""
+        self.damage = f"reading stopped at a {where}"
+        self.truncation = (f"{self._missing}; " if self._missing else "") + self.damage
+
+    def _cut_short(self, f: Any, start: int) -> str | None:
+        """The record at byte ``start`` if it runs past the end of the file (a truncation,
+        unlike an invalid opcode or a record that fits but does not parse), e.g. "a Chunk
+        record of 786571 bytes"; None if it does not."""
+        if self._size - start < _PREFIX:
+            return "a record"
+        f.seek(start)
+        opcode, length = struct.unpack("<BQ", f.read(_PREFIX))
+        if opcode not in _OPCODES or start + _PREFIX + length <= self._size:
+            return None
+        name = Opcode(opcode).name.title().replace("_", "")
+        return f"{'an' if name[0] in 'AEIOU' else 'a'} {name} record of {length} bytes"
+
+    def _attachment_fault(self, record: Attachment, at: int) -> str | None:
+        """Why the attachment record at byte ``at`` is damaged (None: its CRC matches or it has
+        none). The mcap parser skips that CRC; this reads the record's bytes again."""
+        crc_at = (_PREFIX + 16 + 4 + len(record.name.encode()) + 4
+                  + len(record.media_type.encode()) + 8 + len(record.data))
+        with self.path.open("rb") as g:
+            g.seek(at)
+            raw = g.read(crc_at + 4)
+        if len(raw) < crc_at + 4:
+            return "ends past the end of the file"
+        (crc,) = struct.unpack("<I", raw[crc_at:])
+        if crc and zlib.crc32(raw[_PREFIX:crc_at]) != crc:
+            return "fails its CRC"
+        return None
 
     def _topic(self, channel: Channel, schemas: dict[int, Schema]) -> RecordedTopic:
         schema = schemas.get(channel.schema_id)
@@ -209,20 +388,25 @@ class Recording:
             msg = f"{self.path}: channel {channel.topic} refers to an unknown schema"
             raise McapReadError(msg)
         qos_text = channel.metadata.get("offered_qos_profiles", "")
-        qos = yaml.safe_load(qos_text) if qos_text else []
+        try:
+            definition = schema.data.decode()
+            qos = yaml.safe_load(qos_text) if qos_text else []
+        except (UnicodeDecodeError, yaml.YAMLError) as exc:
+            raise self._unreadable(f"channel {channel.topic}: {_cause(exc)}",
+                                   salvageable=True) from None
         return RecordedTopic(
             topic=channel.topic,
             type_name=schema.name,
-            definition=schema.data.decode(),
+            definition=definition,
             type_hash=channel.metadata.get("topic_type_hash", ""),
-            qos_profiles=list(qos or []),
+            qos_profiles=[q for q in qos if isinstance(q, dict)] if isinstance(qos, list) else [],
             message_encoding=channel.message_encoding,
         )
 
-    def _scan(self) -> Iterator[tuple[Any, dict[int, RecordedTopic]]]:
+    def _scan(self, *, salvage: bool = False) -> Iterator[tuple[Any, dict[int, RecordedTopic]]]:
         schemas: dict[int, Schema] = {}
         channels: dict[int, RecordedTopic] = {}
-        for record in self._records():
+        for record in self._records(salvage=salvage):
             if isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
@@ -252,13 +436,16 @@ class Recording:
         wanted = None if topics is None else list(topics)
         try:
             with self.path.open("rb") as f:
-                reader = SeekingReader(f)
+                reader = SeekingReader(f, validate_crcs=True)
                 for _, channel, record in reader.iter_messages(topics=wanted,
                                                                log_time_order=False):
                     yield by_id[channel.id], record
-        except (McapError, EOFError, ValueError, struct.error, KeyError) as exc:
-            msg = f"{self.path} is corrupt: {type(exc).__name__}: {exc}"
-            raise McapReadError(msg) from None
+        except KeyError as exc:  # from the chunk of a writer that stores no CRCs
+            raise self._unreadable(f"a message refers to channel id {exc.args[0]}, which the "
+                                   "summary does not have", salvageable=True) from None
+        except _READ_ERRORS as exc:
+            raise self._unreadable(f"reading its messages: {_cause(exc)}",
+                                   salvageable=True) from None
 
     def _streamed(self, topics: Iterable[str] | None
                   ) -> Iterator[tuple[RecordedTopic, McapMessage]]:
@@ -269,8 +456,8 @@ class Recording:
                 continue
             ch = channels.get(record.channel_id)
             if ch is None:
-                msg = f"{self.path}: message on unknown channel {record.channel_id}"
-                raise McapReadError(msg)
+                raise self._unreadable(f"a message refers to channel id {record.channel_id}, "
+                                       "which no earlier record defines", salvageable=True)
             if wanted is not None and ch.topic not in wanted:
                 continue
             yield ch, record
@@ -292,7 +479,12 @@ class Recording:
 
         schema = Schema(id=0, name=topic.type_name, encoding=SchemaEncoding.ROS2,
                         data=topic.definition.encode())
-        decoder = DecoderFactory().decoder_for(topic.message_encoding, schema)
+        try:
+            decoder = DecoderFactory().decoder_for(topic.message_encoding, schema)
+        except _DECODE_ERRORS as exc:
+            msg = (f"{self.path}: topic {topic.topic}: its recorded definition of "
+                   f"{topic.type_name} does not parse ({_cause(exc)})")
+            raise McapReadError(msg) from None
         if decoder is None:
             msg = (f"{self.path}: topic {topic.topic} has message encoding "
                    f"{topic.message_encoding!r}, not {MessageEncoding.CDR!r}")
@@ -311,7 +503,17 @@ class Recording:
             dec = decoders.get(m.type_name)
             if dec is None:
                 dec = decoders[m.type_name] = self._decoder(self.topics()[m.topic])
-            yield m, dec(m.data)
+            yield m, self._decode(dec, m.topic, m.log_time, m.data)
+
+    def _decode(self, dec: Callable[[bytes], Any], topic: str, log_time: int, data: bytes
+                ) -> Any:
+        """``dec(data)``; a message that does not fit its definition is a `McapReadError`."""
+        try:
+            return dec(data)
+        except _DECODE_ERRORS as exc:
+            msg = (f"{self.path}: topic {topic}: the message logged at {log_time} ns does not "
+                   f"decode with its recorded definition ({_cause(exc)})")
+            raise McapReadError(msg) from None
 
     def values(self, topics: Iterable[str], *, flat: bool = True) -> Iterator[tuple[str, Any]]:
         """(topic, decoded message) in file order: the fast path of the offline analysis.
@@ -341,7 +543,7 @@ class Recording:
             ros2 = slow.get(ch.topic)
             if ros2 is None:
                 ros2 = slow[ch.topic] = self._decoder(ch)
-            yield ch.topic, ros2(record.data)
+            yield ch.topic, self._decode(ros2, ch.topic, record.log_time, record.data)
 
     def series(self, topic: str) -> dict[str, np.ndarray[Any, Any]]:
         """One topic as arrays over its messages (the project's time-series convention).
@@ -397,14 +599,21 @@ class Recording:
 
     def _by_index(self, what: str) -> list[Any]:
         """The metadata or attachment records of a complete file, through their indexes."""
+        assert self._summary is not None
         try:
             with self.path.open("rb") as f:
                 reader = SeekingReader(f)
-                return list(reader.iter_metadata() if what == "metadata"
-                            else reader.iter_attachments())
-        except (McapError, EOFError, ValueError, struct.error) as exc:
-            msg = f"{self.path} is corrupt: {type(exc).__name__}: {exc}"
-            raise McapReadError(msg) from None
+                if what == "metadata":
+                    return list(reader.iter_metadata())
+                found = list(reader.iter_attachments())
+        except _READ_ERRORS as exc:
+            raise self._unreadable(f"{what}: {_cause(exc)}", salvageable=True) from None
+        for record, index in zip(found, self._summary.attachment_indexes, strict=True):
+            why = self._attachment_fault(record, index.offset)
+            if why is not None:
+                raise self._unreadable(f"corrupt Attachment {record.name!r} at byte "
+                                       f"{index.offset}: it {why}", salvageable=True)
+        return found
 
     def metadata(self) -> dict[str, dict[str, str]]:
         """Metadata records by name (a later record of the same name wins)."""
@@ -430,7 +639,11 @@ class Recording:
             msg = (f"{self.path} has no blade_recorder record ({why}); run "
                    f"`{recover_command(self.path)}` to recompute the counters from its messages")
             raise McapReadError(msg)
-        counters: dict[str, dict[str, int]] = json.loads(meta["counters"])
+        try:
+            counters: dict[str, dict[str, int]] = json.loads(meta["counters"])
+        except (KeyError, ValueError) as exc:
+            raise self._unreadable(f"its blade_recorder record: {_cause(exc)}",
+                                   salvageable=True) from None
         return counters
 
 
@@ -439,11 +652,15 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> dic
 
     Every readable message, metadata record and attachment of ``src`` is copied; the recorder
     counters are recomputed from the messages (received and step gaps) and stored with a
-    ``blade_recover`` record that names the source and where reading stopped.
+    ``blade_recover`` record that names the source and where reading stopped. A damaged file
+    keeps what precedes the damage: reading stops at the first chunk failing its CRC or
+    record that does not parse, and an attachment failing its CRC is left out (both logged
+    as warnings).
 
     Args:
-        src: The damaged recording.
-        dst: The new file (must not exist unless ``overwrite``).
+        src: The damaged recording (bag folder or MCAP file).
+        dst: The new recording, a bag folder or a ``.mcap`` file (`blade_ros.bag.BagWriter`;
+            must not exist unless ``overwrite``).
         overwrite: Replace ``dst``.
 
     Returns:
@@ -453,29 +670,30 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> dic
         McapReadError: ``src`` cannot be read.
         RecorderError: ``dst`` cannot be written, or is ``src`` itself.
     """
-    from blade_ros.bag import BagWriter
+    from blade_ros.bag import BagWriter, bag_layout
     from blade_ros.cdr import CdrError, stamp_and_step
     from blade_ros.counters import TopicCounter
-    from blade_ros.errors import RecorderError
 
     rec = Recording(src, quiet=True)
-    if Path(dst).resolve() == rec.path.resolve():
+    if rec.path.resolve() in (Path(dst).resolve(), bag_layout(Path(dst))[1].resolve()) or \
+            Path(dst).resolve() == Path(src).resolve():
         msg = f"{dst}: the recovered file cannot replace its source {src}; choose another -o"
         raise RecorderError(msg)
     out = BagWriter(Path(dst), overwrite=overwrite, library="blade_ros.recover")
     stats: dict[str, Any] = {}
     counters: dict[str, TopicCounter] = {}
     try:
-        for record, channels in rec._scan():
+        for record, channels in rec._scan(salvage=True):
             if isinstance(record, Metadata) and record.name not in ("rosbag2", "blade_recorder"):
                 out.add_metadata(record.name, dict(record.metadata))
             elif isinstance(record, Attachment):
                 out.add_attachment(record.name, record.data, record.media_type, record.log_time)
             elif isinstance(record, McapMessage):
                 ch = channels.get(record.channel_id)
-                if ch is None:
-                    msg = f"{rec.path}: message on unknown channel {record.channel_id}"
-                    raise McapReadError(msg)
+                if ch is None:  # damage in a chunk without a CRC
+                    rec._stop(f"message on channel id {record.channel_id}, which no earlier "
+                              "record defines")
+                    break
                 st = stats.get(ch.topic)
                 if st is None:
                     st = out.add_topic(
@@ -497,8 +715,12 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> dic
                                             "recovered": "true"})
         out.add_metadata("blade_recover", {
             "source": str(rec.path), "source_complete": str(rec.complete).lower(),
-            "truncation": rec.truncation or "",
+            "truncation": rec.truncation or "", "skipped": "; ".join(rec.skipped),
         })
     finally:
         out.close()
+    for what in rec.skipped:
+        _log.warning("%s: left out a corrupt %s", rec.path, what)
+    if rec.damage is not None:
+        _log.warning("%s: %s; kept what precedes it", rec.path, rec.damage)
     return {t: c.received for t, c in counters.items()}

@@ -98,10 +98,12 @@ DEFAULT_FLUSH_PERIOD = 0.25
 
 #: The recorder's ROS parameters.
 PARAMETERS: dict[str, ParamSpec] = {
-    "output": ParamSpec("", "output file FILE.mcap (required)"),
+    "output": ParamSpec("", "output (required): a rosbag2 bag folder NAME (NAME/metadata.yaml "
+                        "+ NAME/NAME_0.mcap) or a single file FILE.mcap"),
     "topics": ParamSpec([""], "topics to record, table names (default: every topic of the "
                         "table)"),
-    "compression": ParamSpec("none", "chunk compression: none | zstd | lz4"),
+    "compression": ParamSpec("zstd", "MCAP chunk compression: zstd | lz4 | none (the rosbag2 "
+                             "compression fields stay empty: chunks are the storage's own)"),
     "chunk_size": ParamSpec(DEFAULT_CHUNK_SIZE, "uncompressed bytes that close a chunk"),
     "flush_period": ParamSpec(DEFAULT_FLUSH_PERIOD, "seconds after which the open chunk is "
                               "closed and flushed to the OS: a SIGKILL loses at most the last "

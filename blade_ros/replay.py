@@ -142,7 +142,8 @@ def replay(
         What was published and how late.
 
     Raises:
-        ReplayError: Bad rate, unknown topic, or unreadable recording.
+        ReplayError: Bad rate, unknown topic, or a recorded type that is not installed.
+        McapReadError: An unreadable or damaged recording (names the file).
     """
     from rclpy.duration import Duration
     from rclpy.node import Node
@@ -166,7 +167,11 @@ def replay(
         pubs: dict[str, Any] = {}
         for name, topic in selected.items():
             out_name = remap.get(name, name)
-            msg_type = topic_table.message_class(topic.type_name)
+            try:
+                msg_type = topic_table.message_class(topic.type_name)
+            except (ValueError, ImportError) as exc:
+                msg = f"{rec.path}: topic {name}: {exc}"
+                raise ReplayError(msg) from None
             pubs[name] = node.create_publisher(msg_type, out_name, _qos_for(topic))
             stats.published[out_name] = 0
         clock_pub: Any = None

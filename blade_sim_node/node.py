@@ -23,6 +23,7 @@ The RMS of the ``rms_node`` (paper node 6) F, M, V, Ω over the run and every co
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -80,6 +81,8 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "ready_file": ParamSpec("", "create this file when step 0 is about to be published (the "
                             "peers are matched): a start-up signal for whoever launched the "
                             "node"),
+    "progress_file": ParamSpec("", "write the step reached (\"k n_steps\") to this file twice "
+                               "a second, atomically: progress for whoever launched the node"),
     "allow_unstable": ParamSpec(False, "close the loop even when the design's sampled closed "
                                 "loop on this plant is unstable (refused otherwise)"),
     "record_output": ParamSpec("", "record the run to this MCAP file with a recorder composed "
@@ -214,8 +217,24 @@ class BladeSimNode(LoopNode):
         self.expected = (0 if self.open_loop else 1) if expected < 0 else expected
         self.expected_recorders = int(v["expected_recorders"])
         self._start_timer: Any = self.create_timer(0.02, self._try_start, clock=self.steady)
+        self.progress_file = str(v["progress_file"])
+        if self.progress_file:
+            self.create_timer(0.5, self._write_progress, clock=self.steady)
         self._pump: Any = self.create_guard_condition(self._pump_step)
         self._retry_timer: Any = None
+
+    def _write_progress(self) -> None:
+        """``progress_file``: the step reached and the steps requested (0: unlimited)."""
+        if not self.progress_file:
+            return
+        out = Path(self.progress_file)
+        tmp = out.with_name(out.name + ".tmp")
+        try:
+            tmp.write_text(f"{self.k} {self.n_steps or 0}\n")
+            os.replace(tmp, out)
+        except OSError as exc:
+            self.log.warning(f"progress_file {out}: {exc.strerror or exc}; no more progress")
+            self.progress_file = ""
 
     # -- set-up ----------------------------------------------------------------------------
     def _noise(self, v: dict[str, Any], blade_sensor_std: float) -> NoiseSpec:

@@ -109,3 +109,38 @@ def test_closed_pipe_ends_quietly() -> None:
     assert "Traceback" not in res.stderr, res.stderr
     assert "BrokenPipe" not in res.stderr, res.stderr
     assert res.stdout.endswith(" 141\n"), res.stdout
+
+
+def test_readme_blade_example_is_the_packaged_table1() -> None:
+    """The README's blade-file example is the packaged `table1`, value for value (it once
+    rotated while the file does not, so `blade steady table1` surprised with zeros)."""
+    import re
+
+    import yaml
+
+    root = Path(__file__).resolve().parents[2]
+    readme = (root / "README.md").read_text()
+    block = re.search(r"## Blade files.*?```yaml\n(.*?)```", readme, re.S)
+    assert block is not None
+    example = yaml.safe_load(block.group(1))
+    packaged = yaml.safe_load((root / "blade_model" / "blades" / "table1.yaml").read_text())
+    assert example == packaged
+
+
+def test_controllability_names_a_dropped_mode(capsys: pytest.CaptureFixture[str]) -> None:
+    """A mode among the first --modes at some speeds only is left out with a note naming it
+    and the speeds; the JSON lists it under "dropped"."""
+    code, out, err = _run(capsys, "controllability", "atr", "--omega-sweep", "0:72:2",
+                          "--modes", "8")
+    assert code == 0
+    notes = [line for line in err.splitlines() if line.startswith("note: ")]
+    assert notes, err
+    header = out.splitlines()[1].split()[1:]
+    assert len(header) + len(notes) >= 8
+    data = _json(capsys, "controllability", "atr", "--omega-sweep", "0:72:2", "--modes", "8")
+    dropped = {d["class"] for d in data["dropped"]}
+    assert dropped
+    assert dropped.isdisjoint({m["class"] for m in data["modes"]})
+    for d in data["dropped"]:
+        assert f"note: {d['class']} is among the first 8 modes" in err
+        assert sorted(d["omega_present"] + d["omega_absent"]) == [0.0, 72.0]

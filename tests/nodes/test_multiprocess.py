@@ -88,7 +88,8 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
         summary = json.loads(res.stdout)
         print(f"\nrun {i} ({topology}): {time.monotonic() - t0:.1f} s wall, summary {summary}")
         assert set(summary) == {"steps", "requested_steps", "deadline_misses",
-                                "on_time_fraction", "realtime_factor", "latency_us",
+                                "on_time_fraction", "realtime_factor", "loop_wall_s",
+                                "bringup_wall_s", "command_wall_s", "latency_us",
                                 "rms_node6", "predicted_rms_node6", "counters", "verdict",
                                 "reasons"}
         assert summary["requested_steps"] == steps

@@ -133,5 +133,5 @@ def test_reader_errors_are_specific(tmp_path: Path) -> None:
     with pytest.raises(McapReadError, match="is not an MCAP file"):
         Recording(bad)
     res = _blade("record", "--recover", str(bad), "-o", str(tmp_path / "out.mcap"))
-    assert res.returncode == 1
+    assert res.returncode == 2  # an unreadable input is a usage error
     assert "is not an MCAP file" in res.stderr

@@ -1,0 +1,93 @@
+"""Recording size of the main job's two runs (open and closed loop), uncompressed against the
+default zstd chunks, side by side in one run.
+
+    python bench/bench_recording_size.py [--duration 30] [--design OUT/design.npz]
+
+Each run is `blade loop --in-process --seed 1 --record BAG` as `blade main-job` runs it (the
+design of ``--design``, else one built like the main job's, ``blade design --structural-damping
+0.008``). Prints per run the bag's bytes, bytes per simulated second, the compression ratio of
+the message chunks, and the zstd bag against the uncompressed one; with it, issue 15's
+reference figure for the closed loop before zstd (2.54 MB per simulated second, the figure
+the issue measured, quoted, not measured here).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+BLADE = [sys.executable, "-m", "blade_cli.main"]
+#: Issue 15: "2.54 MB per simulated second closed loop" (uncompressed, at the time).
+ISSUE_REFERENCE_MB_PER_S = 2.54
+
+
+def _bag_bytes(folder: Path) -> int:
+    return sum(p.stat().st_size for p in folder.iterdir())
+
+
+def _chunk_ratio(folder: Path) -> float:
+    from mcap.reader import make_reader
+
+    with next(folder.glob("*.mcap")).open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    comp = sum(c.compressed_size for c in summary.chunk_indexes)
+    return comp / sum(c.uncompressed_size for c in summary.chunk_indexes)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=30.0, help="simulated s (main job: 30)")
+    ap.add_argument("--design", type=Path, default=None)
+    args = ap.parse_args()
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    with tempfile.TemporaryDirectory(prefix="bench-recsize-") as tmp:
+        work = Path(tmp)
+        design = args.design
+        if design is None:
+            design = work / "design.npz"
+            subprocess.run([*BLADE, "design", "--structural-damping", "0.008", "-o",
+                            str(design)], check=True, env=env, capture_output=True)
+        rows: list[tuple[Any, ...]] = []
+        for kind in ("open", "closed"):
+            sizes = {}
+            for comp in ("none", "zstd"):
+                bag = work / f"{kind}-{comp}"
+                t0 = time.perf_counter()
+                subprocess.run([*BLADE, "loop", "--in-process", "--design", str(design),
+                                "--duration", str(args.duration), "--seed", "1", "--record",
+                                str(bag), "--compression", comp,
+                                *(["--open-loop"] if kind == "open" else [])],
+                               check=True, env=env, capture_output=True)
+                wall = time.perf_counter() - t0
+                sizes[comp] = _bag_bytes(bag)
+                rows.append((kind, comp, sizes[comp], sizes[comp] / args.duration,
+                             _chunk_ratio(bag), wall))
+            rows.append((kind, "zstd/none", sizes["zstd"] / sizes["none"]))
+    print(f"main job recordings, {args.duration:g} simulated s each, seed 1, in-process "
+          f"lockstep")
+    print(f"{'run':8s} {'chunks':10s} {'bag bytes':>12s} {'MB/sim s':>9s} "
+          f"{'chunk ratio':>11s} {'run wall s':>10s}")
+    closed_zstd = 0.0
+    for row in rows:
+        if len(row) == 3:
+            print(f"{row[0]:8s} {row[1]:10s} {'':>12s} {'':>9s} {100 * row[2]:10.1f} %")
+            continue
+        kind, comp, size, per_s, ratio, wall = row
+        if kind == "closed" and comp == "zstd":
+            closed_zstd = per_s
+        print(f"{kind:8s} {comp:10s} {size:12d} {per_s / 1e6:9.3f} {ratio:11.3f} {wall:10.1f}")
+    print(f"closed loop zstd against issue 15's figure before zstd "
+          f"({ISSUE_REFERENCE_MB_PER_S} MB/sim s, quoted): "
+          f"{100 * closed_zstd / 1e6 / ISSUE_REFERENCE_MB_PER_S:.1f} %")
+
+
+if __name__ == "__main__":
+    main()
