@@ -28,7 +28,7 @@ from typing import IO, Any
 import yaml
 from mcap.writer import CompressionType, Writer
 
-from blade_ros.errors import RecorderError
+from blade_ros.errors import McapReadError, RecorderError
 from blade_ros.msgdefs import full_definition, type_hash
 
 __all__ = [
@@ -180,26 +180,26 @@ def read_bag_metadata(folder: Path) -> dict[str, Any]:
     """The ``rosbag2_bagfile_information`` mapping of a bag folder's ``metadata.yaml``.
 
     Raises:
-        RecorderError: No ``metadata.yaml``, or not rosbag2 bag metadata.
+        McapReadError: No ``metadata.yaml``, or not rosbag2 bag metadata.
     """
     path = Path(folder) / BAG_METADATA
     try:
         text = path.read_text()
     except FileNotFoundError:
         msg = f"{folder}: no {BAG_METADATA} (not a finished rosbag2 bag folder)"
-        raise RecorderError(msg) from None
+        raise McapReadError(msg) from None
     except OSError as exc:
         msg = f"{path}: cannot read it: {exc.strerror or exc}"
-        raise RecorderError(msg) from None
+        raise McapReadError(msg) from None
     try:
         info = yaml.safe_load(text)["rosbag2_bagfile_information"]
     except (yaml.YAMLError, TypeError, KeyError) as exc:
         msg = (f"{path}: not rosbag2 bag metadata (expected a rosbag2_bagfile_information "
                f"mapping: {exc})")
-        raise RecorderError(msg) from None
+        raise McapReadError(msg) from None
     if not isinstance(info, dict):
         msg = f"{path}: rosbag2_bagfile_information is not a mapping"
-        raise RecorderError(msg)
+        raise McapReadError(msg)
     return info
 
 
@@ -210,12 +210,12 @@ def resolve_bag(path: str | Path) -> Path:
     split); a folder without it (a recorder killed before it finished) holds one ``*.mcap``.
 
     Raises:
-        RecorderError: No such path, or a folder that is not a bag of one MCAP file.
+        McapReadError: No such path, or a folder that is not a bag of one MCAP file.
     """
     path = Path(path)
     if not path.exists():
         msg = f"{path}: no such recording (expected a bag folder or a .mcap file)"
-        raise RecorderError(msg)
+        raise McapReadError(msg)
     if not path.is_dir():
         return path
     if (path / BAG_METADATA).is_file():
@@ -225,13 +225,13 @@ def resolve_bag(path: str | Path) -> Path:
             msg = (f"{path / BAG_METADATA}: expected one MCAP file (storage_identifier mcap, "
                    f"one relative_file_paths entry), found {info.get('storage_identifier')!r} "
                    f"with {len(files)} files")
-            raise RecorderError(msg)
+            raise McapReadError(msg)
         return path / str(files[0])
     found = sorted(path.glob("*.mcap"))
     if len(found) != 1:
         msg = (f"{path}: not a bag folder (no {BAG_METADATA}"
                + (f" and {len(found)} .mcap files)" if found else ", no .mcap file)"))
-        raise RecorderError(msg)
+        raise McapReadError(msg)
     return found[0]
 
 

@@ -179,10 +179,7 @@ class Recording:
             msg = f"{self.path}: recording does not exist"
             raise McapReadError(msg)
         if self.path.is_dir():  # a rosbag2 bag folder: its MCAP file
-            try:
-                self.path = resolve_bag(self.path)
-            except RecorderError as exc:
-                raise McapReadError(str(exc)) from None
+            self.path = resolve_bag(self.path)
         if not self.path.is_file():
             what = "a directory" if self.path.is_dir() else "not a regular file"
             raise self._unreadable(f"it is {what}, not an .mcap file")

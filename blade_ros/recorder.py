@@ -19,8 +19,10 @@ slower (the GIL hand-over per message costs more than the write itself), so it i
 - Every message is written as received (no decoding). One clock per recording: in lockstep
   sim time — log time = the plant's sim time when the message arrived (`SimClock`), publish
   time = its header stamp, diagnostics stamped in sim time, as every lockstep node runs under
-  ``use_sim_time``; in realtime wall time — log time = receive time (rmw reception timestamp),
+  ``use_sim_time``; in realtime wall time — log time = receive time (rmw reception timestamp,
+  raised to the newest one logged when the recorder writes it after a later one: `WallClock`),
   publish time = send time (rmw source timestamp; the header stamp if the RMW gives none).
+  Either way log times never decrease in the file, so no two chunks overlap.
 - Counters: per topic the messages received and, from the step index ``k`` every msgs_schema
   message carries, the number of missing steps (gaps) and of repeated / out-of-order steps
   (`blade_ros.counters.TopicCounter`). They are published on ``diagnostics`` every
@@ -215,7 +217,7 @@ class _TopicSink:
             log_time = rec.sim_clock.receive(self.spec.name, stamp)
             publish_time = stamp if stamp is not None else log_time
         else:
-            log_time = info.get("received_timestamp") or time.time_ns()
+            log_time = rec.wall_clock.receive(info.get("received_timestamp") or time.time_ns())
             publish_time = info.get("source_timestamp") or stamp or log_time
         rec.writer.write(self.stats, data, log_time, publish_time)
         counter.received += 1
@@ -252,6 +254,8 @@ class LocalSink:
             self.counter.step(k)
         if self.rec.sim_clock is not None:
             log_time = self.rec.sim_clock.receive(self.spec.name, publish_time)
+        else:
+            log_time = self.rec.wall_clock.receive(log_time)
         self.rec.writer.write(self.stats, data, log_time, publish_time)
         self.counter.received += 1
 
@@ -277,6 +281,30 @@ class SimClock:
         readable stamp) received now."""
         if stamp is not None and stamp > self.now and topic in self.sources:
             self.now = stamp
+        return self.now
+
+
+class WallClock:
+    """The recorder's clock in wall time: the middleware's receive timestamp of each message,
+    raised to the newest one logged when it is older (the recorder takes its subscriptions'
+    queues one after the other, so a message received earlier on one topic can be written
+    after a later one of another): log times never decrease in the file and no two chunks
+    overlap. ``raised`` counts the messages so moved and ``max_raise_ns`` the largest move
+    (at most a batch of takes, ``batch_period``); both are stored in the file's
+    ``blade_recorder`` record."""
+
+    def __init__(self) -> None:
+        self.now = 0
+        self.raised = 0
+        self.max_raise_ns = 0
+
+    def receive(self, received_ns: int) -> int:
+        """Log time (ns) of a message the middleware received at ``received_ns``."""
+        if received_ns >= self.now:
+            self.now = received_ns
+        else:
+            self.raised += 1
+            self.max_raise_ns = max(self.max_raise_ns, self.now - received_ns)
         return self.now
 
 
@@ -340,6 +368,7 @@ class Recorder:
             raise RecorderError(msg)
         sim = clock == "sim" or (clock == "auto" and self.mode == "lockstep")
         self.sim_clock = SimClock([s.name for s in self.specs]) if sim else None
+        self.wall_clock = WallClock()
         local = set(_clean_list(self.params["local_topics"]))
         unknown = local - {s.name for s in topic_table.TOPICS}
         if unknown:
@@ -594,7 +623,10 @@ class Recorder:
         counters = {"counters": json.dumps(self.counter_summary()),
                     "incompatible_qos_publishers": json.dumps(self.incompatible),
                     "stop_time_ns": str(time.time_ns()),
-                    "messages_written": str(self.writer.message_count)}
+                    "messages_written": str(self.writer.message_count),
+                    "clock": "sim" if self.sim_clock is not None else "wall",
+                    "log_time_raised": str(self.wall_clock.raised),
+                    "log_time_max_raise_ns": str(self.wall_clock.max_raise_ns)}
         if self.error is None:
             self.writer.add_metadata("blade_recorder", counters)
         self.writer.close(custom_data={"blade.recorder_counters": counters["counters"]})

@@ -200,3 +200,23 @@ def test_readers_take_the_folder_and_recover_makes_a_bag(
         n = sum(1 for _ in reader.messages())
     assert 0 < n < len(via_folder)
     shutil.rmtree(killed)
+
+
+def test_a_realtime_recording_is_wall_time_without_overlapping_chunks(
+        design0: Path, tmp_path: Path) -> None:
+    out = tmp_path / "rt"
+    t0 = time.time_ns()
+    res = subprocess.run([BLADE, "loop", "--in-process", "--mode", "realtime", "--duration",
+                          "1.5", "--design", str(design0), "--record", str(out), "--json"],
+                         capture_output=True, text=True, timeout=600, check=False)
+    # 5 (DEGRADED): this delay-0 design misses deadlines in realtime; the clock is the point
+    assert res.returncode in (0, 5), res.stderr
+    t1 = time.time_ns()
+    facts = _mcap_facts(out / "rt_0.mcap")
+    assert t0 <= facts["stats"].message_start_time <= facts["stats"].message_end_time <= t1
+    assert all(b >= a for a, b in itertools.pairwise(facts["logs"]))
+    for a, b in itertools.pairwise(facts["chunks"]):
+        assert b.message_start_time >= a.message_end_time
+    meta = facts["meta"]["blade_recorder"]
+    assert meta["clock"] == "wall"
+    assert int(meta["log_time_max_raise_ns"]) < 100_000_000  # a batch of takes, not more
