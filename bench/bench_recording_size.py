@@ -41,6 +41,25 @@ def _chunk_ratio(folder: Path) -> float:
     return comp / sum(c.uncompressed_size for c in summary.chunk_indexes)
 
 
+def _per_topic(folder: Path) -> dict[str, tuple[int, int]]:
+    """Per topic: payload bytes and the same payloads zstd-compressed on their own (level 3,
+    in chunk-sized pieces): what each topic costs (cross-topic matches left out)."""
+    import zstandard
+    from mcap.reader import make_reader
+
+    streams: dict[str, bytearray] = {}
+    with next(folder.glob("*.mcap")).open("rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            streams.setdefault(channel.topic, bytearray()).extend(message.data)
+    out = {}
+    for topic, data in streams.items():
+        piece = 786_432
+        comp = sum(len(zstandard.compress(bytes(data[i:i + piece]), 3))
+                   for i in range(0, len(data), piece))
+        out[topic] = (len(data), comp)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=30.0, help="simulated s (main job: 30)")
@@ -70,6 +89,8 @@ def main() -> None:
                 sizes[comp] = _bag_bytes(bag)
                 rows.append((kind, comp, sizes[comp], sizes[comp] / args.duration,
                              _chunk_ratio(bag), wall))
+                if kind == "closed" and comp == "none":
+                    topics = _per_topic(bag)
             rows.append((kind, "zstd/none", sizes["zstd"] / sizes["none"]))
     print(f"main job recordings, {args.duration:g} simulated s each, seed 1, in-process "
           f"lockstep")
@@ -84,6 +105,10 @@ def main() -> None:
         if kind == "closed" and comp == "zstd":
             closed_zstd = per_s
         print(f"{kind:8s} {comp:10s} {size:12d} {per_s / 1e6:9.3f} {ratio:11.3f} {wall:10.1f}")
+    print("closed loop, per topic (payload bytes per simulated s; zstd of the topic alone):")
+    for topic, (raw, packed) in sorted(topics.items(), key=lambda t: -t[1][1]):
+        print(f"  {topic:20s} {raw / args.duration / 1e6:8.3f} MB/s raw "
+              f"{packed / args.duration / 1e6:8.3f} MB/s zstd")
     print(f"closed loop zstd against issue 15's figure before zstd "
           f"({ISSUE_REFERENCE_MB_PER_S} MB/sim s, quoted): "
           f"{100 * closed_zstd / 1e6 / ISSUE_REFERENCE_MB_PER_S:.1f} %")
