@@ -138,7 +138,9 @@ def test_the_summary_reports_the_commands_true_wall_time(
     assert summary["loop_wall_s"] <= summary["bringup_wall_s"] <= summary["command_wall_s"]
     # The command's own figure covers interpreter start-up, imports, design load, run and
     # shutdown: all but the moments the test's subprocess.run spends around the process.
-    assert 0.85 * wall <= summary["command_wall_s"] <= wall, (summary["command_wall_s"], wall)
+    # (+20 ms: /proc gives the start time in 10 ms clock ticks, rounded down)
+    assert 0.85 * wall <= summary["command_wall_s"] <= wall + 0.02, (
+        summary["command_wall_s"], wall)
 
 
 def test_progress_on_a_terminal(design0: Path) -> None:
