@@ -22,18 +22,32 @@ from .stabilization import (
     Diagram,
     IdentifiedMode,
     StabilityCriteria,
+    match_pole,
     segment_spread,
     select_modes,
     stabilization,
 )
-from .subspace import FloatArray, ModalSet, MoespGram, correlations, era, moesp, window_gram
+from .subspace import (
+    FloatArray,
+    ModalSet,
+    MoespGram,
+    correlations,
+    era,
+    lowpass_decimate,
+    moesp,
+    select_references,
+    window_gram,
+)
 from .subspace import channel_scales as _scales
 
-__all__ = ["IO", "OUTPUT_ONLY", "Identification", "Settings", "identify_io",
-           "identify_output_only"]
+__all__ = ["DEFAULT_BANDS", "IO", "OUTPUT_ONLY", "BandPlan", "Identification", "Settings",
+           "band_plan", "identify_io", "identify_output_only"]
 
 IO = "io"
 OUTPUT_ONLY = "output-only"
+
+#: Default bands of the output-only method (Hz): bf1–bf2, tors1–bf4, tors2 and up (ATR).
+DEFAULT_BANDS: tuple[tuple[float, float], ...] = ((10.0, 45.0), (45.0, 130.0), (130.0, 1e9))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,9 +58,16 @@ class Settings:
         horizon: past and future block rows of the subspace method (IO).
         max_order, order_step, min_order: orders of the stabilization diagram.
         weighting: "cva" (canonical variate) or "moesp" (PO-MOESP) for the IO method.
-        ssi_rows: block rows (= columns) of the SSI-COV Hankel matrix.
+        ssi_rows: block rows (= columns) of every band's SSI-COV Hankel matrix (None: from
+            ``ssi_periods``; 40 with no bands).
         ssi_max_order: largest SSI-COV order.
-        segments: independent segments for the standard errors (≥ 2).
+        segments: independent segments for the IO standard errors (≥ 2).
+        ssi_bands: output-only frequency bands (Hz, [f_lo, f_hi)), each decimated and
+            identified on its own (:func:`band_plan`); () for one full-rate band.
+        ssi_periods: block rows span this many periods of a band's lowest frequency.
+        ssi_refs: reference channels of SSI-COV (0: all).
+        ssi_segments: segments of the output-only jackknife.
+        ssi_estimate_orders: orders averaged for an output-only estimate.
         fmax_fraction: physical modes only below this fraction of the sampling rate.
         criteria: stable-pole criteria.
     """
@@ -56,9 +77,14 @@ class Settings:
     order_step: int = 4
     min_order: int = 8
     weighting: str = "cva"
-    ssi_rows: int = 40
+    ssi_rows: int | None = None
     ssi_max_order: int = 120
     segments: int = 4
+    ssi_bands: tuple[tuple[float, float], ...] = DEFAULT_BANDS
+    ssi_periods: float = 3.0
+    ssi_refs: int = 8
+    ssi_segments: int = 12
+    ssi_estimate_orders: int = 6
     fmax_fraction: float = 0.45
     criteria: StabilityCriteria = dataclasses.field(default_factory=StabilityCriteria)
 
@@ -142,31 +168,200 @@ def identify_io(y: FloatArray, u: FloatArray, dt: float, settings: Settings | No
     return _finish(IO, full, seg_sets, dt, y.shape[0], len(parts), st)
 
 
+@dataclasses.dataclass(frozen=True)
+class BandPlan:
+    """How one frequency band is identified (see :func:`band_plan`).
+
+    Attributes:
+        f_lo, f_hi: modes are selected with f_lo ≤ f < f_hi (Hz).
+        decimation: keep every ``decimation``-th sample after the low-pass.
+        cutoff_hz: Butterworth corner of the anti-alias low-pass (0: no filter).
+        rows: block rows (= block columns) of the Hankel matrix at the decimated rate.
+        dt: decimated sampling period (s).
+    """
+
+    f_lo: float
+    f_hi: float
+    decimation: int
+    cutoff_hz: float
+    rows: int
+    dt: float
+
+
+def band_plan(f_lo: float, f_hi: float, dt: float, st: Settings) -> BandPlan:
+    """Decimation, anti-alias corner and block rows of one band.
+
+    The corner is 1.25 f_hi and the decimated Nyquist frequency at least 1.4× the corner
+    (a band reaching above 0.3/dt is kept at full rate, unfiltered); the block rows span
+    ``ssi_periods`` periods of the band's lowest frequency f_lo (``ssi_rows`` overrides).
+    """
+    nyq = 0.5 / dt
+    if f_hi >= 0.6 * nyq:
+        q, cut = 1, 0.0
+    else:
+        cut = 1.25 * f_hi
+        q = max(1, int(nyq // (1.4 * cut)))
+    dtb = q * dt
+    rows = st.ssi_rows if st.ssi_rows is not None else int(
+        np.ceil(st.ssi_periods / (max(f_lo, 1e-3) * dtb)))
+    rows = max(rows, 4)
+    return BandPlan(f_lo, f_hi, q, cut, rows, dtb)
+
+
+def _jackknife(corr: list[FloatArray], weights: FloatArray) -> list[FloatArray]:
+    """Delete-one means of the segment correlations."""
+    tot = np.tensordot(weights, np.stack(corr), axes=1)
+    return [(tot - w * c) / (weights.sum() - w) for c, w in zip(corr, weights, strict=True)]
+
+
+def _estimate(sets: list[ModalSet], mode: IdentifiedMode) -> tuple[float, float]:
+    """Mean f and ζ of the pole matched to ``mode`` over the given orders (NaN: none)."""
+    fs, zs = [], []
+    for s in sets:
+        j = match_pole(s, mode.frequency_hz, mode.shape)
+        if j is not None:
+            fs.append(float(s.frequency_hz[j]))
+            zs.append(float(s.damping_ratio[j]))
+    if not fs:
+        return float("nan"), float("nan")
+    return float(np.mean(fs)), float(np.mean(zs))
+
+
+def _estimator_orders(mode: IdentifiedMode, count: int) -> list[int]:
+    """The orders of a mode's estimate: up to ``count`` of the upper half of its cluster."""
+    o = np.unique(np.asarray(mode.orders))
+    o = o[o >= np.median(o)]
+    if o.size > count:
+        o = o[np.round(np.linspace(0, o.size - 1, count)).astype(int)]
+    return [int(v) for v in o]
+
+
 def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = None,
                          progress: Progress = quiet) -> Identification:
-    """Output-only identification with SSI-COV (ERA on output correlations)."""
+    """Output-only identification from the sensor signals alone: reference-based SSI-COV
+    per frequency band with a jackknife over segments for the uncertainty.
+
+    Method, per band of :attr:`Settings.ssi_bands` (:func:`band_plan`):
+
+    1. anti-alias low-pass (causal Butterworth) and decimation (:func:`.lowpass_decimate`);
+       the poles of the system are unchanged, the filter's own poles lie above the band;
+    2. output correlations ``R_j`` of every channel, j = 1 … 2 rows + 1, for each of
+       ``ssi_segments`` consecutive segments; the record's are their length-weighted mean;
+    3. references: ``ssi_refs`` channels chosen by pivoted QR of the correlations'
+       dominant subspace (:func:`.select_references`);
+    4. reference-based SSI-COV (Peeters & De Roeck, "Reference-based stochastic subspace
+       identification for output-only modal analysis", MSSP 13 (1999)): block Hankel of
+       ``R_j`` (rows × rows blocks, all outputs × references), one SVD, realizations of every
+       order (ERA, :func:`.era`); block rows span ``ssi_periods`` periods of the band's
+       lowest frequency (3 periods: 250 ms for bf1 of the ATR, decimated to 167 Hz);
+    5. stabilization diagram and physical modes (:mod:`.stabilization`: stable pole = f
+       within 1 %, ζ within 5 %, MAC > 0.98 of the previous order, 0 < ζ < 0.3; physical
+       mode = cluster of stable poles in ≥ 40 % of the orders), modes kept in
+       f_lo ≤ f < f_hi;
+    6. estimate and uncertainty: f and ζ of a mode are the means of its matched pole over up
+       to ``ssi_estimate_orders`` orders of the upper half of its cluster; their variance is
+       the delete-one-segment jackknife ``(g − 1)/g Σ (θ₍ⱼ₎ − θ̄)²`` over the g segments
+       (each replicate realized from the mean correlations of the other g − 1 segments at the
+       same orders; Quenouille–Tukey jackknife, Efron & Stein, Ann. Stat. 9 (1981)). It is
+       a sampled version of the first-order covariance propagation of Reynders, Pintelon &
+       De Roeck, "Uncertainty bounds on modal parameters obtained from stochastic subspace
+       identification", MSSP 22 (2008): both push the segment-to-segment covariance of the
+       correlations through the same realization; the calibration (coverage of ±2σ) is
+       checked by ``bench/bench_identification_mc.py`` and the tests.
+
+    The combined diagram holds, per order, each band's poles inside its band.
+    """
     st = Settings() if settings is None else settings
-    r = st.ssi_rows
     sy = _scales(y, "output")
     ys = (y - y.mean(axis=0)) / sy
-    bounds = _segment_bounds(ys.shape[0], st.segments, 20 * (2 * r + 1))
-    corr = []
-    for j, (a, b) in enumerate(bounds):
-        progress("output-only: correlations", j / len(bounds))
-        corr.append(correlations(ys[a:b], 2 * r + 1))
-    progress("output-only: correlations", 1.0)
-    weights = np.array([b - a for a, b in bounds], dtype=float)
-    mean = np.tensordot(weights / weights.sum(), np.stack(corr), axes=1)
-    orders = st.orders(min(st.ssi_max_order, r * y.shape[1]))
-    progress("output-only: realizations", 0.0)
-    full = era(mean, orders, dt, r, r, sy)
-    seg_sets: list[list[ModalSet]] = []
-    if len(corr) > 1:
-        for j, c in enumerate(corr):
-            progress("output-only: realizations", (j + 1) / (len(corr) + 1))
-            seg_sets.append(era(c, _segment_orders(orders), dt, r, r, sy))
-    progress("output-only: realizations", 1.0)
-    return _finish(OUTPUT_ONLY, full, seg_sets, dt, y.shape[0], len(corr), st)
+    top = st.fmax_fraction / dt
+    bands = [(lo, min(hi, top)) for lo, hi in (st.ssi_bands or ((0.0, top),)) if lo < top]
+    if st.ssi_bands:
+        plans = [band_plan(lo, hi, dt, st) for lo, hi in bands]
+    else:  # one full-rate band of ssi_rows (40 when not set) block rows
+        plans = [BandPlan(0.0, top, 1, 0.0, st.ssi_rows or 40, dt)]
+    n_out = y.shape[1]
+    n_ref = min(st.ssi_refs, n_out) if st.ssi_refs > 0 else n_out
+    cap = min(p.rows for p in plans) * n_ref
+    orders = st.orders(min(st.ssi_max_order, cap))
+    modes: list[IdentifiedMode] = []
+    band_diagrams: list[tuple[BandPlan, Diagram]] = []
+    n_seg = 1
+    for p in plans:
+        step = f"output-only: band {p.f_lo:g}–{p.f_hi:g} Hz"
+        progress(step, 0.0)
+        yb = lowpass_decimate(ys, p.decimation, p.cutoff_hz, dt)
+        sb = _scales(yb, "output")
+        yb = yb / sb
+        n_lag = 2 * p.rows + 1
+        bounds = _segment_bounds(yb.shape[0], st.ssi_segments, 10 * n_lag)
+        corr = [correlations(yb[a:b], n_lag) for a, b in bounds]
+        weights = np.array([b - a for a, b in bounds], dtype=float)
+        mean = np.tensordot(weights / weights.sum(), np.stack(corr), axes=1)
+        refs = select_references(mean, n_ref)
+        scale = sy * sb
+        full = era(mean[:, :, refs], orders, p.dt, p.rows, p.rows, scale)
+        progress(step, 0.3)
+        dg = stabilization(full, st.criteria)
+        band_diagrams.append((p, dg))
+        found = [m for m in select_modes(dg, OUTPUT_ONLY, p.f_hi)
+                 if m.frequency_hz >= p.f_lo]
+        if not found:
+            continue
+        est_orders = {id(m): _estimator_orders(m, st.ssi_estimate_orders) for m in found}
+        all_orders = sorted({o for v in est_orders.values() for o in v})
+        by_order = dict(zip(orders, full, strict=True))
+        point = []
+        for m in found:
+            f, z = _estimate([by_order[o] for o in est_orders[id(m)]], m)
+            point.append(m.replace(frequency_hz=f, damping_ratio=z))
+        reps: list[list[tuple[float, float]]] = [[] for _ in found]
+        if len(corr) > 1:
+            for j, cj in enumerate(_jackknife(corr, weights)):
+                progress(step, 0.3 + 0.7 * j / len(corr))
+                sets = dict(zip(all_orders, era(cj[:, :, refs], all_orders, p.dt, p.rows,
+                                                p.rows, scale), strict=True))
+                for k, m in enumerate(found):
+                    fz = _estimate([sets[o] for o in est_orders[id(m)]], point[k])
+                    if np.isfinite(fz[0]):
+                        reps[k].append(fz)
+        for k, mk in enumerate(point):
+            m, g = mk, len(corr)
+            if len(reps[k]) >= max(2, g - 1):
+                arr = np.asarray(reps[k])
+                var = (g - 1) / g * np.sum((arr - arr.mean(axis=0)) ** 2, axis=0) \
+                    * g / arr.shape[0]
+                m = m.replace(frequency_std_hz=float(np.sqrt(var[0])),
+                              damping_ratio_std=float(np.sqrt(var[1])))
+            if np.isfinite(m.frequency_hz):
+                modes.append(m)
+        n_seg = max(n_seg, len(corr))
+        progress(step, 1.0)
+    modes.sort(key=lambda m: m.frequency_hz)
+    return Identification(OUTPUT_ONLY, modes, _combine(band_diagrams, st.criteria), dt,
+                          y.shape[0], n_seg, st)
+
+
+def _combine(parts: list[tuple[BandPlan, Diagram]], crit: StabilityCriteria) -> Diagram:
+    """One diagram of the bands: per order, each band's poles inside its band."""
+    if len(parts) == 1:
+        return parts[0][1]
+    sets, status = [], []
+    for q in range(len(parts[0][1].sets)):
+        fs, zs, sh, po, sts = [], [], [], [], []
+        for p, dg in parts:
+            s, stt = dg.sets[q], dg.status[q]
+            keep = (s.frequency_hz >= p.f_lo) & (s.frequency_hz < p.f_hi)
+            fs.append(s.frequency_hz[keep])
+            zs.append(s.damping_ratio[keep])
+            sh.append(s.shapes[:, keep])
+            po.append(s.poles[keep])
+            sts.append(stt[keep])
+        order = parts[0][1].sets[q].order
+        sets.append(ModalSet(order, np.concatenate(fs), np.concatenate(zs),
+                             np.concatenate(sh, axis=1), np.concatenate(po)))
+        status.append(np.concatenate(sts).astype(np.int8))
+    return Diagram(sets, status, crit)
 
 
 def _segment_orders(orders: list[int]) -> list[int]:

@@ -10,6 +10,10 @@
   identification finds them, folded, with a raised damping ratio);
 - mode shapes at the sensors ``SM θ`` (the design's sensor matrix times the mode's X̂
   eigenvector, complex, unit norm) for MAC labelling;
+- the loop that ran (:func:`ran_loop`): every pole of the sampled closed loop of the plant
+  that was simulated (its kind and ζs; plant + sensor filter + estimator + controller, from
+  :mod:`blade_model.sampled_loop`), each labelled physical mode or estimator pole, with its
+  shape at the sensors for MAC pairing (:func:`pair_modes`);
 - a Campbell diagram: modes over rotor speed, tracked by MAC.
 """
 
@@ -25,7 +29,7 @@ from blade_model.blade import Blade
 from blade_model.control import Design, continuous_poles
 from blade_model.designfile import DesignFile
 from blade_model.plant import Plant
-from blade_model.sampled_loop import closed_loop, plant_model
+from blade_model.sampled_loop import Controller, closed_loop, plant_model
 from blade_model.validation import blade_modes
 
 from .progress import Progress, quiet
@@ -34,9 +38,14 @@ from .subspace import ComplexArray, FloatArray, normalize_shapes
 
 __all__ = [
     "Campbell",
+    "LoopPole",
+    "Pairing",
     "Predictions",
+    "RanLoop",
     "campbell",
+    "pair_modes",
     "predictions",
+    "ran_loop",
     "sensor_shapes",
 ]
 
@@ -203,6 +212,214 @@ def _aliases(plant: Plant, zs: float, dt: float | None
         out.append((cls, float(w / (2 * np.pi)), float(abs(sa) / (2 * np.pi)),
                     float(-sa.real / abs(sa))))
     return tuple(out)
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopPole:
+    """One oscillatory pole (Im s > 0, below Nyquist) of the sampled loop that ran.
+
+    Attributes:
+        kind: ``physical`` (the plant's modal coordinates dominate the eigenvector, the
+            estimation error is small), ``estimator`` (the estimation error x̂ − z of the
+            controller's modes dominates), ``alias`` (a plant mode above Nyquist, folded) or
+            ``controller`` (filter, ua and delay states; quasi-static modal response).
+        mode: the class of the dominant plant mode (physical) or of the dominant estimation
+            error (estimator).
+        frequency_hz, damping_ratio: of s = ln(z)/dt.
+        shape: (n_sensors,) complex shape at the (filtered) sensors, unit norm.
+        share: the dominant mode's share of the pole's sensor signal (physical: the
+            largest mode's, before the assignment of one pole per mode).
+    """
+
+    kind: str
+    mode: str
+    frequency_hz: float
+    damping_ratio: float
+    shape: ComplexArray
+    share: float
+
+    @property
+    def name(self) -> str:
+        """``bf1`` for a physical pole, ``estimator (near bf2)`` for an estimator pole."""
+        return self.mode if self.kind == "physical" else f"{self.kind} (near {self.mode})"
+
+
+@dataclasses.dataclass(frozen=True)
+class RanLoop:
+    """The sampled closed loop (or the open loop) of the plant that ran.
+
+    Attributes:
+        plant_kind, structural_damping: the simulated plant.
+        open_loop: no controller.
+        dt: sampling period; n_states: size of the loop.
+        poles: oscillatory poles below Nyquist (frequency order).
+        physical: per plant mode class below Nyquist, its own pole (one per mode, by
+            assignment; the modes above Nyquist fold: their poles stay ``controller``).
+    """
+
+    plant_kind: str
+    structural_damping: float
+    open_loop: bool
+    dt: float
+    n_states: int
+    poles: tuple[LoopPole, ...]
+    physical: dict[str, LoopPole]
+
+    @property
+    def nyquist_hz(self) -> float:
+        """Half the sampling rate."""
+        return 0.5 / self.dt
+
+    def describe(self) -> str:
+        """One line: which loop."""
+        what = "open loop" if self.open_loop else "sampled closed loop (plant + sensor " \
+            "filter + estimator + LQR)"
+        return (f"{what} of the {self.plant_kind} plant, zeta_s = {self.structural_damping:g}, "
+                f"{self.n_states} states")
+
+
+def ran_loop(plant: Plant, des: Controller | None, kind: str, structural_damping: float,
+             dt: float, design_modes: int, filt: object = None) -> RanLoop:
+    """Every pole of the sampled loop of the plant of ``kind`` with ζs (``des`` None: open
+    loop), labelled (:class:`LoopPole`), from :func:`blade_model.sampled_loop.closed_loop`.
+
+    The nonlinear plant is its linearization (the linear plant).
+    """
+    key = "linear" if kind == "nonlinear" else kind
+    f = getattr(des, "filter", None) if filt is None else filt
+    pm = plant_model(plant, key, structural_damping, design_modes, f)  # type: ignore[arg-type]
+    cl = closed_loop(des, pm, dt)
+    lam, vec = np.linalg.eig(cl.A)
+    s = np.log(lam.astype(complex)) / dt
+    nm, npl, nx = pm.n_modal, cl.n_plant, cl.n_est
+    n_ctrl = 0
+    if des is not None:
+        n_ctrl = int(getattr(des, "controller_modes", des.params.modes))
+        n_ctrl = max(0, min(2 * n_ctrl, nx, nm))
+    classes = plant.modes.classes
+    f_modes = np.asarray(plant.modes.frequency_hz, dtype=float)
+    c_modal = plant.linear.SM @ pm.basis  # unfiltered sensor signal of each modal coordinate
+    poles: list[LoopPole] = []
+    scores: list[tuple[int, FloatArray]] = []  # physical candidates: mode share x closeness
+    for i in np.argsort(np.abs(s)):
+        si = s[i]
+        if si.imag <= 1e-6 * max(abs(si), 1e-300) or abs(si.imag) >= np.pi / dt * (1 - 1e-9):
+            continue
+        v = vec[:, i]
+        zp = v[:nm]
+        # each mode's (and each estimation error's) part of the sensor signals: one unit
+        # for every mode (the eigenvectors' own normalization differs from mode to mode)
+        per_mode = _per_mode_output(c_modal, zp)
+        err = v[npl:npl + n_ctrl] - zp[:n_ctrl] if n_ctrl else np.zeros(0, dtype=complex)
+        per_err = _per_mode_output(c_modal[:, :n_ctrl], err)
+        tot = float(np.sum(np.abs(v) ** 2))
+        p_sum, e_sum = float(per_mode.sum()), float(per_err.sum())
+        if p_sum + e_sum < 1e-14 * tot:
+            kind_i, j, share = "controller", int(np.argmax(per_mode)), 0.0
+        elif p_sum >= e_sum:
+            j = int(np.argmax(per_mode))
+            kind_i, share = "physical", float(per_mode[j] / p_sum)
+            f_pole = abs(si) / (2 * np.pi)
+            fm = f_modes[:per_mode.size]
+            close = np.exp(-(np.log(fm / f_pole) / 0.1) ** 2) * (fm < 0.5 / dt)
+            scores.append((len(poles), (0.2 + per_mode / p_sum) * close))
+        else:
+            j = int(np.argmax(per_err))
+            kind_i, share = "estimator", float(per_err[j] / e_sum)
+        shape = pm.C @ v[:pm.n_states]
+        nrm = np.linalg.norm(shape)
+        shape = shape / nrm if nrm > 0 else shape
+        poles.append(LoopPole(kind_i, classes[j], float(abs(si) / (2 * np.pi)),
+                              float(-si.real / abs(si)), shape.astype(complex), share))
+    # one pole per plant mode (assignment): how close the pole lies to the mode's own
+    # frequency (a physical pole lies near it; the controller's poles carry the
+    # quasi-static response of stiff modes), the mode's share of its sensor signal breaking
+    # ties (a weakly observable mode, bf1, is a small part of its own pole's signal)
+    physical: dict[str, LoopPole] = {}
+    if scores:
+        n_m = max(sc.size for _, sc in scores)
+        mat = np.zeros((len(scores), n_m))
+        for r, (_, sc) in enumerate(scores):
+            mat[r, :sc.size] = sc
+        rows, cols = linear_sum_assignment(-mat)
+        taken = set()
+        for r, c in zip(rows, cols, strict=True):
+            if mat[r, c] > 0.02:
+                i = scores[r][0]
+                poles[i] = dataclasses.replace(poles[i], mode=classes[c])
+                physical[classes[c]] = poles[i]
+                taken.add(i)
+        for i, _ in scores:  # the others: a mode above Nyquist (folded), or the controller's
+            if i not in taken:
+                above = f_modes[classes.index(poles[i].mode)] >= 0.5 / dt
+                poles[i] = dataclasses.replace(poles[i], kind="alias" if above else "controller")
+    order = sorted(physical.values(), key=lambda p: p.frequency_hz)
+    return RanLoop(kind, float(structural_damping), des is None, float(dt), int(cl.A.shape[0]),
+                   tuple(poles), {p.mode: p for p in order})
+
+
+def _per_mode_output(c: FloatArray, z: ComplexArray) -> FloatArray:
+    """‖c[:, 2j:2j+2] z[2j:2j+2]‖² per mode j."""
+    if not z.size:
+        return np.zeros(0)
+    parts = c[:, 0::2] * z[None, 0::2] + c[:, 1::2] * z[None, 1::2]
+    out: FloatArray = np.sum(np.abs(parts) ** 2, axis=0)
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Pairing:
+    """Identified modes paired with the poles of the loop that ran.
+
+    Attributes:
+        pole_of: per identified mode (index), the paired pole of ``loop.poles`` (index) or
+            None; mac_of: its MAC (best MAC when unpaired).
+        best: per loop pole (index), (identified index, MAC) of the best shape match within
+            the frequency tolerance, or None (no identified pole near).
+    """
+
+    pole_of: list[int | None]
+    mac_of: list[float]
+    best: dict[int, tuple[int, float]]
+
+
+def pair_modes(freq_hz: Sequence[float], damping: Sequence[float],
+               shapes: Sequence[ComplexArray], loop: RanLoop, *, mac_min: float = 0.5,
+               frequency_tol: float = 0.03) -> Pairing:
+    """Pair identified poles with the loop's poles (physical and estimator) one to one by
+    frequency and mode shape: candidates within ``frequency_tol`` (relative); the assignment
+    maximizes ``MAC − 2 |Δf/f| − 0.5 |Δζ|/max(ζ)``; a pair needs MAC ≥ ``mac_min``."""
+    poles = [p for p in loop.poles if p.kind != "controller"]
+    idx = [i for i, p in enumerate(loop.poles) if p.kind != "controller"]
+    n = len(freq_hz)
+    if not n or not poles:
+        return Pairing([None] * n, [float("nan")] * n, {})
+    ident = np.stack([np.asarray(s) for s in shapes], axis=1)
+    pred = np.stack([p.shape for p in poles], axis=1)
+    macs = mac(ident, pred)
+    f_id = np.asarray(freq_hz, dtype=float)
+    z_id = np.asarray(damping, dtype=float)
+    f_p = np.array([p.frequency_hz for p in poles])
+    z_p = np.array([p.damping_ratio for p in poles])
+    rel = np.abs(f_id[:, None] / f_p[None, :] - 1.0)
+    dz = np.abs(z_id[:, None] - z_p[None, :]) / np.maximum(
+        np.maximum(z_id[:, None], z_p[None, :]), 1e-6)
+    near = rel < frequency_tol
+    score = np.where(near & (macs >= mac_min), 1.0 + macs - 2.0 * rel - 0.5 * dz, 0.0)
+    rows, cols = linear_sum_assignment(-score)
+    pole_of: list[int | None] = [None] * n
+    mac_of = [float(np.max(np.where(near[i], macs[i], 0.0))) for i in range(n)]
+    for r, c in zip(rows, cols, strict=True):
+        if score[r, c] > 0:
+            pole_of[r] = idx[c]
+            mac_of[r] = float(macs[r, c])
+    best: dict[int, tuple[int, float]] = {}
+    for c, pi in enumerate(idx):
+        cand = np.flatnonzero(near[:, c])
+        if cand.size:
+            k = int(cand[np.argmax(macs[cand, c])])
+            best[pi] = (k, float(macs[k, c]))
+    return Pairing(pole_of, mac_of, best)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -39,7 +39,8 @@ from .subspace import FloatArray
 if TYPE_CHECKING:
     from blade_model.closed_loop import LoopResult
 
-__all__ = ["RunData", "read_recording", "write_recording"]
+__all__ = ["LoopInfo", "MeasuredRun", "RunData", "loop_info", "read_recording",
+           "write_recording"]
 
 _log = logging.getLogger(__name__)
 
@@ -91,6 +92,10 @@ class RunData:
         """Length of the run (s)."""
         return self.n_samples * self.dt
 
+    def measured(self) -> MeasuredRun:
+        """The measured signals only (sensors, commands): what identification may use."""
+        return MeasuredRun(self.source, self.dt, self.us, self.ua)
+
     def head(self, seconds: float) -> RunData:
         """The first ``seconds`` of the run."""
         n = max(1, min(self.n_samples, round(seconds / self.dt)))
@@ -102,11 +107,103 @@ class RunData:
     @classmethod
     def from_loop(cls, result: LoopResult, dt: float, *, source: str = "direct-call loop",
                   open_loop: bool | None = None, nodes: tuple[int, ...] = (6,),
-                  blade: Blade | None = None) -> RunData:
+                  blade: Blade | None = None, loop: dict[str, str] | None = None) -> RunData:
         """A :class:`~blade_model.closed_loop.LoopResult` of
-        :func:`~blade_model.closed_loop.run_direct`."""
+        :func:`~blade_model.closed_loop.run_direct`; ``loop``: its ``loop.*`` entries
+        (``plant``, ``structural_damping``, ``design_digest``, ``seed``) as a recording's
+        metadata holds them."""
+        meta = {"blade_run": {f"loop.{k}": str(v) for k, v in (loop or {}).items()}}
         return cls(source, float(dt), result.us, result.w, result.ua, result.node_states,
-                   nodes, {}, blade, None, open_loop)
+                   nodes, meta if loop else {}, blade, None, open_loop)
+
+
+@dataclasses.dataclass(frozen=True)
+class MeasuredRun:
+    """What a test rig measures of a run: the sensor voltages and the actuator commands.
+
+    Every identification path except the labelled simulation check gets this view of a
+    :class:`RunData` (`RunData.measured`): it has no disturbance and no plant state, so an
+    identification cannot read them.
+    """
+
+    source: str
+    dt: float
+    us: FloatArray
+    ua: FloatArray | None = None
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples of the run."""
+        return int(self.us.shape[0])
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopInfo:
+    """What ran: the simulated plant, its ζs, the design, the seed (from the recording's
+    ``loop.*`` metadata, else from the attached/given design file with a note saying so).
+
+    Attributes:
+        plant_kind: ``linear`` | ``reduced`` | ``nonlinear``.
+        structural_damping: ζs of the simulated plant (None: unknown, no design either).
+        design_digest: the digest of the design the loop ran (None: unknown).
+        seed, duration_s: of the run (seed None: not recorded).
+        notes: the fallbacks taken (an old recording without these entries).
+    """
+
+    plant_kind: str
+    structural_damping: float | None
+    design_digest: str | None
+    seed: str | None
+    duration_s: float
+    notes: tuple[str, ...] = ()
+
+    def describe(self) -> str:
+        """One line for figure captions: plant, ζs, seed, duration, design."""
+        zs = "?" if self.structural_damping is None else f"{self.structural_damping:g}"
+        dig = "?" if not self.design_digest else self.design_digest[:12]
+        seed = "?" if self.seed is None else self.seed
+        return (f"{self.plant_kind} plant, zeta_s = {zs}, seed {seed}, "
+                f"{self.duration_s:g} s, design {dig}")
+
+
+def loop_info(run: RunData, design_zs: float | None = None, design_digest: str | None = None
+              ) -> LoopInfo:
+    """:class:`LoopInfo` of ``run`` from its ``blade_run`` metadata (``user.loop.plant``,
+    ``user.loop.structural_damping``, ``user.loop.design_digest``, ``user.loop.seed``, or
+    the same without ``user.``), falling back to ``design_zs`` / ``design_digest`` (the
+    attached or given design file: the sim node's default ζs is the design's)."""
+    meta = run.metadata.get("blade_run", {})
+
+    def get(name: str) -> str | None:
+        for key in (f"user.loop.{name}", f"loop.{name}"):
+            if meta.get(key):
+                return meta[key]
+        return None
+
+    notes = []
+    kind = get("plant")
+    if kind is None:
+        kind = "linear"
+        notes.append("the run does not record its plant kind (loop.plant): assumed the sim "
+                     "node's default, linear")
+    zs: float | None = None
+    raw = get("structural_damping")
+    if raw is not None:
+        try:
+            zs = float(raw)
+        except ValueError:
+            zs = None
+    if zs is None:
+        zs = design_zs
+        notes.append("the run does not record the plant's zeta_s (loop.structural_damping): "
+                     + ("assumed the design file's" if zs is not None else "unknown")
+                     + " (the sim node's default)")
+    digest = get("design_digest")
+    if digest is None:
+        digest = design_digest
+        notes.append("the run does not record its design digest (loop.design_digest): "
+                     + ("assumed the attached/given design file" if digest else "unknown"))
+    return LoopInfo(kind, zs, digest, get("seed"), run.duration_s, tuple(notes))
 
 
 def _match(topic: str, name: str) -> bool:

@@ -36,6 +36,7 @@ __all__ = [
     "StabilityCriteria",
     "label_modes",
     "mac",
+    "match_pole",
     "segment_spread",
     "select_modes",
     "stabilization",
@@ -294,3 +295,18 @@ def label_modes(modes: Sequence[IdentifiedMode], frequency_hz: FloatArray,
         if score[r, c] > 0 and macs[r, c] > mac_min:
             out[r] = out[r].replace(label=classes[c], label_mac=float(macs[r, c]))
     return out
+
+
+def match_pole(s: ModalSet, frequency_hz: float, shape: ComplexArray,
+               frequency_tol: float = 0.02, mac_min: float = 0.8) -> int | None:
+    """Index of the pole of ``s`` that is ``frequency_hz``/``shape``'s mode: within
+    ``frequency_tol`` (relative), MAC > ``mac_min``, ζ > 0, maximizing MAC − 5 |Δf/f|
+    (two close modes are told apart by their shapes); None when there is none."""
+    if not len(s) or not np.isfinite(frequency_hz):
+        return None
+    rel = np.abs(s.frequency_hz / frequency_hz - 1.0)
+    macs = mac(s.shapes, shape[:, None])[:, 0]
+    ok = np.flatnonzero((rel < frequency_tol) & (macs > mac_min) & (s.damping_ratio > 0))
+    if not ok.size:
+        return None
+    return int(ok[np.argmax(macs[ok] - 5.0 * rel[ok])])

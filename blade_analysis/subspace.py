@@ -367,3 +367,47 @@ def correlations(y: FloatArray, max_lag: int, refs: Sequence[int] | None = None)
         cross = np.fft.irfft(spec * np.conj(spec[:, r])[:, None], n=nfft, axis=0)
         out[:, :, col] = cross[1:max_lag + 1] / norm[:, None]
     return out
+
+
+def lowpass_decimate(y: FloatArray, factor: int, cutoff_hz: float, dt: float,
+                     order: int = 8) -> FloatArray:
+    """Causal Butterworth low-pass (``order``, corner ``cutoff_hz``) then every
+    ``factor``-th sample (anti-alias filtering before decimation).
+
+    The filter is causal (``sosfilt``), so the filtered output is the output of the cascade
+    system × filter driven by the same white noise: its correlations keep exactly the
+    system's poles (decimated, ``z^factor``, i.e. the same continuous poles) and add the
+    filter's own, known, heavily damped poles near the corner (ζ ≥ sin(π / 2·order)); those
+    lie above the band of interest and are discarded with the band's frequency limits.
+    ``factor`` = 1 with ``cutoff_hz`` ≤ 0 returns ``y`` unchanged.
+    """
+    if factor <= 1 and cutoff_hz <= 0:
+        return y
+    from scipy.signal import butter, sosfilt
+
+    nyq = 0.5 / dt
+    if not 0 < cutoff_hz < nyq:
+        msg = f"low-pass corner {cutoff_hz:g} Hz outside (0, {nyq:g}) Hz"
+        raise AnalysisError(msg)
+    sos = butter(order, cutoff_hz / nyq, output="sos")
+    out: FloatArray = sosfilt(sos, y - y.mean(axis=0), axis=0)[::max(1, factor)]
+    return np.ascontiguousarray(out)
+
+
+def select_references(corr: FloatArray, n_ref: int) -> list[int]:
+    """Reference channels of reference-based SSI-COV by pivoted QR.
+
+    ``corr`` (n_lags, n_out, n_out) all-channel correlations; the dominant left singular
+    subspace of ``[R_1 … R_L]`` (rank ``n_ref``) is the space the references must span;
+    QR with column pivoting of its transposed basis picks the ``n_ref`` channels that span
+    it best (the classic subset selection of Golub & Van Loan, *Matrix Computations*,
+    §5.5.7), so that every strongly excited mode is seen by some reference.
+    """
+    n_lags, n_out, _ = corr.shape
+    k = min(n_ref, n_out)
+    if k >= n_out:
+        return list(range(n_out))
+    h = corr.transpose(1, 0, 2).reshape(n_out, n_lags * n_out)
+    u_svd = np.linalg.svd(h, full_matrices=False)[0][:, :k]
+    piv = sla.qr(u_svd.T, pivoting=True, mode="r")[1]
+    return sorted(int(p) for p in piv[:k])

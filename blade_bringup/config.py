@@ -152,9 +152,27 @@ class LoopConfig:
 
     def recorder_parameters(self) -> dict[str, Any]:
         """ROS parameters of the recorder: output, node parameters, metadata, design attached."""
+        # what the analysis needs to know what ran: the plant's kind and ζs (the sim node's
+        # plant_structural_damping, -1: the design's, resolved here) and the design digest
+        digest, design_zs = "", None
+        try:
+            import json
+
+            import numpy as np
+
+            with np.load(self.design_file, allow_pickle=False) as data:
+                dmeta = json.loads(str(data["meta"]))
+            digest = str(dmeta.get("digest", ""))
+            design_zs = float(dmeta["params"]["structural_damping"])
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # the nodes report an unreadable design file themselves
+        zs = float(self.sim.get("plant_structural_damping", -1.0))
+        zs_text = (f"{zs:g}" if zs >= 0 else
+                   (f"{design_zs:g}" if design_zs is not None else "design"))
         meta = {"loop.mode": self.mode, "loop.duration": f"{self.duration:g}",
                 "loop.seed": str(self.seed), "loop.open_loop": str(self.open_loop).lower(),
                 "loop.plant": str(self.sim.get("plant", "linear")),
+                "loop.structural_damping": zs_text, "loop.design_digest": digest,
                 "loop.topology": self.topology, **self.metadata}
         from blade_ros import topics
 
