@@ -1,12 +1,23 @@
-"""Identification of a record: input–output (PO-MOESP/CVA) and output-only (SSI-COV).
+"""Identification of a record: output-only (reference-based SSI-COV per band, from the
+sensor voltages alone) and input–output (PO-MOESP/CVA, the labelled simulation check).
 
-Each method builds a stabilization diagram over model orders, selects the physical modes
-(:mod:`.stabilization`) and estimates standard errors of f and ζ from independent segments
-of the record (the full-record estimate uses the sum of the segments' data, so the segments
-cost only their realization step).
+- **output-only** (:func:`identify_output_only`, the method for real rigs): the sensor
+  voltages only; frequency bands (:data:`DEFAULT_BANDS`) each anti-alias filtered and
+  decimated, reference-based SSI-COV (Peeters & De Roeck 1999) with references chosen by
+  pivoted QR, block rows from 1.5 periods of the band's lowest frequency, stabilization
+  diagram (:attr:`Settings.ssi_criteria`), and standard errors of f and ζ by the
+  delete-one-segment jackknife over ``ssi_segments`` segments (a sampled form of the
+  covariance propagation of Reynders, Pintelon & De Roeck 2008; calibration checked by
+  ``bench/bench_identification_mc.py``). Consistent in closed loop: the sensor noise the
+  feedback correlates with the commands is white at the sensors, and the correlations at
+  lags ≥ 1 of the closed loop's outputs are those of its (closed-loop) poles.
+- **input–output** (:func:`identify_io`): w → us with PO-MOESP/CVA; it needs the simulated
+  disturbance w, which no rig measures: a *simulation check* only. Standard errors from the
+  spread of ``segments`` independent segments (std / √segments; the full-record estimate
+  uses the sum of the segments' data, so the segments cost only their realization step).
 
-Time series: y (n_samples, n_out) sensor voltages, u (n_samples, n_in) measured inputs (the
-applied disturbance w, constant channels dropped), sample k at t = k·dt.
+Time series: y (n_samples, n_out) sensor voltages, u (n_samples, n_in) measured inputs (IO:
+the applied disturbance w, constant channels dropped), sample k at t = k·dt.
 """
 
 from __future__ import annotations
@@ -68,8 +79,12 @@ class Settings:
         ssi_refs: reference channels of SSI-COV (0: all).
         ssi_segments: segments of the output-only jackknife.
         ssi_estimate_orders: orders averaged for an output-only estimate.
+        ssi_highpass: high-pass corner of a band as a fraction of its f_lo (0: none).
         fmax_fraction: physical modes only below this fraction of the sampling rate.
-        criteria: stable-pole criteria.
+        criteria: stable-pole criteria (IO).
+        ssi_criteria: stable-pole criteria of the output-only method (ζ within 15 %, MAC >
+            0.95, physical mode in ≥ 30 % of the orders: the correlations of a 60 s record
+            move the poles of well-damped modes more from order to order than the IO Gram).
     """
 
     horizon: int = 20
@@ -81,12 +96,15 @@ class Settings:
     ssi_max_order: int = 120
     segments: int = 4
     ssi_bands: tuple[tuple[float, float], ...] = DEFAULT_BANDS
-    ssi_periods: float = 3.0
+    ssi_periods: float = 1.5
     ssi_refs: int = 8
     ssi_segments: int = 12
     ssi_estimate_orders: int = 6
+    ssi_highpass: float = 0.0
     fmax_fraction: float = 0.45
     criteria: StabilityCriteria = dataclasses.field(default_factory=StabilityCriteria)
+    ssi_criteria: StabilityCriteria = dataclasses.field(default_factory=lambda: StabilityCriteria(
+        damping_tol=0.15, mac_min=0.95, min_share=0.3))
 
     def orders(self, n_max: int) -> list[int]:
         """Model orders of the stabilization diagram: ``min_order`` to ``min(n_max, max_order)``."""
@@ -253,11 +271,14 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
        identification for output-only modal analysis", MSSP 13 (1999)): block Hankel of
        ``R_j`` (rows × rows blocks, all outputs × references), one SVD, realizations of every
        order (ERA, :func:`.era`); block rows span ``ssi_periods`` periods of the band's
-       lowest frequency (3 periods: 250 ms for bf1 of the ATR, decimated to 167 Hz);
-    5. stabilization diagram and physical modes (:mod:`.stabilization`: stable pole = f
-       within 1 %, ζ within 5 %, MAC > 0.98 of the previous order, 0 < ζ < 0.3; physical
-       mode = cluster of stable poles in ≥ 40 % of the orders), modes kept in
-       f_lo ≤ f < f_hi;
+       lowest frequency f_lo, so that the Hankel matrix (lags 1 … 2 rows + 1) spans twice
+       that: for the ATR's low band (f_lo = 10 Hz, decimated 6× to 167 Hz) 25 block rows,
+       lags up to 0.3 s = 3.6 periods of bf1 (longer rows only add lags where the
+       correlations of the well-damped closed-loop modes are noise: worse on the dev seeds);
+    5. stabilization diagram and physical modes (:mod:`.stabilization`, criteria
+       :attr:`Settings.ssi_criteria`: stable pole = f within 1 %, ζ within 15 %, MAC > 0.95
+       of the previous order, 0 < ζ < 0.3; physical mode = cluster of stable poles in
+       ≥ 30 % of the orders), modes kept in f_lo ≤ f < f_hi;
     6. estimate and uncertainty: f and ζ of a mode are the means of its matched pole over up
        to ``ssi_estimate_orders`` orders of the upper half of its cluster; their variance is
        the delete-one-segment jackknife ``(g − 1)/g Σ (θ₍ⱼ₎ − θ̄)²`` over the g segments
@@ -290,7 +311,8 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
     for p in plans:
         step = f"output-only: band {p.f_lo:g}–{p.f_hi:g} Hz"
         progress(step, 0.0)
-        yb = lowpass_decimate(ys, p.decimation, p.cutoff_hz, dt)
+        yb = lowpass_decimate(ys, p.decimation, p.cutoff_hz, dt,
+                              highpass_hz=st.ssi_highpass * p.f_lo)
         sb = _scales(yb, "output")
         yb = yb / sb
         n_lag = 2 * p.rows + 1
@@ -302,7 +324,7 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
         scale = sy * sb
         full = era(mean[:, :, refs], orders, p.dt, p.rows, p.rows, scale)
         progress(step, 0.3)
-        dg = stabilization(full, st.criteria)
+        dg = stabilization(full, st.ssi_criteria)
         band_diagrams.append((p, dg))
         found = [m for m in select_modes(dg, OUTPUT_ONLY, p.f_hi)
                  if m.frequency_hz >= p.f_lo]
@@ -338,7 +360,7 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
         n_seg = max(n_seg, len(corr))
         progress(step, 1.0)
     modes.sort(key=lambda m: m.frequency_hz)
-    return Identification(OUTPUT_ONLY, modes, _combine(band_diagrams, st.criteria), dt,
+    return Identification(OUTPUT_ONLY, modes, _combine(band_diagrams, st.ssi_criteria), dt,
                           y.shape[0], n_seg, st)
 
 

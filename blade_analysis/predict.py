@@ -349,10 +349,15 @@ def ran_loop(plant: Plant, des: Controller | None, kind: str, structural_damping
                 poles[i] = dataclasses.replace(poles[i], mode=classes[c])
                 physical[classes[c]] = poles[i]
                 taken.add(i)
-        for i, _ in scores:  # the others: a mode above Nyquist (folded), or the controller's
-            if i not in taken:
-                above = f_modes[classes.index(poles[i].mode)] >= 0.5 / dt
-                poles[i] = dataclasses.replace(poles[i], kind="alias" if above else "controller")
+        for i, _ in scores:  # the others: a mode above Nyquist (at its folded pole), or
+            if i not in taken:  # the controller's (quasi-static modal content)
+                w = 2 * np.pi * f_modes[classes.index(poles[i].mode)]
+                lam_m = complex(-structural_damping * w,
+                                w * np.sqrt(max(0.0, 1 - structural_damping**2)))
+                sa = np.log(np.exp(lam_m * dt)) / dt
+                f_a = abs(complex(sa.real, abs(sa.imag))) / (2 * np.pi)
+                alias = w * dt > np.pi and abs(f_a / poles[i].frequency_hz - 1) < 0.02
+                poles[i] = dataclasses.replace(poles[i], kind="alias" if alias else "controller")
     order = sorted(physical.values(), key=lambda p: p.frequency_hz)
     return RanLoop(kind, float(structural_damping), des is None, float(dt), int(cl.A.shape[0]),
                    tuple(poles), {p.mode: p for p in order})

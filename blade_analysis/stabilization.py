@@ -1,7 +1,10 @@
-"""Stabilization diagram, stable-pole criteria, automatic selection of physical modes, MAC.
+"""Stabilization diagram, stable-pole criteria, automatic selection of physical modes, MAC,
+and the matching of a mode's pole across models (:func:`match_pole`, for the jackknife).
 
 A pole of the model of order n is **stable** when the model of the previous order in the
-diagram has a pole with (criteria of :class:`StabilityCriteria`, defaults)
+diagram has a pole with (criteria of :class:`StabilityCriteria`, defaults; the output-only
+method uses ζ within 15 %, MAC > 0.95, 30 % of the orders, see
+:attr:`blade_analysis.identify.Settings.ssi_criteria`)
 
 - frequency within 1 % (``|f_n − f_{n−1}| / f_n < frequency_tol``),
 - damping ratio within 5 % (``|ζ_n − ζ_{n−1}| / ζ_n < damping_tol``),

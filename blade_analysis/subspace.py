@@ -18,7 +18,9 @@ SSI-COV (output-only, ERA on output correlations).
   j < cols), ``H0 = U Σ Vᵀ``; for model order n, ``A = Σn^{-1/2} Unᵀ H1 Vn Σn^{-1/2}`` and
   ``C = (Un Σn^{1/2})[:n_out]``. Every order of a stabilization diagram comes from one SVD
   (Peeters & De Roeck, "Reference-based stochastic subspace identification for output-only
-  modal analysis", Mech. Syst. Signal Process. 13 (1999)).
+  modal analysis", Mech. Syst. Signal Process. 13 (1999)). References: a subset of the
+  channels (:func:`select_references`, pivoted QR); per band the record is filtered and
+  decimated first (:func:`lowpass_decimate`, causal Butterworth: exact poles).
 
 Conventions: time series y (n_samples, n_out), u (n_samples, n_in), sample k at t = k·dt;
 continuous poles ``s = ln(z)/dt``; a mode is a pole with Im s > 0, natural frequency |s|/2π,
@@ -48,10 +50,12 @@ __all__ = [
     "MoespGram",
     "correlations",
     "era",
+    "lowpass_decimate",
     "modes_of",
     "moesp",
     "moesp_gram",
     "normalize_shapes",
+    "select_references",
 ]
 
 
@@ -370,28 +374,36 @@ def correlations(y: FloatArray, max_lag: int, refs: Sequence[int] | None = None)
 
 
 def lowpass_decimate(y: FloatArray, factor: int, cutoff_hz: float, dt: float,
-                     order: int = 8) -> FloatArray:
-    """Causal Butterworth low-pass (``order``, corner ``cutoff_hz``) then every
-    ``factor``-th sample (anti-alias filtering before decimation).
+                     order: int = 8, highpass_hz: float = 0.0) -> FloatArray:
+    """Band filtering and decimation of one band: causal Butterworth high-pass (order 4,
+    corner ``highpass_hz``; 0: none) and low-pass (``order``, corner ``cutoff_hz``; 0: none),
+    then every ``factor``-th sample (anti-alias filtering before decimation).
 
-    The filter is causal (``sosfilt``), so the filtered output is the output of the cascade
-    system × filter driven by the same white noise: its correlations keep exactly the
-    system's poles (decimated, ``z^factor``, i.e. the same continuous poles) and add the
-    filter's own, known, heavily damped poles near the corner (ζ ≥ sin(π / 2·order)); those
-    lie above the band of interest and are discarded with the band's frequency limits.
-    ``factor`` = 1 with ``cutoff_hz`` ≤ 0 returns ``y`` unchanged.
+    The filters are causal (``sosfilt``), so the filtered output is the output of the
+    cascade system × filter driven by the same white noise: its correlations keep exactly
+    the system's poles (decimated, ``z^factor``, i.e. the same continuous poles) and add the
+    filters' own, known, heavily damped poles near their corners (ζ ≥ sin(π / 2·order));
+    those lie outside the band of interest and are discarded with the band's frequency
+    limits. The high-pass removes the strong low modes from a higher band: the estimation
+    error of the correlations scales with the power of the filtered signal.
     """
-    if factor <= 1 and cutoff_hz <= 0:
-        return y
     from scipy.signal import butter, sosfilt
 
     nyq = 0.5 / dt
-    if not 0 < cutoff_hz < nyq:
-        msg = f"low-pass corner {cutoff_hz:g} Hz outside (0, {nyq:g}) Hz"
-        raise AnalysisError(msg)
-    sos = butter(order, cutoff_hz / nyq, output="sos")
-    out: FloatArray = sosfilt(sos, y - y.mean(axis=0), axis=0)[::max(1, factor)]
-    return np.ascontiguousarray(out)
+    out: FloatArray = y - y.mean(axis=0)
+    if highpass_hz > 0:
+        if not highpass_hz < nyq:
+            msg = f"high-pass corner {highpass_hz:g} Hz above the Nyquist {nyq:g} Hz"
+            raise AnalysisError(msg)
+        out = sosfilt(butter(4, highpass_hz / nyq, btype="highpass", output="sos"), out,
+                      axis=0)
+    if cutoff_hz > 0:
+        if not cutoff_hz < nyq:
+            msg = f"low-pass corner {cutoff_hz:g} Hz outside (0, {nyq:g}) Hz"
+            raise AnalysisError(msg)
+        out = sosfilt(butter(order, cutoff_hz / nyq, output="sos"), out, axis=0)
+    res: FloatArray = np.ascontiguousarray(out[::max(1, factor)])
+    return res
 
 
 def select_references(corr: FloatArray, n_ref: int) -> list[int]:

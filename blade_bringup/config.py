@@ -154,17 +154,14 @@ class LoopConfig:
         """ROS parameters of the recorder: output, node parameters, metadata, design attached."""
         # what the analysis needs to know what ran: the plant's kind and ζs (the sim node's
         # plant_structural_damping, -1: the design's, resolved here) and the design digest
+        from blade_model.designfile import DesignFileError, design_meta
+
         digest, design_zs = "", None
         try:
-            import json
-
-            import numpy as np
-
-            with np.load(self.design_file, allow_pickle=False) as data:
-                dmeta = json.loads(str(data["meta"]))
+            dmeta = design_meta(self.design_file)
             digest = str(dmeta.get("digest", ""))
             design_zs = float(dmeta["params"]["structural_damping"])
-        except (OSError, ValueError, KeyError, TypeError):
+        except (DesignFileError, KeyError, TypeError, ValueError):
             pass  # the nodes report an unreadable design file themselves
         zs = float(self.sim.get("plant_structural_damping", -1.0))
         zs_text = (f"{zs:g}" if zs >= 0 else

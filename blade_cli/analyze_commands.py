@@ -41,7 +41,7 @@ def register(sub: Subcommands) -> None:
 def _table(doc: dict[str, object]) -> str:
     modes = doc.get("modes")
     lines = [f"{'class':7s} {'f [Hz]':>9s} {'ζ':>8s} {'σ(ζ)':>8s} {'f pred':>9s} "
-             f"{'ζ pred':>8s} method"]
+             f"{'ζ pred':>8s} method (pred: the loop that ran)"]
     if isinstance(modes, list):
         for m in modes:
             def fmt(v: object, spec: str) -> str:
@@ -51,7 +51,8 @@ def _table(doc: dict[str, object]) -> str:
             lines.append(f"{m['class']!s:7s} {fmt(m['frequency_hz'], '9.3f')} "
                          f"{fmt(m['damping_ratio'], '8.4f')} {fmt(m['damping_ratio_std'], '8.4f')} "
                          f"{fmt(m['predicted_frequency_hz'], '9.3f')} "
-                         f"{fmt(m['predicted_damping_ratio'], '8.4f')} {m['method']}")
+                         f"{fmt(m['predicted_damping_ratio'], '8.4f')} {m['method']}"
+                         + (f"  not identified: {m['reason']}" if m.get("reason") else ""))
     return "\n".join(lines)
 
 

@@ -96,6 +96,29 @@ def save_design(des: Design, blade: Blade, path: str | Path,
     return out
 
 
+def design_meta(path: str | Path) -> dict[str, Any]:
+    """The metadata of a design file (digest, parameters, blade, ...) without loading its
+    arrays: what a caller needs to describe a run cheaply.
+
+    Raises:
+        DesignFileError: missing file, or not a design file.
+    """
+    src = str(path)
+    try:
+        with np.load(src, allow_pickle=False) as data:
+            meta: dict[str, Any] = json.loads(str(data["meta"]))
+    except FileNotFoundError:
+        msg = f"{src}: no such design file"
+        raise DesignFileError(msg) from None
+    except KeyError:
+        msg = f"{src}: key 'meta' missing: not a design file"
+        raise DesignFileError(msg) from None
+    except (OSError, ValueError) as exc:
+        msg = f"{src}: not a design file ({exc})"
+        raise DesignFileError(msg) from None
+    return meta
+
+
 def load_design(path: str | Path) -> DesignFile:
     """Read a design file written by :func:`save_design`.
 

@@ -3,11 +3,13 @@ report directory (HTML page, analysis.json, every figure) from the recording alo
 
 from __future__ import annotations
 
+import html
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib.figure import Figure
 
 from blade_analysis.identify import Settings
 from blade_analysis.recording import RunData, read_recording, write_recording
@@ -18,13 +20,20 @@ from blade_model.control import Design
 from blade_model.designfile import save_design
 from blade_model.plant import Plant
 
-FIGURES = ("time_histories.png", "pole_map.png", "damping.png", "stabilization_closed_io.png",
-           "stabilization_closed_output_only.png", "stabilization_open_io.png",
-           "stabilization_open_output_only.png", "controllability.png", "steady_state.png",
-           "mode_shapes.png", "campbell.png")
+FIGURES = ("time_histories.png", "time_histories_paper_setup.png", "psd_overlay.png",
+           "rms_reduction.png", "pole_map.png", "damping.png", "mac_matrix.png",
+           "stabilization_closed_io.png", "stabilization_closed_output_only.png",
+           "stabilization_open_io.png", "stabilization_open_output_only.png",
+           "controllability.png", "steady_state.png", "mode_shapes.png", "campbell.png")
+#: Figures with a frequency axis: it must reach the Nyquist frequency.
+SPECTRAL = ("psd_overlay.png", "pole_map.png", "damping.png", "stabilization_closed_io.png",
+            "stabilization_closed_output_only.png", "stabilization_open_io.png",
+            "stabilization_open_output_only.png")
 FAST = Settings(max_order=80, segments=2)  # figures are what this file checks
-JSON_KEYS = {"class", "frequency_hz", "damping_ratio", "damping_ratio_std",
-             "predicted_frequency_hz", "predicted_damping_ratio", "method"}
+JSON_KEYS = {"class", "design_mode", "predicted_frequency_hz", "predicted_damping_ratio",
+             "identified", "frequency_hz", "damping_ratio", "damping_ratio_std",
+             "damping_ratio_2sigma", "frequency_std_hz", "mac", "method", "reason",
+             "design_frequency_hz", "design_damping_ratio", "paper_table4"}
 
 
 def _check_report(out: Path) -> dict[str, object]:
@@ -36,29 +45,86 @@ def _check_report(out: Path) -> dict[str, object]:
     page = (out / "index.html").read_text()
     for name in FIGURES:
         assert f"src='{name}'" in page
-    for word in ("recording", "blade", "design", "software", "atr"):
+    for word in ("recording", "blade", "design", "software", "atr", "loop that ran"):
         assert word in page
+    assert "± 0.0000<" not in page  # σ shown with its own digits
     doc: dict[str, object] = json.loads((out / "analysis.json").read_text())
     return doc
 
 
+def _frequency_axes_reach(fig: Figure, nyquist: float) -> bool:
+    """Every axis of ``fig`` labelled frequency [Hz] ends at (or beyond) ``nyquist``."""
+    axes = [ax for ax in fig.axes if ax.get_xlabel().startswith("frequency [Hz]")]
+    return bool(axes) and all(ax.get_xlim()[1] >= 0.999 * nyquist for ax in axes)
+
+
 def test_report_from_loop_results(tmp_path: Path, short_runs: tuple[LoopResult, LoopResult],
-                                  atr_plant: Plant, atr_design: Design) -> None:
+                                  atr_plant: Plant, atr_design: Design,
+                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Acceptance 4: every figure exists, is non-empty and (spectral ones) reaches Nyquist;
+    per mode the page and the JSON show identified ± 2σ, the loop that ran, the design and
+    the paper's Table 4, and list the modes not identified with the reason."""
+    from blade_analysis import report
+
+    rendered: dict[str, Figure] = {}
+    real_render = report._render
+
+    def keep(fig: Figure, path: Path) -> Path:
+        rendered[path.name] = fig
+        return real_render(fig, path)
+
+    monkeypatch.setattr(report, "_render", keep)
     closed, opened = short_runs
-    page, an = build_report(closed, opened, out_dir=tmp_path / "rep", plant=atr_plant,
+    meta = {"plant": "linear", "structural_damping": "0.008", "design_digest": atr_design.digest,
+            "seed": "3"}
+    runs = [RunData.from_loop(r, 1e-3, open_loop=o, loop=meta, source=f"direct {o}")
+            for r, o in ((closed, False), (opened, True))]
+    page, an = build_report(runs[0], runs[1], out_dir=tmp_path / "rep", plant=atr_plant,
                             design=atr_design, campbell_speeds=3, settings=FAST)
     assert page == tmp_path / "rep" / "index.html"
     doc = _check_report(tmp_path / "rep")
+    for name in SPECTRAL:
+        assert _frequency_axes_reach(rendered[name], 500.0), f"{name} stops short of Nyquist"
+    loop = doc["loop"]
+    assert isinstance(loop, dict)
+    assert loop["plant_kind"] == "linear"
+    assert loop["structural_damping"] == 0.008
+    assert loop["design_digest"] == atr_design.digest
+    assert loop["notes"] == []  # everything from the run's metadata
     modes = doc["modes"]
     assert isinstance(modes, list)
-    assert modes
-    assert all(set(m) == JSON_KEYS and m["method"] == "io" for m in modes)
+    assert all(set(m) == JSON_KEYS and m["method"] == "output-only" for m in modes)
     labels = [m["class"] for m in modes]
-    assert "bc1" in labels
-    assert "tors1" in labels
-    assert len(labels) == len(set(labels))  # one entry per physical mode
+    assert len(labels) == len(set(labels))  # one entry per mode
+    assert set(atr_design.kept.classes) <= set(labels)  # every design mode has a row
+    assert an.loops["closed"].physical.keys() <= set(labels)  # every predicted mode too
+    assert {"bf5", "bc4", "tors4"} <= set(labels)
+    html_page = page.read_text()
+    for m in modes:
+        assert m["predicted_frequency_hz"] is not None  # the loop that ran
+        if m["design_mode"]:
+            assert m["design_damping_ratio"] is not None  # the design's own figure
+        if m["identified"]:
+            assert m["reason"] is None
+            assert m["damping_ratio"] is not None
+        else:
+            assert m["reason"], m
+            assert html.escape(m["reason"]) in html_page
+    nid = doc["not_identified"]
+    assert isinstance(nid, list)
+    assert {r["class"] for r in nid} == {m["class"] for m in modes if not m["identified"]}
+    for col in ("ζ id ± 2σ", "ζ pred (loop that ran)", "ζ design (13-mode)", "paper Table 4"):
+        assert html.escape(col) in html_page
+    sim = doc["simulation_check"]
+    assert isinstance(sim, dict)
+    assert "disturbance" in sim["input"]
+    ident = {m["class"]: m for m in sim["modes"] if m["identified"]}
+    assert {"bc1", "tors1", "bc2"} <= set(ident)
+    for cls in ("bc1", "tors1", "bc2"):  # the loop that ran predicts what the run shows
+        assert ident[cls]["frequency_hz"] == pytest.approx(
+            ident[cls]["predicted_frequency_hz"], rel=0.01)
+    assert "Simulation check" in html_page
     assert "baseline" in doc
-    assert "cross_check" in doc
     assert an.provenance["design"].startswith("sha256 " + atr_design.digest[:16])
 
 
@@ -79,7 +145,10 @@ def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResu
         rd = RunData.from_loop(res.__class__(res.us[:1500], res.ua[:1500], res.ua_dot[:1500],
                                              res.w[:1500], res.node_states[:1500], 0),
                                1e-3, open_loop=ol)
-        runs[name] = write_recording(tmp_path / f"{name}.mcap", rd, attachments=att)
+        meta = {} if ol else {"user.loop.plant": "linear", "user.loop.structural_damping":
+                              "0.008", "user.loop.design_digest": atr_design.digest}
+        runs[name] = write_recording(tmp_path / f"{name}.mcap", rd, attachments=att,
+                                     metadata=meta)
         back = read_recording(runs[name])
         np.testing.assert_array_equal(back.us, rd.us)
         assert back.w is not None
@@ -100,6 +169,16 @@ def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResu
     assert doc["modes"]
     assert all(set(m) == JSON_KEYS for m in doc["modes"])
     assert doc["baseline"]["recording"] == str(runs["open"])
+    # what ran comes from the recording: the closed one names it, the open one (an old
+    # recording without loop.* entries) falls back to the attached design file and says so
+    assert doc["loop"]["plant_kind"] == "linear"
+    assert doc["loop"]["structural_damping"] == 0.008
+    assert doc["loop"]["design_digest"] == atr_design.digest
+    assert doc["loop"]["notes"] == []
+    base_notes = " ".join(doc["baseline"]["loop"]["notes"])
+    assert "loop.plant" in base_notes
+    assert "loop.structural_damping" in base_notes
+    assert doc["baseline"]["loop"]["structural_damping"] == 0.008
 
 
 def test_cli_names_a_missing_recording(tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -218,8 +297,14 @@ def test_a_blade_loop_recording_is_analysed(tmp_path: Path,
     assert res.returncode == 0, res.stderr[-2000:]
     assert main(["analyze", str(out), "--json", "--quiet", "--segments", "2"]) == 0
     doc = json.loads(capsys.readouterr().out)
-    labels = {m["class"] for m in doc["modes"]}
-    assert {"bc1", "tors1", "bc2"} <= labels
-    for m in doc["modes"]:
-        if m["class"] in ("bc1", "tors1", "bc2"):
-            assert m["frequency_hz"] == pytest.approx(m["predicted_frequency_hz"], rel=0.01)
+    # the recording says what ran (blade_bringup.config.LoopConfig.recorder_parameters)
+    assert doc["loop"]["plant_kind"] == "linear"
+    assert doc["loop"]["structural_damping"] == 0.008
+    assert doc["loop"]["design_digest"]
+    assert doc["loop"]["notes"] == []
+    sim = {m["class"]: m for m in doc["simulation_check"]["modes"] if m["identified"]}
+    assert {"bc1", "tors1", "bc2"} <= set(sim)
+    for cls in ("bc1", "tors1", "bc2"):
+        m = sim[cls]
+        assert m["frequency_hz"] == pytest.approx(m["predicted_frequency_hz"], rel=0.01)
+    assert all(m["identified"] or m["reason"] for m in doc["modes"])
