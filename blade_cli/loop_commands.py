@@ -98,6 +98,17 @@ class StepProgress:
             self.drawn = False
 
 
+def _compression(args: argparse.Namespace) -> str:
+    """``--compression auto``: zstd, except where the chunks would be compressed in the
+    realtime plant's own process (the composed recorder, or an in-process run): there each
+    flush's compression delays the plant's steps — measured side by side with
+    bench/bench_recording_realtime.py, zstd missed more deadlines than uncompressed chunks."""
+    if args.compression != "auto":
+        return str(args.compression)
+    in_plant = args.in_process or args.recorder == "plant"
+    return "none" if args.mode == "realtime" and in_plant else "zstd"
+
+
 def _delay_steps(text: str) -> int | str:
     if text == "auto":
         return text
@@ -132,8 +143,11 @@ def register(sub: Subcommands) -> None:
     p.add_argument("--record", type=Path, default=None, metavar="BAG",
                    help="record every loop topic: a rosbag2 bag folder BAG (metadata.yaml + "
                         "BAG_0.mcap, zstd chunks), or a single file if BAG ends in .mcap")
-    p.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
-                   help="MCAP chunk compression of the recording (default zstd)")
+    p.add_argument("--compression", choices=("auto", "zstd", "lz4", "none"), default="auto",
+                   help="MCAP chunk compression of the recording; auto (default): zstd, but "
+                        "none for a realtime loop whose recorder shares the plant's process "
+                        "(compressing there costs the plant deadlines: "
+                        "bench/bench_recording_realtime.py)")
     p.add_argument("--force", action="store_true", help="overwrite the --record file")
     p.add_argument("--record-estimates", action="store_true",
                    help="also record modal_estimate (left out by default: the estimates "
@@ -406,7 +420,7 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
                          rt_priority=args.rt_priority, topology=_topology(args),
                          recorder_place=args.recorder,
                          record_estimates=args.record_estimates,
-                         recorder={"compression": args.compression},
+                         recorder={"compression": _compression(args)},
                          key_file=None if args.key is None else str(args.key))
     except ValueError as exc:
         return error(str(exc))
