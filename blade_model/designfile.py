@@ -104,31 +104,18 @@ def design_meta(path: str | Path) -> dict[str, Any]:
         DesignFileError: missing file, or not a design file.
     """
     src = str(path)
-    try:
-        with np.load(src, allow_pickle=False) as data:
-            meta: dict[str, Any] = json.loads(str(data["meta"]))
-    except FileNotFoundError:
-        msg = f"{src}: no such design file"
-        raise DesignFileError(msg) from None
-    except KeyError:
-        msg = f"{src}: key 'meta' missing: not a design file"
-        raise DesignFileError(msg) from None
-    except (OSError, ValueError) as exc:
-        msg = f"{src}: not a design file ({exc})"
-        raise DesignFileError(msg) from None
+    content = _read_npz(src, only=("meta",))
+    meta: dict[str, Any] = json.loads(str(content["meta"]))
     return meta
 
 
-def load_design(path: str | Path) -> DesignFile:
-    """Read a design file written by :func:`save_design`.
-
-    Raises:
-        DesignFileError: missing file, not a design file, or a missing/malformed entry.
-    """
-    src = str(path)
+def _read_npz(src: str, only: tuple[str, ...] | None = None) -> dict[str, Any]:
+    """The entries of design file ``src`` (``only``: just these, the rest stays on disk);
+    its ``meta`` entry must be there."""
     try:
         with np.load(src, allow_pickle=False) as data:
-            content = {k: data[k] for k in data.files}
+            content = {k: data[k] for k in (data.files if only is None else only)
+                       if k in data.files}
     except FileNotFoundError:
         msg = f"{src}: no such design file"
         raise DesignFileError(msg) from None
@@ -138,6 +125,17 @@ def load_design(path: str | Path) -> DesignFile:
     if "meta" not in content:
         msg = f"{src}: key 'meta' missing: not a design file"
         raise DesignFileError(msg)
+    return content
+
+
+def load_design(path: str | Path) -> DesignFile:
+    """Read a design file written by :func:`save_design`.
+
+    Raises:
+        DesignFileError: missing file, not a design file, or a missing/malformed entry.
+    """
+    src = str(path)
+    content = _read_npz(src)
     meta = json.loads(str(content.pop("meta")))
     if meta.get("format") != FORMAT:
         msg = f"{src}: key 'format': expected {FORMAT!r}, got {meta.get('format')!r}"
