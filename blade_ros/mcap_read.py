@@ -82,12 +82,16 @@ _OPCODES = frozenset(int(op) for op in Opcode)
 _READ_ERRORS: tuple[type[BaseException], ...] = (
     McapError, EOFError, ValueError, struct.error, OverflowError, MemoryError, KeyError,
     IndexError, RuntimeError)
+#: A zstd chunk whose compressed bytes are damaged fails to decompress before its CRC (of the
+#: uncompressed records) can be checked.
+_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = ()
 try:
     from zstandard import ZstdError
 except ImportError:  # pragma: no cover - zstandard is a dependency of mcap's zstd support
     pass
 else:
     _READ_ERRORS = (*_READ_ERRORS, ZstdError)
+    _DECOMPRESS_ERRORS = (ZstdError,)
 #: What mcap_ros2's decoder raises on bytes that do not fit the definition.
 _DECODE_ERRORS = (ValueError, RuntimeError, struct.error, IndexError, KeyError, TypeError,
                   OverflowError, McapError)
@@ -99,6 +103,8 @@ def _cause(exc: BaseException) -> str:
         return (f"the {type(exc.record).__name__} fails its CRC (stored 0x{exc.expected:08x}, "
                 f"computed 0x{exc.actual:08x})")
     text = " ".join(str(exc).split())
+    if isinstance(exc, _DECOMPRESS_ERRORS):
+        return f"a Chunk's compressed data is damaged: it does not decompress ({text[:120]})"
     if len(text) > 160:
         text = text[:157] + "..."
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

@@ -107,7 +107,9 @@ def test_analyze_a_damaged_recording(recording: Path, tmp_path: Path, damage: st
     line = _error_line(_blade("analyze", "--quiet", str(bad)),
                        f"{bad}: not a readable MCAP recording (")
     if damage != "after-magic":
-        assert "fails its CRC" in line
+        # random bytes in a zstd chunk either still decompress (to records failing the
+        # chunk's CRC) or do not: where the flushes cut the chunks decides which
+        assert "fails its CRC" in line or "compressed data is damaged" in line, line
         assert f"blade record --recover {bad}" in line  # it keeps the rest
 
 
