@@ -45,7 +45,7 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
     from blade_ros.errors import RecorderError
     from blade_ros.rtsched import SchedulingError, realtime_priority
 
-    check_record_output(cfg)
+    check_record_output(cfg.record, cfg.overwrite)
     try:
         with tempfile.TemporaryDirectory(prefix="blade-key-") as tmp, \
                 realtime_priority(cfg.rt_priority):

@@ -168,28 +168,29 @@ def _stop(children: list[_Child], grace: float) -> None:
             c.proc.wait()
 
 
-def check_record_output(cfg: LoopConfig) -> None:
+def check_record_output(record: str | Path | None, overwrite: bool) -> None:
     """Refuse a recording the recorder could not create, before any node starts.
 
-    `run_processes` and `run_in_process` both call it first: the recorder opens
-    ``cfg.record`` only once its node is up (composed into the plant node, as a process of its
-    own, or on the in-process executor), so a bad path would otherwise surface only after the
-    nodes started, as a node's failure. The rules are `blade_ros.bag.BagWriter`'s, which still
-    reports what only writing shows (e.g. a full disk).
+    `run_processes` and `run_in_process` both call it first (and `blade loop` before it
+    computes a design): the recorder opens ``record`` only once its node is up (composed
+    into the plant node, as a process of its own, or on the in-process executor), so a bad
+    path would otherwise surface only after the nodes started, as a node's failure. The rules
+    are `blade_ros.bag.BagWriter`'s, which still reports what only writing shows (e.g. a full
+    disk).
 
     Raises:
         LoopConfigError: the directory it goes in does not exist or cannot be written, it exists
-            and ``cfg.overwrite`` is off, or it is a ``.mcap`` path that is a directory; one
+            and ``overwrite`` is off, or it is a ``.mcap`` path that is a directory; one
             line naming it.
     """
-    if not cfg.record:
+    if not record:
         return
-    path = Path(cfg.record)
+    path = Path(record)
     parent = path.parent
     where = path if path.exists() else parent
     if not parent.is_dir():
         msg = f"cannot record to {path}: directory {parent} does not exist"
-    elif path.exists() and not cfg.overwrite:
+    elif path.exists() and not overwrite:
         msg = f"cannot record to {path}: it already exists (overwrite it, e.g. --force)"
     elif path.suffix == ".mcap" and path.is_dir():
         msg = f"cannot record to {path}: it is a directory"
@@ -212,7 +213,7 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
         LoopError: a node failed (its exit code and the end of its log), or the timeout; an
             unusable ``cfg.record`` before any node starts (`check_record_output`).
     """
-    check_record_output(cfg)
+    check_record_output(cfg.record, cfg.overwrite)
     if workdir is None:
         _remove_stale_workdirs()
         with tempfile.TemporaryDirectory(prefix=_WORKDIR_PREFIX) as tmp:

@@ -285,12 +285,16 @@ def _design_file(args: argparse.Namespace) -> str:
 
 
 def cmd_loop(args: argparse.Namespace) -> int:
+    from blade_bringup import LoopConfigError
+    from blade_bringup.processes import check_record_output
     from blade_model.errors import BladeError
     from blade_model.sampled_loop import UnstableLoopError
     from blade_node_base.errors import NodeConfigError
 
-    if args.record is not None and args.record.exists() and not args.force:
-        return error(f"{args.record} exists (use --force to overwrite)")
+    try:  # the bringup's own check, before the design is computed
+        check_record_output(args.record, args.force)
+    except LoopConfigError as exc:
+        return error(str(exc))
     try:
         _network(args)
         if args.key is not None:
