@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Callable
 
 import numpy as np
 
@@ -51,11 +52,12 @@ from .subspace import (
 )
 from .subspace import channel_scales as _scales
 
-__all__ = ["DEFAULT_BANDS", "IO", "OUTPUT_ONLY", "BandPlan", "Identification", "Settings",
-           "band_plan", "identify_io", "identify_output_only"]
+__all__ = ["DEFAULT_BANDS", "DITHER", "IO", "OUTPUT_ONLY", "BandPlan", "Identification",
+           "Settings", "band_plan", "identify_dither", "identify_io", "identify_output_only"]
 
 IO = "io"
 OUTPUT_ONLY = "output-only"
+DITHER = "dither"
 
 #: Default bands of the output-only method (Hz): bf1–bf2, tors1–bf4, tors2 and up (ATR).
 DEFAULT_BANDS: tuple[tuple[float, float], ...] = ((10.0, 45.0), (45.0, 130.0), (130.0, 1e9))
@@ -80,8 +82,14 @@ class Settings:
         ssi_segments: segments of the output-only jackknife.
         ssi_estimate_orders: orders averaged for an output-only estimate.
         ssi_highpass: high-pass corner of a band as a fraction of its f_lo (0: none).
+        dither_horizons: MOESP/CVA horizon (block rows, at the band's decimated rate) per
+            band of the dither method (:func:`identify_dither`): ~1 period of the ATR's
+            bf1 in the low band, 2.5 of tors1 in the middle one, 2.6 of tors2 at full rate.
         fmax_fraction: physical modes only below this fraction of the sampling rate.
         criteria: stable-pole criteria (IO).
+        dither_criteria: stable-pole criteria of the dither method (ζ within 10 %, MAC > 0.95,
+            physical mode in ≥ 30 % of the orders: the closed loop's modes at ζ ≈ 0.05 in the
+            full-rate band need high orders, where ζ moves more from order to order).
         ssi_criteria: stable-pole criteria of the output-only method (ζ within 15 %, MAC >
             0.95, physical mode in ≥ 30 % of the orders: the correlations of a 60 s record
             move the poles of well-damped modes more from order to order than the IO Gram).
@@ -101,10 +109,13 @@ class Settings:
     ssi_segments: int = 12
     ssi_estimate_orders: int = 6
     ssi_highpass: float = 0.0
+    dither_horizons: tuple[int, ...] = (14, 14, 20)
     fmax_fraction: float = 0.45
     criteria: StabilityCriteria = dataclasses.field(default_factory=StabilityCriteria)
     ssi_criteria: StabilityCriteria = dataclasses.field(default_factory=lambda: StabilityCriteria(
         damping_tol=0.15, mac_min=0.95, min_share=0.3))
+    dither_criteria: StabilityCriteria = dataclasses.field(
+        default_factory=lambda: StabilityCriteria(damping_tol=0.10, mac_min=0.95, min_share=0.3))
 
     def orders(self, n_max: int) -> list[int]:
         """Model orders of the stabilization diagram: ``min_order`` to ``min(n_max, max_order)``."""
@@ -295,12 +306,7 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
     st = Settings() if settings is None else settings
     sy = _scales(y, "output")
     ys = (y - y.mean(axis=0)) / sy
-    top = st.fmax_fraction / dt
-    bands = [(lo, min(hi, top)) for lo, hi in (st.ssi_bands or ((0.0, top),)) if lo < top]
-    if st.ssi_bands:
-        plans = [band_plan(lo, hi, dt, st) for lo, hi in bands]
-    else:  # one full-rate band of ssi_rows (40 when not set) block rows
-        plans = [BandPlan(0.0, top, 1, 0.0, st.ssi_rows or 40, dt)]
+    plans = _plans(dt, st)
     n_out = y.shape[1]
     n_ref = min(st.ssi_refs, n_out) if st.ssi_refs > 0 else n_out
     cap = min(p.rows for p in plans) * n_ref
@@ -323,6 +329,7 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
         refs = select_references(mean, n_ref)
         scale = sy * sb
         full = era(mean[:, :, refs], orders, p.dt, p.rows, p.rows, scale)
+        jack = _jackknife(corr, weights) if len(corr) > 1 else []
         progress(step, 0.3)
         dg = stabilization(full, st.ssi_criteria)
         band_diagrams.append((p, dg))
@@ -330,38 +337,178 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
                  if m.frequency_hz >= p.f_lo]
         if not found:
             continue
-        est_orders = {id(m): _estimator_orders(m, st.ssi_estimate_orders) for m in found}
-        all_orders = sorted({o for v in est_orders.values() for o in v})
-        by_order = dict(zip(orders, full, strict=True))
-        point = []
-        for m in found:
-            f, z = _estimate([by_order[o] for o in est_orders[id(m)]], m)
-            point.append(m.replace(frequency_hz=f, damping_ratio=z))
-        reps: list[list[tuple[float, float]]] = [[] for _ in found]
-        if len(corr) > 1:
-            for j, cj in enumerate(_jackknife(corr, weights)):
-                progress(step, 0.3 + 0.7 * j / len(corr))
-                sets = dict(zip(all_orders, era(cj[:, :, refs], all_orders, p.dt, p.rows,
-                                                p.rows, scale), strict=True))
-                for k, m in enumerate(found):
-                    fz = _estimate([sets[o] for o in est_orders[id(m)]], point[k])
-                    if np.isfinite(fz[0]):
-                        reps[k].append(fz)
-        for k, mk in enumerate(point):
-            m, g = mk, len(corr)
-            if len(reps[k]) >= max(2, g - 1):
-                arr = np.asarray(reps[k])
-                var = (g - 1) / g * np.sum((arr - arr.mean(axis=0)) ** 2, axis=0) \
-                    * g / arr.shape[0]
-                m = m.replace(frequency_std_hz=float(np.sqrt(var[0])),
-                              damping_ratio_std=float(np.sqrt(var[1])))
-            if np.isfinite(m.frequency_hz):
-                modes.append(m)
+        modes += _jackknifed(found, dict(zip(orders, full, strict=True)),
+                             _era_replicas(jack, refs, p, scale), len(corr), st,
+                             _sub_progress(progress, step, 0.3))
         n_seg = max(n_seg, len(corr))
         progress(step, 1.0)
     modes.sort(key=lambda m: m.frequency_hz)
     return Identification(OUTPUT_ONLY, modes, _combine(band_diagrams, st.ssi_criteria), dt,
                           y.shape[0], n_seg, st)
+
+
+def _plans(dt: float, st: Settings) -> list[BandPlan]:
+    """The bands' plans (:func:`band_plan`) below ``fmax_fraction`` of the sampling rate;
+    no bands: one full-rate band of ``ssi_rows`` (40 when not set) block rows."""
+    top = st.fmax_fraction / dt
+    if not st.ssi_bands:
+        return [BandPlan(0.0, top, 1, 0.0, st.ssi_rows or 40, dt)]
+    return [band_plan(lo, min(hi, top), dt, st) for lo, hi in st.ssi_bands if lo < top]
+
+
+def identify_dither(y: FloatArray, d: FloatArray, dt: float, settings: Settings | None = None,
+                    progress: Progress = quiet) -> Identification:
+    """Input–output identification with the recorded dither as the input: d → us.
+
+    ``d`` (n_samples, n_act) is the dither voltage the controller added at each step
+    (:mod:`blade_model.dither`; topic ``dither``, field ``ua``). The dither is independent of
+    the disturbance and of every noise of the loop, so the closed loop from d to the sensors
+    is identified consistently (its poles are the closed loop's: the feedback's commands,
+    correlated with the noise, are not used as inputs, and the disturbance's response is
+    unmeasured process noise to this method). In open loop d → us is the plant.
+
+    Method, per band of :attr:`Settings.ssi_bands` (:func:`band_plan`, horizon
+    :attr:`Settings.dither_horizons`):
+
+    1. the same causal anti-alias low-pass on d and on us, then decimation (filtering both
+       sides of a linear system by one filter leaves their relation unchanged; the filter's
+       poles do not enter);
+    2. PO-MOESP/CVA (Verhaegen, "Identification of the deterministic part of MIMO state
+       space models given in innovations form from input-output data", Automatica 30 (1994);
+       Larimore's CVA weighting, :func:`.subspace.moesp`) on the Gram matrices of
+       ``ssi_segments`` consecutive segments, added: the past inputs and outputs are the
+       instrument, so the method is consistent with the unmeasured disturbance's response
+       and white sensor noise;
+    3. stabilization diagram (:attr:`Settings.dither_criteria`) and physical modes of the
+       band;
+    4. estimates and delete-one-segment jackknife standard errors as in
+       :func:`identify_output_only` (each replicate realized from the Gram matrix of the
+       record without one segment).
+
+    Raises:
+        AnalysisError: no dither (zero on every channel), or lengths that differ.
+    """
+    st = Settings() if settings is None else settings
+    keep = np.std(d, axis=0) > 0
+    if d.ndim != 2 or not np.any(keep):
+        msg = "the dither is zero on every channel: no input for the dither method"
+        raise AnalysisError(msg)
+    if y.shape[0] != d.shape[0]:
+        msg = f"{y.shape[0]} sensor samples but {d.shape[0]} dither samples"
+        raise AnalysisError(msg)
+    d = d[:, keep]
+    sy, sd = _scales(y, "output"), _scales(d, "dither")
+    ys, ds = (y - y.mean(axis=0)) / sy, d / sd
+    plans = _plans(dt, st)
+    horizons = st.dither_horizons if st.ssi_bands else (st.horizon,)
+    if len(horizons) < len(plans):
+        msg = f"{len(plans)} bands but {len(horizons)} dither horizons"
+        raise AnalysisError(msg)
+    n_out = y.shape[1]
+    orders = st.orders(min((h - 1) * n_out for h in horizons[:len(plans)]))
+    modes: list[IdentifiedMode] = []
+    band_diagrams: list[tuple[BandPlan, Diagram]] = []
+    n_seg = 1
+    for p, h in zip(plans, horizons, strict=False):
+        step = f"dither: band {p.f_lo:g}–{p.f_hi:g} Hz"
+        progress(step, 0.0)
+        yb = lowpass_decimate(ys, p.decimation, p.cutoff_hz, dt)
+        db = lowpass_decimate(ds, p.decimation, p.cutoff_hz, dt)
+        syb, sdb = _scales(yb, "output"), _scales(db, "dither")
+        v = np.hstack([db / sdb, yb / syb])
+        bounds = _segment_bounds(v.shape[0], st.ssi_segments, 50 * h)
+        scale = sy * syb
+        parts = [MoespGram(h, window_gram(v[a:b], 2 * h), b - a, sdb, scale)
+                 for a, b in bounds]
+        total = parts[0]
+        for part in parts[1:]:
+            total = total + part
+        progress(step, 0.2)
+        full = moesp(total, orders, p.dt, weighting=st.weighting, ridge=_DITHER_RIDGE)
+        dg = stabilization(full, st.dither_criteria)
+        band_diagrams.append((p, dg))
+        found = [m for m in select_modes(dg, DITHER, p.f_hi)
+                 if m.frequency_hz >= p.f_lo]
+        if not found:
+            continue
+        modes += _jackknifed(found, dict(zip(orders, full, strict=True)),
+                             _moesp_replicas(total, parts, p.dt, st.weighting), len(parts),
+                             st, _sub_progress(progress, step, 0.3))
+        n_seg = max(n_seg, len(parts))
+        progress(step, 1.0)
+    modes.sort(key=lambda m: m.frequency_hz)
+    return Identification(DITHER, modes, _combine(band_diagrams, st.dither_criteria), dt,
+                          y.shape[0], n_seg, st)
+
+
+Realize = Callable[[int, list[int]], list[ModalSet]]
+
+#: Ridge of the dither method's Gram matrices (a band-limited dither is singular outside
+#: its band).
+_DITHER_RIDGE = 1e-6
+
+
+def _moesp_replicas(total: MoespGram, parts: list[MoespGram], dt: float, weighting: str
+                    ) -> Realize:
+    """Replicate j of a band's dither MOESP: the record's Gram without segment j."""
+    def realize(j: int, orders: list[int]) -> list[ModalSet]:
+        rest = MoespGram(total.horizon, total.gram - parts[j].gram, total.n - parts[j].n,
+                         total.su, total.sy)
+        return moesp(rest, orders, dt, weighting=weighting, ridge=_DITHER_RIDGE)
+    return realize
+
+
+def _era_replicas(jack: list[FloatArray], refs: list[int], p: BandPlan, scale: FloatArray
+                  ) -> Realize:
+    """Replicate j of a band's SSI-COV: ERA of the j-th delete-one correlations."""
+    def realize(j: int, orders: list[int]) -> list[ModalSet]:
+        return era(jack[j][:, :, refs], orders, p.dt, p.rows, p.rows, scale)
+    return realize
+
+
+def _sub_progress(progress: Progress, step: str, start: float) -> Callable[[float], None]:
+    """Progress of a step's jackknife: fractions ``start`` … 1 of the step."""
+    return lambda f: progress(step, start + (1.0 - start) * f)
+
+
+def _jackknifed(found: list[IdentifiedMode], by_order: dict[int, ModalSet], realize: Realize,
+                g: int, st: Settings, report: Callable[[float], None]) -> list[IdentifiedMode]:
+    """Point estimates and delete-one jackknife standard errors of a band's modes.
+
+    f and ζ of a mode: the means of its matched pole (:func:`.match_pole`) over up to
+    ``ssi_estimate_orders`` orders of the upper half of its cluster; replicate j realizes
+    the same orders from the data without segment j (``realize(j, orders)``); the variance
+    is ``(g − 1)/g Σ (θ₍ⱼ₎ − θ̄)²`` over the g replicates (scaled up when a replicate lost the
+    mode; at most one may). Modes whose point estimate is lost are dropped.
+    """
+    est_orders = {id(m): _estimator_orders(m, st.ssi_estimate_orders) for m in found}
+    all_orders = sorted({o for v in est_orders.values() for o in v})
+    point = []
+    for m in found:
+        f, z = _estimate([by_order[o] for o in est_orders[id(m)]], m)
+        point.append(m.replace(frequency_hz=f, damping_ratio=z))
+    reps: list[list[tuple[float, float]]] = [[] for _ in found]
+    if g > 1:
+        for j in range(g):
+            report(j / g)
+            sets = dict(zip(all_orders, realize(j, all_orders), strict=True))
+            for k, m in enumerate(found):
+                fz = _estimate([sets[o] for o in est_orders[id(m)]], point[k])
+                if np.isfinite(fz[0]):
+                    reps[k].append(fz)
+    out = []
+    for k, mk in enumerate(point):
+        m = mk
+        if len(reps[k]) >= max(2, g - 1):
+            arr = np.asarray(reps[k])
+            var = (g - 1) / g * np.sum((arr - arr.mean(axis=0)) ** 2, axis=0) \
+                * g / arr.shape[0]
+            m = m.replace(frequency_std_hz=float(np.sqrt(var[0])),
+                          damping_ratio_std=float(np.sqrt(var[1])))
+        if np.isfinite(m.frequency_hz):
+            out.append(m)
+    report(1.0)
+    return out
 
 
 def _combine(parts: list[tuple[BandPlan, Diagram]], crit: StabilityCriteria) -> Diagram:

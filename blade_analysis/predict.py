@@ -393,7 +393,18 @@ def pair_modes(freq_hz: Sequence[float], damping: Sequence[float],
                frequency_tol: float = 0.03) -> Pairing:
     """Pair identified poles with the loop's poles (physical and estimator) one to one by
     frequency and mode shape: candidates within ``frequency_tol`` (relative); the assignment
-    maximizes ``MAC − 2 |Δf/f| − 0.5 |Δζ|/max(ζ)``; a pair needs MAC ≥ ``mac_min``."""
+    maximizes ``MAC − 2 |Δf/f| − 0.5 |Δζ|/max(ζ)``; a pair needs MAC ≥ ``mac_min``.
+
+    **Close modes** (physical poles whose half-power bands overlap, ``|f_i − f_j| < ζ_i f_i +
+    ζ_j f_j``: the ATR's bf1 and bc1, 0.5 % apart in the open loop; in the closed loop, at
+    ζ ≈ 0.05, also bf6 and ext1 or tors2 and bf5): their identified shapes are ill-determined
+    individually (any combination of the group's shapes is nearly an eigenvector of the
+    identified model), only the subspace they span is. For a pole of such a group the
+    shape test is the S2MAC, the MAC of the identified shape with that subspace (D'Ambrogio &
+    Fregolent, "Higher-order MAC for the correlation of close and multiple modes", MSSP 17
+    (2003)); within the group the assignment's score (plain MAC, frequency and damping)
+    decides. ``mac_of`` stays the plain MAC.
+    """
     poles = [p for p in loop.poles if p.kind != "controller"]
     idx = [i for i, p in enumerate(loop.poles) if p.kind != "controller"]
     n = len(freq_hz)
@@ -406,11 +417,17 @@ def pair_modes(freq_hz: Sequence[float], damping: Sequence[float],
     z_id = np.asarray(damping, dtype=float)
     f_p = np.array([p.frequency_hz for p in poles])
     z_p = np.array([p.damping_ratio for p in poles])
+    gate = macs.copy()
+    phys = np.array([p.kind == "physical" for p in poles])
+    for j in np.flatnonzero(phys):
+        group = np.flatnonzero(phys & (np.abs(f_p - f_p[j]) < z_p * f_p + z_p[j] * f_p[j]))
+        if group.size > 1:
+            gate[:, j] = np.maximum(gate[:, j], _subspace_mac(ident, pred[:, group]))
     rel = np.abs(f_id[:, None] / f_p[None, :] - 1.0)
     dz = np.abs(z_id[:, None] - z_p[None, :]) / np.maximum(
         np.maximum(z_id[:, None], z_p[None, :]), 1e-6)
     near = rel < frequency_tol
-    score = np.where(near & (macs >= mac_min), 1.0 + macs - 2.0 * rel - 0.5 * dz, 0.0)
+    score = np.where(near & (gate >= mac_min), 1.0 + macs - 2.0 * rel - 0.5 * dz, 0.0)
     rows, cols = linear_sum_assignment(-score)
     pole_of: list[int | None] = [None] * n
     mac_of = [float(np.max(np.where(near[i], macs[i], 0.0))) for i in range(n)]
@@ -425,6 +442,16 @@ def pair_modes(freq_hz: Sequence[float], damping: Sequence[float],
             k = int(cand[np.argmax(macs[cand, c])])
             best[pi] = (k, float(macs[k, c]))
     return Pairing(pole_of, mac_of, best)
+
+
+def _subspace_mac(shapes: ComplexArray, basis: ComplexArray) -> FloatArray:
+    """S2MAC of each column of ``shapes`` with the span of ``basis``'s columns:
+    ``‖Qᴴ φ‖² / ‖φ‖²`` for an orthonormal basis Q of the span."""
+    q, _ = np.linalg.qr(basis)
+    num = np.sum(np.abs(np.conj(q).T @ shapes) ** 2, axis=0)
+    den = np.sum(np.abs(shapes) ** 2, axis=0)
+    out: FloatArray = num / np.where(den > 0, den, 1.0)
+    return out
 
 
 @dataclasses.dataclass(frozen=True)

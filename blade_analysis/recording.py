@@ -2,7 +2,8 @@
 
 Topics read (names from :mod:`blade_ros.topics`, matched with or without a namespace):
 ``sensor_voltages`` → us, ``disturbance`` → w, ``actuator_command`` → ua, ``plant_state``
-→ node states. Messages are ordered by the step index k; the sampling period comes from the
+→ node states, ``dither`` → the dither voltage (its ``ua`` field; absent without a
+dither). Messages are ordered by the step index k; the sampling period comes from the
 ``blade_run`` metadata (``rate_hz``), else the attached design file's rate, else the header
 stamps. The blade and the design come from the recording's attachments (a blade YAML, a
 design ``.npz`` as ``blade loop --record`` attaches it) when present; open or closed loop
@@ -44,8 +45,8 @@ __all__ = ["LoopInfo", "MeasuredRun", "RunData", "loop_info", "read_recording",
 
 _log = logging.getLogger(__name__)
 
-SENSOR, DISTURBANCE, COMMAND, PLANT_STATE = (
-    "sensor_voltages", "disturbance", "actuator_command", "plant_state")
+SENSOR, DISTURBANCE, COMMAND, PLANT_STATE, DITHER = (
+    "sensor_voltages", "disturbance", "actuator_command", "plant_state", "dither")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +65,8 @@ class RunData:
         blade: the blade (from an attachment or the caller) or None.
         design: the design file (from an attachment) or None.
         open_loop: True/False when known (metadata ``mode``), else None.
+        dither: (n, n_actuators) the dither voltage the controller added (V), or None (no
+            dither ran).
         incomplete: for a recording without a usable summary (its writer was killed), its
             `blade_ros.mcap_read.Recording.recover_hint`: what is missing, where reading
             stopped and the ``blade record --recover`` command; None for a complete one.
@@ -81,6 +84,7 @@ class RunData:
     design: DesignFile | None = None
     open_loop: bool | None = None
     incomplete: str | None = None
+    dither: FloatArray | None = None
 
     @property
     def n_samples(self) -> int:
@@ -93,8 +97,9 @@ class RunData:
         return self.n_samples * self.dt
 
     def measured(self) -> MeasuredRun:
-        """The measured signals only (sensors, commands): what identification may use."""
-        return MeasuredRun(self.source, self.dt, self.us, self.ua)
+        """The measured signals only (sensors, commands, the dither the controller added):
+        what identification may use."""
+        return MeasuredRun(self.source, self.dt, self.us, self.ua, self.dither)
 
     def head(self, seconds: float) -> RunData:
         """The first ``seconds`` of the run."""
@@ -102,7 +107,8 @@ class RunData:
         return dataclasses.replace(
             self, us=self.us[:n], w=None if self.w is None else self.w[:n],
             ua=None if self.ua is None else self.ua[:n],
-            node_states=None if self.node_states is None else self.node_states[:n])
+            node_states=None if self.node_states is None else self.node_states[:n],
+            dither=None if self.dither is None else self.dither[:n])
 
     @classmethod
     def from_loop(cls, result: LoopResult, dt: float, *, source: str = "direct-call loop",
@@ -114,12 +120,13 @@ class RunData:
         metadata holds them."""
         meta = {"blade_run": {f"loop.{k}": str(v) for k, v in (loop or {}).items()}}
         return cls(source, float(dt), result.us, result.w, result.ua, result.node_states,
-                   nodes, meta if loop else {}, blade, None, open_loop)
+                   nodes, meta if loop else {}, blade, None, open_loop, dither=result.dither)
 
 
 @dataclasses.dataclass(frozen=True)
 class MeasuredRun:
-    """What a test rig measures of a run: the sensor voltages and the actuator commands.
+    """What a test rig measures of a run: the sensor voltages, the actuator commands and the
+    dither the controller added to them (a known excitation, recorded on its own topic).
 
     Every identification path except the labelled simulation check gets this view of a
     :class:`RunData` (`RunData.measured`): it has no disturbance and no plant state, so an
@@ -130,6 +137,7 @@ class MeasuredRun:
     dt: float
     us: FloatArray
     ua: FloatArray | None = None
+    dither: FloatArray | None = None
 
     @property
     def n_samples(self) -> int:
@@ -258,7 +266,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
     except McapReadError as exc:
         raise failed(str(exc)) from None
     wanted = {}
-    for base in (SENSOR, DISTURBANCE, COMMAND, PLANT_STATE):
+    for base in (SENSOR, DISTURBANCE, COMMAND, PLANT_STATE, DITHER):
         hit = [t for t in names if _match(t, base)]
         if hit:
             wanted[hit[0]] = base
@@ -279,7 +287,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
                 stamps.append((k, int(st.sec) * 1_000_000_000 + int(st.nanosec)))
             elif base == DISTURBANCE:
                 rows[base].append((k, np.asarray(msg.w, dtype=float)))
-            elif base == COMMAND:
+            elif base in (COMMAND, DITHER):
                 rows[base].append((k, np.asarray(msg.ua, dtype=float)))
             else:
                 block = np.concatenate([np.asarray(getattr(msg, f), dtype=float).reshape(-1, 3)
@@ -297,7 +305,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
     if rec.recover_hint is not None or "blade_recover" in metadata:
         # a file cut short (or recovered from one) ends each topic at its own last message:
         # keep the steps every recorded series has
-        n = min([n, *(len(rows[b]) for b in (DISTURBANCE, COMMAND) if rows.get(b))])
+        n = min([n, *(len(rows[b]) for b in (DISTURBANCE, COMMAND, DITHER) if rows.get(b))])
     us = np.vstack(us_rows[:n])
 
     def series(base: str) -> FloatArray | None:
@@ -310,7 +318,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
         out: FloatArray = arr[:n]
         return out
 
-    w, ua = series(DISTURBANCE), series(COMMAND)
+    w, ua, dither = series(DISTURBANCE), series(COMMAND), series(DITHER)
     node_states, nodes = None, ()
     if rows.get(PLANT_STATE):
         ps = _ordered(rows[PLANT_STATE], PLANT_STATE, p)[:n]
@@ -327,7 +335,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
     if blade is None and design is not None:
         blade = design.blade
     return RunData(str(p), dt, us, w, ua, node_states, nodes, metadata, blade, design,
-                   open_loop, rec.recover_hint)
+                   open_loop, rec.recover_hint, dither)
 
 
 def _sampling_period(run_meta: dict[str, str], stamps: list[tuple[int, int]],
@@ -403,7 +411,7 @@ def write_recording(path: str | Path, run: RunData, *, metadata: dict[str, str] 
         run_meta["user.loop.open_loop"] = str(run.open_loop).lower()
     return write_loop_series(
         Path(path), run.dt, run.us, w=run.w, ua=run.ua, node_states=run.node_states,
-        nodes=run.nodes, run_metadata=run_meta, attachments=attachments,
+        nodes=run.nodes, dither=run.dither, run_metadata=run_meta, attachments=attachments,
         library="blade_analysis")
 
 

@@ -39,7 +39,16 @@ from blade_model.validation import table4_paper
 
 from . import figures
 from .errors import AnalysisError
-from .identify import IO, OUTPUT_ONLY, Identification, Settings, identify_io, identify_output_only
+from .identify import (
+    DITHER,
+    IO,
+    OUTPUT_ONLY,
+    Identification,
+    Settings,
+    identify_dither,
+    identify_io,
+    identify_output_only,
+)
 from .predict import Campbell, Pairing, Predictions, RanLoop, campbell, pair_modes, predictions
 from .predict import ran_loop as make_ran_loop
 from .progress import Progress, quiet
@@ -65,9 +74,9 @@ class Analysis:
         plant: the plant the predictions and labels come from (None: no blade known).
         design: the design (None when unknown).
         predictions: open-loop and design predictions (None without a plant).
-        identified: identification results keyed "closed output-only", "closed io",
-            "open output-only", "open io" (those available; "io" is the simulation check
-            from the recorded disturbance w).
+        identified: identification results keyed "closed dither", "closed output-only",
+            "closed io", "open …" (those available; "dither": IO from the recorded dither,
+            when one ran; "io" is the simulation check from the recorded disturbance w).
         provenance: what produced the report (recording, blade, design, software).
         loops: per run ("closed", "open"), the loop that ran (absent without plant/design).
         info: per run, what ran (plant kind, ζs, design digest, seed).
@@ -86,10 +95,13 @@ class Analysis:
     pairings: dict[str, Pairing] = dataclasses.field(default_factory=dict)
 
     def primary(self, which: str = "closed") -> Identification | None:
-        """The result of ``which`` ("closed"/"open") from the measured signals (output-only),
-        else the simulation check."""
-        return self.identified.get(f"{which} {OUTPUT_ONLY}") or self.identified.get(
-            f"{which} {IO}")
+        """The result of ``which`` ("closed"/"open") from the measured signals (the dither
+        method when a dither ran, else output-only), else the simulation check."""
+        for method in (DITHER, OUTPUT_ONLY, IO):
+            res = self.identified.get(f"{which} {method}")
+            if res is not None:
+                return res
+        return None
 
     def which(self, key: str) -> str:
         """"closed" or "open": the run an identification key is about."""
@@ -120,8 +132,14 @@ def _plant_for(run: RunData, design: Design | DesignFile | None, blade: Blade | 
 def _identify_measured(run: MeasuredRun, which: str, settings: Settings, progress: Progress
                        ) -> dict[str, Identification]:
     """Identification from the measured signals only (a :class:`MeasuredRun` carries no
-    disturbance and no plant state)."""
-    return {f"{which} {OUTPUT_ONLY}": identify_output_only(run.us, run.dt, settings, progress)}
+    disturbance and no plant state): output-only, and IO from the recorded dither when one
+    ran."""
+    out = {}
+    if run.dither is not None and np.any(np.std(run.dither, axis=0) > 0):
+        out[f"{which} {DITHER}"] = identify_dither(run.us, run.dither, run.dt, settings,
+                                                  progress)
+    out[f"{which} {OUTPUT_ONLY}"] = identify_output_only(run.us, run.dt, settings, progress)
+    return out
 
 
 def _simulation_check(run: RunData, which: str, settings: Settings, progress: Progress
@@ -233,7 +251,12 @@ def analyze(run: RunData, baseline: RunData | None = None, *, plant: Plant | Non
         "software": f"active-blade-loop {_software_version()}",
         "generated": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S UTC"),
         "criteria": f"(IO) {st.criteria.describe()}",
-        "identification": ("from the measured sensor voltages only: output-only SSI-COV "
+        "identification": (("with the recorded dither as input (the run had one): IO "
+                            f"{st.weighting.upper()} per band, horizons "
+                            f"{', '.join(str(h) for h in st.dither_horizons)}, criteria: "
+                            f"{st.dither_criteria.describe()}; "
+                            if run.dither is not None else "")
+                           + "from the measured sensor voltages only: output-only SSI-COV "
                            "with references per frequency band, orders up to "
                            f"{st.ssi_max_order}, criteria: "
                            f"{getattr(st, 'ssi_criteria', st.criteria).describe()}; standard "
@@ -452,14 +475,19 @@ def json_summary(an: Analysis) -> dict[str, Any]:
     ``simulation_check``: the same from the recorded disturbance w (IO; simulation only);
     ``baseline``: the open-loop run's.
     """
-    which = "closed" if f"closed {OUTPUT_ONLY}" in an.identified else "open"
+    which = "closed" if an.primary("closed") is not None else "open"
     prim = an.primary(which)
     doc: dict[str, Any] = {"recording": an.closed.source, "duration_s": an.closed.duration_s,
                            "loop": _loop_doc(an, "closed")}
     if prim is not None:
         doc.update(_identified_doc(an, f"{which} {prim.method}"))
-        doc["input"] = ("measured sensor voltages only" if prim.method == OUTPUT_ONLY else
-                        "the recorded disturbance w (simulation check)")
+        doc["input"] = {OUTPUT_ONLY: "measured sensor voltages only",
+                        DITHER: "the recorded dither (input) and the measured sensor voltages",
+                        }.get(prim.method, "the recorded disturbance w (simulation check)")
+        oo = f"{which} {OUTPUT_ONLY}"
+        if prim.method == DITHER and oo in an.identified:
+            doc["output_only"] = {"input": "measured sensor voltages only",
+                                  **_identified_doc(an, oo)}
     else:
         doc.update(method=None, modes=[], not_identified=[], estimator_poles=[],
                    unlabelled_poles=[])
@@ -781,7 +809,9 @@ def _page(an: Analysis, written: Sequence[tuple[Path, str]]) -> str:
                  "the plant) paired by frequency and MAC; ζ design: the design's own 13-mode "
                  "eig(Ad − Bd K); Δ relative to the loop that ran; ± 2σ from the segments.</p>")
     for which, title in (("closed", "Closed loop"), ("open", "Open loop")):
-        for method, what in ((OUTPUT_ONLY, "from the measured sensors (output-only SSI-COV)"),
+        for method, what in ((DITHER, "from the recorded dither and the measured sensors "
+                              "(IO subspace)"),
+                             (OUTPUT_ONLY, "from the measured sensors (output-only SSI-COV)"),
                              (SIMULATION_CHECK, "simulation check (IO from the recorded "
                               "disturbance w)")):
             key = f"{which} {method}"

@@ -136,7 +136,7 @@ class IdentifiedMode:
         frequency_std_hz: standard error of the frequency (segments; NaN until estimated).
         shape: (n_out,) complex mode shape at the sensors (unit norm).
         n_stable: stable poles in the cluster; orders: the model orders they come from.
-        method: "io" or "output-only".
+        method: "io", "output-only" or "dither".
         label: mode class from MAC labelling (bf1, …) or None; label_mac: its MAC.
     """
 
@@ -208,12 +208,15 @@ def select_modes(diagram: Diagram, method: str, fmax_hz: float | None = None
 
 def _merge_duplicates(modes: list[IdentifiedMode], crit: StabilityCriteria
                       ) -> list[IdentifiedMode]:
-    """Two clusters of one mode (a gap in its stable run): keep the larger."""
+    """Two clusters of one mode (a gap in its stable run): keep the larger. Clusters that
+    share orders are two poles of the same models — two close modes, whose identified
+    shapes may be alike (see :func:`blade_analysis.predict.pair_modes`) — and both stay."""
     out: list[IdentifiedMode] = []
     for m in modes:
         dup = next((o for o in out
                     if abs(o.frequency_hz - m.frequency_hz) < 2 * crit.frequency_tol
                     * m.frequency_hz
+                    and not set(o.orders) & set(m.orders)
                     and mac(o.shape[:, None], m.shape[:, None])[0, 0] > crit.cluster_mac), None)
         if dup is None:
             out.append(m)

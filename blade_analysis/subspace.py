@@ -249,8 +249,8 @@ def lag_sums(v: FloatArray, n_lags: int, chunk: int = 2048) -> FloatArray:
     return res
 
 
-def moesp(data: MoespGram, orders: Sequence[int], dt: float, *, weighting: str = "moesp"
-          ) -> list[ModalSet]:
+def moesp(data: MoespGram, orders: Sequence[int], dt: float, *, weighting: str = "moesp",
+          ridge: float = 1e-10) -> list[ModalSet]:
     """PO-MOESP / CVA subspace identification: modes of the models of the given orders.
 
     Covariance form: with the window sums split into future inputs f_u, past p = (u, y) and
@@ -261,6 +261,8 @@ def moesp(data: MoespGram, orders: Sequence[int], dt: float, *, weighting: str =
     ``Γ = W⁻¹ U_n S_n^{½}``, ``C = Γ[:l]``, ``A = Γ_↑⁺ Γ_↓`` (shift invariance, least
     squares). Consistent with white output noise and unmeasured process noise independent of
     the input (the past is the instrument); the same left factor as PO-MOESP's ``L₃₂``.
+    ``ridge`` × the mean diagonal is added to the Gram matrix (a band-limited input, e.g. a
+    dither, leaves the input block singular outside its band).
     """
     if weighting not in ("moesp", "cva"):
         msg = f"weighting {weighting!r} is not 'moesp' or 'cva'"
@@ -272,7 +274,7 @@ def moesp(data: MoespGram, orders: Sequence[int], dt: float, *, weighting: str =
     fu, fy = idx[i:, :m].ravel(), idx[i:, m:].ravel()
     past = np.concatenate([idx[:i, :m].ravel(), idx[:i, m:].ravel()])
     g = data.gram
-    g = g + 1e-10 * np.trace(g) / d * np.eye(d)
+    g = g + ridge * np.trace(g) / d * np.eye(d)
     rest = np.concatenate([past, fy])
     g_uu = g[np.ix_(fu, fu)]
     g_ur = g[np.ix_(fu, rest)]

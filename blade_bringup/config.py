@@ -6,6 +6,8 @@ import dataclasses
 from collections.abc import Callable
 from typing import Any
 
+from blade_model.dither import DitherSpec
+
 __all__ = ["RECORDER_PLACES", "TOPOLOGIES", "LoopConfig"]
 
 #: ``three-node``: plant, estimator and LQR nodes (the set our user designed); ``fused``: the
@@ -60,6 +62,8 @@ class LoopConfig:
             recording's CPU there).
         progress: called about twice a second while the loop runs with (steps done, steps
             requested) (None: no progress).
+        dither: the dither the LQR node adds to its commands (`blade_model.dither`; default
+            off), recorded on ``dither``; a closed loop only (ValueError with ``open_loop``).
     """
 
     design_file: str
@@ -87,6 +91,7 @@ class LoopConfig:
     launch_prefix: dict[str, list[str]] = dataclasses.field(default_factory=dict)
     node_env: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
     progress: Callable[[int, int], None] | None = None
+    dither: DitherSpec = dataclasses.field(default_factory=DitherSpec)
 
     def __post_init__(self) -> None:
         if self.topology not in TOPOLOGIES:
@@ -101,6 +106,16 @@ class LoopConfig:
                    f"{self.mode} loop runs flat out and under SCHED_FIFO would starve every "
                    f"other process of the machine")
             raise ValueError(msg)
+        if self.dither.on and self.open_loop:
+            msg = ("a dither needs the closed loop: the LQR node adds it, and no controller "
+                   "runs in the open loop")
+            raise ValueError(msg)
+
+    def dither_parameters(self) -> dict[str, Any]:
+        """The LQR node's dither parameters (`dither`; zero amplitude: off)."""
+        d = self.dither
+        return {"dither_amplitude": float(d.amplitude), "dither_f_lo": float(d.f_lo),
+                "dither_f_hi": float(d.f_hi), "dither_seed": int(d.seed)}
 
     def wall_limit(self) -> float:
         """Wall-clock limit of the run (s): ``timeout``, else 120 + 60 x duration."""
@@ -141,13 +156,17 @@ class LoopConfig:
         if self.open_loop:
             return out
         estimates = 1 if self.record and self.record_estimates else 0  # one more subscriber
+        # the dither: every recorder (composed or a process) subscribes to it
+        dither = {**self.dither_parameters(),
+                  "expected_dither_subscribers": 1 if self.record and self.dither.on else 0}
         if fused:
             out["lqr"] = {**common, **clocked, "estimator": "internal",
-                          "expected_subscribers": 1 + rec, **self.lqr}
+                          "expected_subscribers": 1 + rec, **dither, **self.lqr}
         else:
             out["estimator"] = {**common, **clocked, "expected_subscribers": 1 + estimates,
                                 **self.estimator}
-            out["lqr"] = {**common, **clocked, "expected_subscribers": 1 + rec, **self.lqr}
+            out["lqr"] = {**common, **clocked, "expected_subscribers": 1 + rec, **dither,
+                          **self.lqr}
         return out
 
     def recorder_parameters(self) -> dict[str, Any]:
@@ -170,11 +189,15 @@ class LoopConfig:
                 "loop.seed": str(self.seed), "loop.open_loop": str(self.open_loop).lower(),
                 "loop.plant": str(self.sim.get("plant", "linear")),
                 "loop.structural_damping": zs_text, "loop.design_digest": digest,
-                "loop.topology": self.topology, **self.metadata}
+                "loop.topology": self.topology, "loop.dither": self.dither.describe(),
+                **{f"loop.{k}": f"{v:g}" if isinstance(v, float) else str(v)
+                   for k, v in self.dither_parameters().items()},
+                **self.metadata}
         from blade_ros import topics
 
         names = [s.name for s in topics.TOPICS
-                 if self.record_estimates or s is not topics.MODAL_ESTIMATE]
+                 if (self.record_estimates or s is not topics.MODAL_ESTIMATE)
+                 and (self.dither.on or s is not topics.DITHER)]
         return {"output": str(self.record), "overwrite": self.overwrite, "mode": self.mode,
                 "topics": names,
                 "node_parameters": self.parameter_services,

@@ -110,7 +110,8 @@ class LoopSummary:
         p99.9, max}, ``rms_node6`` {F, M, V, Omega} (measured), ``predicted_rms_node6`` (the
         same, predicted by the linear analysis), ``counters`` (clamps, slew limits, safe-state
         and watchdog and monitor trips, resynchronisations, rejections by node and reason),
-        ``verdict`` and its ``reasons``."""
+        ``verdict`` and its ``reasons``, ``dither`` (the LQR node's: description,
+        amplitude, f_lo, f_hi, seed, messages published; null when off)."""
         verdict, reasons = self.verdict()
         s, lqr = self.sim, self.lqr or {}
         counters = {
@@ -130,7 +131,16 @@ class LoopSummary:
                 "command_wall_s": self.command_time_s,
                 "latency_us": s["latency_us"], "rms_node6": s["rms"],
                 "predicted_rms_node6": self.predicted(), "counters": counters,
-                "verdict": verdict, "reasons": reasons}
+                "verdict": verdict, "reasons": reasons, "dither": self.dither()}
+
+    def dither(self) -> dict[str, Any] | None:
+        """The LQR node's dither (None when off or when no LQR node ran)."""
+        lqr = self.lqr or {}
+        if not lqr.get("dither_on"):
+            return None
+        return {"description": lqr.get("dither"), "amplitude": lqr.get("dither_amplitude"),
+                "f_lo": lqr.get("dither_f_lo"), "f_hi": lqr.get("dither_f_hi"),
+                "seed": lqr.get("dither_seed"), "messages": lqr.get("dither_messages")}
 
     def text(self) -> str:
         """The human-readable summary."""
@@ -186,6 +196,11 @@ class LoopSummary:
             lines.append(f"design on this plant: {'stable' if st['stable'] else 'UNSTABLE'}, "
                          f"worst pole {st['growth_rate']:+.3g} 1/s at {st['frequency_hz']:.1f} "
                          f"Hz ({st['mode']})")
+        dither = self.dither()
+        if dither is not None:
+            lines.append(f"dither: {dither['description']} added to the commands, "
+                         f"{dither['messages']} messages on dither (the predicted RMS "
+                         "leaves it out)")
         if self.lqr is not None:
             lines.append(f"stability monitor: {self.lqr.get('monitor_trips', 0)} trips, largest "
                          f"innovation-energy ratio {self.lqr.get('monitor_max_ratio', 0.0):.2f}")

@@ -109,6 +109,16 @@ def _compression(args: argparse.Namespace) -> str:
     return "none" if args.mode == "realtime" and in_plant else "zstd"
 
 
+def _dither(text: str) -> Any:
+    """``--dither AMP[@LO-HI]`` (argparse type): a `blade_model.dither.DitherSpec`."""
+    from blade_model.dither import parse_dither
+
+    try:
+        return parse_dither(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _delay_steps(text: str) -> int | str:
     if text == "auto":
         return text
@@ -153,7 +163,12 @@ def register(sub: Subcommands) -> None:
                    help="also record modal_estimate (left out by default: the estimates "
                    "follow from the recorded sensor messages and the attached design, and "
                    "receiving them costs the plant's process a delivery per step)")
-    p.add_argument("--seed", type=nonneg_int, default=0, help="noise seed (default 0)")
+    p.add_argument("--seed", type=nonneg_int, default=0,
+                   help="noise seed, and the dither's (default 0)")
+    p.add_argument("--dither", type=_dither, default=None, metavar="AMP[@LO-HI]",
+                   help="the LQR node adds a random-phase multisine of AMP V RMS per actuator "
+                   "in the band LO-HI Hz (default: up to Nyquist) to its commands, recorded "
+                   "on the dither topic (closed loop only; default: off)")
     p.add_argument("--in-process", action="store_true",
                    help="all nodes in this process on one executor (blade_ros.executor."
                    "LoopExecutor; BLADE_EXECUTOR=rclpy: rclpy's SingleThreadedExecutor)")
@@ -291,6 +306,9 @@ def cmd_loop(args: argparse.Namespace) -> int:
     from blade_model.sampled_loop import UnstableLoopError
     from blade_node_base.errors import NodeConfigError
 
+    if args.open_loop and args.dither is not None and args.dither.on:
+        return error("--dither needs the closed loop: the LQR node adds the dither, and "
+                     "--open-loop runs no controller")
     try:  # the bringup's own check, before the design is computed
         check_record_output(args.record, args.force)
     except LoopConfigError as exc:
@@ -308,6 +326,8 @@ def cmd_loop(args: argparse.Namespace) -> int:
             args.delay_steps = _calibrate(args)
         design_file = _design_file(args)
         _check_stability(design_file, args.plant, args.allow_unstable)
+        if args.dither is not None and args.dither.on:
+            _check_dither(args.dither, design_file)
     except UnstableLoopError as exc:
         return error(str(exc), EXIT_UNSTABLE)
     except (BladeError, ValueError, OSError, NodeConfigError) as exc:
@@ -395,11 +415,26 @@ def _check_stability(design_file: str, kind: str, allow_unstable: bool) -> None:
         print(f"blade loop: warning: --allow-unstable: {st.describe()}", file=sys.stderr)
 
 
+def _check_dither(spec: Any, design_file: str) -> None:
+    """Refuse (ValueError) a dither the LQR node could not generate at the design's rate."""
+    from blade_model.designfile import load_design
+    from blade_model.dither import Dither
+
+    df = load_design(design_file)
+    try:
+        Dither(spec, df.K.shape[0], df.params.dt)
+    except ValueError as exc:
+        msg = f"--dither at the design's {df.params.rate_hz:g} Hz: {exc}"
+        raise ValueError(msg) from None
+
+
 def _topology(args: argparse.Namespace) -> str:
     return DEFAULT_TOPOLOGY[args.mode] if args.topology == "auto" else str(args.topology)
 
 
 def _run(args: argparse.Namespace, design_file: str) -> int:
+    import dataclasses
+
     from blade_bringup import (
         EXIT_INTERRUPTED,
         LoopConfig,
@@ -408,8 +443,11 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
         run_in_process,
         run_processes,
     )
+    from blade_model.dither import DitherSpec
     from blade_node_base.errors import NodeError
 
+    dither = DitherSpec() if args.dither is None else \
+        dataclasses.replace(args.dither, seed=args.seed)
     sim: dict[str, Any] = {"plant": args.plant, "allow_unstable": args.allow_unstable}
     if args.disturbance_std is not None:
         sim["disturbance_std"] = args.disturbance_std
@@ -425,7 +463,8 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
                          recorder_place=args.recorder,
                          record_estimates=args.record_estimates,
                          recorder={"compression": _compression(args)},
-                         key_file=None if args.key is None else str(args.key))
+                         key_file=None if args.key is None else str(args.key),
+                         dither=dither)
     except ValueError as exc:
         return error(str(exc))
     progress = StepProgress() if sys.stderr.isatty() else None

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from .control import Design, DesignParameters, design_filter
 from .discrete import zoh
+from .dither import Dither, DitherSpec
 from .fe import nodal_values
 from .names import DIRECTIONS, PLANT_KINDS
 from .plant import Plant
@@ -366,10 +367,16 @@ class LqrController:
     ``ua + dt u̇a`` stays within ±V_max. Limited channel-steps are counted. With a loop delay
     of d periods the gain also acts on the d commands still in flight (see
     :func:`blade_model.control.delay_augmented`).
+
+    With a ``dither`` (:class:`blade_model.dither.Dither`), ``command(x̂, k)`` adds the rate
+    that brings the dither's voltage in the actuators from the previous step's value to
+    d_k (``dither_voltage`` is what it added); the safe state (:meth:`fallback`) adds none
+    and forgets it, so that a dither never reaches the actuators in the safe state.
     """
 
     def __init__(self, K: FloatArray, dt: float, v_max: float, rate_max: float,
-                 watchdog: Watchdog | None = None, delay_steps: int = 0) -> None:
+                 watchdog: Watchdog | None = None, delay_steps: int = 0,
+                 dither: Dither | None = None) -> None:
         self.K = K
         self.delay_steps = int(delay_steps)
         self.history = np.zeros((self.delay_steps, K.shape[0]))  # u_{k-1} first
@@ -380,6 +387,12 @@ class LqrController:
         self.rate_limited = 0
         self.voltage_limited = 0
         self.watchdog = Watchdog() if watchdog is None else watchdog
+        self.dither = dither
+        #: the dither voltage the commands have added (V): d_k after command k, 0 after a
+        #: fallback
+        self.dither_voltage = np.zeros(K.shape[0])
+        #: the dither rate of the newest command (V/s)
+        self.dither_rate = np.zeros(K.shape[0])
 
     def _limit(self, rate: FloatArray) -> FloatArray:
         limited = np.clip(rate, -self.rate_max, self.rate_max)
@@ -394,16 +407,26 @@ class LqrController:
             self.history[0] = out
         return out
 
-    def command(self, x_hat: FloatArray) -> FloatArray:
-        """The limited rate u̇a_k for the estimate ``x̂_{k|k}``."""
+    def command(self, x_hat: FloatArray, k: int | None = None) -> FloatArray:
+        """The limited rate u̇a_k for the estimate ``x̂_{k|k}`` (plus the dither of step
+        ``k``, when there is a dither and ``k`` is given)."""
         if self.delay_steps:
-            return self._limit(-self.K @ np.concatenate([x_hat, self.history.reshape(-1)]))
-        return self._limit(-self.K @ x_hat)
+            rate = -self.K @ np.concatenate([x_hat, self.history.reshape(-1)])
+        else:
+            rate = -self.K @ x_hat
+        if self.dither is not None and k is not None:
+            d = self.dither.voltage(k)
+            self.dither_rate = (d - self.dither_voltage) / self.dt
+            self.dither_voltage = d.copy()
+            rate = rate + self.dither_rate
+        return self._limit(rate)
 
     def fallback(self, since: int | None = None) -> FloatArray:
         """The safe command (`safe_rate` of the watchdog's hold and decay); ``since``: periods
-        in the safe state (default the watchdog's count since its trip)."""
+        in the safe state (default the watchdog's count since its trip). No dither."""
         n = self.watchdog.since_trip if since is None else since
+        self.dither_voltage = np.zeros_like(self.dither_voltage)
+        self.dither_rate = np.zeros_like(self.dither_rate)
         return self._limit(safe_rate(self.ua, n, self.watchdog, self.dt))
 
 
@@ -493,6 +516,8 @@ class LoopResult:
     node_states: FloatArray  # (steps, n_nodes, 12)
     clamp_count: int
     monitor_trip_step: int | None = None
+    #: (steps, n_act) the dither voltage each command added (V; zeros without a dither)
+    dither: FloatArray | None = None
 
     def rms_node(self, i: int = 0) -> dict[str, FloatArray]:
         """RMS over the run of the observed node's F, M, V, Ω perturbation (3-vectors)."""
@@ -526,18 +551,23 @@ def simulated_plant(kind: str, plant: Plant, params: DesignParameters,
 def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: bool = False,
                noise: NoiseSpec | None = None, observe_nodes: Sequence[int] = (6,),
                rate_max: float = 1.0e6, plant_kind: str = "linear",
-               monitor: StabilityMonitor | None = None) -> LoopResult:
+               monitor: StabilityMonitor | None = None,
+               dither: DitherSpec | None = None) -> LoopResult:
     """The loop as direct function calls (no DDS): same classes as the nodes, the plant of
     :func:`simulated_plant` (``plant_kind``, as the sim node's ``plant`` parameter), the
     stability monitor on the innovations (default :class:`StabilityMonitor`) commanding the
-    safe state when it trips."""
+    safe state when it trips. A ``dither`` is added to the commands as the LQR node adds it
+    (open loop: the dither alone is commanded)."""
     nz = NoiseSpec.from_design(des, plant.sensors.noise_std) if noise is None else noise
     sim = simulated_plant(plant_kind, plant, des.params, des.params.structural_damping, nz,
                           seed, observe_nodes)
     est = KalmanEstimator.from_design(des)
     d = des.params.delay_steps
-    ctl = LqrController(des.K, des.params.dt, plant.layout.max_voltage, rate_max,
-                        delay_steps=d)
+    dth = Dither(dither, plant.layout.n_actuators, des.params.dt) \
+        if dither is not None and dither.on else None
+    gain = np.zeros_like(des.K) if open_loop else des.K
+    ctl = LqrController(gain, des.params.dt, plant.layout.max_voltage, rate_max,
+                        delay_steps=d, dither=dth)
     mon = StabilityMonitor() if monitor is None else monitor
     in_flight = [np.zeros(plant.layout.n_actuators) for _ in range(d)]
     n_s, n_a = plant.linear.SM.shape[0], sim.n_act
@@ -546,23 +576,26 @@ def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: b
     rate_h = np.zeros((steps, n_a))
     w_h = np.zeros((steps, sim.n_el * 6))
     nodes_h = np.zeros((steps, len(observe_nodes), 12))
+    dither_h = np.zeros((steps, n_a))
     last = np.zeros(n_a)
     for k in range(steps):
         us = sim.measure()
         w = sim.draw_disturbance()
         nodes_h[k] = sim.node_states()
         if open_loop:
-            rate = np.zeros(n_a)
+            rate = np.zeros(n_a) if dth is None else ctl.command(np.zeros_like(est.x), k)
         else:
             x_hat = est.step(us, last)
             if mon.update(k, est.innovation_norm):
                 rate = ctl.fallback(mon.since_trip)
             else:
-                rate = ctl.command(x_hat)
+                rate = ctl.command(x_hat, k)
+        dither_h[k] = ctl.dither_voltage
         us_h[k], ua_h[k], rate_h[k], w_h[k] = us, sim.ua, rate, w.reshape(-1)
         if d:  # the command computed now is applied d periods later
             in_flight.append(rate)
             rate = in_flight.pop(0)
         sim.advance(rate, w)
         last = rate  # what the plant applied (the estimator predicts with it)
-    return LoopResult(us_h, ua_h, rate_h, w_h, nodes_h, sim.clamp_count, mon.trip_step)
+    return LoopResult(us_h, ua_h, rate_h, w_h, nodes_h, sim.clamp_count, mon.trip_step,
+                      dither_h if dth is not None else None)

@@ -584,6 +584,7 @@ LOOP_SERIES_TOPICS = (
     ("/disturbance", "msgs_schema/msg/Disturbance"),
     ("/actuator_command", "msgs_schema/msg/ActuatorCommand"),
     ("/plant_state", "msgs_schema/msg/PlantState"),
+    ("/dither", "msgs_schema/msg/ActuatorCommand"),
 )
 
 
@@ -606,6 +607,7 @@ def write_loop_series(
     ua: Any = None,
     node_states: Any = None,
     nodes: Sequence[int] = (),
+    dither: Any = None,
     run_metadata: Mapping[str, str] | None = None,
     attachments: Mapping[str, bytes] | None = None,
     library: str = "blade_ros",
@@ -625,6 +627,7 @@ def write_loop_series(
         ua: (n, n_actuators) actuator voltages -> ``/actuator_command`` (``ua_dot`` zero).
         node_states: (n, len(nodes), 12) [F, M, V, Omega] per node -> ``/plant_state``.
         nodes: The FE node numbers of ``node_states``.
+        dither: (n, n_actuators) dither voltages -> ``/dither`` (``ua``; ``ua_dot`` its rate).
         run_metadata: The ``blade_run`` metadata record.
         attachments: Files to attach, name -> content.
         library: Library string of the MCAP header.
@@ -641,8 +644,8 @@ def write_loop_series(
     from blade_ros import topics
     from blade_ros.cdr import flat_encoder, flat_fields
 
-    series = {"SensorVoltages": us, "Disturbance": w, "ActuatorCommand": ua,
-              "PlantState": node_states}
+    series = {"/sensor_voltages": us, "/disturbance": w, "/actuator_command": ua,
+              "/plant_state": node_states, "/dither": dither}
     defs = loop_definitions()
     flat = {name: flat_encoder(d) for name, d in defs.items()}
     odd = [name for name, e in flat.items() if e is None]
@@ -665,35 +668,40 @@ def write_loop_series(
         chans = {}
         for topic, type_name in LOOP_SERIES_TOPICS:
             name = type_name.rsplit("/", 1)[1]
-            if series[name] is not None:
-                chans[name] = out.add_topic(topic, type_name, qos, definition=defs[name],
-                                            topic_type_hash="")
+            if series[topic] is not None:
+                chans[topic] = out.add_topic(topic, type_name, qos, definition=defs[name],
+                                             topic_type_hash="")
         out.add_metadata("blade_run", dict(run_metadata or {}))
         for att_name, data in (attachments or {}).items():
             out.add_attachment(att_name, data, "application/octet-stream", 0)
         n_el = 0 if w is None else w.shape[1] // 6
         ua_dot = None if ua is None else np.zeros(ua.shape[1])
         node_list = list(nodes)
+        d_rate = None if dither is None else np.diff(dither, axis=0, prepend=0.0) / dt
         for k in range(us.shape[0]):
             t_ns = round(k * dt * 1e9)
             header = {"stamp": {"sec": t_ns // 1_000_000_000, "nanosec": t_ns % 1_000_000_000},
                       "frame_id": ""}
-            out.write(chans["SensorVoltages"],
+            out.write(chans["/sensor_voltages"],
                       enc["SensorVoltages"]({"header": header, "k": k, "us": us[k], "applied_k": -1,
                                               "applied_ua_dot": () if ua_dot is None else ua_dot,
                                               "design": ""}),
                       t_ns, t_ns)
             if w is not None:
-                out.write(chans["Disturbance"], enc["Disturbance"](
+                out.write(chans["/disturbance"], enc["Disturbance"](
                     {"header": header, "k": k, "n_elements": n_el, "w": w[k], "design": ""}),
                     t_ns, t_ns)
             if ua is not None:
-                out.write(chans["ActuatorCommand"], enc["ActuatorCommand"](
+                out.write(chans["/actuator_command"], enc["ActuatorCommand"](
                     {"header": header, "k": k, "ua_dot": ua_dot, "ua": ua[k], "design": ""}),
                     t_ns, t_ns)
+            if d_rate is not None:
+                out.write(chans["/dither"], enc["ActuatorCommand"](
+                    {"header": header, "k": k, "ua_dot": d_rate[k], "ua": dither[k],
+                     "design": ""}), t_ns, t_ns)
             if node_states is not None:
                 x = node_states[k]
-                out.write(chans["PlantState"], enc["PlantState"](
+                out.write(chans["/plant_state"], enc["PlantState"](
                     {"header": header, "k": k, "nodes": node_list, "f": x[:, 0:3],
                      "m": x[:, 3:6], "v": x[:, 6:9], "omega": x[:, 9:12], "design": ""}),
                     t_ns, t_ns)

@@ -29,6 +29,7 @@ __all__ = [
     "CLOCK",
     "DIAGNOSTICS",
     "DISTURBANCE",
+    "DITHER",
     "LOOP_TOPICS",
     "MODAL_ESTIMATE",
     "PLANT_STATE",
@@ -125,6 +126,20 @@ ACTUATOR_COMMAND = TopicSpec(
         "ua": "(n_actuators,): same layout as ua_dot",
     },
 )
+DITHER = TopicSpec(
+    name="dither",
+    type_name="msgs_schema/msg/ActuatorCommand",
+    qos=QosKind.LOOP,
+    publisher="lqr_node (when its dither is on)",
+    description="The dither the LQR node added to command k (blade_model.dither): the "
+    "identification input; zeros in the safe state.",
+    units={"ua_dot": "V/s", "ua": "V"},
+    layout={
+        "ua_dot": "(n_actuators,): the dither rate added to actuator_command's ua_dot",
+        "ua": "(n_actuators,): the dither voltage d_k added to the actuators (the "
+        "identification input)",
+    },
+)
 MODAL_ESTIMATE = TopicSpec(
     name="modal_estimate",
     type_name="msgs_schema/msg/ModalEstimate",
@@ -175,6 +190,7 @@ TOPICS: tuple[TopicSpec, ...] = (
     DISTURBANCE,
     MODAL_ESTIMATE,
     ACTUATOR_COMMAND,
+    DITHER,
     PLANT_STATE,
     DIAGNOSTICS,
     CLOCK,

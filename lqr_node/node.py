@@ -30,6 +30,12 @@ from the past or a step already decided) are rejected, counted, logged once per 
 The stability monitor (:class:`blade_model.closed_loop.StabilityMonitor`) watches the
 innovation energy of each estimate; on sustained growth it trips to the same safe state,
 reports ERROR on ``diagnostics`` and stays tripped until ``monitor_reset`` is set to true.
+
+The dither (``dither_amplitude`` > 0; off by default): a random-phase multisine
+(:class:`blade_model.dither.Dither`, band ``dither_f_lo``–``dither_f_hi``, phases from
+``dither_seed``) added to command k (the safe state adds none), published after the command,
+off its critical path, on ``dither`` (same k and stamp; ``ua`` the dither voltage d_k,
+``ua_dot`` its rate): the input of a closed-loop identification.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from blade_model.closed_loop import LqrController, StabilityMonitor
+from blade_model.dither import Dither, DitherSpec
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import HELD_MAX, LoopNode
 from blade_node_base.wire import header_with, pub_options
@@ -75,6 +82,13 @@ LQR_PARAMETERS: dict[str, ParamSpec] = {
                               "trip it"),
     "monitor_reset": ParamSpec(False, "set to true to re-arm a tripped stability monitor (the "
                                "loop closes again; the reference is learnt anew)"),
+    "dither_amplitude": ParamSpec(0.0, "dither added to the commands: RMS voltage per actuator "
+                                  "channel (V; 0: off), published on the dither topic"),
+    "dither_f_lo": ParamSpec(0.0, "dither band: lowest frequency (Hz)"),
+    "dither_f_hi": ParamSpec(0.0, "dither band: highest frequency (Hz; 0: up to Nyquist)"),
+    "dither_seed": ParamSpec(0, "seed of the dither's random phases"),
+    "expected_dither_subscribers": ParamSpec(0, "matched dither subscriptions (a recorder) to "
+                                             "wait for before the first command"),
 }
 
 _CATCH_UP = 5  # realtime watchdog: most steps one timer tick decides
@@ -109,8 +123,22 @@ class LqrNode(LoopNode):
         self.watchdog = self.make_watchdog("watchdog_periods", "watchdog_hold_periods",
                                            "watchdog_decay_rate")
         periods = self.watchdog.periods
+        self.dither_spec = DitherSpec(float(v["dither_amplitude"]), float(v["dither_f_lo"]),
+                                      float(v["dither_f_hi"]), int(v["dither_seed"]))
+        dither = None
+        if self.dither_spec.amplitude != 0.0:
+            try:
+                dither = Dither(self.dither_spec, self.n_act, self.dt)
+            except ValueError as exc:
+                sp = self.dither_spec
+                msg = (f"parameters dither_amplitude={sp.amplitude:g}, dither_f_lo={sp.f_lo:g}, "
+                       f"dither_f_hi={sp.f_hi:g}, dither_seed={sp.seed}: {exc} (expected "
+                       f"amplitude >= 0 V RMS, 0 <= f_lo < f_hi <= Nyquist {0.5 / self.dt:g} "
+                       "Hz or f_hi 0, seed >= 0)")
+                raise NodeConfigError(msg) from None
         self.ctl = LqrController(gain, des.dt, des.blade.actuators.max_voltage,
-                                 float(v["rate_limit"]), self.watchdog, delay_steps=self.d)
+                                 float(v["rate_limit"]), self.watchdog, delay_steps=self.d,
+                                 dither=dither)
         self.timeout = float(v["estimate_timeout"])
         self.monitor = StabilityMonitor(int(v["monitor_window"]), float(v["monitor_ratio"]),
                                         int(v["monitor_hold"]))
@@ -126,6 +154,15 @@ class LqrNode(LoopNode):
         self.core: Any = None
         self.est_out: Any = None
         self.codec = self.make_codec(topics.ACTUATOR_COMMAND)
+        # The dither's own topic, only when it is on (off: no endpoint at all).
+        self.dither_pub: Any = None
+        self.dither_codec: Any = None
+        if dither is not None:
+            self.dither_pub = self.create_publisher(
+                ActuatorCommand, topics.DITHER.name, topics.loop_qos(topics.DITHER, self.mode),
+                **pub_options())
+            self.dither_codec = self.make_codec(topics.DITHER)
+        self.dither_messages = 0
         if self.topology == "internal":
             from estimator_node.core import EstimatePublisher, EstimatorCore
 
@@ -168,7 +205,9 @@ class LqrNode(LoopNode):
         self.resent = 0  # commands published again for a repeated step
         expected = int(v["expected_subscribers"])
         self.expected = 1 if expected < 0 else expected
-        self.held: list[bytes] = []  # commands computed before every subscriber matched
+        self.expected_dither = int(v["expected_dither_subscribers"]) if dither is not None else 0
+        # commands (and their dither messages) computed before every subscriber matched
+        self.held: list[tuple[bytes, bytes | None]] = []
         self.dropped_before_start = 0
         self.trip_steps: list[int] = []
         self.recover_steps: list[int] = []
@@ -214,7 +253,7 @@ class LqrNode(LoopNode):
     def _repeat(self, k: int) -> None:
         """A repeated step: publish its command again if it is the newest one decided (it
         may have been lost on the way to the plant)."""
-        if k == self.decided and not self.expected:
+        if k == self.decided and not (self.expected or self.expected_dither):
             self.pub.publish(self.last_command)
             self.resent += 1
 
@@ -238,7 +277,7 @@ class LqrNode(LoopNode):
                 self._monitor_tripped(k)
             rate = self.ctl.fallback(self.monitor.since_trip)
         else:
-            rate = self.ctl.command(x)
+            rate = self.ctl.command(x, k)
         self._publish(k, stamp, rate)
 
     def _monitor_tripped(self, k: int) -> None:
@@ -321,7 +360,7 @@ class LqrNode(LoopNode):
             rate = self.ctl.fallback()
             self.fallback_commands += 1
         else:
-            rate = self.ctl.command(self.last_x)
+            rate = self.ctl.command(self.last_x, k)
             self.stale_commands += 1
         t_ns = round(k * self.dt * 1e9) if self.mode == "lockstep" else time.time_ns()
         sec, nsec = divmod(t_ns, 1_000_000_000)
@@ -352,23 +391,42 @@ class LqrNode(LoopNode):
         self.commands += 1
         if self.core is not None:
             self.core.note_command(k, rate)
-        if self.expected:
-            self.held.append(data)
+        if self.expected or self.expected_dither:
+            self.held.append((data, self._dither_message(k, stamp)))
             if len(self.held) > HELD_MAX:  # bounded: the oldest go (counted)
                 del self.held[0]
                 self.dropped_before_start += 1
             self._release()
-        else:
-            self.pub.publish(data)
+            return
+        self.pub.publish(data)
+        if self.dither_pub is not None:  # after the command: off its critical path
+            self.dither_pub.publish(self._dither_message(k, stamp))
+            self.dither_messages += 1
+
+    def _dither_message(self, k: int, stamp: Any) -> bytes | None:
+        """The ``dither`` message of the newest command (step ``k``), None without a dither."""
+        if self.dither_codec is None:
+            return None
+        data: bytes = self.dither_codec.encode({
+            "header": header_with(stamp), "k": k, "ua_dot": self.ctl.dither_rate,
+            "ua": self.ctl.dither_voltage, "design": self.design.digest})
+        return data
 
     def _release(self) -> None:
-        """Publish the held commands once every expected subscriber has matched."""
+        """Publish the held commands (and dither messages) once every expected subscriber has
+        matched."""
         if self.expected and self.pub.get_subscription_count() < self.expected:
             return
-        self.expected = 0
+        if self.expected_dither and (self.dither_pub.get_subscription_count()
+                                     < self.expected_dither):
+            return
+        self.expected = self.expected_dither = 0
         self._release_timer.cancel()
-        for data in self.held:
+        for data, dither in self.held:
             self.pub.publish(data)
+            if dither is not None:
+                self.dither_pub.publish(dither)
+                self.dither_messages += 1
         self.held.clear()
 
     # -- reporting -------------------------------------------------------------------------
@@ -391,6 +449,10 @@ class LqrNode(LoopNode):
             "monitor_trip_step": self.monitor.trip_step,
             "monitor_max_ratio": self.monitor.max_ratio,
             "max_abs_ua": float(np.abs(self.ctl.ua).max()),
+            "dither_on": self.ctl.dither is not None, "dither": self.dither_spec.describe(),
+            "dither_amplitude": self.dither_spec.amplitude, "dither_f_lo": self.dither_spec.f_lo,
+            "dither_f_hi": self.dither_spec.f_hi, "dither_seed": self.dither_spec.seed,
+            "dither_messages": self.dither_messages,
             "rejected": dict(self.burst.counts), **self.security_counters(),
             **self.runtime_counters(),
         }

@@ -125,7 +125,8 @@ _DIAG = topics.DIAGNOSTICS.name
 _ALL = tuple(s.name for s in topics.TOPICS)
 #: Topology -> node (or `COMPOSED_RECORDER`) -> the loop topics it uses, from the code:
 #: blade_sim_node/node.py (_make_endpoints), estimator_node/node.py and core.py
-#: (EstimatePublisher), lqr_node/node.py (estimator:=external | internal),
+#: (EstimatePublisher), lqr_node/node.py (estimator:=external | internal; ``dither`` when
+#: its dither is on),
 #: blade_node_base/node.py (diagnostics), blade_ros/recorder.py (every table topic unless
 #: local, diagnostics).
 ENDPOINTS: dict[str, dict[str, Use]] = {
@@ -135,14 +136,15 @@ ENDPOINTS: dict[str, dict[str, Use]] = {
                    subscribe=(topics.ACTUATOR_COMMAND.name,)),
         ESTIMATOR: Use(publish=(topics.MODAL_ESTIMATE.name, _DIAG),
                        subscribe=(topics.SENSOR_VOLTAGES.name,)),
-        LQR: Use(publish=(topics.ACTUATOR_COMMAND.name, _DIAG),
+        LQR: Use(publish=(topics.ACTUATOR_COMMAND.name, topics.DITHER.name, _DIAG),
                  subscribe=(topics.MODAL_ESTIMATE.name,)),
     },
     "fused": {
         PLANT: Use(publish=(topics.SENSOR_VOLTAGES.name, topics.DISTURBANCE.name,
                             topics.PLANT_STATE.name, topics.CLOCK.name, _DIAG),
                    subscribe=(topics.ACTUATOR_COMMAND.name,)),
-        LQR: Use(publish=(topics.ACTUATOR_COMMAND.name, topics.MODAL_ESTIMATE.name, _DIAG),
+        LQR: Use(publish=(topics.ACTUATOR_COMMAND.name, topics.MODAL_ESTIMATE.name,
+                          topics.DITHER.name, _DIAG),
                  subscribe=(topics.SENSOR_VOLTAGES.name,)),
     },
     "recorder": {

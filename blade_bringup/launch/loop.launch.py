@@ -30,7 +30,8 @@ Arguments (``ros2 launch blade_bringup loop.launch.py --show-args``):
   single file), ``overwrite`` (default false): the recorder and its recording.
 
 The launch sets what depends on these arguments: the subscriber counts the plant and the LQR
-wait for before their first message (one more with the recorder), the mode, the topology, the
+wait for before their first message (one more with the recorder; the LQR's dither, off unless
+``lqr.yaml`` sets ``dither_amplitude``, waits for the recorder too), the mode, the topology, the
 design, the delay, the key and the clock; the parameter files hold the rest. ``blade loop``
 runs the same nodes without ``launch`` (``blade_bringup.processes``).
 """
@@ -145,7 +146,9 @@ def generate_launch_description() -> LaunchDescription:
                      "estimator": ParameterValue(PythonExpression(
                          ["'internal' if '", topology, "' == 'fused' else 'external'"]),
                          value_type=str),
-                     "expected_subscribers": subscribers(1)}],  # the plant
+                     "expected_subscribers": subscribers(1),  # the plant
+                     # the recorder, for the dither topic (when lqr.yaml turns the dither on)
+                     "expected_dither_subscribers": ParameterValue(recorders, value_type=int)}],
     )
     # The end: the plant has run its duration (or failed). As `blade loop` does, the recorder
     # stops first, while the other nodes still answer its parameter queries.

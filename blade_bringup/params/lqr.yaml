@@ -16,3 +16,7 @@ lqr:
     monitor_window: 100           # stability monitor: steps per window
     monitor_ratio: 6.0            # trip above this multiple of the reference energy
     monitor_hold: 3               # consecutive windows over the ratio that trip it
+    dither_amplitude: 0.0         # V RMS per actuator added to the commands (0: off)
+    dither_f_lo: 0.0              # Hz, dither band start
+    dither_f_hi: 0.0              # Hz, dither band end (0: Nyquist)
+    dither_seed: 0                # seed of the dither's random phases

@@ -8,8 +8,9 @@ blade_recorder:
     output: loop                  # the bag folder (loop/metadata.yaml + loop/loop_0.mcap; NAME.mcap: one file)
     overwrite: false              # replace an existing output file
     # every topic of the loop but modal_estimate (a function of what is recorded, as
-    # `blade loop --record` does)
-    topics: [sensor_voltages, disturbance, actuator_command, plant_state, /diagnostics, /clock]
+    # `blade loop --record` does); dither has messages only when the LQR's dither is on
+    topics: [sensor_voltages, disturbance, actuator_command, dither, plant_state, /diagnostics,
+             /clock]
     compression: zstd             # none | zstd | lz4
     chunk_size: 786432            # uncompressed bytes that close a chunk
     flush_period: 0.25            # s; a SIGKILL loses at most this much of the recording

@@ -91,7 +91,8 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
                                 "on_time_fraction", "realtime_factor", "loop_wall_s",
                                 "bringup_wall_s", "command_wall_s", "latency_us",
                                 "rms_node6", "predicted_rms_node6", "counters", "verdict",
-                                "reasons"}
+                                "reasons", "dither"}
+        assert summary["dither"] is None  # off by default
         assert summary["requested_steps"] == steps
         assert set(summary["latency_us"]) == {"p50", "p99", "p99.9", "max"}
         for key in ("rms_node6", "predicted_rms_node6"):

@@ -260,7 +260,8 @@ def _processes(count: int) -> Iterator[list[Any]]:
 def observed(design_file: Path, tmp_path_factory: pytest.TempPathFactory
              ) -> dict[str, dict[tuple[str, str], Perms]]:
     """Topology -> (enclave, node) -> the endpoints the real nodes create: the plant with
-    its composed recorder, the estimator, the LQR (estimator:=external | internal), the
+    its composed recorder, the estimator, the LQR (estimator:=external | internal; its
+    dither on, so that it has its ``dither`` publisher), the
     recorder process, and the recorder's parameter-snapshot clients.
 
     One node set at a time: the graph is asked by node name, and the LQR (or the recorder)
@@ -291,8 +292,8 @@ def observed(design_file: Path, tmp_path_factory: pytest.TempPathFactory
             with _processes(3) as (c_plant, c_est, c_lqr):
                 plant = BladeSimNode(c_plant, parameter_overrides=params(
                     record_output=str(tmp / f"composed-{topology}.mcap")))
-                lqr = LqrNode(c_lqr, parameter_overrides=params(
-                    estimator="internal" if internal else "external"))
+                lqr = LqrNode(c_lqr, parameter_overrides=params(  # the dither on: its topic
+                    estimator="internal" if internal else "external", dither_amplitude=1.0))
                 seen = out[topology]
                 seen[("/blade_sim", "blade_sim")] = _graph_perms(plant)
                 seen[("/lqr", "lqr")] = _graph_perms(lqr)

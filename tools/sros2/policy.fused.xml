@@ -37,6 +37,7 @@
           </topics>
           <topics subscribe="ALLOW">
             <topic>modal_estimate</topic>
+            <topic>dither</topic>
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>
@@ -64,6 +65,7 @@
           <topics publish="ALLOW">
             <topic>actuator_command</topic>
             <topic>modal_estimate</topic>
+            <topic>dither</topic>
             <topic>/diagnostics</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>
@@ -97,6 +99,7 @@
             <topic>disturbance</topic>
             <topic>modal_estimate</topic>
             <topic>actuator_command</topic>
+            <topic>dither</topic>
             <topic>plant_state</topic>
             <topic>/diagnostics</topic>
             <topic>/clock</topic>

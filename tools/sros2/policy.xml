@@ -37,6 +37,7 @@
           </topics>
           <topics subscribe="ALLOW">
             <topic>modal_estimate</topic>
+            <topic>dither</topic>
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>
@@ -90,6 +91,7 @@
         <profile ns="/" node="lqr">
           <topics publish="ALLOW">
             <topic>actuator_command</topic>
+            <topic>dither</topic>
             <topic>/diagnostics</topic>
             <topic>modal_estimate</topic>
             <topic>/rosout</topic>
@@ -125,6 +127,7 @@
             <topic>disturbance</topic>
             <topic>modal_estimate</topic>
             <topic>actuator_command</topic>
+            <topic>dither</topic>
             <topic>plant_state</topic>
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
