@@ -1,29 +1,34 @@
 """Monte-Carlo bench of the modal identification: bias, RMS error and ±2σ coverage per mode.
 
 For ``--seeds`` seeds (default 20, seeds 1000 + k, disjoint from the held-out acceptance
-seeds 101, 202, 303) the direct-call loop (:func:`blade_model.closed_loop.run_direct`, ATR,
+seeds 707, 808, 909) the direct-call loop (:func:`blade_model.closed_loop.run_direct`, ATR,
 linear plant, ζs = 0.008 design, the analysis tests' noise: white w 0.01 on f2, f3, m1,
 10 V/s command noise, 1 mV sensor noise) runs ``--duration`` seconds closed loop (or open
-loop with ``--open-loop``). Each record is identified
+loop with ``--open-loop``) twice per seed: ambient (no dither), and with the dither
+``--dither`` (default ``350@8-320/0.4``, the acceptance test's; ``none`` skips it) added
+to the commands as the LQR node adds it. The records are identified
 
-- **output-only** from the sensor voltages alone (reference-based SSI-COV per band with the
-  delete-one-segment jackknife, :func:`blade_analysis.identify.identify_output_only`), and
-- unless ``--no-io``: **IO, disturbance-based simulation check** (CVA w → us with the simulated
-  disturbance w, which no rig measures; :func:`blade_analysis.identify.identify_io`),
+- **dither** (the dithered record): IO from the recorded dither to the sensors, per band
+  with the jackknife (:func:`blade_analysis.identify.identify_dither`);
+- **output-only** (the ambient record) from the sensor voltages alone (reference-based
+  SSI-COV per band with the delete-one-segment jackknife,
+  :func:`blade_analysis.identify.identify_output_only`);
+- unless ``--no-io``: the **disturbance-based simulation check** on the ambient record (CVA
+  w → us with the simulated disturbance w, which no rig measures;
+  :func:`blade_analysis.identify.identify_io`);
 
-the modes are labelled by MAC against the predicted shapes (as the report does), and each
-design mode is compared with its truth: the closed-loop pole of the compensator around the
-full-order plant nearest the design's closed-loop pole (open loop: the plant mode at ζs).
+the modes are paired with the poles of the loop that ran by frequency and MAC (S2MAC for
+close modes) as the report pairs them (:func:`blade_analysis.predict.pair_modes`), and each
+design mode is compared with its truth, that loop's physical pole
+(:func:`blade_analysis.predict.ran_loop`; open loop: the plant mode at ζs).
 
 Printed per mode and method: found (seeds), bias and RMS of Δf/f and Δζ/ζ (%), median
 σ_ζ/ζ (%), and coverage: the fraction of the found seeds whose ±2σ interval contains the
-true f resp. ζ. Then medians over the modes.
+true f resp. ζ; then medians over the modes; then the dither's effect on the loads: median
+over the seeds of the node-6 RMS of F and M, ambient and dithered, and their ratio.
 
-    python bench/bench_identification_mc.py [--seeds 20] [--duration 60] [--open-loop] [--no-io]
-
-Timing on the shared 2-core machine (one BLAS thread, another job running on the other
-core): the default run (20 seeds × 60 s, closed loop, with IO) took 7.5 min — simulation
-188 s, output-only 83 s, IO 177 s; ``--open-loop`` about the same.
+    python bench/bench_identification_mc.py [--seeds 20] [--duration 60] [--open-loop]
+        [--dither 350@8-320/0.4|none] [--no-io]
 """
 
 from __future__ import annotations
@@ -33,42 +38,42 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
 
-from blade_analysis.identify import Identification, identify_io, identify_output_only
-from blade_analysis.predict import Predictions, predictions
-from blade_analysis.stabilization import IdentifiedMode, label_modes
+from blade_analysis.identify import (
+    Identification,
+    identify_dither,
+    identify_io,
+    identify_output_only,
+)
+from blade_analysis.predict import RanLoop, pair_modes, predictions, ran_loop
+from blade_analysis.stabilization import IdentifiedMode
 from blade_model.blade import load_blade
 from blade_model.closed_loop import NoiseSpec, run_direct
 from blade_model.control import Design, DesignParameters, design
+from blade_model.dither import DitherSpec, parse_dither
 from blade_model.plant import Plant, build_plant
 
 #: The analysis tests' disturbance (tests/analysis/conftest.py NOISE).
 NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
 
 
-def truth(pred: Predictions, open_loop: bool) -> dict[str, tuple[float, float]]:
-    """True (f Hz, ζ) of each design mode of a run (module docstring)."""
-    out = {}
-    for c in pred.closed_classes:
-        if open_loop:
-            out[c] = (pred.open_of(c)[0], pred.structural_damping)
-            continue
-        cl = pred.closed_of(c)
-        assert cl is not None
-        near = pred.full_closed_near(cl[0], 0.01)
-        out[c] = near if near is not None else cl
-    return out
+def truth(loop: RanLoop, classes: tuple[str, ...]) -> dict[str, tuple[float, float]]:
+    """True (f Hz, ζ) of each design mode of a run: the physical pole of the loop that ran."""
+    return {c: (loop.physical[c].frequency_hz, loop.physical[c].damping_ratio)
+            for c in classes}
 
 
-def labelled(res: Identification, pred: Predictions) -> dict[str, IdentifiedMode]:
-    """The identified modes by class (MAC labelling as in the report)."""
-    ms = label_modes(res.modes, pred.open_frequency_hz, pred.shapes, pred.classes,
-                     exclude=[pred.alias_near(m.frequency_hz, m.damping_ratio) is not None
-                              for m in res.modes])
-    return {m.label: m for m in ms if m.label is not None}
+def labelled(res: Identification, loop: RanLoop) -> dict[str, IdentifiedMode]:
+    """The identified modes by class (paired with the loop's poles as the report pairs)."""
+    ms = res.modes
+    pr = pair_modes([m.frequency_hz for m in ms], [m.damping_ratio for m in ms],
+                    [m.shape for m in ms], loop)
+    return {loop.poles[pi].mode: m for m, pi in zip(ms, pr.pole_of, strict=True)
+            if pi is not None and loop.poles[pi].kind == "physical"}
 
 
 def errors(found: dict[str, IdentifiedMode], tr: dict[str, tuple[float, float]]
@@ -113,39 +118,69 @@ def table(name: str, rows: dict[str, list[tuple[float, ...]]], classes: tuple[st
           f"{found}/{n * len(classes)} (mode, seed) pairs" if med[0] else "nothing found")
 
 
-def run(plant: Plant, des: Design, pred: Predictions, seeds: list[int], duration: float,
-        open_loop: bool, io: bool) -> None:
+def run(plant: Plant, des: Design, seeds: list[int], duration: float, open_loop: bool,
+        io: bool, dither: DitherSpec | None) -> None:
     """Simulate, identify and tabulate (module docstring)."""
-    tr = truth(pred, open_loop)
-    rows: dict[str, dict[str, list[tuple[float, ...]]]] = {"oo": {}, "io": {}}
-    t_sim = t_oo = t_io = 0.0
+    classes = predictions(plant, des).closed_classes
+    loop = ran_loop(plant, None if open_loop else des, "linear",
+                    des.params.structural_damping, des.params.dt, des.params.modes,
+                    des.filter)
+    tr = truth(loop, classes)
+    rows: dict[str, dict[str, list[tuple[float, ...]]]] = {"dither": {}, "oo": {}, "io": {}}
+    loads: dict[str, list[np.ndarray]] = {"ambient": [], "dithered": []}
+    t = {"simulation": 0.0, "dither": 0.0, "output-only": 0.0, "IO check": 0.0}
+    steps = round(duration / des.params.dt)
     for k, seed in enumerate(seeds):
         t0 = time.perf_counter()
-        res = run_direct(plant, des, round(duration / des.params.dt), seed,
-                         open_loop=open_loop, noise=NOISE)
+        res = run_direct(plant, des, steps, seed, open_loop=open_loop, noise=NOISE)
         t1 = time.perf_counter()
-        oo = identify_output_only(res.us, des.params.dt)
+        per = {"oo": errors(labelled(identify_output_only(res.us, des.params.dt), loop), tr)}
         t2 = time.perf_counter()
-        t_sim, t_oo = t_sim + t1 - t0, t_oo + t2 - t1
-        per = {"oo": errors(labelled(oo, pred), tr)}
+        t["simulation"] += t1 - t0
+        t["output-only"] += t2 - t1
+        rms = res.rms_node()
+        loads["ambient"].append(np.concatenate([rms["F"], rms["M"]]))
         if io:
-            per["io"] = errors(labelled(identify_io(res.us, res.w, des.params.dt), pred), tr)
-            t_io += time.perf_counter() - t2
+            per["io"] = errors(labelled(identify_io(res.us, res.w, des.params.dt), loop), tr)
+            t["IO check"] += time.perf_counter() - t2
+        if dither is not None:
+            t3 = time.perf_counter()
+            dr = run_direct(plant, des, steps, seed, open_loop=open_loop, noise=NOISE,
+                            dither=dataclasses.replace(dither, seed=seed))
+            t4 = time.perf_counter()
+            assert dr.dither is not None
+            per["dither"] = errors(labelled(identify_dither(dr.us, dr.dither,
+                                                            des.params.dt), loop), tr)
+            t["simulation"] += t4 - t3
+            t["dither"] += time.perf_counter() - t4
+            rms = dr.rms_node()
+            loads["dithered"].append(np.concatenate([rms["F"], rms["M"]]))
+            if dr.clamp_count:
+                print(f"seed {seed}: the dithered run clamped {dr.clamp_count} channel-steps")
         for meth, e in per.items():
             for c, v in e.items():
                 rows[meth].setdefault(c, []).append(v)
-        print(f"seed {seed} ({k + 1}/{len(seeds)}): output-only found {len(per['oo'])} of "
-              f"{len(tr)} design modes" + (f", IO {len(per['io'])}" if io else ""), flush=True)
-    loop = "open loop (ζ = ζs)" if open_loop else "closed loop"
-    print(f"\n{len(seeds)} seeds × {duration:g} s, {loop}; truth: "
+        print(f"seed {seed} ({k + 1}/{len(seeds)}): found "
+              + ", ".join(f"{m} {len(e)}" for m, e in per.items()) + f" of {len(tr)}",
+              flush=True)
+    name = "open loop (ζ = ζs)" if open_loop else "closed loop"
+    print(f"\n{len(seeds)} seeds × {duration:g} s, {name}; truth (the loop that ran): "
           + ", ".join(f"{c} {f:.2f} Hz ζ {z:.4f}" for c, (f, z) in tr.items()))
-    table("output-only (sensor voltages only): SSI-COV with references, jackknife σ",
-          rows["oo"], pred.closed_classes, len(seeds))
+    if dither is not None:
+        table(f"dither (IO from the recorded dither, {dither.describe()}; jackknife σ)",
+              rows["dither"], classes, len(seeds))
+    table("output-only (ambient, sensor voltages only): SSI-COV with references, "
+          "jackknife σ", rows["oo"], classes, len(seeds))
     if io:
-        table("IO, disturbance-based simulation check (w → us, CVA, segment σ)", rows["io"],
-              pred.closed_classes, len(seeds))
-    print(f"\ntime: simulation {t_sim:.0f} s, output-only {t_oo:.0f} s"
-          + (f", IO {t_io:.0f} s" if io else ""))
+        table("IO, disturbance-based simulation check (ambient, w → us, CVA, segment σ)",
+              rows["io"], classes, len(seeds))
+    if dither is not None:
+        amb, dit = np.median(loads["ambient"], axis=0), np.median(loads["dithered"], axis=0)
+        print("\nthe dither's effect on the loads, node 6 RMS (median over seeds), ambient → "
+              "dithered (ratio):")
+        for i, q in enumerate(("F1", "F2", "F3", "M1", "M2", "M3")):
+            print(f"  {q}: {amb[i]:.4g} → {dit[i]:.4g} ({dit[i] / amb[i]:.1f}×)")
+    print("\ntime: " + ", ".join(f"{k} {v:.0f} s" for k, v in t.items() if v))
 
 
 def main() -> None:
@@ -157,14 +192,16 @@ def main() -> None:
     ap.add_argument("--open-loop", action="store_true", help="open loop instead of closed")
     ap.add_argument("--no-io", dest="io", action="store_false",
                     help="skip the disturbance-based IO check")
+    ap.add_argument("--dither", default="350@8-320/0.4",
+                    help="dither AMP@LO-HI/TILT of the dithered runs, or none")
     args = ap.parse_args()
     t0 = time.perf_counter()
     plant = build_plant(load_blade("atr"))
     des = design(plant, DesignParameters(structural_damping=0.008))
-    pred = predictions(plant, des)
-    print(f"design and predictions: {time.perf_counter() - t0:.1f} s")
-    run(plant, des, pred, list(range(args.first_seed, args.first_seed + args.seeds)),
-        args.duration, args.open_loop, args.io)
+    print(f"design: {time.perf_counter() - t0:.1f} s")
+    dither = None if args.dither == "none" else parse_dither(args.dither)
+    run(plant, des, list(range(args.first_seed, args.first_seed + args.seeds)),
+        args.duration, args.open_loop, args.io, dither)
 
 
 if __name__ == "__main__":

@@ -6,13 +6,14 @@ consistent in closed loop: the dither is independent of the plant's noise and di
 while the controller's own commands are not (the feedback correlates them with the noise).
 See :func:`blade_analysis.identify.identify_dither`.
 
-The dither of one actuator channel is a **random-phase multisine** (Schoukens, Pintelon &
-Rolain, *Mastering System Identification in 100 Exercises*, 2012, §2): period P samples,
-equal amplitudes on every DFT line f_j = j / (P dt) in the band, independent uniform phases
-per line and channel, scaled to the RMS voltage ``amplitude``. Over one period its spectrum
-is exactly flat in the band and zero outside (full band: its periodic autocorrelation is an
-exact impulse, i.e. periodic white noise); the channels are independent. The value at step k
-is that of sample ``k mod P`` of a table computed once, so a command costs one row lookup.
+The dither of one actuator channel is a **multisine** (Schoukens, Pintelon & Rolain,
+*Mastering System Identification in 100 Exercises*, 2012, §2): period P samples, an amplitude
+on every DFT line f_j = j / (P dt) in the band — equal (``tilt`` 0) or falling as
+(f_j / f_lo)^−tilt, which moves power to the low modes that the actuators excite least —
+random phases per line and channel refined to a low crest factor (:func:`_low_crest`), scaled
+to the RMS voltage ``amplitude``. Over one period its spectrum is exactly the one asked for
+in the band and zero outside; the channels' phases are independent. The value at step k is
+that of sample ``k mod P`` of a table computed once, so a command costs one row lookup.
 
 The dither is a *voltage* d_k added to the actuators: the controller commands the rate
 ``(d_k − d_{k−1}) / dt`` on top of its own, so the voltage it adds is d_k exactly (the plant's
@@ -45,6 +46,7 @@ class DitherSpec:
         f_lo, f_hi: band of the multisine (Hz); f_hi = 0: up to the Nyquist frequency.
         seed: seed of the random phases (a run's dither is reproducible from its spec).
         channels: 0-based actuator channels that are dithered (None: all).
+        tilt: the line amplitudes fall as (f / f_lo)^−tilt (0: flat; 0.5: power per Hz ∝ 1/f).
     """
 
     amplitude: float = 0.0
@@ -52,6 +54,7 @@ class DitherSpec:
     f_hi: float = 0.0
     seed: int = 0
     channels: tuple[int, ...] | None = None
+    tilt: float = 0.0
 
     @property
     def on(self) -> bool:
@@ -65,16 +68,20 @@ class DitherSpec:
         hi = "Nyquist" if self.f_hi <= 0 else f"{self.f_hi:g} Hz"
         ch = "all channels" if self.channels is None else \
             f"channels {','.join(str(c) for c in self.channels)}"
-        return f"multisine {self.amplitude:g} V RMS, {self.f_lo:g} Hz-{hi}, seed {self.seed}, {ch}"
+        tilt = f", tilt {self.tilt:g}" if self.tilt else ""
+        return (f"multisine {self.amplitude:g} V RMS, {self.f_lo:g} Hz-{hi}{tilt}, "
+                f"seed {self.seed}, {ch}")
 
 
 def parse_dither(text: str) -> DitherSpec:
-    """``AMP`` or ``AMP@LO-HI`` (V RMS, Hz): the command-line form of a :class:`DitherSpec`.
+    """``AMP``, ``AMP@LO-HI`` or ``AMP@LO-HI/TILT`` (V RMS, Hz, exponent): the command-line
+    form of a :class:`DitherSpec`, e.g. ``350@8-320/0.4``.
 
     Raises:
         ValueError: naming what was expected.
     """
     amp_s, _, band = text.partition("@")
+    band, slash, tilt_s = band.partition("/")
     try:
         amp = float(amp_s)
         lo, hi = (0.0, 0.0)
@@ -83,10 +90,12 @@ def parse_dither(text: str) -> DitherSpec:
             if not sep:
                 raise ValueError
             lo, hi = float(lo_s), float(hi_s)
+        tilt = float(tilt_s) if slash else 0.0
     except ValueError:
-        msg = f"dither {text!r}: expected AMP or AMP@LO-HI (V RMS, Hz), e.g. 50@10-300"
+        msg = (f"dither {text!r}: expected AMP, AMP@LO-HI or AMP@LO-HI/TILT (V RMS, Hz, "
+               "exponent), e.g. 350@8-320/0.4")
         raise ValueError(msg) from None
-    spec = DitherSpec(amp, lo, hi)
+    spec = DitherSpec(amp, lo, hi, tilt=tilt)
     check(spec)
     return spec
 
@@ -100,6 +109,9 @@ def check(spec: DitherSpec, dt: float | None = None, n_act: int | None = None) -
             or spec.f_hi < 0 or (spec.f_hi > 0 and spec.f_hi <= spec.f_lo):
         msg = (f"dither band {spec.f_lo:g}-{spec.f_hi:g} Hz: expected 0 <= f_lo < f_hi "
                "(f_hi 0: up to Nyquist)")
+        raise ValueError(msg)
+    if not (math.isfinite(spec.tilt) and 0 <= spec.tilt <= 2):
+        msg = f"dither tilt {spec.tilt!r}: expected an exponent in 0..2"
         raise ValueError(msg)
     if dt is not None and spec.f_lo >= 0.5 / dt:
         msg = f"dither band starts at {spec.f_lo:g} Hz, above the Nyquist {0.5 / dt:g} Hz"
@@ -153,7 +165,8 @@ class Dither:
                        f"{self.period}-sample period")
                 raise ValueError(msg)
             rng = np.random.default_rng(spec.seed)
-            mag = lines[:, None].astype(float)
+            mag = np.zeros((f.size, 1))
+            mag[lines, 0] = (f[lines] / f[lines][0]) ** (-spec.tilt)
             phases = rng.uniform(0.0, 2 * np.pi, (f.size, len(chans)))
             sig = _low_crest(mag * np.exp(1j * phases), self.period)
             sig *= spec.amplitude / np.sqrt(np.mean(sig**2, axis=0))

@@ -2,9 +2,12 @@
 within 10 % input–output and 20 % output-only), the calibration of the output-only
 jackknife (±2σ coverage in a small Monte-Carlo), the numerical pieces, and (slow) the
 issue's acceptance 2 on the ATR loop: 60 s closed- and open-loop records of three held-out
-seeds identified from the sensor voltages alone."""
+seeds identified from measurable signals — the recorded dither and the sensor voltages
+(met), and the sensor voltages alone from ambient records (not met: strict xfail)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -13,15 +16,20 @@ from numpy.lib.stride_tricks import sliding_window_view
 from blade_analysis.errors import AnalysisError
 from blade_analysis.identify import (
     DEFAULT_BANDS,
+    DITHER,
+    OUTPUT_ONLY,
     Settings,
     band_plan,
+    identify_dither,
     identify_io,
     identify_output_only,
 )
-from blade_analysis.predict import predictions
+from blade_analysis.predict import LoopPole, RanLoop, pair_modes, predictions, ran_loop
 from blade_analysis.stabilization import (
     STABLE,
     IdentifiedMode,
+    StabilityCriteria,
+    _merge_duplicates,
     label_modes,
     mac,
     select_modes,
@@ -40,6 +48,7 @@ from blade_analysis.subspace import (
 from blade_analysis.synthetic import modal_truth, simulate
 from blade_model.closed_loop import run_direct
 from blade_model.control import Design
+from blade_model.dither import Dither, DitherSpec
 from blade_model.plant import Plant
 
 from .conftest import NOISE
@@ -251,67 +260,169 @@ def test_output_only_jackknife_covers_the_truth() -> None:
     assert np.mean(cov_z) >= 0.8, f"ζ coverage {np.mean(cov_z):.2f}"
 
 
-# --- acceptance 2 (slow): ATR loop, 60 s, held-out seeds, sensor voltages only ----------
+# --- the dither method and the pairing of close modes -----------------------------------
 
-#: Seeds not used in development (development: 1, 2 and the bench's 1000-1019).
-HELD_OUT = (101, 202, 303)
+def test_dither_identifies_the_closed_loop_consistently() -> None:
+    """A synthetic closed loop u = −G y + d (the feedback correlates the commands with the
+    process and output noise): IO from the dither d to y finds the closed-loop poles
+    eig(A − B G C) within 0.5 % in f and 10 % in ζ, and their ±2σ jackknife intervals
+    cover them; the noise reaches y through the loop only."""
+    truth = modal_truth((15.0, 40.0), (0.02, 0.01), n_out=6, n_in=3, dt=1e-3, seed=5)
+    gain = 10.0 * np.random.default_rng(1).normal(size=(3, 6))
+    rng = np.random.default_rng(8)
+    acl = truth.A - truth.B @ gain @ truth.C
+    lam = np.linalg.eigvals(acl)
+    assert np.max(np.abs(lam)) < 1.0
+    s_cl = np.log(lam[lam.imag > 0]) / truth.dt
+    s_cl = s_cl[np.argsort(np.abs(s_cl))]
+    f_cl, z_cl = np.abs(s_cl) / (2 * np.pi), -s_cl.real / np.abs(s_cl)
+    assert np.all(np.abs(z_cl / np.array([0.02, 0.01]) - 1) > 0.1)  # the loop moved them
+    n = 60_000
+    d = Dither(DitherSpec(1.0, seed=1), 3, truth.dt).voltages(n)
+    e, v = rng.normal(size=(n, 3)), rng.normal(size=(n, 6))
+    x = np.zeros(truth.A.shape[0])
+    y = np.zeros((n, 6))
+    for k in range(n):
+        y[k] = truth.C @ x + 0.05 * v[k]
+        u = -gain @ y[k] + d[k]
+        x = truth.A @ x + truth.B @ (u + 0.5 * e[k])
+    res = identify_dither(y, d, truth.dt, Settings(ssi_bands=((5.0, 60.0),), dither_horizons=(14,),
+                                                   max_order=40))
+    f_id = np.array([m.frequency_hz for m in res.modes])
+    for f, z in zip(f_cl, z_cl, strict=True):
+        m = res.modes[int(np.argmin(np.abs(f_id - f)))]
+        assert m.frequency_hz == pytest.approx(f, rel=0.005)
+        assert m.damping_ratio == pytest.approx(z, rel=0.10)
+        assert abs(m.damping_ratio - z) <= 2 * m.damping_ratio_std
+    with pytest.raises(AnalysisError, match="dither is zero"):
+        identify_dither(y, np.zeros_like(d), truth.dt)
 
 
-def _acceptance(plant: Plant, des: Design, open_loop: bool) -> list[str]:
-    """Identify 60 s records of the held-out seeds output-only; return the failures of the
-    issue's acceptance 2 (every design mode, |Δf| ≤ 0.5 %, |Δζ| ≤ 10 % (bf1 15 %; open
-    loop 15 %), ±2σ contains the truth in ≥ 80 % of the (mode, seed) pairs) and print the
-    per-mode numbers."""
-    pred = predictions(plant, des)
+def _pole(mode: str, f: float, z: float, shape: np.ndarray) -> LoopPole:
+    return LoopPole("physical", mode, f, z, (shape / np.linalg.norm(shape)).astype(complex), 1.0)
+
+
+def test_close_modes_pair_by_their_subspace() -> None:
+    """bf1 and bc1 of the open-loop ATR lie 0.5 % apart with orthogonal shapes; an
+    identified pair whose first shape is mixed (MAC 0.2 with bf1) pairs by the S2MAC with
+    the pair's subspace and then by frequency; the same mixed shape on an isolated mode
+    stays unpaired (plain MAC)."""
+    a = np.array([1.0, 1.0, -1.0, -1.0, 0.0])
+    b = np.array([-1.0, 1.0, -1.0, 1.0, 0.0])
+    c = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
+    poles = (_pole("bf1", 12.09, 0.008, a), _pole("bc1", 12.15, 0.008, b),
+             _pole("bf2", 32.0, 0.008, c))
+    loop = RanLoop("linear", 0.008, True, 1e-3, 6, poles, {p.mode: p for p in poles})
+    mixed = (a + 2 * b) / np.linalg.norm(a + 2 * b)
+    pr = pair_modes([12.094, 12.152], [0.0082, 0.0079], [mixed, b / 2], loop)
+    assert [loop.poles[i].mode for i in pr.pole_of if i is not None] == ["bf1", "bc1"]
+    assert pr.mac_of[0] == pytest.approx(0.2)
+    alone = (c + 2 * b) / np.linalg.norm(c + 2 * b)
+    assert pair_modes([32.01], [0.008], [alone], loop).pole_of == [None]
+
+
+def test_two_clusters_at_the_same_orders_are_two_modes() -> None:
+    """Close modes with alike identified shapes at the same orders stay two modes; a mode
+    split by a gap in its stable run (disjoint orders) is merged."""
+    sh = np.array([1.0, 0.1, 0.0], dtype=complex)
+    m1 = IdentifiedMode(12.10, 0.009, sh, 20, tuple(range(40, 120, 4)), DITHER)
+    m2 = IdentifiedMode(12.16, 0.008, sh, 22, tuple(range(36, 124, 4)), DITHER)
+    assert len(_merge_duplicates([m1, m2], StabilityCriteria())) == 2
+    m3 = dataclasses.replace(m2, orders=tuple(range(124, 160, 4)), n_stable=9)
+    assert _merge_duplicates([m1, m3], StabilityCriteria()) == [m1]
+
+
+# --- acceptance 2 (slow): ATR loop, 60 s, held-out seeds, measurable signals only -------
+
+#: Seeds not used in development. Development: 1, 2, 11-16 and the bench's 1000-1019; also
+#: 101, 202, 303 (the held-out seeds of the output-only method until the dither method was
+#: tuned on them) and 404, 505, 606 (held out for a flat 300 V dither, which missed the
+#: closed loop's bf1 bound in two of them: +19.4 %, −15.1 %; the tilt came after).
+HELD_OUT = (707, 808, 909)
+
+#: The dither of the acceptance runs: 350 V RMS per channel, 8-320 Hz (every design mode;
+#: the band's edges clear of bf1 and tors3), tilt 0.4 (more power to bf1, which the
+#: actuators excite least); peak |ua| about 1200 V in the closed loop, below the 1500 V
+#: limit (the run asserts no clamp).
+ACCEPTANCE_DITHER = DitherSpec(350.0, 8.0, 320.0, tilt=0.4)
+
+
+def _acceptance(plant: Plant, des: Design, open_loop: bool, method: str) -> list[str]:
+    """Identify 60 s records of the held-out seeds from measurable signals only — ``dither``:
+    the recorded dither and the sensors (:func:`identify_dither`), ``output-only``: the
+    sensors alone — pair them with the loop that ran as the report does (frequency and MAC,
+    S2MAC for close modes) and return the failures of the issue's acceptance 2: every design
+    mode, |Δf| ≤ 0.5 %, |Δζ| ≤ 10 % of the loop's ζ (bf1 15 %; open loop 15 %), ±2σ contains
+    the truth (f and ζ) in ≥ 80 % of the (mode, seed) pairs. Prints the per-mode numbers."""
+    loop = ran_loop(plant, None if open_loop else des, "linear",
+                    des.params.structural_damping, des.params.dt, des.params.modes,
+                    des.filter)
+    classes = predictions(plant, des).closed_classes
     fails: list[str] = []
     covered: list[bool] = []
-    loop = "open" if open_loop else "closed"
+    name = "open" if open_loop else "closed"
     for seed in HELD_OUT:
-        res = run_direct(plant, des, 60_000, seed, open_loop=open_loop, noise=NOISE)
-        oo = identify_output_only(res.us, des.params.dt)
-        ms = label_modes(oo.modes, pred.open_frequency_hz, pred.shapes, pred.classes,
-                         exclude=[pred.alias_near(m.frequency_hz, m.damping_ratio) is not None
-                                  for m in oo.modes])
-        found = {m.label: m for m in ms if m.label is not None}
-        for c in pred.closed_classes:
-            if open_loop:
-                f, z = pred.open_of(c)[0], pred.structural_damping
-            else:
-                cl = pred.closed_of(c)
-                assert cl is not None
-                f, z = pred.full_closed_near(cl[0], 0.01) or cl
+        if method == DITHER:
+            spec = dataclasses.replace(ACCEPTANCE_DITHER, seed=seed)
+            res = run_direct(plant, des, 60_000, seed, open_loop=open_loop, noise=NOISE,
+                             dither=spec)
+            assert res.dither is not None
+            assert res.clamp_count == 0
+            idn = identify_dither(res.us, res.dither, des.params.dt)
+        else:
+            res = run_direct(plant, des, 60_000, seed, open_loop=open_loop, noise=NOISE)
+            idn = identify_output_only(res.us, des.params.dt)
+        ms = idn.modes
+        pr = pair_modes([m.frequency_hz for m in ms], [m.damping_ratio for m in ms],
+                        [m.shape for m in ms], loop)
+        found = {loop.poles[pi].mode: m for m, pi in zip(ms, pr.pole_of, strict=True)
+                 if pi is not None and loop.poles[pi].kind == "physical"}
+        for c in classes:
+            f, z = loop.physical[c].frequency_hz, loop.physical[c].damping_ratio
             m = found.get(c)
             if m is None:
-                fails.append(f"{loop} seed {seed} {c}: not identified")
-                print(f"{loop} {seed} {c:6s} missing (truth {f:.3f} Hz, ζ {z:.4f})")
+                fails.append(f"{name} seed {seed} {c}: not identified")
+                print(f"{name} {seed} {c:6s} missing (truth {f:.3f} Hz, ζ {z:.4f})")
                 covered.append(False)
                 continue
             ef, ez = m.frequency_hz / f - 1, m.damping_ratio / z - 1
             ok = (abs(m.frequency_hz - f) <= 2 * m.frequency_std_hz
                   and abs(m.damping_ratio - z) <= 2 * m.damping_ratio_std)
             covered.append(ok)
-            print(f"{loop} {seed} {c:6s} f {m.frequency_hz:8.3f} ({100 * ef:+.2f} %) ζ "
+            print(f"{name} {seed} {c:6s} f {m.frequency_hz:8.3f} ({100 * ef:+.2f} %) ζ "
                   f"{m.damping_ratio:.4f} vs {z:.4f} ({100 * ez:+.1f} %, σ "
                   f"{m.damping_ratio_std:.4f}) ±2σ covers: {ok}")
             z_tol = 0.15 if open_loop or c == "bf1" else 0.10
             if abs(ef) > 0.005:
-                fails.append(f"{loop} seed {seed} {c}: Δf {100 * ef:+.2f} %")
+                fails.append(f"{name} seed {seed} {c}: Δf {100 * ef:+.2f} %")
             if abs(ez) > z_tol:
-                fails.append(f"{loop} seed {seed} {c}: Δζ {100 * ez:+.1f} %")
+                fails.append(f"{name} seed {seed} {c}: Δζ {100 * ez:+.1f} %")
     cov = float(np.mean(covered))
-    print(f"{loop}: ±2σ covers the truth in {cov:.2f} of the (mode, seed) pairs")
+    print(f"{name} ({method}): ±2σ covers the truth in {cov:.2f} of the (mode, seed) pairs")
     if cov < 0.8:
-        fails.append(f"{loop}: coverage {cov:.2f} < 0.8")
+        fails.append(f"{name}: coverage {cov:.2f} < 0.8")
     return fails
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 16 acceptance 2 is not met yet (closed loop: "
-                   "bf1, bf2, bf3, bf5, ext1 not found; open loop: bf1, ext1): the bar stays "
-                   "here, and this marker goes when the test passes")
+@pytest.mark.parametrize("open_loop", [False, True], ids=["closed", "open"])
+def test_acceptance_2_dither_atr_60s(atr_plant: Plant, atr_design: Design,
+                                     open_loop: bool) -> None:
+    """Acceptance 2 of the issue from measurable signals: the recorded dither
+    (:data:`ACCEPTANCE_DITHER`, added by the controller as the LQR node adds it) and the
+    sensor voltages; no disturbance, no plant state."""
+    fails = _acceptance(atr_plant, atr_design, open_loop, DITHER)
+    assert not fails, f"{len(fails)} failures:\n" + "\n".join(fails)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 16 item 2's goal is not met: from a 60 s "
+                   "ambient record (no dither) the sensors alone do not give every design "
+                   "mode within the bounds; the bar stays here, and this marker goes when "
+                   "the test passes")
 @pytest.mark.parametrize("open_loop", [False, True], ids=["closed", "open"])
 def test_acceptance_2_output_only_atr_60s(atr_plant: Plant, atr_design: Design,
                                           open_loop: bool) -> None:
-    """Acceptance 2 of the issue, output-only from the sensor voltages (no w, no state)."""
-    fails = _acceptance(atr_plant, atr_design, open_loop)
+    """The same bar for the output-only method from ambient records (the sensors alone)."""
+    fails = _acceptance(atr_plant, atr_design, open_loop, OUTPUT_ONLY)
     assert not fails, f"{len(fails)} failures:\n" + "\n".join(fails)
