@@ -64,6 +64,8 @@ class LoopConfig:
             requested) (None: no progress).
         dither: the dither the LQR node adds to its commands (`blade_model.dither`; default
             off), recorded on ``dither``; a closed loop only (ValueError with ``open_loop``).
+            The plant node gets the same ``dither_*`` parameters: its predicted RMS includes
+            the dither's part.
     """
 
     design_file: str
@@ -112,7 +114,8 @@ class LoopConfig:
             raise ValueError(msg)
 
     def dither_parameters(self) -> dict[str, Any]:
-        """The LQR node's dither parameters (`dither`; zero amplitude: off)."""
+        """The LQR node's dither parameters (`dither`; zero amplitude: off), also the plant
+        node's when on (for its prediction)."""
         d = self.dither
         return {"dither_amplitude": float(d.amplitude), "dither_f_lo": float(d.f_lo),
                 "dither_f_hi": float(d.f_hi), "dither_seed": int(d.seed)}
@@ -151,7 +154,9 @@ class LoopConfig:
                # other nodes' topics; otherwise every node holds its output until its own
                # subscribers matched, so a short settle suffices
                "start_delay": 1.0 if separate else 0.1,
-               **({"record_output": str(self.record)} if composed else {})}
+               **({"record_output": str(self.record)} if composed else {}),
+               # the LQR's dither, for the plant's prediction of the node RMS
+               **(self.dither_parameters() if self.dither.on else {})}
         out = {"blade_sim": {**sim, **self.sim}}
         if self.open_loop:
             return out

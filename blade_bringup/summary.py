@@ -41,8 +41,18 @@ class LoopSummary:
 
     def predicted(self) -> dict[str, list[float]] | None:
         """The linear prediction of this run's node RMS (closed loop, or open loop for an
-        open-loop run), as the plant node computed it; None if it has none."""
+        open-loop run), as the plant node computed it — with a dither the total, noise and
+        dither in quadrature; None if it has none."""
         pred = self.sim.get("predicted_rms") or {}
+        out: dict[str, list[float]] | None = pred.get(
+            "open" if self.sim["open_loop"] else "closed")
+        return out
+
+    def predicted_dither(self) -> dict[str, list[float]] | None:
+        """The dither's part of :meth:`predicted` (over the run from rest,
+        `blade_model.sampled_loop.dither_rms`); None without a dither, or when the plant node
+        was not given it."""
+        pred = self.sim.get("predicted_rms_dither") or {}
         out: dict[str, list[float]] | None = pred.get(
             "open" if self.sim["open_loop"] else "closed")
         return out
@@ -108,10 +118,12 @@ class LoopSummary:
         """The ``blade loop --json`` object: ``steps`` (and ``requested_steps``),
         ``deadline_misses``, ``on_time_fraction`` (realtime), ``latency_us`` {p50, p99,
         p99.9, max}, ``rms_node6`` {F, M, V, Omega} (measured), ``predicted_rms_node6`` (the
-        same, predicted by the linear analysis), ``counters`` (clamps, slew limits, safe-state
-        and watchdog and monitor trips, resynchronisations, rejections by node and reason),
-        ``verdict`` and its ``reasons``, ``dither`` (the LQR node's: description,
-        amplitude, f_lo, f_hi, seed, messages published; null when off)."""
+        same, predicted by the linear analysis: noise, and a dither, in quadrature),
+        ``predicted_rms_node6_dither`` (the dither's part of it; null without), ``counters``
+        (clamps, slew limits, safe-state and watchdog and monitor trips, resynchronisations,
+        rejections by node and reason), ``verdict`` and its ``reasons``, ``dither`` (the LQR
+        node's: description, amplitude, f_lo, f_hi, seed, messages published; null when
+        off)."""
         verdict, reasons = self.verdict()
         s, lqr = self.sim, self.lqr or {}
         counters = {
@@ -130,7 +142,8 @@ class LoopSummary:
                 "loop_wall_s": s.get("wall_time_s"), "bringup_wall_s": self.wall_time_s,
                 "command_wall_s": self.command_time_s,
                 "latency_us": s["latency_us"], "rms_node6": s["rms"],
-                "predicted_rms_node6": self.predicted(), "counters": counters,
+                "predicted_rms_node6": self.predicted(),
+                "predicted_rms_node6_dither": self.predicted_dither(), "counters": counters,
                 "verdict": verdict, "reasons": reasons, "dither": self.dither()}
 
     def dither(self) -> dict[str, Any] | None:
@@ -187,8 +200,10 @@ class LoopSummary:
                         for k, v in s["rms"].items())
         lines.append(f"RMS node {s['rms_node']}: {rms}")
         pred = self.predicted()
+        part = self.predicted_dither()
         if pred is not None:
-            lines.append(f"RMS node {s['rms_node']} predicted vs measured: " + "  ".join(
+            what = "predicted (noise + dither)" if part is not None else "predicted"
+            lines.append(f"RMS node {s['rms_node']} {what} vs measured: " + "  ".join(
                 f"|{k}| {_norm(pred[k]):.4g} / {_norm(s['rms'][k]):.4g} {units[k]}"
                 for k in units))
         st = s.get("stability")
@@ -199,8 +214,18 @@ class LoopSummary:
         dither = self.dither()
         if dither is not None:
             lines.append(f"dither: {dither['description']} added to the commands, "
-                         f"{dither['messages']} messages on dither (the predicted RMS "
-                         "leaves it out)")
+                         f"{dither['messages']} messages on dither"
+                         + ("" if part is not None else " (the predicted RMS leaves it out: "
+                            "the plant node was not given the dither_* parameters)"))
+        if pred is not None and part is not None:
+            assumed = s.get("predicted_dither")
+            other = ("" if dither is not None and assumed == dither["description"] else
+                     f"; the plant node assumed {assumed}, but the lqr added "
+                     + ("none" if dither is None else dither["description"]))
+            lines.append(f"dither's predicted share of the node {s['rms_node']} RMS (noise "
+                         "alone -> with the dither): " + ", ".join(
+                             f"{k} {_norm_without(pred[k], part[k]):.4g} -> "
+                             f"{_norm(pred[k]):.4g} {units[k]}" for k in ("F", "M")) + other)
         if self.lqr is not None:
             lines.append(f"stability monitor: {self.lqr.get('monitor_trips', 0)} trips, largest "
                          f"innovation-energy ratio {self.lqr.get('monitor_max_ratio', 0.0):.2f}")
@@ -217,3 +242,9 @@ def _us(x: float | None) -> str:
 
 def _norm(v: list[float]) -> float:
     return float(sum(x * x for x in v) ** 0.5)
+
+
+def _norm_without(total: list[float], part: list[float]) -> float:
+    """The norm of what is left of ``total`` without its independent ``part`` (the two add
+    in quadrature)."""
+    return math.sqrt(max(_norm(total) ** 2 - _norm(part) ** 2, 0.0))

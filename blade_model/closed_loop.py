@@ -518,6 +518,9 @@ class LoopResult:
     monitor_trip_step: int | None = None
     #: (steps, n_act) the dither voltage each command added (V; zeros without a dither)
     dither: FloatArray | None = None
+    #: channel-steps the controller's rate or voltage limit cut (a dither is then not
+    #: applied exactly)
+    command_limited: int = 0
 
     def rms_node(self, i: int = 0) -> dict[str, FloatArray]:
         """RMS over the run of the observed node's F, M, V, Ω perturbation (3-vectors)."""
@@ -598,4 +601,5 @@ def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: b
         sim.advance(rate, w)
         last = rate  # what the plant applied (the estimator predicts with it)
     return LoopResult(us_h, ua_h, rate_h, w_h, nodes_h, sim.clamp_count, mon.trip_step,
-                      dither_h if dth is not None else None)
+                      dither_h if dth is not None else None,
+                      ctl.rate_limited + ctl.voltage_limited)

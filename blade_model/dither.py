@@ -10,7 +10,8 @@ The dither of one actuator channel is a **multisine** (Schoukens, Pintelon & Rol
 *Mastering System Identification in 100 Exercises*, 2012, §2): period P samples, an amplitude
 on every DFT line f_j = j / (P dt) in the band — equal (``tilt`` 0) or falling as
 (f_j / f_lo)^−tilt, which moves power to the low modes that the actuators excite least —
-random phases per line and channel refined to a low crest factor (:func:`_low_crest`), scaled
+random phases per line and channel refined to a low crest factor of the voltage and of its
+rate (:func:`_low_crest`), scaled
 to the RMS voltage ``amplitude``. Over one period its spectrum is exactly the one asked for
 in the band and zero outside; the channels' phases are independent. The value at step k is
 that of sample ``k mod P`` of a table computed once, so a command costs one row lookup.
@@ -123,23 +124,35 @@ def check(spec: DitherSpec, dt: float | None = None, n_act: int | None = None) -
             raise ValueError(msg)
 
 
+#: Clip levels of the crest-factor reduction (:func:`_low_crest`), × RMS: rate, voltage.
+RATE_CLIP, VOLTAGE_CLIP = 2.0, 1.5
 #: Iterations of the crest-factor reduction (:func:`_low_crest`).
-CREST_ITERATIONS = 20
+CREST_ITERATIONS = 15
 
 
 def _low_crest(lines: NDArray[np.complex128], period: int) -> FloatArray:
-    """A multisine of the given line amplitudes with a low crest factor (peak / RMS): the
-    random phases refined by iterative clipping (Van der Ouderaa, Schoukens & Renneboog,
-    "Peak factor minimization using a time-frequency domain swapping algorithm", IEEE Trans.
-    Instrum. Meas. 37 (1988)): clip the signal at 1.5 × its RMS, keep the phases of its
-    spectrum and restore the amplitudes, repeat. The spectrum stays exactly the one asked
-    for; the crest factor falls from ~5 (random phases, 24 channels × 65536 samples) to ~1.7
-    (measured: 20 iterations, 1.4 s)."""
+    """A multisine of the given line amplitudes with a low crest factor (peak / RMS) of the
+    voltage *and* of its rate: the random phases refined by iterative clipping (Van der
+    Ouderaa, Schoukens & Renneboog, "Peak factor minimization using a time-frequency domain
+    swapping algorithm", IEEE Trans. Instrum. Meas. 37 (1988)) — clip the rate (the first
+    difference, the controller commands rates) at 2 × its RMS and the voltage at 1.5 × its
+    RMS, keep the phases of each clipped spectrum and restore the amplitudes, repeat. The
+    spectrum stays exactly the one asked for; with 24 channels × 65536 samples, 8–320 Hz,
+    tilt 0.4 the crest factors fall from ~5 (random phases) to 1.8 (voltage) and ~2.3 (rate)
+    in 15 iterations (measured: peak rate 0.62 MV/s at 350 V RMS, under the LQR's 1 MV/s
+    limit; 1.08 MV/s when only the voltage is clipped)."""
     mag = np.abs(lines)
+    on = mag > 0
+    diff = 1.0 - np.exp(-2j * np.pi * np.arange(lines.shape[0]) / period)[:, None]
     spec = lines
     for _ in range(CREST_ITERATIONS):
+        rate = np.fft.irfft(spec * diff, n=period, axis=0)
+        lim = RATE_CLIP * np.sqrt(np.mean(rate**2, axis=0))
+        back = np.fft.rfft(np.clip(rate, -lim, lim), axis=0)
+        back = np.divide(back, diff, out=np.zeros_like(back), where=on & (np.abs(diff) > 0))
+        spec = mag * np.exp(1j * np.angle(back))
         sig = np.fft.irfft(spec, n=period, axis=0)
-        lim = 1.5 * np.sqrt(np.mean(sig**2, axis=0))
+        lim = VOLTAGE_CLIP * np.sqrt(np.mean(sig**2, axis=0))
         clipped = np.fft.rfft(np.clip(sig, -lim, lim), axis=0)
         spec = mag * np.exp(1j * np.angle(clipped))
     out: FloatArray = np.fft.irfft(spec, n=period, axis=0)

@@ -14,14 +14,20 @@ voltage clamps (a loop that reaches them is not in its linear regime).
 Noise inputs of one period (standard deviations per sample, as the sim loop draws them,
 :class:`blade_model.closed_loop.NoiseSpec`): the disturbance w held over the period, the
 command noise added to the applied rate, the sensor (ADC) noise added to the sampled us.
+A dither (:mod:`blade_model.dither`), a known periodic input the controller adds to its
+command, gives its own, deterministic part of the node RMS (:func:`dither_rms`, exact in the
+frequency domain), independent of the noise's (:func:`combined_rms`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+import scipy.linalg
+import scipy.signal
 from numpy.typing import NDArray
 
 from .discrete import zoh
@@ -30,21 +36,27 @@ from .names import PLANT_KINDS
 from .sensorchain import AntiAliasFilter, with_filter
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterable, Iterator
 
     from .closed_loop import NoiseSpec
+    from .dither import Dither
     from .plant import Plant
 
 __all__ = [
     "GROWTH_TOLERANCE",
+    "LINE_TOLERANCE",
     "ClosedLoop",
     "Controller",
     "LoopStability",
     "PlantModel",
     "UnstableLoopError",
     "closed_loop",
+    "combined_rms",
+    "dither_rms",
+    "from_rest_rms",
     "loop_stability",
     "node_output_matrix",
+    "periodic_rms",
     "plant_model",
     "predicted_rms",
     "require_stable",
@@ -157,14 +169,19 @@ def node_output_matrix(plant: Plant, pm: PlantModel, node: int) -> FloatArray:
 
 @dataclasses.dataclass(frozen=True)
 class ClosedLoop:
-    """``s_{k+1} = A s_k + G n_k`` with n = [w; command noise; sensor noise] (unit-less
-    intensities applied by the caller), state ``[plant; prior estimate x⁻; u_{k-1}; …;
-    u_{k-d}]`` (open loop: the plant only).
+    """``s_{k+1} = A s_k + G n_k + G_d r_k`` with n = [w; command noise; sensor noise]
+    (unit-less intensities applied by the caller) and r the dither rate, state ``[plant;
+    prior estimate x⁻; u_{k-1}; …; u_{k-d}]`` (open loop: the plant only).
 
     Attributes:
         A: (n, n); G_w, G_c, G_v: the columns of the disturbance (6N), the command noise
             (n_act) and the sensor noise (n_s).
         n_plant: plant states (first in the state); n_est: estimator states.
+        G_d: (n, n_act) the columns of the dither rate r_k (V/s), added to the command u_k
+            like the command itself (:class:`blade_model.closed_loop.LqrController`): unlike
+            the command noise the estimator knows it. d = 0: the plant's ``bp`` and the
+            estimator's ``Bd``; d > 0: the register's newest entry (identity), which reaches
+            plant and estimator d periods later; open loop: ``bp`` (the rate alone).
     """
 
     A: FloatArray
@@ -173,13 +190,15 @@ class ClosedLoop:
     G_v: FloatArray
     n_plant: int
     n_est: int
+    G_d: FloatArray
 
 
 def closed_loop(des: Controller | None, pm: PlantModel, dt: float) -> ClosedLoop:
     """The sampled loop of ``pm`` with the design's controller (None: open loop, zero rate).
 
     The plant and the estimator's prediction both use the applied command u_{k-d} (the
-    estimator does not know the command noise); ``u_k = −K [x_{k|k}; u_{k-1}; …; u_{k-d}]``,
+    estimator does not know the command noise); ``u_k = −K [x_{k|k}; u_{k-1}; …; u_{k-d}]``
+    (+ the dither rate, through ``G_d``: the estimator knows it),
     ``x_{k|k} = (I − M C) x⁻_k + M (us_k + v_k)``.
     """
     na = pm.n_act
@@ -189,7 +208,7 @@ def closed_loop(des: Controller | None, pm: PlantModel, dt: float) -> ClosedLoop
     npl = ap.shape[0]
     ns = cp.shape[0]
     if des is None:
-        return ClosedLoop(ap, bw, bp, np.zeros((npl, ns)), npl, 0)
+        return ClosedLoop(ap, bw, bp, np.zeros((npl, ns)), npl, 0, bp)
     d = int(des.params.delay_steps)
     nx = des.Ad.shape[0]
     k_x, k_b = des.K[:, :nx], des.K[:, nx:]
@@ -200,6 +219,7 @@ def closed_loop(des: Controller | None, pm: PlantModel, dt: float) -> ClosedLoop
     g_w = np.zeros((n, bw.shape[1]))
     g_c = np.zeros((n, na))
     g_v = np.zeros((n, ns))
+    g_d = np.zeros((n, na))
     g_w[:npl] = bw
     g_c[:npl] = bp
     # u_k = u_s s + u_x x⁻ + u_b b − k_x M v
@@ -213,7 +233,9 @@ def closed_loop(des: Controller | None, pm: PlantModel, dt: float) -> ClosedLoop
         acl[est, :npl] = ak @ m @ cp
         acl[est, est] = ak @ f
         g_v[est] = ak @ m
-        return ClosedLoop(acl, g_w, g_c, g_v, npl, nx)
+        g_d[:npl] = bp  # applied now, and known to the estimator's prediction
+        g_d[est] = des.Bd
+        return ClosedLoop(acl, g_w, g_c, g_v, npl, nx, g_d)
     last = slice(n - na, n)  # u_{k-d}
     first = slice(npl + nx, npl + nx + na)  # u_k enters the register
     acl[:npl, :npl] = ap
@@ -226,10 +248,11 @@ def closed_loop(des: Controller | None, pm: PlantModel, dt: float) -> ClosedLoop
     acl[first, est] = u_x
     acl[first, npl + nx:] = u_b
     g_v[first] = u_v
+    g_d[first] = np.eye(na)  # enters the register with u_k, applied (and known) d periods on
     for i in range(1, d):
         acl[npl + nx + i * na:npl + nx + (i + 1) * na,
             npl + nx + (i - 1) * na:npl + nx + i * na] = np.eye(na)
-    return ClosedLoop(acl, g_w, g_c, g_v, npl, nx)
+    return ClosedLoop(acl, g_w, g_c, g_v, npl, nx, g_d)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -399,6 +422,23 @@ def _weighted_sums(a: FloatArray, q: FloatArray, n: int) -> FloatArray:
     return 0.5 * (out + out.T)
 
 
+def _node_loop(des: Controller | None, plant: Plant, kind: str, structural_damping: float,
+               filt: AntiAliasFilter | None, dt: float, design_modes: int,
+               node: int) -> tuple[ClosedLoop, FloatArray]:
+    """The sampled loop of the sim loop's plant of ``kind`` with ``des`` (None: open loop)
+    and the (12, n) map from its state to (F, M, V, Ω) at ``node``."""
+    pm = plant_model(plant, kind, structural_damping, design_modes, filt)
+    cl = closed_loop(des, pm, dt)
+    h = np.zeros((12, cl.A.shape[0]))
+    h[:, : pm.n_states] = node_output_matrix(plant, pm, node)
+    return cl, h
+
+
+def _by_quantity(r: FloatArray) -> dict[str, FloatArray]:
+    """The 12 node values as {F, M, V, Omega} 3-vectors."""
+    return {"F": r[0:3], "M": r[3:6], "V": r[6:9], "Omega": r[9:12]}
+
+
 def predicted_rms(des: Controller | None, plant: Plant, kind: str, structural_damping: float,
                   filt: AntiAliasFilter | None, noise: NoiseSpec, steps: int, dt: float,
                   design_modes: int, node: int = 6) -> dict[str, FloatArray]:
@@ -407,10 +447,10 @@ def predicted_rms(des: Controller | None, plant: Plant, kind: str, structural_da
     covariance of the sampled loop (``des`` None: open loop).
 
     The white disturbance is supported per sample (``disturbance_bandwidth_hz`` None); a
-    low-passed one adds its first-order filter to the state.
+    low-passed one adds its first-order filter to the state. A dither's part is
+    :func:`dither_rms` (add it with :func:`combined_rms`).
     """
-    pm = plant_model(plant, kind, structural_damping, design_modes, filt)
-    cl = closed_loop(des, pm, dt)
+    cl, h = _node_loop(des, plant, kind, structural_damping, filt, dt, design_modes, node)
     mask = noise.mask(plant.disc.n_elements).reshape(-1)
     w_std = noise.disturbance_std * mask
     a = cl.A
@@ -436,9 +476,178 @@ def predicted_rms(des: Controller | None, plant: Plant, kind: str, structural_da
         gn = np.vstack([np.hstack([g_c, g_v]), np.zeros((nw, g_c.shape[1] + g_v.shape[1]))])
         g = np.hstack([e, gn])
         q = g @ g.T
+        h = np.hstack([h, np.zeros((12, nw))])
     p_avg = _weighted_sums(big, q, steps)
-    h = np.zeros((12, big.shape[0]))
-    h[:, : pm.n_states] = node_output_matrix(plant, pm, node)
     var = np.einsum("ij,jk,ik->i", h, p_avg, h)
-    r = np.sqrt(np.clip(var, 0.0, None))
-    return {"F": r[0:3], "M": r[3:6], "V": r[6:9], "Omega": r[9:12]}
+    return _by_quantity(np.sqrt(np.clip(var, 0.0, None)))
+
+
+#: Lines of a periodic input whose largest magnitude is below this fraction of the largest
+#: line are left out of :func:`periodic_rms` (the rounding residue of an exactly band-limited
+#: table: their share of the mean square is below 1e-20 of it).
+LINE_TOLERANCE = 1.0e-10
+
+#: Columns (DFT lines or time steps) handled at once: (n, chunk) complex arrays of ~32 MB.
+_CHUNK_ELEMENTS = 1 << 21
+
+
+@dataclasses.dataclass(frozen=True)
+class _EigenForm:
+    """``y = h s``, ``s_{k+1} = A s_k + G r_k`` in the eigenvector coordinates of the balanced
+    ``T⁻¹ A T = V Λ V⁻¹`` (T diagonal, :func:`scipy.linalg.matrix_balance`; the eigenvectors
+    of the unbalanced loop are far worse conditioned): ``s = T V q``, ``q_{k+1} = Λ q_k +
+    vg r_k``, ``y = hv q`` with ``hv = h T V``, ``vg = V⁻¹ T⁻¹ G``."""
+
+    lam: NDArray[np.complex128]
+    hv: NDArray[np.complex128]
+    vg: NDArray[np.complex128]
+
+    @classmethod
+    def of(cls, a: FloatArray, g: FloatArray, h: FloatArray) -> _EigenForm:
+        ab, (scale, _) = scipy.linalg.matrix_balance(a, permute=False, separate=True)
+        lam, vec = np.linalg.eig(ab)
+        return cls(lam.astype(complex), ((h * scale) @ vec).astype(complex),
+                   np.linalg.solve(vec, g / scale[:, None]).astype(complex))
+
+    @property
+    def chunk(self) -> int:
+        return max(1, _CHUNK_ELEMENTS // max(1, self.lam.size))
+
+
+def periodic_rms(a: FloatArray, g: FloatArray, h: FloatArray, lines: NDArray[np.complex128],
+                 period: int) -> FloatArray:
+    """RMS over one period, in periodic steady state, of ``y_k = h s_k`` for ``s_{k+1} = A s_k
+    + G r_k`` driven by a real P-periodic input r whose DFT lines ``R_j = Σ_k r_k z_j^{−k}``,
+    ``z_j = e^{2πi j/P}``, j = 0 … P/2, are ``lines`` (``numpy.fft.rfft(r, axis=0)``, shape
+    (P//2 + 1, n_in)).
+
+    Per line ``Y_j = H(z_j) R_j`` with ``H(z) = h (zI − A)⁻¹ G``, evaluated through one
+    eigendecomposition of the balanced matrix ``T⁻¹ A T = V Λ V⁻¹`` (`_EigenForm`):
+    ``H(z) = (h T V) (zI − Λ)⁻¹ (V⁻¹ T⁻¹ G)``, a diagonal solve per line. Parseval:
+    ``RMS² = (1/P) Σ_k y_k² = (1/P²) Σ_{j<P} |Y_j|²``, the lines 0 < j < P/2 counted twice
+    (``Y_{P−j} = conj Y_j``). Lines below :data:`LINE_TOLERANCE` are skipped (the DC line of
+    a rate, zero, among them: a loop with integrators, the open loop's ua, has the zero-mean
+    periodic solution, the one a run from rest reaches).
+
+    Raises:
+        ValueError: A has an eigenvalue on a line that carries input (no periodic steady
+            state: the response grows).
+    """
+    period = int(period)
+    n_lines = lines.shape[0]
+    if n_lines != period // 2 + 1:
+        msg = f"{n_lines} DFT lines for a period of {period}: expected {period // 2 + 1}"
+        raise ValueError(msg)
+    mag = np.abs(lines).max(axis=1)
+    top = float(mag.max()) if mag.size else 0.0
+    if top == 0.0:
+        return np.zeros(h.shape[0])
+    keep = np.flatnonzero(mag > LINE_TOLERANCE * top)
+    weight = np.where((keep == 0) | (2 * keep == period), 1.0, 2.0)
+    z = np.exp(2j * np.pi * keep / period)
+    form = _EigenForm.of(a, g, h)
+    lam = form.lam
+    gap = float(np.abs(z[:, None] - lam[None, :]).min(initial=np.inf))
+    if not gap > 1e-13:
+        msg = ("the loop has a pole on a line of the periodic input (|z - lambda| = "
+               f"{gap:.3g}): it has no periodic steady state")
+        raise ValueError(msg)
+    acc = np.zeros(h.shape[0])
+    for i in range(0, keep.size, form.chunk):
+        sl = slice(i, i + form.chunk)
+        q = (form.vg @ lines[keep[sl]].T) / (z[None, sl] - lam[:, None])
+        acc += (np.abs(form.hv @ q) ** 2) @ weight[sl]
+    out: FloatArray = np.sqrt(acc) / period
+    return out
+
+
+def from_rest_rms(a: FloatArray, g: FloatArray, h: FloatArray,
+                  inputs: Iterable[FloatArray]) -> FloatArray:
+    """RMS over the run of ``y_k = h s_k``, k = 0 … n − 1, for ``s_{k+1} = A s_k + G r_k`` from
+    rest (s_0 = 0), r_0 … r_{n−1} the rows of the blocks ``inputs`` (each (L, n_in), in
+    order): what a run reports, transient and partial period included.
+
+    Exact, in the eigenvector coordinates of `periodic_rms` (the same decomposition): one
+    first-order recurrence ``q_{k+1} = λ q_k + (vg r_k)`` per eigenvalue
+    (:func:`scipy.signal.lfilter`), ``y_k = Re(hv q_k)``; O(n (n_in + 12)) per step.
+    """
+    form = _EigenForm.of(a, g, h)
+    lam = form.lam
+    q = np.zeros(lam.size, dtype=complex)  # q_k before the block's first step
+    acc = np.zeros(h.shape[0])
+    steps = 0
+    for block in inputs:
+        for i in range(0, block.shape[0], form.chunk):
+            r = block[i:i + form.chunk]
+            b = form.vg @ r.T  # (n, L): b_k = vg r_k
+            # q_{k+1} = λ q_k + b_k for the block's steps; y uses q_k (before its input)
+            nxt = np.empty_like(b)
+            for j in range(lam.size):
+                nxt[j], _ = scipy.signal.lfilter([1.0], [1.0, -lam[j]], b[j],
+                                                 zi=np.array([lam[j] * q[j]]))
+            cur = np.hstack([q[:, None], nxt[:, :-1]])
+            acc += np.sum((form.hv @ cur).real ** 2, axis=1)
+            q = nxt[:, -1]
+            steps += r.shape[0]
+    out: FloatArray = np.sqrt(acc / max(steps, 1))
+    return out
+
+
+def dither_rms(des: Controller | None, plant: Plant, kind: str, structural_damping: float,
+               filt: AntiAliasFilter | None, dither: Dither, dt: float, design_modes: int,
+               node: int = 6, steps: int | None = None) -> dict[str, FloatArray]:
+    """RMS of the dither-driven part of (F, M, V, Ω) at ``node`` (``des`` None: open loop, the
+    dither rate alone commanded, at once), exact: over one period in periodic steady state
+    (``steps`` None), or over a run of ``steps`` samples from rest (as the sim loop reports it,
+    like :func:`predicted_rms`).
+
+    The controller adds the dither rate ``r_k = (d_k − d_{k−1}) / dt`` to its command (the
+    estimator knows it): ``s_{k+1} = A s_k + G_d r_k``, ``y_k = h s_k`` (:class:`ClosedLoop`,
+    :func:`node_output_matrix`). Periodic steady state: with the dither's P-sample table d
+    (``dither.table``) and its DFT ``D_j = Σ_k d_k z_j^{−k}``, ``z_j = e^{2πi j/P}``, per line
+
+        ``Y_j = h (z_j I − A)⁻¹ G_d R_j``,   ``R_j = (1 − z_j⁻¹) / dt · D_j``,
+
+    and ``RMS² = (1/P²) Σ_{j<P} |Y_j|²`` (Parseval; :func:`periodic_rms`). From rest
+    (d_{−1} = 0, the run's first command): :func:`from_rest_rms`. A lightly damped loop
+    (ζs = 0: undamped residual modes, or aliases of them, in the band) takes far longer than a
+    run to reach the periodic steady state, whose resonant lines then dominate it: the run's
+    figure is the from-rest one. The loop being linear and the dither independent of the
+    noise, the total RMS is ``sqrt(noise² + dither²)`` (:func:`combined_rms`).
+    """
+    if not math.isclose(dither.dt, dt, rel_tol=1e-12):
+        msg = f"dither sampled at dt = {dither.dt:g} s, the loop at {dt:g} s"
+        raise ValueError(msg)
+    cl, h = _node_loop(des, plant, kind, structural_damping, filt, dt, design_modes, node)
+    if dither.n_act != cl.G_d.shape[1]:
+        msg = f"dither of {dither.n_act} channels for a plant of {cl.G_d.shape[1]} actuators"
+        raise ValueError(msg)
+    if steps is not None:
+        return _by_quantity(from_rest_rms(cl.A, cl.G_d, h, _rates(dither, int(steps))))
+    period = dither.period
+    d = np.fft.rfft(dither.table, axis=0)
+    z = np.exp(2j * np.pi * np.arange(d.shape[0]) / period)
+    rate = ((1.0 - 1.0 / z) / dt)[:, None] * d
+    return _by_quantity(periodic_rms(cl.A, cl.G_d, h, rate, period))
+
+
+def _rates(dither: Dither, steps: int, block: int = 1 << 14) -> Iterator[FloatArray]:
+    """The dither rates r_0 … r_{steps−1} (``Dither.rate``, d_{−1} = 0) in blocks."""
+    prev = np.zeros(dither.n_act)
+    for k0 in range(0, steps, block):
+        v = dither.table[np.arange(k0, min(steps, k0 + block)) % dither.period]
+        yield np.diff(v, axis=0, prepend=prev[None, :]) / dither.dt
+        prev = v[-1]
+
+
+def combined_rms(*parts: dict[str, FloatArray]) -> dict[str, FloatArray]:
+    """The RMS of a sum of independent (uncorrelated) parts, e.g. the noise's
+    (:func:`predicted_rms`) and the dither's (:func:`dither_rms`): per component
+    ``sqrt(Σ part²)``."""
+    out: dict[str, FloatArray] = {}
+    for k in parts[0]:
+        sq = np.zeros_like(np.asarray(parts[0][k], dtype=float))
+        for p in parts:
+            sq = sq + np.asarray(p[k], dtype=float) ** 2
+        out[k] = np.sqrt(sq)
+    return out

@@ -18,7 +18,10 @@ the command of step k - d for a design with loop delay d — plus command noise,
   Latency = sensor publish → command received (the middleware's receive timestamp).
 
 The RMS of the ``rms_node`` (paper node 6) F, M, V, Ω over the run and every counter go to
-``diagnostics``, to the summary file and to `counters`.
+``diagnostics``, to the summary file and to `counters`, with the linear prediction of that RMS
+for the run's noise and length (:func:`blade_model.sampled_loop.predicted_rms`) — plus, when
+the ``dither_*`` parameters give the LQR's dither, the dither's part over the run
+(:func:`blade_model.sampled_loop.dither_rms`) in quadrature.
 """
 
 from __future__ import annotations
@@ -31,8 +34,16 @@ from typing import Any
 import numpy as np
 
 from blade_model.closed_loop import NoiseSpec, safe_rate, simulated_plant
+from blade_model.dither import Dither, DitherSpec
+from blade_model.dither import check as check_dither
 from blade_model.names import DIRECTIONS, PLANT_KINDS
-from blade_model.sampled_loop import UnstableLoopError, predicted_rms, stability_for
+from blade_model.sampled_loop import (
+    UnstableLoopError,
+    combined_rms,
+    dither_rms,
+    predicted_rms,
+    stability_for,
+)
 from blade_node_base.checks import Histogram
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
@@ -103,6 +114,15 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "flow_control_steps": ParamSpec(0, "lockstep: every N steps wait until every subscriber "
                                     "acknowledged all messages (0: off; slow: Fast DDS acks "
                                     "come with heartbeats, every N steps costs up to ~3 s)"),
+    "dither_amplitude": ParamSpec(0.0, "the dither the lqr adds to its commands (its "
+                                  "dither_* parameters; blade loop sets both): RMS voltage "
+                                  "per actuator (V; 0: none); only for the predicted RMS, "
+                                  "which then includes the dither's part"),
+    "dither_f_lo": ParamSpec(0.0, "the lqr's dither band: lowest frequency (Hz)"),
+    "dither_f_hi": ParamSpec(0.0, "the lqr's dither band: highest frequency (Hz; 0: up to "
+                             "Nyquist)"),
+    "dither_seed": ParamSpec(0, "the lqr's dither seed (the same spec and seed: the same "
+                             "multisine)"),
 }
 
 
@@ -175,7 +195,9 @@ class BladeSimNode(LoopNode):
                                       "allow_unstable:=true)")
             self.log.warning(f"allow_unstable: closing the loop on a design that is "
                              f"{self.stability.describe()}")
+        self.dither = self._dither(v)
         self._predicted: dict[str, dict[str, list[float]]] | None = None
+        self._predicted_dither: dict[str, dict[str, list[float]]] | None = None
         if self.mode == "realtime" and self.d < 1 and not self.open_loop:
             self.log.warning(
                 "realtime mode with delay_steps=0: the command of step k cannot arrive "
@@ -256,6 +278,25 @@ class BladeSimNode(LoopNode):
             spec.mask(self.n_el)
         except ValueError as exc:
             raise NodeConfigError(f"parameter disturbance_*: {exc}") from None
+        return spec
+
+    def _dither(self, v: dict[str, Any]) -> DitherSpec | None:
+        """The LQR's dither as the ``dither_*`` parameters give it (None: none; ignored in
+        open loop, where no controller adds one)."""
+        spec = DitherSpec(float(v["dither_amplitude"]), float(v["dither_f_lo"]),
+                          float(v["dither_f_hi"]), int(v["dither_seed"]))
+        if spec.amplitude == 0.0:
+            return None
+        try:
+            check_dither(spec, self.dt, self.n_act)
+        except ValueError as exc:
+            msg = (f"parameters dither_amplitude={spec.amplitude:g}, dither_f_lo="
+                   f"{spec.f_lo:g}, dither_f_hi={spec.f_hi:g}: {exc}")
+            raise NodeConfigError(msg) from None
+        if self.open_loop:
+            self.log.warning("dither_amplitude is set but the loop is open (no controller "
+                             "adds a dither): left out of the prediction")
+            return None
         return spec
 
     def _make_endpoints(self, v: dict[str, Any]) -> None:
@@ -648,23 +689,35 @@ class BladeSimNode(LoopNode):
         the next node's construction, and a test run hung in both, spinning.
         """
         if steps:
-            self._predicted = self._predicted_rms(steps)
+            self._predicted, self._predicted_dither = self._predicted_rms(steps)
 
-    def _predicted_rms(self, steps: int) -> dict[str, dict[str, list[float]]]:
+    def _predicted_rms(self, steps: int) -> tuple[dict[str, dict[str, list[float]]],
+                                                  dict[str, dict[str, list[float]]] | None]:
         """The RMS the linear analysis predicts for this run's noise and ``steps``, closed
         (the design's controller; not in open loop) and open loop, at ``rms_node``
         (:func:`blade_model.sampled_loop.predicted_rms`; the nonlinear plant's
-        linearization); about half a second."""
+        linearization); about half a second. With the LQR's dither (``dither_*``) the closed
+        loop's is the total ``sqrt(noise² + dither²)`` and the dither's own part
+        (:func:`blade_model.sampled_loop.dither_rms`: the same multisine as the LQR's, over
+        this run from rest like the noise's — not the periodic steady state, which a lightly
+        damped loop is far from reaching in a run) is the second value; about 2 s more."""
         kind = "linear" if self.kind == "nonlinear" else self.kind
         df = self.design.file
         out = {}
+        part = None
         for name, ctl in (("open", None), ("closed", None if self.open_loop else df)):
             if name == "closed" and ctl is None:
                 continue
             r = predicted_rms(ctl, self.linear_plant, kind, self.zs, df.filter, self.noise,
                               steps, self.dt, df.params.modes, self.rms_node)
+            if name == "closed" and self.dither is not None:
+                dr = dither_rms(ctl, self.linear_plant, kind, self.zs, df.filter,
+                                Dither(self.dither, self.n_act, self.dt), self.dt,
+                                df.params.modes, self.rms_node, steps=steps)
+                r = combined_rms(r, dr)
+                part = {"closed": {key: val.tolist() for key, val in dr.items()}}
             out[name] = {key: val.tolist() for key, val in r.items()}
-        return out
+        return out, part
 
     def counters(self) -> dict[str, Any]:
         """The node's counters (diagnostics values and the summary file)."""
@@ -697,6 +750,8 @@ class BladeSimNode(LoopNode):
             "error": self.error, "plant": self.kind, "structural_damping": self.zs,
             "stability": None if self.stability is None else self.stability.as_dict(),
             "predicted_rms": self._predicted,
+            "predicted_rms_dither": self._predicted_dither,
+            "predicted_dither": None if self.dither is None else self.dither.describe(),
             "recorded": None if self.recorder is None else self.recorder.counter_summary(),
             **self.security_counters(), **self.runtime_counters(),
         }

@@ -21,3 +21,8 @@ blade_sim:
     step_timeout: 10.0            # lockstep: s without a command before the plant gives up
     slew_limit: 1000000.0         # V/s, the actuator amplifiers' slew limit
     diagnostics_period: 1.0       # s between diagnostics messages
+    # the lqr's dither (lqr.yaml), only for the predicted node RMS: set the same values there
+    dither_amplitude: 0.0         # V RMS per actuator (0: no dither in the prediction)
+    dither_f_lo: 0.0              # Hz, dither band start
+    dither_f_hi: 0.0              # Hz, dither band end (0: Nyquist)
+    dither_seed: 0                # seed of the dither's random phases

@@ -343,7 +343,7 @@ HELD_OUT = (707, 808, 909)
 #: The dither of the acceptance runs: 350 V RMS per channel, 8-320 Hz (every design mode;
 #: the band's edges clear of bf1 and tors3), tilt 0.4 (more power to bf1, which the
 #: actuators excite least); peak |ua| about 1200 V in the closed loop, below the 1500 V
-#: limit (the run asserts no clamp).
+#: limit; the dither's peak rate 0.64 MV/s, below the LQR's 1 MV/s limit.
 ACCEPTANCE_DITHER = DitherSpec(350.0, 8.0, 320.0, tilt=0.4)
 
 
@@ -367,7 +367,11 @@ def _acceptance(plant: Plant, des: Design, open_loop: bool, method: str) -> list
             res = run_direct(plant, des, 60_000, seed, open_loop=open_loop, noise=NOISE,
                              dither=spec)
             assert res.dither is not None
-            assert res.clamp_count == 0
+            assert res.clamp_count == 0  # the dither applied as recorded: no clamp, the
+            # controller's 1 MV/s rate limit cuts at most 1e-5 of the channel-steps (its own
+            # rate and the dither's peak together, 0-2 of 1.44 M per run on the dev seeds)
+            assert res.command_limited <= 1e-5 * res.ua.size
+            print(f"{name} {seed}: {res.command_limited} rate-limited channel-steps")
             idn = identify_dither(res.us, res.dither, des.params.dt)
         else:
             res = run_direct(plant, des, 60_000, seed, open_loop=open_loop, noise=NOISE)

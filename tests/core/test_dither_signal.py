@@ -29,7 +29,8 @@ def atr_design(atr_plant: Plant) -> Design:
 @pytest.mark.parametrize("tilt", [0.0, 0.4])
 def test_multisine_spectrum_rms_and_crest(tilt: float) -> None:
     """Lines only in the band, amplitudes (f/f_lo)^-tilt, RMS = amplitude on the dithered
-    channels, zero on the others, crest factor < 2 (random phases alone: ~5)."""
+    channels, zero on the others, crest factor < 2 and the rate's < 2.6 (random phases
+    alone: ~5)."""
     spec = DitherSpec(100.0, 8.0, 320.0, seed=3, channels=(0, 2, 5), tilt=tilt)
     d = Dither(spec, 6, DT, period=8192)
     f = np.fft.rfftfreq(8192, DT)
@@ -42,6 +43,8 @@ def test_multisine_spectrum_rms_and_crest(tilt: float) -> None:
         np.testing.assert_allclose(mag[inside] / mag[inside][0], want, rtol=1e-9)
         assert np.sqrt(np.mean(d.table[:, c] ** 2)) == pytest.approx(100.0, rel=1e-12)
         assert np.max(np.abs(d.table[:, c])) < 2.0 * 100.0
+        rate = np.diff(d.table[:, c])
+        assert np.max(np.abs(rate)) < 2.6 * np.std(rate)
     assert not np.any(d.table[:, [1, 3, 4]])
     c01 = np.corrcoef(d.table[:, 0], d.table[:, 2])[0, 1]
     assert abs(c01) < 0.05  # independent phases: uncorrelated channels

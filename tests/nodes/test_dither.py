@@ -40,9 +40,45 @@ noise = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)  # the nodes' default
 plant = build_plant(df.blade)
 on = run_direct(plant, df, steps, seed, noise=noise, dither=spec)
 off = run_direct(plant, df, steps, seed, noise=noise)
+# the loop is linear and draws the same noise with and without the dither: the difference of
+# the node states is the dither's own response; and the noise's predicted RMS (the sim node's)
+from blade_model.sampled_loop import predicted_rms
+part = np.sqrt(np.mean((on.node_states[:, 0] - off.node_states[:, 0]) ** 2, axis=0))
+pred = predicted_rms(df, plant, "linear", df.params.structural_damping, df.filter, noise, steps,
+                     df.dt, df.params.modes, 6)
 np.savez(sys.argv[4], us=on.us, ua_dot=on.ua_dot, dither=on.dither, us_off=off.us,
-         ua_dot_off=off.ua_dot)
+         ua_dot_off=off.ua_dot, rms_dither_part=part,
+         rms_on=np.sqrt(np.mean(on.node_states[:, 0] ** 2, axis=0)),
+         predicted_noise=np.concatenate([pred[k] for k in ("F", "M", "V", "Omega")]))
 """
+
+QUANTITIES = ("F", "M", "V", "Omega")
+
+
+def _flat(rms: dict[str, list[float]]) -> np.ndarray[Any, Any]:
+    return np.concatenate([np.asarray(rms[k], dtype=float) for k in QUANTITIES])
+
+
+def _check_prediction(summary: dict[str, Any], ref: dict[str, Any]) -> None:
+    """The plant node's prediction includes the dither.
+
+    Its part is the run's own dither response (exact: the run is run_direct's, linear, and
+    the dither's part over the run from rest is computed exactly); the total is noise and
+    dither in quadrature. The total against the measured RMS is printed, not asserted: 300
+    steps are one short noise realization, whose RMS is 5-25 % off the noise's expectation.
+    """
+    part = summary["predicted_rms_node6_dither"]
+    assert {k: len(v) for k, v in part.items()} == dict.fromkeys(QUANTITIES, 3)
+    np.testing.assert_allclose(_flat(part), ref["rms_dither_part"], rtol=1e-7)
+    total = _flat(summary["predicted_rms_node6"])
+    np.testing.assert_allclose(total, np.hypot(ref["predicted_noise"], _flat(part)),
+                               rtol=1e-9)
+    np.testing.assert_allclose(_flat(summary["rms_node6"]), ref["rms_on"], rtol=1e-9)
+    for k, sl in zip(QUANTITIES, (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12)),
+                     strict=True):
+        pt, m = float(np.linalg.norm(total[sl])), float(np.linalg.norm(ref["rms_on"][sl]))
+        pd = float(np.linalg.norm(_flat(part)[sl]))
+        print(f"|{k}|: predicted {pt:.4g} (dither {pd:.4g}), measured {m:.4g}")
 
 
 def _env() -> dict[str, str]:
@@ -110,6 +146,7 @@ def _check_dithered(path: Path, summary: dict[str, Any], ref: dict[str, Any],
     np.testing.assert_array_equal(_array(cmd, "ua_dot"), ref["ua_dot"])
     assert not np.array_equal(ref["ua_dot"], ref["ua_dot_off"])
     assert summary["verdict"] == "OK", summary["reasons"]
+    _check_prediction(summary, ref)
     assert summary["dither"] == {"description": SPEC.describe(), "amplitude": 50.0,
                                  "f_lo": 10.0, "f_hi": 300.0, "seed": SEED, "messages": STEPS}
     assert meta["user.loop.topology"] == topology
@@ -148,6 +185,7 @@ def test_without_dither_there_is_no_dither_topic(design0: Path, tmp_path: Path,
                                   reference["ua_dot_off"])
     np.testing.assert_array_equal(_array(rec["/sensor_voltages"], "us"), reference["us_off"])
     assert summary["dither"] is None
+    assert summary["predicted_rms_node6_dither"] is None
     assert meta["user.loop.dither"] == "off"
     assert meta["user.loop.dither_amplitude"] == "0"
 
@@ -171,7 +209,8 @@ def test_a_malformed_dither_names_the_expected_form() -> None:
     assert res.returncode == 2, res.stderr
     assert "Traceback" not in res.stderr
     assert "--dither" in res.stderr
-    assert "expected AMP or AMP@LO-HI" in res.stderr
+    assert "expected AMP" in res.stderr
+    assert "AMP@LO-HI" in res.stderr
 
 
 def test_loop_config_gives_the_lqr_its_dither_and_the_recorder_its_topic() -> None:
@@ -183,7 +222,11 @@ def test_loop_config_gives_the_lqr_its_dither_and_the_recorder_its_topic() -> No
                 lqr["dither_seed"], lqr["expected_dither_subscribers"]) == (
                     50.0, 10.0, 300.0, 7, 1)
         assert "dither" in cfg.recorder_parameters()["topics"]
+        sim = cfg.node_parameters()["blade_sim"]  # the same dither, for its prediction
+        assert {k: sim[k] for k in ("dither_amplitude", "dither_f_lo", "dither_f_hi",
+                                    "dither_seed")} == cfg.dither_parameters()
     off = _cfg(record="x.mcap")
+    assert "dither_amplitude" not in off.node_parameters()["blade_sim"]
     assert off.node_parameters()["lqr"]["dither_amplitude"] == 0.0
     assert off.node_parameters()["lqr"]["expected_dither_subscribers"] == 0
     assert "dither" not in off.recorder_parameters()["topics"]
@@ -274,3 +317,38 @@ def test_lqr_node_publishes_each_commands_dither_and_zeros_in_the_safe_state(
         if node is not None:
             node.destroy_node()
         rclpy.shutdown(context=ctx)
+
+
+def test_summary_text_gives_the_prediction_with_the_dither() -> None:
+    """The text summary: predicted (noise + dither) vs measured, and the dither's share
+    (noise alone -> with the dither); without the plant node's part it says it is left
+    out."""
+    from blade_bringup import LoopSummary
+
+    def rms(f: list[float], m: list[float]) -> dict[str, list[float]]:
+        return {"F": f, "M": m, "V": [0.0, 0.0, 0.0], "Omega": [0.0, 0.0, 0.0]}
+
+    total, part = rms([3.0, 4.0, 0.0], [0.0, 0.0, 0.5]), rms([0.0, 4.0, 0.0], [0.0, 0.0, 0.3])
+    sim = {"mode": "lockstep", "open_loop": False, "steps": STEPS, "seed": SEED,
+           "design": "0123456789abcdef", "delay_steps": 0, "wall_time_s": 1.0,
+           "steps_per_s": 300.0, "deadline_misses": 0, "clamp_count": 0, "rejected": {},
+           "latency_us": {"p50": 10.0, "p99": 20.0, "p99.9": 30.0, "max": 40.0},
+           "rms": rms([3.0, 4.5, 0.0], [0.0, 0.0, 0.49]), "rms_node": 6,
+           "predicted_rms": {"closed": total}, "predicted_rms_dither": {"closed": part},
+           "predicted_dither": SPEC.describe()}
+    lqr = {"rate_limited": 0, "voltage_limited": 0, "watchdog_trips": 0, "rejected": {},
+           "dither_on": True, "dither": SPEC.describe(), "dither_amplitude": 50.0,
+           "dither_messages": STEPS}
+    summary = LoopSummary(sim, None, lqr, 1.0)
+    lines = summary.text().splitlines()
+    assert "RMS node 6 predicted (noise + dither) vs measured: |F| 5 / 5.408 N  |M| 0.5 / " \
+        "0.49 N m" in "\n".join(lines)
+    share = [line for line in lines if line.startswith("dither's predicted share")]
+    assert share == ["dither's predicted share of the node 6 RMS (noise alone -> with the "
+                     "dither): F 3 -> 5 N, M 0.4 -> 0.5 N m"]
+    assert summary.as_json()["predicted_rms_node6_dither"] == part
+    assert "leaves it out" not in summary.text()
+    bare = LoopSummary({**sim, "predicted_rms_dither": None}, None, lqr, 1.0)
+    assert "the predicted RMS leaves it out" in bare.text()
+    assert "dither's predicted share" not in bare.text()
+    assert bare.as_json()["predicted_rms_node6_dither"] is None

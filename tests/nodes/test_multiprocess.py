@@ -90,9 +90,11 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
         assert set(summary) == {"steps", "requested_steps", "deadline_misses",
                                 "on_time_fraction", "realtime_factor", "loop_wall_s",
                                 "bringup_wall_s", "command_wall_s", "latency_us",
-                                "rms_node6", "predicted_rms_node6", "counters", "verdict",
+                                "rms_node6", "predicted_rms_node6",
+                                "predicted_rms_node6_dither", "counters", "verdict",
                                 "reasons", "dither"}
         assert summary["dither"] is None  # off by default
+        assert summary["predicted_rms_node6_dither"] is None
         assert summary["requested_steps"] == steps
         assert set(summary["latency_us"]) == {"p50", "p99", "p99.9", "max"}
         for key in ("rms_node6", "predicted_rms_node6"):
