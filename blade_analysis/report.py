@@ -35,6 +35,7 @@ from blade_model.control import design as make_design
 from blade_model.designfile import DesignFile
 from blade_model.jsonsafe import strict
 from blade_model.plant import Plant, build_plant
+from blade_model.sampled_loop import recorded_dither_rms
 from blade_model.validation import table4_paper
 
 from . import figures
@@ -81,6 +82,8 @@ class Analysis:
         loops: per run ("closed", "open"), the loop that ran (absent without plant/design).
         info: per run, what ran (plant kind, ζs, design digest, seed).
         pairings: per identification key, its pairing with the loop that ran.
+        dither_loads: per run with a dither, the dither's effect on the node loads
+            (:func:`_dither_loads`).
     """
 
     closed: RunData
@@ -93,6 +96,7 @@ class Analysis:
     loops: dict[str, RanLoop] = dataclasses.field(default_factory=dict)
     info: dict[str, LoopInfo] = dataclasses.field(default_factory=dict)
     pairings: dict[str, Pairing] = dataclasses.field(default_factory=dict)
+    dither_loads: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
     def primary(self, which: str = "closed") -> Identification | None:
         """The result of ``which`` ("closed"/"open") from the measured signals (the dither
@@ -156,6 +160,36 @@ def _identify(run: RunData, which: str, settings: Settings, progress: Progress
               ) -> dict[str, Identification]:
     out = _identify_measured(run.measured(), which, settings, progress)
     out.update(_simulation_check(run, which, settings, progress))
+    return out
+
+
+def _dither_loads(run: RunData, des: Design | DesignFile, plant: Plant, inf: LoopInfo
+                  ) -> dict[str, Any]:
+    """The dither's effect on the loads at the recorded node (node 6 by default): its
+    predicted part of the RMS of F, M, V, Ω over the run from rest, exact for the recorded
+    dither on the loop that ran (:func:`blade_model.sampled_loop.recorded_dither_rms`), and
+    the measured RMS when the plant state was recorded.
+
+    The RMS without the dither is not estimated from the dithered run: where the dither
+    dominates, ``sqrt(measured² − dither²)`` is all cross-term; the loop's summary predicts
+    it, and ``bench/bench_identification_mc.py`` measures ambient against dithered runs.
+    """
+    assert run.dither is not None
+    node = run.nodes[0] if run.nodes else 6
+    kind = "linear" if inf.plant_kind == "nonlinear" else inf.plant_kind
+    zs = inf.structural_damping if inf.structural_damping is not None else 0.0
+    ctrl = None if run.open_loop is True else des
+    part = recorded_dither_rms(ctrl, plant, kind, zs, des.filter, run.dither, run.dt,
+                               des.params.modes, node)
+    meta = run.metadata.get("blade_run", {})
+    spec = meta.get("user.loop.dither") or meta.get("loop.dither") or "recorded on dither"
+    out: dict[str, Any] = {"dither": spec, "node": node,
+                           "predicted_dither_rms": {k: [float(x) for x in v]
+                                                    for k, v in part.items()}}
+    if run.node_states is not None:
+        rms = np.sqrt(np.mean(run.node_states[:, 0, :] ** 2, axis=0))
+        meas = {"F": rms[0:3], "M": rms[3:6], "V": rms[6:9], "Omega": rms[9:12]}
+        out["measured_rms"] = {k: [float(x) for x in v] for k, v in meas.items()}
     return out
 
 
@@ -272,7 +306,10 @@ def analyze(run: RunData, baseline: RunData | None = None, *, plant: Plant | Non
     notes = [n for inf in info.values() for n in inf.notes]
     if notes:
         prov["notes"] = "; ".join(dict.fromkeys(notes))
-    return Analysis(run, baseline, plant, des, pred, identified, prov, loops, info, pairings)
+    loads = {k: _dither_loads(r, des, plant, info[k]) for k, r in runs.items()
+             if r.dither is not None and des is not None and plant is not None}
+    return Analysis(run, baseline, plant, des, pred, identified, prov, loops, info, pairings,
+                    loads)
 
 
 def _f(x: float | None) -> float | None:
@@ -506,6 +543,8 @@ def json_summary(an: Analysis) -> dict[str, Any]:
             if b.method != SIMULATION_CHECK and f"open {SIMULATION_CHECK}" in an.identified:
                 base["simulation_check"] = _identified_doc(an, f"open {SIMULATION_CHECK}")
             doc["baseline"] = base
+    if an.dither_loads:
+        doc["dither_loads"] = an.dither_loads
     doc["provenance"] = an.provenance
     return doc
 
@@ -674,8 +713,9 @@ def write_report(an: Analysis, out_dir: str | Path, *, campbell_speeds: int = 13
         run = an.run_of(key)
         inf = an.info.get(an.which(key), ic)
         name = "stabilization_" + key.replace(" ", "_").replace("-", "_") + ".png"
-        what = ("simulation check: input–output from the recorded disturbance w"
-                if res.method == SIMULATION_CHECK else "from the measured sensors")
+        what = {SIMULATION_CHECK: "simulation check: input–output from the recorded "
+                "disturbance w", DITHER: "input–output from the recorded dither and the "
+                "measured sensors"}.get(res.method, "from the measured sensors")
         stamp = f"{key}: {inf.describe()}"
         figs.append((name, f"Stabilization diagram, {key} ({what}), to the Nyquist frequency: "
                      f"{res.diagram.criteria.describe()}. {inf.describe()}.",
@@ -799,6 +839,15 @@ def _page(an: Analysis, written: Sequence[tuple[Path, str]]) -> str:
     for which, inf in an.info.items():
         for n in inf.notes:
             parts.append(f"<p class='note'>{html.escape(which)} run: {html.escape(n)}.</p>")
+    for which, dl in an.dither_loads.items():
+        parts.append(f"<p>{html.escape(which)} run, dither {html.escape(str(dl['dither']))}: "
+                     + _loads_sentence(dl) + "</p>")
+    if not any(r.dither is not None for r in (an.closed, an.baseline) if r is not None):
+        parts.append("<p class='note'>No dither ran: the modes come from the ambient "
+                     "response (output-only). A run with a known excitation, e.g. <code>blade "
+                     "loop --dither 350@8-320/0.4 --record RUN</code>, is identified input–"
+                     "output from it (the issue-16 acceptance: every design mode of the "
+                     "closed loop).</p>")
     for key, res in an.identified.items():
         run = an.run_of(key)
         parts.append(f"<p>{html.escape(key)}: {len(res.modes)} stable modes from "
@@ -822,6 +871,21 @@ def _page(an: Analysis, written: Sequence[tuple[Path, str]]) -> str:
                      f"<figcaption>{html.escape(caption)}</figcaption></figure>")
     parts.append("</body></html>")
     return "\n".join(parts)
+
+
+def _loads_sentence(dl: dict[str, Any]) -> str:
+    """The dither's effect on the loads in words (|F|, |M| at the node)."""
+    def norm(v: list[float]) -> float:
+        return float(np.linalg.norm(v))
+    part = dl["predicted_dither_rms"]
+    node = dl["node"]
+    if "measured_rms" not in dl:
+        return (f"its predicted part of the node-{node} RMS is |F| {norm(part['F']):.4g} N, "
+                f"|M| {norm(part['M']):.4g} N m (no plant state recorded).")
+    m = dl["measured_rms"]
+    return (f"node-{node} RMS |F| {norm(m['F']):.4g} N, |M| {norm(m['M']):.4g} N m measured, "
+            f"of which the dither's predicted part is |F| {norm(part['F']):.4g} N, |M| "
+            f"{norm(part['M']):.4g} N m (the loads a dithered identification run costs).")
 
 
 def _as_run(x: RunData | LoopResult | str | Path, dt: float | None, open_loop: bool,

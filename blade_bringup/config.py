@@ -118,7 +118,8 @@ class LoopConfig:
         node's when on (for its prediction)."""
         d = self.dither
         return {"dither_amplitude": float(d.amplitude), "dither_f_lo": float(d.f_lo),
-                "dither_f_hi": float(d.f_hi), "dither_seed": int(d.seed)}
+                "dither_f_hi": float(d.f_hi), "dither_tilt": float(d.tilt),
+                "dither_seed": int(d.seed)}
 
     def wall_limit(self) -> float:
         """Wall-clock limit of the run (s): ``timeout``, else 120 + 60 x duration."""

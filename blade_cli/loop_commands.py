@@ -110,7 +110,7 @@ def _compression(args: argparse.Namespace) -> str:
 
 
 def _dither(text: str) -> Any:
-    """``--dither AMP[@LO-HI]`` (argparse type): a `blade_model.dither.DitherSpec`."""
+    """``--dither AMP[@LO-HI[/TILT]]`` (argparse type): a `blade_model.dither.DitherSpec`."""
     from blade_model.dither import parse_dither
 
     try:
@@ -165,7 +165,7 @@ def register(sub: Subcommands) -> None:
                    "receiving them costs the plant's process a delivery per step)")
     p.add_argument("--seed", type=nonneg_int, default=0,
                    help="noise seed, and the dither's (default 0)")
-    p.add_argument("--dither", type=_dither, default=None, metavar="AMP[@LO-HI]",
+    p.add_argument("--dither", type=_dither, default=None, metavar="AMP[@LO-HI[/TILT]]",
                    help="the LQR node adds a random-phase multisine of AMP V RMS per actuator "
                    "in the band LO-HI Hz (default: up to Nyquist) to its commands, recorded "
                    "on the dither topic (closed loop only; default: off)")

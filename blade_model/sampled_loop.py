@@ -59,6 +59,7 @@ __all__ = [
     "periodic_rms",
     "plant_model",
     "predicted_rms",
+    "recorded_dither_rms",
     "require_stable",
     "stability_for",
 ]
@@ -638,6 +639,22 @@ def _rates(dither: Dither, steps: int, block: int = 1 << 14) -> Iterator[FloatAr
         v = dither.table[np.arange(k0, min(steps, k0 + block)) % dither.period]
         yield np.diff(v, axis=0, prepend=prev[None, :]) / dither.dt
         prev = v[-1]
+
+
+def recorded_dither_rms(des: Controller | None, plant: Plant, kind: str,
+                        structural_damping: float, filt: AntiAliasFilter | None,
+                        voltages: FloatArray, dt: float, design_modes: int, node: int = 6
+                        ) -> dict[str, FloatArray]:
+    """:func:`dither_rms` over a run from rest for a *recorded* dither: ``voltages`` (n,
+    n_act) the dither voltage d_k of each step (topic ``dither``, field ``ua``), its rate
+    ``(d_k − d_{k−1}) / dt`` the input (d_{−1} = 0)."""
+    cl, h = _node_loop(des, plant, kind, structural_damping, filt, dt, design_modes, node)
+    v = np.asarray(voltages, dtype=float)
+    if v.ndim != 2 or v.shape[1] != cl.G_d.shape[1]:
+        msg = f"dither of shape {v.shape} for a plant of {cl.G_d.shape[1]} actuators"
+        raise ValueError(msg)
+    rates = np.diff(v, axis=0, prepend=np.zeros((1, v.shape[1]))) / dt
+    return _by_quantity(from_rest_rms(cl.A, cl.G_d, h, [rates]))
 
 
 def combined_rms(*parts: dict[str, FloatArray]) -> dict[str, FloatArray]:

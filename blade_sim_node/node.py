@@ -35,7 +35,6 @@ import numpy as np
 
 from blade_model.closed_loop import NoiseSpec, safe_rate, simulated_plant
 from blade_model.dither import Dither, DitherSpec
-from blade_model.dither import check as check_dither
 from blade_model.names import DIRECTIONS, PLANT_KINDS
 from blade_model.sampled_loop import (
     UnstableLoopError,
@@ -45,6 +44,7 @@ from blade_model.sampled_loop import (
     stability_for,
 )
 from blade_node_base.checks import Histogram
+from blade_node_base.dither import DITHER_PARAMETERS, dither_from_parameters
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
 from blade_node_base.wire import pub_options, stamp_fields
@@ -114,15 +114,7 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "flow_control_steps": ParamSpec(0, "lockstep: every N steps wait until every subscriber "
                                     "acknowledged all messages (0: off; slow: Fast DDS acks "
                                     "come with heartbeats, every N steps costs up to ~3 s)"),
-    "dither_amplitude": ParamSpec(0.0, "the dither the lqr adds to its commands (its "
-                                  "dither_* parameters; blade loop sets both): RMS voltage "
-                                  "per actuator (V; 0: none); only for the predicted RMS, "
-                                  "which then includes the dither's part"),
-    "dither_f_lo": ParamSpec(0.0, "the lqr's dither band: lowest frequency (Hz)"),
-    "dither_f_hi": ParamSpec(0.0, "the lqr's dither band: highest frequency (Hz; 0: up to "
-                             "Nyquist)"),
-    "dither_seed": ParamSpec(0, "the lqr's dither seed (the same spec and seed: the same "
-                             "multisine)"),
+    **DITHER_PARAMETERS,  # the lqr's dither, for the predicted RMS (blade loop sets both)
 }
 
 
@@ -283,16 +275,9 @@ class BladeSimNode(LoopNode):
     def _dither(self, v: dict[str, Any]) -> DitherSpec | None:
         """The LQR's dither as the ``dither_*`` parameters give it (None: none; ignored in
         open loop, where no controller adds one)."""
-        spec = DitherSpec(float(v["dither_amplitude"]), float(v["dither_f_lo"]),
-                          float(v["dither_f_hi"]), int(v["dither_seed"]))
-        if spec.amplitude == 0.0:
+        spec = dither_from_parameters(v, self.dt, self.n_act)
+        if spec is None:
             return None
-        try:
-            check_dither(spec, self.dt, self.n_act)
-        except ValueError as exc:
-            msg = (f"parameters dither_amplitude={spec.amplitude:g}, dither_f_lo="
-                   f"{spec.f_lo:g}, dither_f_hi={spec.f_hi:g}: {exc}")
-            raise NodeConfigError(msg) from None
         if self.open_loop:
             self.log.warning("dither_amplitude is set but the loop is open (no controller "
                              "adds a dither): left out of the prediction")

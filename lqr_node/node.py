@@ -31,10 +31,10 @@ The stability monitor (:class:`blade_model.closed_loop.StabilityMonitor`) watche
 innovation energy of each estimate; on sustained growth it trips to the same safe state,
 reports ERROR on ``diagnostics`` and stays tripped until ``monitor_reset`` is set to true.
 
-The dither (``dither_amplitude`` > 0; off by default): a random-phase multisine
-(:class:`blade_model.dither.Dither`, band ``dither_f_lo``–``dither_f_hi``, phases from
-``dither_seed``) added to command k (the safe state adds none), published after the command,
-off its critical path, on ``dither`` (same k and stamp; ``ua`` the dither voltage d_k,
+The dither (``dither_amplitude`` > 0; off by default): a low-crest multisine
+(:class:`blade_model.dither.Dither`, band ``dither_f_lo``–``dither_f_hi``, ``dither_tilt``,
+phases from ``dither_seed``) added to command k (the safe state adds none), published after
+the command, off its critical path, on ``dither`` (same k and stamp; ``ua`` the dither voltage d_k,
 ``ua_dot`` its rate): the input of a closed-loop identification.
 """
 
@@ -48,6 +48,7 @@ import numpy as np
 
 from blade_model.closed_loop import LqrController, StabilityMonitor
 from blade_model.dither import Dither, DitherSpec
+from blade_node_base.dither import DITHER_PARAMETERS, dither_from_parameters
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import HELD_MAX, LoopNode
 from blade_node_base.wire import header_with, pub_options
@@ -82,11 +83,7 @@ LQR_PARAMETERS: dict[str, ParamSpec] = {
                               "trip it"),
     "monitor_reset": ParamSpec(False, "set to true to re-arm a tripped stability monitor (the "
                                "loop closes again; the reference is learnt anew)"),
-    "dither_amplitude": ParamSpec(0.0, "dither added to the commands: RMS voltage per actuator "
-                                  "channel (V; 0: off), published on the dither topic"),
-    "dither_f_lo": ParamSpec(0.0, "dither band: lowest frequency (Hz)"),
-    "dither_f_hi": ParamSpec(0.0, "dither band: highest frequency (Hz; 0: up to Nyquist)"),
-    "dither_seed": ParamSpec(0, "seed of the dither's random phases"),
+    **DITHER_PARAMETERS,
     "expected_dither_subscribers": ParamSpec(0, "matched dither subscriptions (a recorder) to "
                                              "wait for before the first command"),
 }
@@ -123,19 +120,9 @@ class LqrNode(LoopNode):
         self.watchdog = self.make_watchdog("watchdog_periods", "watchdog_hold_periods",
                                            "watchdog_decay_rate")
         periods = self.watchdog.periods
-        self.dither_spec = DitherSpec(float(v["dither_amplitude"]), float(v["dither_f_lo"]),
-                                      float(v["dither_f_hi"]), int(v["dither_seed"]))
-        dither = None
-        if self.dither_spec.amplitude != 0.0:
-            try:
-                dither = Dither(self.dither_spec, self.n_act, self.dt)
-            except ValueError as exc:
-                sp = self.dither_spec
-                msg = (f"parameters dither_amplitude={sp.amplitude:g}, dither_f_lo={sp.f_lo:g}, "
-                       f"dither_f_hi={sp.f_hi:g}, dither_seed={sp.seed}: {exc} (expected "
-                       f"amplitude >= 0 V RMS, 0 <= f_lo < f_hi <= Nyquist {0.5 / self.dt:g} "
-                       "Hz or f_hi 0, seed >= 0)")
-                raise NodeConfigError(msg) from None
+        dspec = dither_from_parameters(v, self.dt, self.n_act)
+        self.dither_spec = dspec if dspec is not None else DitherSpec()
+        dither = None if dspec is None else Dither(dspec, self.n_act, self.dt)
         self.ctl = LqrController(gain, des.dt, des.blade.actuators.max_voltage,
                                  float(v["rate_limit"]), self.watchdog, delay_steps=self.d,
                                  dither=dither)
@@ -451,7 +438,8 @@ class LqrNode(LoopNode):
             "max_abs_ua": float(np.abs(self.ctl.ua).max()),
             "dither_on": self.ctl.dither is not None, "dither": self.dither_spec.describe(),
             "dither_amplitude": self.dither_spec.amplitude, "dither_f_lo": self.dither_spec.f_lo,
-            "dither_f_hi": self.dither_spec.f_hi, "dither_seed": self.dither_spec.seed,
+            "dither_f_hi": self.dither_spec.f_hi, "dither_tilt": self.dither_spec.tilt,
+            "dither_seed": self.dither_spec.seed,
             "dither_messages": self.dither_messages,
             "rejected": dict(self.burst.counts), **self.security_counters(),
             **self.runtime_counters(),

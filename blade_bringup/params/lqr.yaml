@@ -19,4 +19,5 @@ lqr:
     dither_amplitude: 0.0         # V RMS per actuator added to the commands (0: off)
     dither_f_lo: 0.0              # Hz, dither band start
     dither_f_hi: 0.0              # Hz, dither band end (0: Nyquist)
+    dither_tilt: 0.0              # line amplitudes fall as (f / f_lo)^-tilt
     dither_seed: 0                # seed of the dither's random phases

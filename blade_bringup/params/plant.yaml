@@ -25,4 +25,5 @@ blade_sim:
     dither_amplitude: 0.0         # V RMS per actuator (0: no dither in the prediction)
     dither_f_lo: 0.0              # Hz, dither band start
     dither_f_hi: 0.0              # Hz, dither band end (0: Nyquist)
+    dither_tilt: 0.0              # line amplitudes fall as (f / f_lo)^-tilt
     dither_seed: 0                # seed of the dither's random phases

@@ -11,14 +11,17 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from blade_analysis.identify import Settings
+from blade_analysis.identify import DITHER, Settings
 from blade_analysis.recording import RunData, read_recording, write_recording
 from blade_analysis.report import build_report, json_summary
 from blade_cli.main import main
-from blade_model.closed_loop import LoopResult
+from blade_model.closed_loop import LoopResult, run_direct
 from blade_model.control import Design
 from blade_model.designfile import save_design
+from blade_model.dither import DitherSpec
 from blade_model.plant import Plant
+
+from .conftest import NOISE
 
 FIGURES = ("time_histories.png", "time_histories_paper_setup.png", "psd_overlay.png",
            "rms_reduction.png", "pole_map.png", "damping.png", "mac_matrix.png",
@@ -308,3 +311,49 @@ def test_a_blade_loop_recording_is_analysed(tmp_path: Path,
         m = sim[cls]
         assert m["frequency_hz"] == pytest.approx(m["predicted_frequency_hz"], rel=0.01)
     assert all(m["identified"] or m["reason"] for m in doc["modes"])
+
+
+def test_a_dithered_run_is_identified_from_its_dither(tmp_path: Path, atr_plant: Plant,
+                                                     atr_design: Design,
+                                                     capsys: pytest.CaptureFixture[str]
+                                                     ) -> None:
+    """A dithered closed-loop run, written as a recording with its ``dither`` topic and read
+    back: the primary identification is the dither method (output-only beside it), and the
+    dither's effect on the loads is reported — its predicted part equals the RMS of
+    (dithered − ambient) node states of the same seed (the loop is linear: superposition) —
+    next to the measured RMS."""
+    try:
+        from blade_ros.bag import loop_definitions as _definitions
+
+        _definitions()
+    except FileNotFoundError as exc:
+        pytest.skip(f"msgs_schema definitions not installed: {exc}")
+    spec = DitherSpec(200.0, 8.0, 320.0, seed=9, tilt=0.4)
+    n = 8000
+    dith = run_direct(atr_plant, atr_design, n, 9, noise=NOISE, dither=spec)
+    amb = run_direct(atr_plant, atr_design, n, 9, noise=NOISE)
+    assert dith.dither is not None
+    assert dith.command_limited == 0
+    rd = RunData.from_loop(dith, 1e-3, open_loop=False)
+    dfile = save_design(atr_design, atr_plant.blade, tmp_path / "design.npz")
+    meta = {"user.loop.plant": "linear", "user.loop.structural_damping": "0.008",
+            "user.loop.design_digest": atr_design.digest, "user.loop.dither": spec.describe()}
+    path = write_recording(tmp_path / "dithered.mcap", rd, metadata=meta,
+                           attachments={"design.npz": dfile.read_bytes()})
+    back = read_recording(path)
+    assert back.dither is not None
+    np.testing.assert_array_equal(back.dither, dith.dither)
+    code = main(["analyze", str(path), "--json", "--quiet"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["method"] == DITHER
+    assert "recorded dither" in doc["input"]
+    assert doc["output_only"]["method"] == "output-only"
+    loads = doc["dither_loads"]["closed"]
+    assert loads["dither"] == spec.describe()
+    diff = dith.node_states[:, 0, :] - amb.node_states[:, 0, :]
+    want = np.sqrt(np.mean(diff**2, axis=0))
+    got = np.concatenate([loads["predicted_dither_rms"][k] for k in ("F", "M", "V", "Omega")])
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+    measured = np.sqrt(np.mean(dith.node_states[:, 0, :] ** 2, axis=0))
+    np.testing.assert_allclose(loads["measured_rms"]["F"], measured[0:3], rtol=1e-12)

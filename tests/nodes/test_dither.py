@@ -214,17 +214,17 @@ def test_a_malformed_dither_names_the_expected_form() -> None:
 
 
 def test_loop_config_gives_the_lqr_its_dither_and_the_recorder_its_topic() -> None:
-    spec = DitherSpec(50.0, 10.0, 300.0, 7)
+    spec = DitherSpec(50.0, 10.0, 300.0, 7, tilt=0.4)
     for topology in ("three-node", "fused"):
         cfg = dataclasses.replace(_cfg(topology=topology, record="x.mcap"), dither=spec)
         lqr = cfg.node_parameters()["lqr"]
         assert (lqr["dither_amplitude"], lqr["dither_f_lo"], lqr["dither_f_hi"],
-                lqr["dither_seed"], lqr["expected_dither_subscribers"]) == (
-                    50.0, 10.0, 300.0, 7, 1)
+                lqr["dither_tilt"], lqr["dither_seed"], lqr["expected_dither_subscribers"]) == (
+                    50.0, 10.0, 300.0, 0.4, 7, 1)
         assert "dither" in cfg.recorder_parameters()["topics"]
         sim = cfg.node_parameters()["blade_sim"]  # the same dither, for its prediction
         assert {k: sim[k] for k in ("dither_amplitude", "dither_f_lo", "dither_f_hi",
-                                    "dither_seed")} == cfg.dither_parameters()
+                                    "dither_tilt", "dither_seed")} == cfg.dither_parameters()
     off = _cfg(record="x.mcap")
     assert "dither_amplitude" not in off.node_parameters()["blade_sim"]
     assert off.node_parameters()["lqr"]["dither_amplitude"] == 0.0
