@@ -1,6 +1,12 @@
-"""Identification of a record: output-only (reference-based SSI-COV per band, from the
-sensor voltages alone) and input–output (PO-MOESP/CVA, the labelled simulation check).
+"""Identification of a record: from the recorded dither (IO per band, the closed loop's
+method when a dither ran), output-only (reference-based SSI-COV per band, from the sensor
+voltages alone) and input–output from the disturbance (PO-MOESP/CVA, the labelled
+simulation check).
 
+- **dither** (:func:`identify_dither`, when the controller added a known excitation,
+  :mod:`blade_model.dither`): IO from the recorded dither to the sensors, per band, with the
+  jackknife standard errors of the output-only method; consistent in closed loop (the
+  dither is independent of the noise that the feedback correlates with the commands).
 - **output-only** (:func:`identify_output_only`, the method for real rigs): the sensor
   voltages only; frequency bands (:data:`DEFAULT_BANDS`) each anti-alias filtered and
   decimated, reference-based SSI-COV (Peeters & De Roeck 1999) with references chosen by

@@ -122,7 +122,7 @@ class LoopSummary:
         ``predicted_rms_node6_dither`` (the dither's part of it; null without), ``counters``
         (clamps, slew limits, safe-state and watchdog and monitor trips, resynchronisations,
         rejections by node and reason), ``verdict`` and its ``reasons``, ``dither`` (the LQR
-        node's: description, amplitude, f_lo, f_hi, seed, messages published; null when
+        node's: description, amplitude, f_lo, f_hi, tilt, seed, messages published; null when
         off)."""
         verdict, reasons = self.verdict()
         s, lqr = self.sim, self.lqr or {}
@@ -153,7 +153,8 @@ class LoopSummary:
             return None
         return {"description": lqr.get("dither"), "amplitude": lqr.get("dither_amplitude"),
                 "f_lo": lqr.get("dither_f_lo"), "f_hi": lqr.get("dither_f_hi"),
-                "seed": lqr.get("dither_seed"), "messages": lqr.get("dither_messages")}
+                "tilt": lqr.get("dither_tilt"), "seed": lqr.get("dither_seed"),
+                "messages": lqr.get("dither_messages")}
 
     def text(self) -> str:
         """The human-readable summary."""

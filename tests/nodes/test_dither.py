@@ -148,11 +148,13 @@ def _check_dithered(path: Path, summary: dict[str, Any], ref: dict[str, Any],
     assert summary["verdict"] == "OK", summary["reasons"]
     _check_prediction(summary, ref)
     assert summary["dither"] == {"description": SPEC.describe(), "amplitude": 50.0,
-                                 "f_lo": 10.0, "f_hi": 300.0, "seed": SEED, "messages": STEPS}
+                                 "f_lo": 10.0, "f_hi": 300.0, "tilt": 0.0, "seed": SEED,
+                                 "messages": STEPS}
     assert meta["user.loop.topology"] == topology
     assert meta["user.loop.dither"] == SPEC.describe()
-    assert [meta[f"user.loop.dither_{k}"] for k in ("amplitude", "f_lo", "f_hi", "seed")] == [
-        "50", "10", "300", str(SEED)]
+    assert [meta[f"user.loop.dither_{k}"] for k in ("amplitude", "f_lo", "f_hi", "tilt",
+                                                     "seed")] == ["50", "10", "300", "0",
+                                                                  str(SEED)]
 
 
 @pytest.mark.multiprocess
