@@ -3,13 +3,19 @@
 Designs the controller for the packaged ATR-equivalent blade, runs the loop open and closed
 (lockstep; the three ROS 2 nodes and the recorder talk over DDS, on one executor in one
 process for speed — `--processes` runs them as separate processes), identifies the modal
-damping of both recordings and writes the report. Each step is the public `blade`
-subcommand, run as a child process, so the job is exactly what a user can do by hand:
+damping of both recordings and writes the report; then an identification run, the closed
+loop with a known excitation (the dither, :data:`IDENTIFICATION_DITHER`) added to the
+commands, identified input–output from it (`--no-identification-run` skips it). Each step is
+the public `blade` subcommand, run as a child process, so the job is exactly what a user
+can do by hand:
 
     blade design --structural-damping Z -o OUT/design.npz
     blade loop --design OUT/design.npz --open-loop --duration S --record OUT/open --in-process
     blade loop --design OUT/design.npz --duration S --record OUT/closed --in-process
     blade analyze OUT/closed --baseline OUT/open --design OUT/design.npz -o OUT/report
+    blade loop --design OUT/design.npz --duration S --dither 350@8-320/0.4 \
+        --record OUT/identification --in-process
+    blade analyze OUT/identification --design OUT/design.npz -o OUT/report/identification
 """
 
 from __future__ import annotations
@@ -22,6 +28,10 @@ import time
 from pathlib import Path
 
 from .common import DAMPING_RATIO, POSITIVE, Subcommands, error
+
+#: The identification run's dither: the issue-16 acceptance's (every design mode of the
+#: closed loop from 60 s; the node loads it costs are in that run's report and summary).
+IDENTIFICATION_DITHER = "350@8-320/0.4"
 
 
 def register(sub: Subcommands) -> None:
@@ -38,6 +48,9 @@ def register(sub: Subcommands) -> None:
     p.add_argument("--structural-damping", type=DAMPING_RATIO, default=0.008, metavar="Z",
                    help="structural damping of plant and design (default 0.008, realistic)")
     p.add_argument("--seed", type=int, default=1, help="noise seed (default 1)")
+    p.add_argument("--no-identification-run", dest="identification", action="store_false",
+                   help="skip the closed-loop run with the dither "
+                   f"({IDENTIFICATION_DITHER}) and its input-output identification")
     p.set_defaults(func=cmd_main_job)
 
 
@@ -67,6 +80,16 @@ def cmd_main_job(args: argparse.Namespace) -> int:
                             str(out / "open"), "--design", str(design), "-o",
                             str(out / "report"))),
     ]
+    if args.identification:
+        steps += [
+            ("identification run (closed loop with the dither)", _blade(
+                "loop", "--design", str(design), "--duration", str(args.duration), "--seed",
+                str(args.seed), "--dither", IDENTIFICATION_DITHER, "--record",
+                str(out / "identification"), "--force", *where)),
+            ("identification analysis", _blade(
+                "analyze", str(out / "identification"), "--design", str(design), "-o",
+                str(out / "report" / "identification"))),
+        ]
     # A private DDS domain on loopback: another loop running on this machine must not leak
     # into the recordings (a mixed recording is refused by the analysis).
     from blade_ros.session import loop_environment
@@ -83,4 +106,8 @@ def cmd_main_job(args: argparse.Namespace) -> int:
         print(f"[{i}/{len(steps)}] {name} done in {time.perf_counter() - t:.1f} s", flush=True)
     report = out / "report" / "index.html"
     print(f"main job done in {time.perf_counter() - t0:.0f} s; report: {report.resolve()}")
+    if args.identification:
+        ident = out / "report" / "identification" / "index.html"
+        print(f"identification report (closed loop, input-output from the dither): "
+              f"{ident.resolve()}")
     return 0
