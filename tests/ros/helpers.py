@@ -117,13 +117,17 @@ def wait_until(pred: Callable[[], bool], timeout: float, what: str, step: float 
 
 
 def start_recorder(output: Path, *extra: str, topics: Sequence[str] | None = None,
-                   node_parameters: bool = False) -> subprocess.Popen[str]:
-    """Start ``blade record -o output`` as a child process."""
+                   node_parameters: bool = False, ros_args: Sequence[str] = ()
+                   ) -> subprocess.Popen[str]:
+    """Start ``blade record -o output`` as a child process (``ros_args`` last, after
+    ``--ros-args``)."""
     cmd = [BLADE, "record", "-o", str(output), *extra]
     if not node_parameters:
         cmd.append("--no-node-parameters")
     if topics:
         cmd += ["--topics", *topics]
+    if ros_args:
+        cmd += ["--ros-args", *ros_args]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ))
 

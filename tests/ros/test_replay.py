@@ -54,8 +54,13 @@ def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     original = tmp_path / "orig.mcap"
     write_loop_recording(original, steps=1500)
     copy = tmp_path / "replayed.mcap"
-    # Receive timing is measured on the wall clock: the copy logs receive times.
-    proc = start_recorder(copy, "--clock", "wall", topics=[s.name for s in REPLAY_SPECS])
+    # Receive timing is measured on the wall clock: the copy logs receive times. The
+    # measuring recorder takes every message as it comes (batch_period 0): a batching
+    # recorder takes its topics' queues one after the other and raises a message received
+    # before the newest one logged to that one's time (blade_ros.recorder.WallClock), by up
+    # to its batch period — the instrument's error, not the replay's.
+    proc = start_recorder(copy, "--clock", "wall", topics=[s.name for s in REPLAY_SPECS],
+                          ros_args=["-p", "batch_period:=0.0"])
     try:
         stats = replay(original, rate=1.0, wait_subscribers=20.0, delay=0.5)
     finally:
