@@ -188,9 +188,7 @@ def identify_io(y: FloatArray, u: FloatArray, dt: float, settings: Settings | No
         progress("io: lagged products", j / len(bounds))
         parts.append(MoespGram(i, window_gram(v[a:b], 2 * i), b - a, su, sy))
     progress("io: lagged products", 1.0)
-    total = parts[0]
-    for p in parts[1:]:
-        total = total + p
+    total = _sum_grams(parts)
     orders = st.orders((i - 1) * y.shape[1])
     progress("io: realizations", 0.0)
     full = moesp(total, orders, dt, weighting=st.weighting)
@@ -337,15 +335,13 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
         full = era(mean[:, :, refs], orders, p.dt, p.rows, p.rows, scale)
         jack = _jackknife(corr, weights) if len(corr) > 1 else []
         progress(step, 0.3)
-        dg = stabilization(full, st.ssi_criteria)
+        dg, found = _band_modes(full, orders, p, st.ssi_criteria, OUTPUT_ONLY,
+                                _era_replicas(jack, refs, p, scale), len(corr), st,
+                                _sub_progress(progress, step, 0.3))
         band_diagrams.append((p, dg))
-        found = [m for m in select_modes(dg, OUTPUT_ONLY, p.f_hi)
-                 if m.frequency_hz >= p.f_lo]
-        if not found:
+        if found is None:
             continue
-        modes += _jackknifed(found, dict(zip(orders, full, strict=True)),
-                             _era_replicas(jack, refs, p, scale), len(corr), st,
-                             _sub_progress(progress, step, 0.3))
+        modes += found
         n_seg = max(n_seg, len(corr))
         progress(step, 1.0)
     modes.sort(key=lambda m: m.frequency_hz)
@@ -426,20 +422,16 @@ def identify_dither(y: FloatArray, d: FloatArray, dt: float, settings: Settings 
         scale = sy * syb
         parts = [MoespGram(h, window_gram(v[a:b], 2 * h), b - a, sdb, scale)
                  for a, b in bounds]
-        total = parts[0]
-        for part in parts[1:]:
-            total = total + part
+        total = _sum_grams(parts)
         progress(step, 0.2)
         full = moesp(total, orders, p.dt, weighting=st.weighting, ridge=_DITHER_RIDGE)
-        dg = stabilization(full, st.dither_criteria)
+        dg, found = _band_modes(full, orders, p, st.dither_criteria, DITHER,
+                                _moesp_replicas(total, parts, p.dt, st.weighting), len(parts),
+                                st, _sub_progress(progress, step, 0.3))
         band_diagrams.append((p, dg))
-        found = [m for m in select_modes(dg, DITHER, p.f_hi)
-                 if m.frequency_hz >= p.f_lo]
-        if not found:
+        if found is None:
             continue
-        modes += _jackknifed(found, dict(zip(orders, full, strict=True)),
-                             _moesp_replicas(total, parts, p.dt, st.weighting), len(parts),
-                             st, _sub_progress(progress, step, 0.3))
+        modes += found
         n_seg = max(n_seg, len(parts))
         progress(step, 1.0)
     modes.sort(key=lambda m: m.frequency_hz)
@@ -448,6 +440,28 @@ def identify_dither(y: FloatArray, d: FloatArray, dt: float, settings: Settings 
 
 
 Realize = Callable[[int, list[int]], list[ModalSet]]
+
+
+def _sum_grams(parts: list[MoespGram]) -> MoespGram:
+    """The Gram matrix of the whole record: its segments' added."""
+    total = parts[0]
+    for part in parts[1:]:
+        total = total + part
+    return total
+
+
+def _band_modes(full: list[ModalSet], orders: list[int], p: BandPlan,
+                crit: StabilityCriteria, method: str, realize: Realize, g: int,
+                st: Settings, report: Callable[[float], None]
+                ) -> tuple[Diagram, list[IdentifiedMode] | None]:
+    """A band's stabilization diagram and its physical modes in f_lo ≤ f < f_hi, with the
+    jackknife's estimates and standard errors (:func:`_jackknifed`; none selected: None)."""
+    dg = stabilization(full, crit)
+    found = [m for m in select_modes(dg, method, p.f_hi) if m.frequency_hz >= p.f_lo]
+    if not found:
+        return dg, None
+    return dg, _jackknifed(found, dict(zip(orders, full, strict=True)), realize, g, st,
+                           report)
 
 #: Ridge of the dither method's Gram matrices (a band-limited dither is singular outside
 #: its band).
