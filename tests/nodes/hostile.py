@@ -6,9 +6,10 @@ Phases, started once the plant has published step ``--start``:
 1. ``forge`` (``--forge-seconds``): answers every sensor step k with an
    ``actuator_command`` of step k at 1e7 V/s, the right design digest, and a made-up
    authentication tag (no key);
-2. ``poison``: with the run key if given (``--key``: an insider or a replay from another
-   participant), one sensor message of step k + 500, one of a foreign design, one command of
-   a foreign design;
+2. ``poison``, once the estimator and the plant are matched readers of its keyed writers:
+   with the run key if given (``--key``: an insider or a replay from another participant),
+   one sensor message of step k + 500, one of a foreign design, one command of a foreign
+   design;
 3. ``flood`` (``--flood N`` messages in ``--flood-seconds``): stale commands with the right
    digest, as fast as asked.
 
@@ -86,6 +87,17 @@ def main() -> int:
         rclpy.spin_once(node, timeout_sec=0.05)
     forge_until[0] = time.monotonic() + args.forge_seconds
     while time.monotonic() < forge_until[0]:
+        rclpy.spin_once(node, timeout_sec=0.01)
+    # the keyed writers send only once the loop's readers are in the graph and matched: on
+    # a loaded machine this process can discover the estimator seconds after the plant
+    readers = {"sensor_voltages": "estimator", "actuator_command": "blade_sim"}
+
+    def matched(topic: str) -> bool:
+        subs = node.get_subscriptions_info_by_topic(topic)
+        return (any(e.node_name == readers[topic] for e in subs)
+                and pubs_keyed[topic].get_subscription_count() >= len(subs))
+
+    while time.monotonic() < end and not all(matched(n) for n in readers):
         rclpy.spin_once(node, timeout_sec=0.01)
     k = seen["k"]
     sv = keyed["sensor_voltages"]
