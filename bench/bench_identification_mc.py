@@ -10,9 +10,11 @@ to the commands as the LQR node adds it. The records are identified
 
 - **dither** (the dithered record): IO from the recorded dither to the sensors, per band
   with the jackknife (:func:`blade_analysis.identify.identify_dither`);
-- **output-only** (the ambient record) from the sensor voltages alone (reference-based
-  SSI-COV per band with the delete-one-segment jackknife,
-  :func:`blade_analysis.identify.identify_output_only`);
+- **output-only** (the ambient record) from the sensor voltages alone (SSI-COV per band on
+  the spatially whitened channels with the delete-one-segment jackknife,
+  :func:`blade_analysis.identify.identify_output_only`); with ``--legacy-output-only`` also
+  the previous default on the same records (unwhitened, 8 references by pivoted QR, MAC
+  0.95 between orders: :data:`LEGACY_OUTPUT_ONLY`);
 - unless ``--no-io``: the **disturbance-based simulation check** on the ambient record (CVA
   w → us with the simulated disturbance w, which no rig measures;
   :func:`blade_analysis.identify.identify_io`);
@@ -28,7 +30,7 @@ true f resp. ζ; then medians over the modes; then the dither's effect on the lo
 over the seeds of the node-6 RMS of F and M, ambient and dithered, and their ratio.
 
     python bench/bench_identification_mc.py [--seeds 20] [--duration 60] [--open-loop]
-        [--dither 350@8-320/0.4|none] [--no-io]
+        [--dither 350@8-320/0.4|none] [--no-io] [--legacy-output-only]
 """
 
 from __future__ import annotations
@@ -45,12 +47,13 @@ import numpy as np
 
 from blade_analysis.identify import (
     Identification,
+    Settings,
     identify_dither,
     identify_io,
     identify_output_only,
 )
 from blade_analysis.predict import RanLoop, pair_modes, predictions, ran_loop
-from blade_analysis.stabilization import IdentifiedMode
+from blade_analysis.stabilization import IdentifiedMode, StabilityCriteria
 from blade_model.blade import load_blade
 from blade_model.closed_loop import NoiseSpec, run_direct
 from blade_model.control import Design, DesignParameters, design
@@ -59,6 +62,11 @@ from blade_model.plant import Plant, build_plant
 
 #: The analysis tests' disturbance (tests/analysis/conftest.py NOISE).
 NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
+
+#: The output-only settings before the spatial whitening (the baseline of
+#: ``--legacy-output-only``).
+LEGACY_OUTPUT_ONLY = Settings(ssi_whiten=False, ssi_refs=8, ssi_criteria=StabilityCriteria(
+    damping_tol=0.15, mac_min=0.95, min_share=0.3))
 
 
 def truth(loop: RanLoop, classes: tuple[str, ...]) -> dict[str, tuple[float, float]]:
@@ -119,14 +127,15 @@ def table(name: str, rows: dict[str, list[tuple[float, ...]]], classes: tuple[st
 
 
 def run(plant: Plant, des: Design, seeds: list[int], duration: float, open_loop: bool,
-        io: bool, dither: DitherSpec | None) -> None:
+        io: bool, dither: DitherSpec | None, legacy: bool = False) -> None:
     """Simulate, identify and tabulate (module docstring)."""
     classes = predictions(plant, des).closed_classes
     loop = ran_loop(plant, None if open_loop else des, "linear",
                     des.params.structural_damping, des.params.dt, des.params.modes,
                     des.filter)
     tr = truth(loop, classes)
-    rows: dict[str, dict[str, list[tuple[float, ...]]]] = {"dither": {}, "oo": {}, "io": {}}
+    rows: dict[str, dict[str, list[tuple[float, ...]]]] = {"dither": {}, "oo": {}, "io": {},
+                                                           "legacy": {}}
     loads: dict[str, list[np.ndarray]] = {"ambient": [], "dithered": []}
     t = {"simulation": 0.0, "dither": 0.0, "output-only": 0.0, "IO check": 0.0}
     steps = round(duration / des.params.dt)
@@ -138,6 +147,9 @@ def run(plant: Plant, des: Design, seeds: list[int], duration: float, open_loop:
         t2 = time.perf_counter()
         t["simulation"] += t1 - t0
         t["output-only"] += t2 - t1
+        if legacy:
+            per["legacy"] = errors(labelled(identify_output_only(
+                res.us, des.params.dt, LEGACY_OUTPUT_ONLY), loop), tr)
         rms = res.rms_node()
         loads["ambient"].append(np.concatenate([rms["F"], rms["M"]]))
         if io:
@@ -169,8 +181,11 @@ def run(plant: Plant, des: Design, seeds: list[int], duration: float, open_loop:
     if dither is not None:
         table(f"dither (IO from the recorded dither, {dither.describe()}; jackknife σ)",
               rows["dither"], classes, len(seeds))
-    table("output-only (ambient, sensor voltages only): SSI-COV with references, "
+    table("output-only (ambient, sensor voltages only): SSI-COV on whitened channels, "
           "jackknife σ", rows["oo"], classes, len(seeds))
+    if legacy:
+        table("output-only, previous default (unwhitened, 8 pivoted-QR references, MAC 0.95)",
+              rows["legacy"], classes, len(seeds))
     if io:
         table("IO, disturbance-based simulation check (ambient, w → us, CVA, segment σ)",
               rows["io"], classes, len(seeds))
@@ -194,6 +209,8 @@ def main() -> None:
                     help="skip the disturbance-based IO check")
     ap.add_argument("--dither", default="350@8-320/0.4",
                     help="dither AMP@LO-HI/TILT of the dithered runs, or none")
+    ap.add_argument("--legacy-output-only", action="store_true",
+                    help="also the previous output-only default on the same ambient records")
     args = ap.parse_args()
     t0 = time.perf_counter()
     plant = build_plant(load_blade("atr"))
@@ -201,7 +218,7 @@ def main() -> None:
     print(f"design: {time.perf_counter() - t0:.1f} s")
     dither = None if args.dither == "none" else parse_dither(args.dither)
     run(plant, des, list(range(args.first_seed, args.first_seed + args.seeds)),
-        args.duration, args.open_loop, args.io, dither)
+        args.duration, args.open_loop, args.io, dither, args.legacy_output_only)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 """Identification of a record: from the recorded dither (IO per band, the closed loop's
-method when a dither ran), output-only (reference-based SSI-COV per band, from the sensor
+method when a dither ran), output-only (SSI-COV per band on the spatially whitened sensor
 voltages alone) and input–output from the disturbance (PO-MOESP/CVA, the labelled
 simulation check).
 
@@ -9,8 +9,8 @@ simulation check).
   dither is independent of the noise that the feedback correlates with the commands).
 - **output-only** (:func:`identify_output_only`, the method for real rigs): the sensor
   voltages only; frequency bands (:data:`DEFAULT_BANDS`) each anti-alias filtered and
-  decimated, reference-based SSI-COV (Peeters & De Roeck 1999) with references chosen by
-  pivoted QR, block rows from 1.5 periods of the band's lowest frequency, stabilization
+  decimated, the channels spatially whitened, SSI-COV (Peeters & De Roeck 1999) with every
+  channel a reference, block rows from 1.5 periods of the band's lowest frequency, stabilization
   diagram (:attr:`Settings.ssi_criteria`), and standard errors of f and ζ by the
   delete-one-segment jackknife over ``ssi_segments`` segments (a sampled form of the
   covariance propagation of Reynders, Pintelon & De Roeck 2008; calibration checked by
@@ -84,10 +84,12 @@ class Settings:
         ssi_bands: output-only frequency bands (Hz, [f_lo, f_hi)), each decimated and
             identified on its own (:func:`band_plan`); () for one full-rate band.
         ssi_periods: block rows span this many periods of a band's lowest frequency.
-        ssi_refs: reference channels of SSI-COV (0: all).
+        ssi_refs: reference channels of SSI-COV (0: all; else chosen by pivoted QR).
         ssi_segments: segments of the output-only jackknife.
         ssi_estimate_orders: orders averaged for an output-only estimate.
         ssi_highpass: high-pass corner of a band as a fraction of its f_lo (0: none).
+        ssi_whiten: whiten each band's channels spatially before SSI-COV (see
+            :func:`identify_output_only`, step 3).
         dither_horizons: MOESP/CVA horizon (block rows, at the band's decimated rate) per
             band of the dither method (:func:`identify_dither`): ~1 period of the ATR's
             bf1 in the low band, 2.5 of tors1 in the middle one, 2.6 of tors2 at full rate.
@@ -97,8 +99,9 @@ class Settings:
             physical mode in ≥ 30 % of the orders: the closed loop's modes at ζ ≈ 0.05 in the
             full-rate band need high orders, where ζ moves more from order to order).
         ssi_criteria: stable-pole criteria of the output-only method (ζ within 15 %, MAC >
-            0.95, physical mode in ≥ 30 % of the orders: the correlations of a 60 s record
-            move the poles of well-damped modes more from order to order than the IO Gram).
+            0.9, physical mode in ≥ 30 % of the orders: the correlations of a 60 s record
+            move the poles and shapes of well-damped, weakly excited modes more from order to
+            order than the IO Gram).
     """
 
     horizon: int = 20
@@ -111,15 +114,16 @@ class Settings:
     segments: int = 4
     ssi_bands: tuple[tuple[float, float], ...] = DEFAULT_BANDS
     ssi_periods: float = 1.5
-    ssi_refs: int = 8
+    ssi_refs: int = 0
     ssi_segments: int = 12
     ssi_estimate_orders: int = 6
     ssi_highpass: float = 0.0
+    ssi_whiten: bool = True
     dither_horizons: tuple[int, ...] = (14, 14, 20)
     fmax_fraction: float = 0.45
     criteria: StabilityCriteria = dataclasses.field(default_factory=StabilityCriteria)
     ssi_criteria: StabilityCriteria = dataclasses.field(default_factory=lambda: StabilityCriteria(
-        damping_tol=0.15, mac_min=0.95, min_share=0.3))
+        damping_tol=0.15, mac_min=0.9, min_share=0.3))
     dither_criteria: StabilityCriteria = dataclasses.field(
         default_factory=lambda: StabilityCriteria(damping_tol=0.10, mac_min=0.95, min_share=0.3))
 
@@ -271,18 +275,30 @@ def _estimator_orders(mode: IdentifiedMode, count: int) -> list[int]:
 
 def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = None,
                          progress: Progress = quiet) -> Identification:
-    """Output-only identification from the sensor signals alone: reference-based SSI-COV
-    per frequency band with a jackknife over segments for the uncertainty.
+    """Output-only identification from the sensor signals alone: SSI-COV per frequency band
+    on spatially whitened channels, with a jackknife over segments for the uncertainty.
 
     Method, per band of :attr:`Settings.ssi_bands` (:func:`band_plan`):
 
     1. anti-alias low-pass (causal Butterworth) and decimation (:func:`.lowpass_decimate`);
        the poles of the system are unchanged, the filter's own poles lie above the band;
-    2. output correlations ``R_j`` of every channel, j = 1 … 2 rows + 1, for each of
+    2. spatial whitening (``ssi_whiten``): the band's channels are multiplied by ``R₀^{-½}``,
+       R₀ their zero-lag covariance (:func:`_whiten`), so that every direction of the
+       sensor space has unit power — the zero-lag, spatial part of the canonical-variate
+       weighting of subspace identification (Van Overschee & De Moor, *Subspace
+       Identification for Linear Systems*, 1996). The poles are unchanged; the shapes are
+       mapped back by ``R₀^{½}``. Why: in the closed loop the tails of the strongly excited
+       modes (bc1, tors1) dominate every single channel at a weak mode's frequency (bf2:
+       its own peak stands little above the rest along its shape, far above it in the best
+       direction, ``bench/bench_output_only_floor.py``); whitened, the weak mode has a
+       direction of its own in the Hankel matrix. ``bench/bench_identification_mc.py
+       --legacy-output-only`` measures this method against the unwhitened one with 8
+       pivoted-QR references and MAC 0.95 (the previous default) on the same records;
+    3. output correlations ``R_j`` of every channel, j = 1 … 2 rows + 1, for each of
        ``ssi_segments`` consecutive segments; the record's are their length-weighted mean;
-    3. references: ``ssi_refs`` channels chosen by pivoted QR of the correlations'
-       dominant subspace (:func:`.select_references`);
-    4. reference-based SSI-COV (Peeters & De Roeck, "Reference-based stochastic subspace
+       references: all channels (``ssi_refs`` 0), or ``ssi_refs`` chosen by pivoted QR of
+       the correlations' dominant subspace (:func:`.select_references`);
+    4. SSI-COV (Peeters & De Roeck, "Reference-based stochastic subspace
        identification for output-only modal analysis", MSSP 13 (1999)): block Hankel of
        ``R_j`` (rows × rows blocks, all outputs × references), one SVD, realizations of every
        order (ERA, :func:`.era`); block rows span ``ssi_periods`` periods of the band's
@@ -291,7 +307,7 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
        lags up to 0.3 s = 3.6 periods of bf1 (longer rows only add lags where the
        correlations of the well-damped closed-loop modes are noise: worse on the dev seeds);
     5. stabilization diagram and physical modes (:mod:`.stabilization`, criteria
-       :attr:`Settings.ssi_criteria`: stable pole = f within 1 %, ζ within 15 %, MAC > 0.95
+       :attr:`Settings.ssi_criteria`: stable pole = f within 1 %, ζ within 15 %, MAC > 0.9
        of the previous order, 0 < ζ < 0.3; physical mode = cluster of stable poles in
        ≥ 30 % of the orders), modes kept in f_lo ≤ f < f_hi;
     6. estimate and uncertainty: f and ζ of a mode are the means of its matched pole over up
@@ -325,13 +341,16 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
                               highpass_hz=st.ssi_highpass * p.f_lo)
         sb = _scales(yb, "output")
         yb = yb / sb
+        scale: FloatArray = sy * sb  # the band's channels → the sensor voltages
+        if st.ssi_whiten:
+            yb, unwhiten = _whiten(yb)
+            scale = scale[:, None] * unwhiten
         n_lag = 2 * p.rows + 1
         bounds = _segment_bounds(yb.shape[0], st.ssi_segments, 10 * n_lag)
         corr = [correlations(yb[a:b], n_lag) for a, b in bounds]
         weights = np.array([b - a for a, b in bounds], dtype=float)
         mean = np.tensordot(weights / weights.sum(), np.stack(corr), axes=1)
         refs = select_references(mean, n_ref)
-        scale = sy * sb
         full = era(mean[:, :, refs], orders, p.dt, p.rows, p.rows, scale)
         jack = _jackknife(corr, weights) if len(corr) > 1 else []
         progress(step, 0.3)
@@ -347,6 +366,17 @@ def identify_output_only(y: FloatArray, dt: float, settings: Settings | None = N
     modes.sort(key=lambda m: m.frequency_hz)
     return Identification(OUTPUT_ONLY, modes, _combine(band_diagrams, st.ssi_criteria), dt,
                           y.shape[0], n_seg, st)
+
+
+def _whiten(y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(y R₀^{-½}, R₀^{½})``: the channels of ``y`` spatially whitened by its zero-lag
+    covariance ``R₀ = yᵀy / N`` (symmetric square roots; eigenvalues floored at 1e-12 of the
+    largest), and the matrix that maps a whitened shape back."""
+    ev, vec = np.linalg.eigh(y.T @ y / y.shape[0])
+    ev = np.maximum(ev, ev.max() * 1e-12)
+    white: FloatArray = y @ ((vec / np.sqrt(ev)) @ vec.T)
+    back: FloatArray = (vec * np.sqrt(ev)) @ vec.T
+    return white, back
 
 
 def _plans(dt: float, st: Settings) -> list[BandPlan]:

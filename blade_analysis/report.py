@@ -291,7 +291,11 @@ def analyze(run: RunData, baseline: RunData | None = None, *, plant: Plant | Non
                             f"{st.dither_criteria.describe()}; "
                             if run.dither is not None else "")
                            + "from the measured sensor voltages only: output-only SSI-COV "
-                           "with references per frequency band, orders up to "
+                           "per frequency band ("
+                           + ("spatially whitened channels, " if st.ssi_whiten else "")
+                           + (f"{st.ssi_refs} references" if st.ssi_refs else
+                              "every channel a reference")
+                           + "), orders up to "
                            f"{st.ssi_max_order}, criteria: "
                            f"{getattr(st, 'ssi_criteria', st.criteria).describe()}; standard "
                            f"errors by a delete-one jackknife over {st.ssi_segments} segments; "

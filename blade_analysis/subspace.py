@@ -18,8 +18,8 @@ SSI-COV (output-only, ERA on output correlations).
   j < cols), ``H0 = U Σ Vᵀ``; for model order n, ``A = Σn^{-1/2} Unᵀ H1 Vn Σn^{-1/2}`` and
   ``C = (Un Σn^{1/2})[:n_out]``. Every order of a stabilization diagram comes from one SVD
   (Peeters & De Roeck, "Reference-based stochastic subspace identification for output-only
-  modal analysis", Mech. Syst. Signal Process. 13 (1999)). References: a subset of the
-  channels (:func:`select_references`, pivoted QR); per band the record is filtered and
+  modal analysis", Mech. Syst. Signal Process. 13 (1999)). References: all channels or a
+  subset (:func:`select_references`, pivoted QR); per band the record is filtered and
   decimated first (:func:`lowpass_decimate`, causal Butterworth: exact poles).
 
 Conventions: time series y (n_samples, n_out), u (n_samples, n_in), sample k at t = k·dt;
@@ -101,7 +101,8 @@ def modes_of(a: FloatArray, c: FloatArray, dt: float, order: int,
         c: (n_out, n) output matrix (scaled channels).
         dt: sampling period (s).
         order: the model order stored with the set.
-        output_scale: (n_out,) channel scale to undo on the shapes (default 1).
+        output_scale: channel scale to undo on the shapes (default 1): (n_out,) per
+            channel, or an (n_out, n_out) matrix applied to them (e.g. an unwhitening).
     """
     z, vec = np.linalg.eig(a)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -112,7 +113,8 @@ def modes_of(a: FloatArray, c: FloatArray, dt: float, order: int,
     s, vec = s[order_idx], vec[:, order_idx]
     shapes = c @ vec
     if output_scale is not None:
-        shapes = output_scale[:, None] * shapes
+        shapes = (output_scale[:, None] * shapes if output_scale.ndim == 1
+                  else output_scale @ shapes)
     wn = np.abs(s)
     return ModalSet(order, wn / (2 * np.pi), -s.real / wn, normalize_shapes(shapes), s)
 
@@ -323,7 +325,7 @@ def era(markov: FloatArray, orders: Sequence[int], dt: float, rows: int, cols: i
         orders: model orders n (each ≤ min(rows n_out, cols n_ref)).
         dt: sampling period (s).
         rows, cols: block rows and columns of the Hankel matrix.
-        output_scale: (n_out,) channel scale applied to the shapes.
+        output_scale: channel scale applied to the shapes (see :func:`modes_of`).
     """
     n_lags, l_out, n_ref = markov.shape
     if n_lags < rows + cols:

@@ -430,3 +430,57 @@ def test_acceptance_2_output_only_atr_60s(atr_plant: Plant, atr_design: Design,
     """The same bar for the output-only method from ambient records (the sensors alone)."""
     fails = _acceptance(atr_plant, atr_design, open_loop, OUTPUT_ONLY)
     assert not fails, f"{len(fails)} failures:\n" + "\n".join(fails)
+
+
+def test_whitening_maps_the_band_to_unit_covariance_and_back() -> None:
+    """`_whiten`: the whitened channels have the identity as zero-lag covariance, and the
+    returned matrix maps them back to the original ones."""
+    from blade_analysis.identify import _whiten
+
+    rng = np.random.default_rng(5)
+    y = rng.normal(size=(4000, 6)) @ rng.normal(size=(6, 6))
+    white, back = _whiten(y)
+    np.testing.assert_allclose(white.T @ white / y.shape[0], np.eye(6), atol=1e-10)
+    np.testing.assert_allclose(white @ back, y, rtol=1e-10, atol=1e-10)
+
+
+def test_whitened_output_only_returns_the_shapes_in_the_sensor_channels() -> None:
+    """With the spatial whitening, the identified shapes are mapped back to the original
+    channels: MAC > 0.99 with the true shapes of a two-mode system."""
+    freq, zeta = (32.0, 55.0), (0.05, 0.05)
+    truth = modal_truth(freq, zeta, n_out=8, n_in=2, dt=1e-3, seed=3)
+    run = simulate(truth, 60.0, seed=4, output_noise=0.01)
+    st = Settings(ssi_bands=((20.0, 45.0), (45.0, 100.0)), ssi_max_order=40)
+    assert st.ssi_whiten
+    res = identify_output_only(run.y, run.dt, st)
+    assert len(res.modes) == 2, [m.frequency_hz for m in res.modes]
+    for m, f, phi in zip(res.modes, freq, truth.shapes.T, strict=True):
+        assert abs(m.frequency_hz / f - 1) < 0.005
+        assert mac(m.shape, phi.astype(complex))[0, 0] > 0.99
+
+
+def test_output_only_on_a_closed_loop_atr_record_finds_the_weak_modes(
+        atr_plant: Plant, atr_design: Design) -> None:
+    """A 60 s ambient closed-loop ATR record (dev seed 16): the whitened SSI-COV finds at
+    least 10 of the 13 design modes, each within 1 % in f of the loop's physical pole and
+    its ζ within 3σ (truth: :func:`ran_loop`, an independent eigen-analysis of the sampled
+    loop). Against the previous default (unwhitened, 8 pivoted-QR references) over 20
+    seeds: ``bench/bench_identification_mc.py --legacy-output-only``."""
+    des = atr_design
+    res = run_direct(atr_plant, des, 60000, 16, noise=NOISE)
+    loop = ran_loop(atr_plant, des, "linear", des.params.structural_damping, des.params.dt,
+                    des.params.modes, des.filter)
+    classes = predictions(atr_plant, des).closed_classes
+    ms = identify_output_only(res.us, des.params.dt).modes
+    pr = pair_modes([m.frequency_hz for m in ms], [m.damping_ratio for m in ms],
+                    [m.shape for m in ms], loop)
+    new = {loop.poles[i].mode: m for m, i in zip(ms, pr.pole_of, strict=True)
+           if i is not None and loop.poles[i].kind == "physical"
+           and loop.poles[i].mode in classes}
+    print(f"\nfound {len(new)} of {len(classes)}: {sorted(new)}")
+    assert len(new) >= 10
+    for c, m in new.items():
+        p = loop.physical[c]
+        assert abs(m.frequency_hz / p.frequency_hz - 1) < 0.01, c
+        assert abs(m.damping_ratio - p.damping_ratio) < 3 * m.damping_ratio_std, (
+            c, m.damping_ratio, m.damping_ratio_std, p.damping_ratio)
