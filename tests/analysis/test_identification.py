@@ -422,8 +422,11 @@ def test_acceptance_2_dither_atr_60s(atr_plant: Plant, atr_design: Design,
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="issue 16 item 2's goal is not met: from a 60 s "
                    "ambient record (no dither) the sensors alone do not give every design "
-                   "mode within the bounds; the bar stays here, and this marker goes when "
-                   "the test passes")
+                   "mode within the bounds (ext1 lies 0.03 half-power bandwidths from a "
+                   "controller pole in the closed loop; and the |Δζ| bounds lie near the "
+                   "statistical floor of a 60 s ambient record: "
+                   "bench/bench_output_only_floor.py); the bar stays here, and this marker "
+                   "goes when the test passes")
 @pytest.mark.parametrize("open_loop", [False, True], ids=["closed", "open"])
 def test_acceptance_2_output_only_atr_60s(atr_plant: Plant, atr_design: Design,
                                           open_loop: bool) -> None:
