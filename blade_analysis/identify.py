@@ -89,7 +89,7 @@ class Settings:
         ssi_estimate_orders: orders averaged for an output-only estimate.
         ssi_highpass: high-pass corner of a band as a fraction of its f_lo (0: none).
         ssi_whiten: whiten each band's channels spatially before SSI-COV (see
-            :func:`identify_output_only`, step 3).
+            :func:`identify_output_only`, step 2).
         dither_horizons: MOESP/CVA horizon (block rows, at the band's decimated rate) per
             band of the dither method (:func:`identify_dither`): ~1 period of the ATR's
             bf1 in the low band, 2.5 of tors1 in the middle one, 2.6 of tors2 at full rate.
