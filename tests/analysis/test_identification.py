@@ -321,6 +321,29 @@ def test_close_modes_pair_by_their_subspace() -> None:
     assert pair_modes([32.01], [0.008], [alone], loop).pole_of == [None]
 
 
+def test_a_heavily_damped_loop_pole_takes_no_identified_mode() -> None:
+    """The main job's closed-loop tors3 (seed 1, 30 s): its identified pole (280.49 Hz,
+    ζ 0.054, MAC 0.999 with tors3) was paired with an estimator pole of ζ 0.85 nearby, which
+    freed tors3 for a folded mode at 274.87 Hz (ζ 0.024, MAC 0.51 through its close-mode
+    group's S2MAC). Poles of ζ ≥ 0.3 are no candidates: tors3 gets its own pole and the
+    folded mode pairs with nothing."""
+    t = np.array([1.0, 0.0, 0.0, 0.2])
+    e = np.array([0.8, 0.6, 0.0, 0.0])  # the estimator pole: MAC 0.62 with t
+    x = np.array([0.7, 0.0, 0.7, 0.1])  # the folded mode's identified shape: MAC ~0.5
+    poles = (_pole("ext1", 263.41, 0.05, np.array([0.0, 0.0, 1.0, 0.0])),
+             dataclasses.replace(_pole("tors2", 275.83, 0.847, e), kind="estimator"),
+             _pole("tors3", 281.23, 0.05, t))
+    loop = RanLoop("linear", 0.008, False, 1e-3, 6, poles,
+                   {p.mode: p for p in poles if p.kind == "physical"})
+    ident = [x / np.linalg.norm(x), t / np.linalg.norm(t)]
+    assert mac(ident[0], poles[2].shape)[0, 0] > 0.5  # eligible for tors3 (S2MAC ≥ MAC)
+    assert mac(ident[1], poles[1].shape)[0, 0] > 0.5  # and tors3's own pole for the other
+    pr = pair_modes([274.87, 280.49], [0.024, 0.054], ident, loop)
+    assert pr.pole_of == [None, 2]
+    with_it = pair_modes([274.87, 280.49], [0.024, 0.054], ident, loop, damping_max=1.0)
+    assert with_it.pole_of == [2, 1]  # the old behaviour: the sum of two scores won
+
+
 def test_two_clusters_at_the_same_orders_are_two_modes() -> None:
     """Close modes with alike identified shapes at the same orders stay two modes; a mode
     split by a gap in its stable run (disjoint orders) is merged."""
