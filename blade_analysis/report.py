@@ -755,7 +755,7 @@ def write_report(an: Analysis, out_dir: str | Path, *, campbell_speeds: int = 13
     progress("figures", 1.0)
     (out / "analysis.json").write_text(json.dumps(strict(json_summary(an)), indent=2,
                                                   allow_nan=False))
-    page = _page(an, written)
+    page = _page(an, written, _sub_reports(out))
     (out / "index.html").write_text(page)
     return out / "index.html"
 
@@ -833,13 +833,33 @@ def _section(an: Analysis, key: str, title: str, closed: bool) -> list[str]:
     return parts
 
 
-def _page(an: Analysis, written: Sequence[tuple[Path, str]]) -> str:
+def _sub_reports(out: Path) -> list[tuple[str, str]]:
+    """(link, description) of the reports in ``out``'s subfolders (their ``index.html``),
+    described by their ``analysis.json``: recording, method, duration."""
+    found = []
+    for d in sorted(p for p in out.iterdir() if (p / "index.html").is_file()):
+        what = ""
+        try:
+            js = json.loads((d / "analysis.json").read_text())
+            what = (f"{js['recording']}: {js['duration_s']:g} s, identified "
+                    f"{js['method']} ({js['input']})")
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            what = f"(its analysis.json is unreadable: {exc})"
+        found.append((f"{d.name}/index.html", what))
+    return found
+
+
+def _page(an: Analysis, written: Sequence[tuple[Path, str]],
+          related: Sequence[tuple[str, str]] = ()) -> str:
     prov = "".join(f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
                    for k, v in an.provenance.items())
     parts = [f"<!doctype html><html><head><meta charset='utf-8'><title>Damping analysis: "
              f"{html.escape(Path(an.closed.source).name)}</title><style>{_CSS}</style>"
              "</head><body>", "<h1>Damping analysis of the active twist rotor blade</h1>",
              f"<table class='prov'>{prov}</table>"]
+    for href, what in related:
+        parts.append(f"<p>Also in this folder: <a href='{html.escape(href)}'>"
+                     f"{html.escape(href)}</a> — {html.escape(what)}.</p>")
     for which, inf in an.info.items():
         for n in inf.notes:
             parts.append(f"<p class='note'>{html.escape(which)} run: {html.escape(n)}.</p>")

@@ -2,20 +2,21 @@
 
 Designs the controller for the packaged ATR-equivalent blade, runs the loop open and closed
 (lockstep; the three ROS 2 nodes and the recorder talk over DDS, on one executor in one
-process for speed — `--processes` runs them as separate processes), identifies the modal
-damping of both recordings and writes the report; then an identification run, the closed
-loop with a known excitation (the dither, :data:`IDENTIFICATION_DITHER`) added to the
-commands, identified input–output from it (`--no-identification-run` skips it). Each step is
-the public `blade` subcommand, run as a child process, so the job is exactly what a user
-can do by hand:
+process for speed — `--processes` runs them as separate processes); an identification
+run, the closed loop with a known excitation (the dither, :data:`IDENTIFICATION_DITHER`)
+added to the commands, identified input–output from it into its own report
+(`--no-identification-run` skips it); then the modal damping of the open- and closed-loop
+recordings and the main report, which links the identification report (a report links the
+reports in its folder's subfolders). Each step is the public `blade` subcommand, run as a
+child process, so the job is exactly what a user can do by hand:
 
     blade design --structural-damping Z -o OUT/design.npz
     blade loop --design OUT/design.npz --open-loop --duration S --record OUT/open --in-process
     blade loop --design OUT/design.npz --duration S --record OUT/closed --in-process
-    blade analyze OUT/closed --baseline OUT/open --design OUT/design.npz -o OUT/report
     blade loop --design OUT/design.npz --duration S --dither 350@8-320/0.4 \
         --record OUT/identification --in-process
     blade analyze OUT/identification --design OUT/design.npz -o OUT/report/identification
+    blade analyze OUT/closed --baseline OUT/open --design OUT/design.npz -o OUT/report
 """
 
 from __future__ import annotations
@@ -76,9 +77,6 @@ def cmd_main_job(args: argparse.Namespace) -> int:
         ("closed-loop run", _blade("loop", "--design", str(design), "--duration",
                                    str(args.duration), "--seed", str(args.seed), "--record",
                                    str(out / "closed"), "--force", *where)),
-        ("analysis", _blade("analyze", str(out / "closed"), "--baseline",
-                            str(out / "open"), "--design", str(design), "-o",
-                            str(out / "report"))),
     ]
     if args.identification:
         steps += [
@@ -90,6 +88,9 @@ def cmd_main_job(args: argparse.Namespace) -> int:
                 "analyze", str(out / "identification"), "--design", str(design), "-o",
                 str(out / "report" / "identification"))),
         ]
+    steps.append(("analysis", _blade("analyze", str(out / "closed"), "--baseline",
+                                     str(out / "open"), "--design", str(design), "-o",
+                                     str(out / "report"))))
     # A private DDS domain on loopback: another loop running on this machine must not leak
     # into the recordings (a mixed recording is refused by the analysis).
     from blade_ros.session import loop_environment

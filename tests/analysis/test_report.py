@@ -82,9 +82,24 @@ def test_report_from_loop_results(tmp_path: Path, short_runs: tuple[LoopResult, 
             "seed": "3"}
     runs = [RunData.from_loop(r, 1e-3, open_loop=o, loop=meta, source=f"direct {o}")
             for r, o in ((closed, False), (opened, True))]
+    # reports in subfolders (the main job's identification report) are linked
+    sub = tmp_path / "rep" / "identification"
+    sub.mkdir(parents=True)
+    (sub / "index.html").write_text("<html></html>")
+    (sub / "analysis.json").write_text(json.dumps({
+        "recording": "out/identification", "duration_s": 30.0, "method": "dither",
+        "input": "the recorded dither (input) and the measured sensor voltages"}))
+    (tmp_path / "rep" / "broken").mkdir()
+    (tmp_path / "rep" / "broken" / "index.html").write_text("<html></html>")
     page, an = build_report(runs[0], runs[1], out_dir=tmp_path / "rep", plant=atr_plant,
                             design=atr_design, campbell_speeds=3, settings=FAST)
     assert page == tmp_path / "rep" / "index.html"
+    text = page.read_text()
+    assert ("<a href='identification/index.html'>identification/index.html</a> — "
+            "out/identification: 30 s, identified dither (the recorded dither (input) and the "
+            "measured sensor voltages).") in text
+    assert "<a href='broken/index.html'>" in text
+    assert "its analysis.json is unreadable" in text
     doc = _check_report(tmp_path / "rep")
     for name in SPECTRAL:
         assert _frequency_axes_reach(rendered[name], 500.0), f"{name} stops short of Nyquist"
