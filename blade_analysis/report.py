@@ -817,6 +817,12 @@ def _section(an: Analysis, key: str, title: str, closed: bool) -> list[str]:
                      "recorded disturbance w, which no rotor test can measure; the result "
                      "from the measured sensors is above.</p>")
     parts.append(_table(table, closed))
+    no_sigma = [str(r["class"]) for r in table
+                if r["identified"] and r["damping_ratio_std"] is None]
+    if no_sigma:
+        parts.append(f"<p class='note'>No standard error for {html.escape(', '.join(no_sigma))}"
+                     f": the pole was lost in more than one of the {res.segments} "
+                     "delete-one-segment replicates, so its estimate is not robust.</p>")
     missing = [r for r in table if not r["identified"]]
     if missing:
         parts.append("<p>Not identified:</p><ul>" + "".join(
