@@ -33,7 +33,7 @@ from blade_model.sampled_loop import Controller, closed_loop, plant_model
 from blade_model.validation import blade_modes
 
 from .progress import Progress, quiet
-from .stabilization import mac
+from .stabilization import StabilityCriteria, mac
 from .subspace import ComplexArray, FloatArray, normalize_shapes
 
 __all__ = [
@@ -390,14 +390,16 @@ class Pairing:
 
 def pair_modes(freq_hz: Sequence[float], damping: Sequence[float],
                shapes: Sequence[ComplexArray], loop: RanLoop, *, mac_min: float = 0.5,
-               frequency_tol: float = 0.03, damping_max: float = 0.3) -> Pairing:
+               frequency_tol: float = 0.03,
+               damping_max: float = StabilityCriteria.damping_max) -> Pairing:
     """Pair identified poles with the loop's poles (physical and estimator) one to one by
     frequency and mode shape: candidates within ``frequency_tol`` (relative); the assignment
     maximizes ``MAC − 2 |Δf/f| − 0.5 |Δζ|/max(ζ)``; a pair needs MAC ≥ ``mac_min``. Loop
     poles with ζ ≥ ``damping_max`` are no candidates: no identified mode is one (the
-    stabilization diagrams keep 0 < ζ < 0.3), and pairing one there would free its
-    neighbour's identified mode for a worse pair (seen: tors3's identified pole taken by an
-    estimator pole of ζ 0.85, and the folded tors6 reported as tors3).
+    stabilization diagrams keep 0 < ζ < ``StabilityCriteria.damping_max``), and pairing one
+    there would free its neighbour's identified mode for a worse pair (seen: tors3's
+    identified pole taken by an estimator pole of ζ 0.85, and the folded tors6 reported as
+    tors3).
 
     **Close modes** (physical poles whose half-power bands overlap, ``|f_i − f_j| < ζ_i f_i +
     ζ_j f_j``: the ATR's bf1 and bc1, 0.5 % apart in the open loop; in the closed loop, at

@@ -844,7 +844,6 @@ def _sub_reports(out: Path) -> list[tuple[str, str]]:
     described by their ``analysis.json``: recording, method, duration."""
     found = []
     for d in sorted(p for p in out.iterdir() if (p / "index.html").is_file()):
-        what = ""
         try:
             js = json.loads((d / "analysis.json").read_text())
             what = (f"{js['recording']}: {js['duration_s']:g} s, identified "
