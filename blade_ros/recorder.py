@@ -175,7 +175,11 @@ class _TopicSink:
     The executor hands over one message per wake-up, and a wake-up (rebuilding rclpy's wait
     set) costs far more than writing a message; so after the message it was given, the
     callback also takes whatever else is already queued on its subscription (up to
-    `_DRAIN_LIMIT`, so the other topics and timers keep their turn).
+    `_DRAIN_LIMIT`, so the other topics and timers keep their turn). In wall-clock mode it
+    takes the other topics' queues too and writes the whole batch in the order the
+    middleware received it: taken topic by topic, a message received before the newest one
+    of another topic would be written after it, and the `WallClock` would raise its log time
+    by up to a batch period.
     """
 
     stats: ChannelStats  # set by _register() at the first message
@@ -222,11 +226,9 @@ class _TopicSink:
         rec.writer.write(self.stats, data, log_time, publish_time)
         counter.received += 1
 
-    def callback(self, data: bytes, info: dict[str, Any]) -> None:
-        """Subscription callback: write the message, then drain the subscription's queue."""
-        if not self.registered:
-            self._register()
-        self.write(data, info)
+    def take(self) -> list[tuple[bytes, dict[str, Any]]]:
+        """What is queued on the subscription now (up to `_DRAIN_LIMIT` messages)."""
+        out = []
         handle = self.sub.handle
         msg_type = self.sub.msg_type
         with handle:
@@ -234,7 +236,27 @@ class _TopicSink:
                 taken = handle.take_message(msg_type, True)
                 if taken is None:
                     break
-                self.write(taken[0], taken[1])
+                out.append((taken[0], taken[1]))
+        return out
+
+    def callback(self, data: bytes, info: dict[str, Any]) -> None:
+        """Subscription callback: write the message and what is queued (class docstring)."""
+        if not self.registered:
+            self._register()
+        if self.rec.sim_clock is not None:  # lockstep: log times from the plant's stamps
+            self.write(data, info)
+            for d, i in self.take():
+                self.write(d, i)
+            return
+        batch = [(self, data, info)] + [(self, d, i) for d, i in self.take()]
+        for sink in self.rec.sinks:
+            if sink is not self:
+                batch += [(sink, d, i) for d, i in sink.take()]
+        batch.sort(key=lambda m: m[2].get("received_timestamp") or 0)  # stable: take order
+        for sink, d, i in batch:
+            if not sink.registered:
+                sink._register()
+            sink.write(d, i)
 
 
 class LocalSink:
@@ -398,6 +420,7 @@ class Recorder:
         from rclpy.event_handler import SubscriptionEventCallbacks
 
         self.local: dict[str, LocalSink] = {}
+        self.sinks: list[_TopicSink] = []
         for spec in self.specs:
             if spec.name in local:
                 topic = topic_table.resolve(spec.name, node.get_namespace())
@@ -413,6 +436,7 @@ class Recorder:
                     incompatible_qos=self._incompatible(sink)),
             )
             sink.sub = sub
+            self.sinks.append(sink)
             self.subscriptions.append(sub)
             self.counters[sub.topic_name] = TopicCounter()
         self.diag_pub = node.create_publisher(

@@ -55,12 +55,11 @@ def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     write_loop_recording(original, steps=1500)
     copy = tmp_path / "replayed.mcap"
     # Receive timing is measured on the wall clock: the copy logs receive times. The
-    # measuring recorder takes every message as it comes (batch_period 0): a batching
-    # recorder takes its topics' queues one after the other and raises a message received
-    # before the newest one logged to that one's time (blade_ros.recorder.WallClock), by up
-    # to its batch period — the instrument's error, not the replay's.
-    proc = start_recorder(copy, "--clock", "wall", topics=[s.name for s in REPLAY_SPECS],
-                          ros_args=["-p", "batch_period:=0.0"])
+    # measuring recorder batches its takes (the default 5 ms) and writes each batch in receive
+    # order; taken topic by topic, it had raised a message received before the newest one
+    # logged to that one's time (blade_ros.recorder.WallClock), by up to its batch period,
+    # which put this error's median at ~1 ms.
+    proc = start_recorder(copy, "--clock", "wall", topics=[s.name for s in REPLAY_SPECS])
     try:
         stats = replay(original, rate=1.0, wait_subscribers=20.0, delay=0.5)
     finally:
@@ -68,6 +67,11 @@ def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     assert code == 0, err
     src = list(Recording(original).messages())
     got = list(Recording(copy).messages())
+    from mcap.reader import make_reader
+
+    with copy.open("rb") as f:
+        rec_meta = next(m.metadata for m in make_reader(f).iter_metadata()
+                        if m.name == "blade_recorder")
     assert len(got) == len(src) == 3 * 1500
     # Receive order across different topics is up to DDS; the send order is the replay's.
     # Fast DDS pads a serialized payload to a multiple of 4 bytes on the wire (321 -> 324
@@ -87,10 +91,13 @@ def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     print(f"\nreplay timing error, send time: median {statistics.median(send_err) / 1e6:.3f} ms,"
           f" max {max(send_err) / 1e6:.3f} ms; receive time: median "
           f"{statistics.median(recv_err) / 1e6:.3f} ms, max {max(recv_err) / 1e6:.3f} ms; "
-          f"{stats.summary()}; load average {load:.2f}: bound "
+          f"{stats.summary()}; the recorder raised {rec_meta['log_time_raised']} log times, "
+          f"by at most {int(rec_meta['log_time_max_raise_ns']) / 1e6:.3f} ms; load average "
+          f"{load:.2f}: bound "
           f"{bound_ns / 1e6:.0f} ms{'' if quiet else ' (busy machine, strict 1 ms not applied)'}")
     assert statistics.median(send_err) < bound_ns
     assert statistics.median(recv_err) < bound_ns
+    assert int(rec_meta["log_time_max_raise_ns"]) < bound_ns  # topic by topic: up to 5 ms
 
 
 def test_replay_rate_scales_time(tmp_path: Path) -> None:
