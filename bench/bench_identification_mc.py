@@ -52,7 +52,7 @@ from blade_analysis.identify import (
     identify_io,
     identify_output_only,
 )
-from blade_analysis.predict import RanLoop, pair_modes, predictions, ran_loop
+from blade_analysis.predict import RanLoop, paired_by_class, predictions, ran_loop
 from blade_analysis.stabilization import IdentifiedMode, StabilityCriteria
 from blade_model.blade import load_blade
 from blade_model.closed_loop import NoiseSpec, run_direct
@@ -77,11 +77,7 @@ def truth(loop: RanLoop, classes: tuple[str, ...]) -> dict[str, tuple[float, flo
 
 def labelled(res: Identification, loop: RanLoop) -> dict[str, IdentifiedMode]:
     """The identified modes by class (paired with the loop's poles as the report pairs)."""
-    ms = res.modes
-    pr = pair_modes([m.frequency_hz for m in ms], [m.damping_ratio for m in ms],
-                    [m.shape for m in ms], loop)
-    return {loop.poles[pi].mode: m for m, pi in zip(ms, pr.pole_of, strict=True)
-            if pi is not None and loop.poles[pi].kind == "physical"}
+    return paired_by_class(res.modes, loop)
 
 
 def errors(found: dict[str, IdentifiedMode], tr: dict[str, tuple[float, float]]

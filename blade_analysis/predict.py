@@ -33,7 +33,7 @@ from blade_model.sampled_loop import Controller, closed_loop, plant_model
 from blade_model.validation import blade_modes
 
 from .progress import Progress, quiet
-from .stabilization import StabilityCriteria, mac
+from .stabilization import IdentifiedMode, StabilityCriteria, mac
 from .subspace import ComplexArray, FloatArray, normalize_shapes
 
 __all__ = [
@@ -44,6 +44,7 @@ __all__ = [
     "RanLoop",
     "campbell",
     "pair_modes",
+    "paired_by_class",
     "predictions",
     "ran_loop",
     "sensor_shapes",
@@ -449,6 +450,16 @@ def pair_modes(freq_hz: Sequence[float], damping: Sequence[float],
             k = int(cand[np.argmax(macs[cand, c])])
             best[pi] = (k, float(macs[k, c]))
     return Pairing(pole_of, mac_of, best)
+
+
+def paired_by_class(modes: Sequence[IdentifiedMode], loop: RanLoop
+                    ) -> dict[str, IdentifiedMode]:
+    """The identified modes paired (:func:`pair_modes`) with a physical pole of ``loop``,
+    by that pole's mode class."""
+    pr = pair_modes([m.frequency_hz for m in modes], [m.damping_ratio for m in modes],
+                    [m.shape for m in modes], loop)
+    return {loop.poles[i].mode: m for m, i in zip(modes, pr.pole_of, strict=True)
+            if i is not None and loop.poles[i].kind == "physical"}
 
 
 def _subspace_mac(shapes: ComplexArray, basis: ComplexArray) -> FloatArray:

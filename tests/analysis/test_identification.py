@@ -24,7 +24,14 @@ from blade_analysis.identify import (
     identify_io,
     identify_output_only,
 )
-from blade_analysis.predict import LoopPole, RanLoop, pair_modes, predictions, ran_loop
+from blade_analysis.predict import (
+    LoopPole,
+    RanLoop,
+    pair_modes,
+    paired_by_class,
+    predictions,
+    ran_loop,
+)
 from blade_analysis.stabilization import (
     STABLE,
     IdentifiedMode,
@@ -399,11 +406,7 @@ def _acceptance(plant: Plant, des: Design, open_loop: bool, method: str) -> list
         else:
             res = run_direct(plant, des, 60_000, seed, open_loop=open_loop, noise=NOISE)
             idn = identify_output_only(res.us, des.params.dt)
-        ms = idn.modes
-        pr = pair_modes([m.frequency_hz for m in ms], [m.damping_ratio for m in ms],
-                        [m.shape for m in ms], loop)
-        found = {loop.poles[pi].mode: m for m, pi in zip(ms, pr.pole_of, strict=True)
-                 if pi is not None and loop.poles[pi].kind == "physical"}
+        found = paired_by_class(idn.modes, loop)
         for c in classes:
             f, z = loop.physical[c].frequency_hz, loop.physical[c].damping_ratio
             m = found.get(c)
@@ -497,12 +500,8 @@ def test_output_only_on_a_closed_loop_atr_record_finds_the_weak_modes(
     loop = ran_loop(atr_plant, des, "linear", des.params.structural_damping, des.params.dt,
                     des.params.modes, des.filter)
     classes = predictions(atr_plant, des).closed_classes
-    ms = identify_output_only(res.us, des.params.dt).modes
-    pr = pair_modes([m.frequency_hz for m in ms], [m.damping_ratio for m in ms],
-                    [m.shape for m in ms], loop)
-    new = {loop.poles[i].mode: m for m, i in zip(ms, pr.pole_of, strict=True)
-           if i is not None and loop.poles[i].kind == "physical"
-           and loop.poles[i].mode in classes}
+    new = {c: m for c, m in paired_by_class(
+        identify_output_only(res.us, des.params.dt).modes, loop).items() if c in classes}
     print(f"\nfound {len(new)} of {len(classes)}: {sorted(new)}")
     assert len(new) >= 10
     for c, m in new.items():
