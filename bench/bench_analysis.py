@@ -22,10 +22,11 @@ from pathlib import Path
 from blade_analysis.identify import identify_io, identify_output_only
 from blade_analysis.recording import RunData, read_recording, write_recording
 from blade_analysis.report import analyze, write_report
+from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import NoiseSpec, run_direct
 from blade_model.control import DesignParameters, design
 from blade_model.designfile import save_design
+from blade_model.noise import NoiseSpec
 from blade_model.plant import build_plant
 
 

@@ -1,7 +1,7 @@
 """Monte-Carlo bench of the modal identification: bias, RMS error and ±2σ coverage per mode.
 
 For ``--seeds`` seeds (default 20, seeds 1000 + k, disjoint from the held-out acceptance
-seeds 707, 808, 909) the direct-call loop (:func:`blade_model.closed_loop.run_direct`, ATR,
+seeds 707, 808, 909) the direct-call loop (:func:`blade_loop.direct.run_direct`, ATR,
 linear plant, ζs = 0.008 design, the analysis tests' noise: white w 0.01 on f2, f3, m1,
 10 V/s command noise, 1 mV sensor noise) runs ``--duration`` seconds closed loop (or open
 loop with ``--open-loop``) twice per seed: ambient (no dither), and with the dither
@@ -54,10 +54,11 @@ from blade_analysis.identify import (
 )
 from blade_analysis.predict import RanLoop, paired_by_class, predictions, ran_loop
 from blade_analysis.stabilization import IdentifiedMode, StabilityCriteria
+from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import NoiseSpec, run_direct
 from blade_model.control import Design, DesignParameters, design
 from blade_model.dither import DitherSpec, parse_dither
+from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant, build_plant
 
 #: The analysis tests' disturbance (tests/analysis/conftest.py NOISE).

@@ -5,7 +5,7 @@ printed here.
    processes without it, all nodes in one process (one executor), each with rclpy's
    SingleThreadedExecutor (the old path) and `blade_ros.executor.LoopExecutor` side by side
    (alternating, ``--reps`` times, medians), and the same loop as direct function calls
-   (`blade_model.closed_loop.run_direct`, no DDS) -> overhead ratios;
+   (`blade_loop.direct.run_direct`, no DDS) -> overhead ratios;
 2. realtime run at 1 kHz with the delay-aware design (d periods), 3 processes + recorder, per
    executor (``--realtime-in-process``: also all nodes in one process): fraction of the
    commands that arrive within d periods, latency sensor publish -> command received
@@ -66,8 +66,9 @@ def _median(values: list[float]) -> float:
 def lockstep(design: Path, steps: int, tmp: Path, reps: int) -> dict[str, float]:
     """Each case with both executors, alternating, ``reps`` times; medians."""
     from blade_bringup import LoopConfig, run_in_process, run_processes
-    from blade_model.closed_loop import NoiseSpec, run_direct
+    from blade_loop.direct import run_direct
     from blade_model.designfile import load_design
+    from blade_model.noise import NoiseSpec
     from blade_model.plant import build_plant
 
     dur = steps / 1000.0
@@ -129,8 +130,9 @@ def _sched(priority: int) -> str:
 def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
              in_process: bool, priorities: list[int], plant_kind: str, reps: int) -> None:
     from blade_bringup import LoopConfig, LoopError, run_in_process, run_processes
-    from blade_model.closed_loop import NoiseSpec, run_direct
+    from blade_loop.direct import run_direct
     from blade_model.designfile import load_design
+    from blade_model.noise import NoiseSpec
     from blade_model.plant import build_plant
 
     df = load_design(design)
@@ -255,8 +257,9 @@ def profile(design: Path, steps: int, tmp: Path) -> None:
 
 
 def scan(design: Path) -> None:
-    from blade_model.closed_loop import NoiseSpec, run_direct
+    from blade_loop.direct import run_direct
     from blade_model.designfile import load_design
+    from blade_model.noise import NoiseSpec
     from blade_model.plant import build_plant
 
     df = load_design(design)

@@ -20,15 +20,11 @@ import argparse
 import numpy as np
 
 from blade_model.blade import load_blade
-from blade_model.closed_loop import (
-    KalmanEstimator,
-    LqrController,
-    NoiseSpec,
-    StabilityMonitor,
-    simulated_plant,
-)
 from blade_model.control import Design, DesignParameters, design
+from blade_model.feedback import KalmanEstimator, LqrController, StabilityMonitor
+from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant, build_plant
+from blade_model.simplant import simulated_plant
 
 NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
 

@@ -24,10 +24,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
+from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import NoiseSpec, run_direct
 from blade_model.control import DesignParameters, design, spillover
 from blade_model.modal import compute_modes
+from blade_model.noise import NoiseSpec
 from blade_model.plant import build_plant
 
 #: the plant node's default noise (blade_sim_node parameters)

@@ -54,7 +54,7 @@ from blade_analysis.predict import LoopPole, RanLoop, predictions, ran_loop
 from blade_model.blade import load_blade
 from blade_model.control import Design, DesignParameters, design
 from blade_model.plant import Plant, build_plant
-from blade_model.sampled_loop import closed_loop, plant_model
+from blade_model.sampled_loop import loop_system, plant_model
 
 
 def ideal_estimates(frequency_hz: float, damping: float, dt: float, steps: int, trials: int,
@@ -81,7 +81,7 @@ def visibility(plant: Plant, des: Design, loop: RanLoop, classes: tuple[str, ...
     density to the rest's at its frequency (module docstring)."""
     pm = plant_model(plant, "linear", des.params.structural_damping, des.params.modes,
                      des.filter)
-    cl = closed_loop(None if open_loop else des, pm, des.params.dt)
+    cl = loop_system(None if open_loop else des, pm, des.params.dt)
     w_std = NOISE.disturbance_std * NOISE.mask(plant.disc.n_elements).reshape(-1)
     g = np.hstack([cl.G_w * w_std, cl.G_c * NOISE.command_std, cl.G_v * NOISE.sensor_std])
     n_s = pm.C.shape[0]

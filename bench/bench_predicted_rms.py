@@ -3,7 +3,7 @@
 The prediction is :func:`blade_model.sampled_loop.predicted_rms` (the sampled closed loop's
 covariance averaged over the run, from rest, with the run's noise), what ``blade loop``
 prints next to the measurement; the measurement is the direct-call loop
-(:func:`blade_model.closed_loop.run_direct`: the same classes and numbers as the nodes, bit
+(:func:`blade_loop.direct.run_direct`: the same classes and numbers as the nodes, bit
 for bit). Cases: the full plant with ζs = 0.008 (the default design: the paper's 13-mode
 controller, which is stable there, with the blade's anti-aliasing filter) and the paper's
 setup (the reduced plant, ζs = 0, the paper's reduced-order controller). Prints |F|, |M|,
@@ -23,9 +23,10 @@ import time
 
 import numpy as np
 
+from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import NoiseSpec, run_direct
 from blade_model.control import DesignParameters, design
+from blade_model.noise import NoiseSpec
 from blade_model.plant import build_plant
 from blade_model.sampled_loop import predicted_rms
 

@@ -12,7 +12,7 @@ the same job, and the results are compared:
      continuous comparison gain ``continuous_lqr`` vs ``control.lqr``;
 (c) the current-estimator Kalman gain M (scipy DARE on the dual) vs ``control.dlqe``
      (predictor gain L = Ad M);
-(d) the sampled closed loop: :func:`blade_model.sampled_loop.closed_loop` (ZOH + hand
+(d) the sampled closed loop: :func:`blade_model.sampled_loop.loop_system` (ZOH + hand
      assembly) vs ``c2d`` + ``control.feedback`` (plant and controller ``ss`` objects) and
      ``c2d`` + ``control.interconnect`` (plant, estimator and gain ``ss`` objects);
 (e) the stationary residual-mode covariance of the noise model (scipy discrete Lyapunov)
@@ -59,7 +59,7 @@ from blade_model.control import (
 from blade_model.discrete import zoh
 from blade_model.modal import modal_reduction
 from blade_model.plant import build_plant
-from blade_model.sampled_loop import closed_loop, plant_model
+from blade_model.sampled_loop import loop_system, plant_model
 from blade_model.sensorchain import with_filter
 
 FloatArray = NDArray[np.float64]
@@ -211,7 +211,7 @@ def main() -> None:
         return ct.interconnect([ps, est, lqr], inplist=[f"w[{i}]" for i in range(nw)],
                                outlist=[f"us[{i}]" for i in range(ns)])
 
-    t_ours, cl = median_time(lambda: closed_loop(des, pm, dt), reps)
+    t_ours, cl = median_time(lambda: loop_system(des, pm, dt), reps)
     t_fb, fb = median_time(loop_feedback, reps)
     t_ic, ic = median_time(loop_interconnect, reps)
     z_ours = np.linalg.eigvals(cl.A)

@@ -25,9 +25,11 @@ import time
 
 import numpy as np
 
+from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import NoiseSpec, StabilityMonitor, run_direct
 from blade_model.control import DesignParameters, design
+from blade_model.feedback import StabilityMonitor
+from blade_model.noise import NoiseSpec
 from blade_model.plant import build_plant
 
 NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)

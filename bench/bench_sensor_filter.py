@@ -25,10 +25,10 @@ import time
 import numpy as np
 
 from blade_model.blade import load_blade
-from blade_model.closed_loop import NoiseSpec
 from blade_model.control import DesignParameters, design, modal_damping
+from blade_model.noise import NoiseSpec
 from blade_model.plant import build_plant
-from blade_model.sampled_loop import closed_loop, plant_model, predicted_rms
+from blade_model.sampled_loop import loop_system, plant_model, predicted_rms
 from blade_model.sensorchain import parse_filter
 
 FILTERS = ("none,butterworth:2:150,butterworth:2:200,butterworth:2:250,butterworth:2:300,"
@@ -64,7 +64,7 @@ def main() -> None:
                                                    controller_modes=13))
             paper_growth = paper.stability["linear"].growth_rate
             pm = plant_model(plant, "linear", zs, 13, filt)
-            cl = closed_loop(des, pm, des.params.dt)
+            cl = loop_system(des, pm, des.params.dt)
             _, zeta = modal_damping(cl.A, des.kept.frequency_rad_s, des.params.dt,
                                     modal_states=pm.n_modal)
             low = [f"{c} {z:.3f}" for c, z in zip(des.kept.classes, zeta, strict=True)

@@ -29,7 +29,7 @@ from blade_model.blade import Blade
 from blade_model.control import Design, continuous_poles
 from blade_model.designfile import DesignFile
 from blade_model.plant import Plant
-from blade_model.sampled_loop import Controller, closed_loop, plant_model
+from blade_model.sampled_loop import Controller, loop_system, plant_model
 from blade_model.validation import blade_modes
 
 from .progress import Progress, quiet
@@ -171,7 +171,7 @@ def predictions(plant: Plant, des: Design | DesignFile | None, n_modes: int = 16
     full = None
     if full_closed_loop and isinstance(des, Design):
         pm = plant_model(plant, "linear", zs, des.params.modes, des.filter)
-        acl = closed_loop(des, pm, des.params.dt).A
+        acl = loop_system(des, pm, des.params.dt).A
         full = _osc(continuous_poles(np.linalg.eigvals(acl).astype(complex), des.params.dt))
     return Predictions(
         aliases=_aliases(plant, zs, des.params.dt if des is not None else None),
@@ -282,14 +282,14 @@ class RanLoop:
 def ran_loop(plant: Plant, des: Controller | None, kind: str, structural_damping: float,
              dt: float, design_modes: int, filt: object = None) -> RanLoop:
     """Every pole of the sampled loop of the plant of ``kind`` with ζs (``des`` None: open
-    loop), labelled (:class:`LoopPole`), from :func:`blade_model.sampled_loop.closed_loop`.
+    loop), labelled (:class:`LoopPole`), from :func:`blade_model.sampled_loop.loop_system`.
 
     The nonlinear plant is its linearization (the linear plant).
     """
     key = "linear" if kind == "nonlinear" else kind
     f = getattr(des, "filter", None) if filt is None else filt
     pm = plant_model(plant, key, structural_damping, design_modes, f)  # type: ignore[arg-type]
-    cl = closed_loop(des, pm, dt)
+    cl = loop_system(des, pm, dt)
     lam, vec = np.linalg.eig(cl.A)
     s = np.log(lam.astype(complex)) / dt
     nm, npl, nx = pm.n_modal, cl.n_plant, cl.n_est

@@ -38,7 +38,7 @@ from .errors import AnalysisError
 from .subspace import FloatArray
 
 if TYPE_CHECKING:
-    from blade_model.closed_loop import LoopResult
+    from blade_loop.direct import LoopResult
 
 __all__ = ["LoopInfo", "MeasuredRun", "RunData", "loop_info", "read_recording",
            "write_recording"]
@@ -114,8 +114,8 @@ class RunData:
     def from_loop(cls, result: LoopResult, dt: float, *, source: str = "direct-call loop",
                   open_loop: bool | None = None, nodes: tuple[int, ...] = (6,),
                   blade: Blade | None = None, loop: dict[str, str] | None = None) -> RunData:
-        """A :class:`~blade_model.closed_loop.LoopResult` of
-        :func:`~blade_model.closed_loop.run_direct`; ``loop``: its ``loop.*`` entries
+        """A :class:`~blade_loop.direct.LoopResult` of
+        :func:`~blade_loop.direct.run_direct`; ``loop``: its ``loop.*`` entries
         (``plant``, ``structural_damping``, ``design_digest``, ``seed``) as a recording's
         metadata holds them."""
         meta = {"blade_run": {f"loop.{k}": str(v) for k, v in (loop or {}).items()}}

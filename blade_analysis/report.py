@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from blade_loop.direct import LoopResult
 from blade_model import provenance
 from blade_model.blade import Blade
-from blade_model.closed_loop import LoopResult
 from blade_model.control import Design, controllability
 from blade_model.control import design as make_design
 from blade_model.designfile import DesignFile
@@ -762,8 +762,9 @@ def write_report(an: Analysis, out_dir: str | Path, *, campbell_speeds: int = 13
 
 def _paper_setup_figure(plant: Plant) -> Figure:
     """Fig. 10 in the paper's setup: 1 s, reduced plant, ζs = 0, the paper's controller."""
-    from blade_model.closed_loop import NoiseSpec, run_direct
+    from blade_loop.direct import run_direct
     from blade_model.control import DesignParameters
+    from blade_model.noise import NoiseSpec
 
     des = make_design(plant, DesignParameters.paper())
     noise = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, plant.sensors.noise_std)
@@ -940,7 +941,7 @@ def build_report(closed: RunData | LoopResult | str | Path,
 
     Args:
         closed: the closed-loop run: an MCAP path, a :class:`RunData` or a
-            :class:`~blade_model.closed_loop.LoopResult` of ``run_direct``.
+            :class:`~blade_loop.direct.LoopResult` of ``run_direct``.
         baseline: the open-loop run (same kinds) or None.
         out_dir: the report directory (created).
         plant, design: the plant and design (needed for loop results; recordings may

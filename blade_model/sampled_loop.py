@@ -8,11 +8,11 @@ the design's modes only (``reduced``: the design model as the plant), the ua sta
 sensor chain's anti-aliasing filter (:mod:`blade_model.sensorchain`), discretized exactly
 (ZOH) at the loop rate, so that modes above the Nyquist frequency appear at their aliases
 as the sampler sees them. The controller is the design's current-estimator Kalman filter and
-LQR with its loop delay d (:func:`closed_loop`). Everything here is linear and ignores the
+LQR with its loop delay d (:func:`loop_system`). Everything here is linear and ignores the
 voltage clamps (a loop that reaches them is not in its linear regime).
 
 Noise inputs of one period (standard deviations per sample, as the sim loop draws them,
-:class:`blade_model.closed_loop.NoiseSpec`): the disturbance w held over the period, the
+:class:`blade_model.noise.NoiseSpec`): the disturbance w held over the period, the
 command noise added to the applied rate, the sensor (ADC) noise added to the sampled us.
 A dither (:mod:`blade_model.dither`), a known periodic input the controller adds to its
 command, gives its own, deterministic part of the node RMS (:func:`dither_rms`, exact in the
@@ -38,8 +38,8 @@ from .sensorchain import AntiAliasFilter, with_filter
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable, Iterator
 
-    from .closed_loop import NoiseSpec
     from .dither import Dither
+    from .noise import NoiseSpec
     from .plant import Plant
 
 __all__ = [
@@ -50,11 +50,11 @@ __all__ = [
     "LoopStability",
     "PlantModel",
     "UnstableLoopError",
-    "closed_loop",
     "combined_rms",
     "dither_rms",
     "from_rest_rms",
     "loop_stability",
+    "loop_system",
     "node_output_matrix",
     "periodic_rms",
     "plant_model",
@@ -179,7 +179,7 @@ class ClosedLoop:
             (n_act) and the sensor noise (n_s).
         n_plant: plant states (first in the state); n_est: estimator states.
         G_d: (n, n_act) the columns of the dither rate r_k (V/s), added to the command u_k
-            like the command itself (:class:`blade_model.closed_loop.LqrController`): unlike
+            like the command itself (:class:`blade_model.feedback.LqrController`): unlike
             the command noise the estimator knows it. d = 0: the plant's ``bp`` and the
             estimator's ``Bd``; d > 0: the register's newest entry (identity), which reaches
             plant and estimator d periods later; open loop: ``bp`` (the rate alone).
@@ -194,7 +194,7 @@ class ClosedLoop:
     G_d: FloatArray
 
 
-def closed_loop(des: Controller | None, pm: PlantModel, dt: float) -> ClosedLoop:
+def loop_system(des: Controller | None, pm: PlantModel, dt: float) -> ClosedLoop:
     """The sampled loop of ``pm`` with the design's controller (None: open loop, zero rate).
 
     The plant and the estimator's prediction both use the applied command u_{k-d} (the
@@ -318,7 +318,7 @@ def loop_stability(des: Controller, plant: Plant, kind: str, structural_damping:
     """Close ``des`` around the sim loop's plant of ``kind`` and find the worst pole."""
     p = des.params
     pm = plant_model(plant, kind, structural_damping, p.modes, filt)
-    cl = closed_loop(des, pm, p.dt)
+    cl = loop_system(des, pm, p.dt)
     lam, vec = np.linalg.eig(cl.A)
     s = np.log(lam.astype(complex)) / p.dt
     i = int(np.argmax(s.real))
@@ -429,7 +429,7 @@ def _node_loop(des: Controller | None, plant: Plant, kind: str, structural_dampi
     """The sampled loop of the sim loop's plant of ``kind`` with ``des`` (None: open loop)
     and the (12, n) map from its state to (F, M, V, Ω) at ``node``."""
     pm = plant_model(plant, kind, structural_damping, design_modes, filt)
-    cl = closed_loop(des, pm, dt)
+    cl = loop_system(des, pm, dt)
     h = np.zeros((12, cl.A.shape[0]))
     h[:, : pm.n_states] = node_output_matrix(plant, pm, node)
     return cl, h
@@ -444,7 +444,7 @@ def predicted_rms(des: Controller | None, plant: Plant, kind: str, structural_da
                   filt: AntiAliasFilter | None, noise: NoiseSpec, steps: int, dt: float,
                   design_modes: int, node: int = 6) -> dict[str, FloatArray]:
     """RMS over a run of ``steps`` samples (from rest) of (F, M, V, Ω) at ``node``, as the
-    sim loop reports it (:meth:`blade_model.closed_loop.LoopResult.rms_node`), from the
+    sim loop reports it (:meth:`blade_loop.direct.LoopResult.rms_node`), from the
     covariance of the sampled loop (``des`` None: open loop).
 
     The white disturbance is supported per sample (``disturbance_bandwidth_hz`` None); a

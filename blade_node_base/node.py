@@ -137,9 +137,9 @@ class LoopNode(Node):
         return sub
 
     def make_watchdog(self, periods: str, hold: str, decay: str) -> Any:
-        """A `blade_model.closed_loop.Watchdog` from the parameters named ``periods`` (>= 1),
+        """A `blade_model.feedback.Watchdog` from the parameters named ``periods`` (>= 1),
         ``hold`` (periods) and ``decay`` (V/s)."""
-        from blade_model.closed_loop import Watchdog
+        from blade_model.feedback import Watchdog
 
         n = int(self.values[periods])
         if n < 1:

@@ -1,4 +1,4 @@
-"""The plant node: the ATR plant of :func:`blade_model.closed_loop.simulated_plant`
+"""The plant node: the ATR plant of :func:`blade_model.simplant.simulated_plant`
 (full-order linear by default) behind the loop topics.
 
 Per control step k it publishes ``/clock`` (t = k dt), ``sensor_voltages`` (us_k, noisy),
@@ -9,7 +9,7 @@ the command of step k - d for a design with loop delay d — plus command noise,
 
 - **lockstep**: after publishing step k the node waits for the command of step k, then
   advances and publishes step k+1 at once; deterministic for a seed (the same numbers as
-  :func:`blade_model.closed_loop.run_direct`), as fast as the loop allows.
+  :func:`blade_loop.direct.run_direct`), as fast as the loop allows.
 - **realtime**: a wall-clock timer steps at the loop rate; the command due (step k - d) is
   applied if it has arrived (commands already queued on the subscription are taken first),
   else the newest one received before it (a **deadline miss**, counted; the realtime design
@@ -33,9 +33,10 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.closed_loop import NoiseSpec, safe_rate, simulated_plant
 from blade_model.dither import Dither, DitherSpec
+from blade_model.feedback import safe_rate
 from blade_model.names import DIRECTIONS, PLANT_KINDS
+from blade_model.noise import NoiseSpec
 from blade_model.sampled_loop import (
     UnstableLoopError,
     combined_rms,
@@ -43,6 +44,7 @@ from blade_model.sampled_loop import (
     predicted_rms,
     stability_for,
 )
+from blade_model.simplant import simulated_plant
 from blade_node_base.checks import Histogram
 from blade_node_base.dither import DITHER_PARAMETERS, dither_from_parameters
 from blade_node_base.errors import NodeConfigError

@@ -1,7 +1,7 @@
 """The estimator's work on the sensor stream, shared by the estimator node and the fused
 controller (the LQR node with ``estimator:=internal``, which calls it directly).
 
-For sensor step k the filter (:class:`blade_model.closed_loop.KalmanEstimator`) predicts with
+For sensor step k the filter (:class:`blade_model.feedback.KalmanEstimator`) predicts with
 the command the plant applied over [k-1, k) — the plant names it in the sensor message itself
 (``applied_k`` and ``applied_ua_dot``), so the estimator needs no command subscription and
 never waits for one — then updates with us_k.
@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.closed_loop import KalmanEstimator
+from blade_model.feedback import KalmanEstimator
 from blade_node_base.checks import FloatArray, check_vector
 from blade_node_base.node import LoopNode
 from blade_node_base.wire import header_with

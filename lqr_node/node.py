@@ -1,6 +1,6 @@
 """The LQR node: ``u̇a_k = −K [x̂_k; commands in flight]`` with rate and voltage limits and the
-watchdog (:class:`blade_model.closed_loop.LqrController`,
-:class:`blade_model.closed_loop.Watchdog`).
+watchdog (:class:`blade_model.feedback.LqrController`,
+:class:`blade_model.feedback.Watchdog`).
 
 Two topologies (parameter ``estimator``):
 
@@ -27,7 +27,7 @@ The watchdog reports its trips and recoveries on ``diagnostics`` at once; estima
 reset it (closed-loop control resumes). Malformed estimates (wrong length, NaN/Inf, a step
 from the past or a step already decided) are rejected, counted, logged once per burst.
 
-The stability monitor (:class:`blade_model.closed_loop.StabilityMonitor`) watches the
+The stability monitor (:class:`blade_model.feedback.StabilityMonitor`) watches the
 innovation energy of each estimate; on sustained growth it trips to the same safe state,
 reports ERROR on ``diagnostics`` and stays tripped until ``monitor_reset`` is set to true.
 
@@ -46,8 +46,8 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.closed_loop import LqrController, StabilityMonitor
 from blade_model.dither import Dither, DitherSpec
+from blade_model.feedback import LqrController, StabilityMonitor
 from blade_node_base.dither import DITHER_PARAMETERS, dither_from_parameters
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import HELD_MAX, LoopNode

@@ -8,9 +8,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: shared 2-cor
 
 import pytest
 
+from blade_loop.direct import LoopResult, run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import LoopResult, NoiseSpec, run_direct
 from blade_model.control import Design, DesignParameters, design
+from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant, build_plant
 
 #: The disturbance of the 60 s ATR runs: white w (0.01 N, N m per sample) on f2, f3, m1 of

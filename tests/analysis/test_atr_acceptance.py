@@ -12,7 +12,7 @@ import pytest
 
 from blade_analysis.recording import RunData
 from blade_analysis.report import analyze, mode_rows
-from blade_model.closed_loop import run_direct
+from blade_loop.direct import run_direct
 from blade_model.control import Design
 from blade_model.plant import Plant
 

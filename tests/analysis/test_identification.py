@@ -53,7 +53,7 @@ from blade_analysis.subspace import (
     window_gram,
 )
 from blade_analysis.synthetic import modal_truth, simulate
-from blade_model.closed_loop import run_direct
+from blade_loop.direct import run_direct
 from blade_model.control import Design
 from blade_model.dither import Dither, DitherSpec
 from blade_model.plant import Plant

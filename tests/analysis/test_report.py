@@ -15,7 +15,7 @@ from blade_analysis.identify import DITHER, Settings
 from blade_analysis.recording import RunData, read_recording, write_recording
 from blade_analysis.report import build_report, json_summary
 from blade_cli.main import main
-from blade_model.closed_loop import LoopResult, run_direct
+from blade_loop.direct import LoopResult, run_direct
 from blade_model.control import Design
 from blade_model.designfile import save_design
 from blade_model.dither import DitherSpec

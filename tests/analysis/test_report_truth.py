@@ -20,7 +20,7 @@ import pytest
 from blade_analysis import report
 from blade_analysis.identify import Settings, identify_io, identify_output_only
 from blade_analysis.recording import RunData
-from blade_model.closed_loop import LoopResult
+from blade_loop.direct import LoopResult
 from blade_model.control import Design
 from blade_model.plant import Plant
 

@@ -69,7 +69,8 @@ def test_the_loop_parser_imports_neither_the_loop_numerics_nor_rclpy() -> None:
     code = ("import argparse, sys, blade_cli.loop_commands as m; "
             "m.register(argparse.ArgumentParser().add_subparsers()); "
             "print(sorted(k for k in sys.modules if k.split('.')[0] in "
-            "('scipy', 'control', 'rclpy') or k == 'blade_model.closed_loop'))")
+            "('scipy', 'control', 'rclpy', 'blade_loop') "
+            "or k in ('blade_model.simplant', 'blade_model.feedback')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "[]"

@@ -6,18 +6,13 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
+from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import (
-    KalmanEstimator,
-    LqrController,
-    NoiseSpec,
-    SimulatedLinearPlant,
-    Watchdog,
-    run_direct,
-    simulated_plant,
-)
 from blade_model.control import Design, DesignParameters, design, spillover
+from blade_model.feedback import KalmanEstimator, LqrController, Watchdog
+from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant, build_plant
+from blade_model.simplant import SimulatedLinearPlant, simulated_plant
 
 QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
 

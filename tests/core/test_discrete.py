@@ -80,8 +80,9 @@ def test_corrected_linear_plant_is_the_sim_loops_full_order_plant() -> None:
     ``linear_stepper(correction=...)``) and the sim loop's linear plant (all modes in real
     modal form, pole-corrected, ζs) give the same sensor voltages for the same inputs."""
     from blade_model.actuators import PATTERN
-    from blade_model.closed_loop import NoiseSpec, SimulatedLinearPlant
+    from blade_model.noise import NoiseSpec
     from blade_model.plant import build_plant
+    from blade_model.simplant import SimulatedLinearPlant
 
     plant = build_plant(load_blade("atr"))
     lin = plant.linear

@@ -23,15 +23,16 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: shared 2-cor
 import numpy as np
 import pytest
 
+from blade_loop.direct import LoopResult, run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import LoopResult, NoiseSpec, run_direct
 from blade_model.control import Design, DesignParameters, design
 from blade_model.dither import Dither, DitherSpec
+from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant, build_plant
 from blade_model.sampled_loop import (
-    closed_loop,
     combined_rms,
     dither_rms,
+    loop_system,
     node_output_matrix,
     plant_model,
 )
@@ -68,7 +69,7 @@ def dither(plant: Plant, des: Design) -> Dither:
 def _loop(des: Design, plant: Plant, closed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, G_d, h) of the sampled loop and node 6."""
     pm = plant_model(plant, "linear", ZS, des.params.modes, des.filter)
-    cl = closed_loop(des if closed else None, pm, des.params.dt)
+    cl = loop_system(des if closed else None, pm, des.params.dt)
     h = np.zeros((12, cl.A.shape[0]))
     h[:, : pm.n_states] = node_output_matrix(plant, pm, 6)
     return cl.A, cl.G_d, h

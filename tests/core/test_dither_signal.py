@@ -7,10 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import LqrController, NoiseSpec, Watchdog, run_direct, safe_rate
 from blade_model.control import Design, DesignParameters, design
 from blade_model.dither import Dither, DitherSpec, check, parse_dither
+from blade_model.feedback import LqrController, Watchdog, safe_rate
+from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant, build_plant
 
 DT = 1e-3

@@ -32,7 +32,7 @@ from blade_model.control import (
 )
 from blade_model.modal import modal_reduction
 from blade_model.plant import Plant, build_plant
-from blade_model.sampled_loop import closed_loop, plant_model
+from blade_model.sampled_loop import loop_system, plant_model
 
 Q_MODES = (1.0e6,) * 13  # fixed modal weights: no tuning iterations
 #: Bound on gains python-control recomputes: its dare is scipy's (ours) without slycot,
@@ -174,7 +174,7 @@ def test_closed_loop_without_delay_is_feedback(plant: Plant, des0: Design) -> No
     entry by entry."""
     p = des0.params
     pm = plant_model(plant, "linear", p.structural_damping, p.modes, des0.filter)
-    cl = closed_loop(des0, pm, p.dt)
+    cl = loop_system(des0, pm, p.dt)
     nw, ns = pm.B.shape[1] - pm.n_act, pm.C.shape[0]
     plant_d = ct.c2d(ct.ss(pm.A, pm.B, pm.C, 0), p.dt, "zoh")
     kx, m = des0.K, des0.M
@@ -194,7 +194,7 @@ def test_closed_loop_with_delay_is_interconnect(plant: Plant, des1: Design) -> N
     connected by signal name in the order of our state [plant; x⁻; u_{k-1}]."""
     p = des1.params
     pm = plant_model(plant, "linear", p.structural_damping, p.modes, des1.filter)
-    cl = closed_loop(des1, pm, p.dt)
+    cl = loop_system(des1, pm, p.dt)
     na, nw, ns, nx = pm.n_act, pm.B.shape[1] - pm.n_act, pm.C.shape[0], des1.n_x
     pd = ct.c2d(ct.ss(pm.A, pm.B, pm.C, 0), p.dt, "zoh")
     sim = ct.ss(pd.A, pd.B, pd.C, pd.D, p.dt, inputs=_names("applied", na) + _names("w", nw),

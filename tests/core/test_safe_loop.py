@@ -12,15 +12,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
-from blade_model.closed_loop import NoiseSpec, StabilityMonitor, run_direct
 from blade_model.control import Design, DesignParameters, design
 from blade_model.discrete import zoh
+from blade_model.feedback import StabilityMonitor
+from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant, build_plant
 from blade_model.sampled_loop import (
     UnstableLoopError,
     _weighted_sums,
-    closed_loop,
+    loop_system,
     plant_model,
     require_stable,
 )
@@ -81,7 +83,7 @@ def test_separation_principle_on_the_exact_model(default: Design, plant: Plant) 
     pm = plant_model(plant, "linear", 0.0, 13, default.filter)
     ap, _ = zoh(pm.A, pm.B[:, :24], 1e-3)
     np.testing.assert_allclose(ap, default.Ad, atol=1e-10)  # the same model
-    loop = np.linalg.eigvals(closed_loop(default, pm, 1e-3).A)
+    loop = np.linalg.eigvals(loop_system(default, pm, 1e-3).A)
     n = default.n_x
     theory = np.concatenate([
         np.linalg.eigvals(default.Ad - default.Bd @ default.K),

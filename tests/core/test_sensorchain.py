@@ -11,10 +11,11 @@ import pytest
 import scipy.signal as ss
 
 from blade_model.blade import load_blade
-from blade_model.closed_loop import NoiseSpec, SimulatedLinearPlant, SimulatedNonlinearPlant
 from blade_model.errors import BladeFileError
+from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant, build_plant
 from blade_model.sensorchain import AntiAliasFilter, parse_filter
+from blade_model.simplant import SimulatedLinearPlant, SimulatedNonlinearPlant
 
 QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
 

@@ -1,5 +1,5 @@
 """Fixtures of the node tests: an isolated DDS domain, the design the nodes load, and the
-reference loop (:func:`blade_model.closed_loop.run_direct`) they must reproduce.
+reference loop (:func:`blade_loop.direct.run_direct`) they must reproduce.
 
 The design (13 modes, 1 kHz, zeta_s = 0, no delay: the paper's) takes ~15 s to compute; it is
 cached by digest in pytest's cache directory, so only the first session pays for it.

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.closed_loop import NoiseSpec
+from blade_model.noise import NoiseSpec
 from blade_ros import topics
 
 #: The nodes' default noise (blade_sim parameters): 0.01 N white on f2, f3, m1 of every
@@ -164,7 +164,8 @@ class SpinThread:
 REFERENCE_SCRIPT = """
 import sys, numpy as np
 from blade_model.designfile import load_design
-from blade_model.closed_loop import NoiseSpec, run_direct
+from blade_loop.direct import run_direct
+from blade_model.noise import NoiseSpec
 from blade_model.plant import build_plant
 df = load_design(sys.argv[1])
 r = run_direct(build_plant(df.blade), df, int(sys.argv[2]), int(sys.argv[3]),

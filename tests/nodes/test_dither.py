@@ -1,7 +1,7 @@
 """The dither through the ROS loop (issue 16 item 1): `blade loop --dither AMP[@LO-HI]` makes
 the LQR node add a multisine to its commands and publish it on ``dither``; off by default.
 
-The reference is :func:`blade_model.closed_loop.run_direct` with the same dither, computed in
+The reference is :func:`blade_loop.direct.run_direct` with the same dither, computed in
 a child process with the node processes' BLAS threading (as `reference_in_child`): the
 lockstep recordings equal it bit for bit.
 """
@@ -30,7 +30,8 @@ SPEC = dataclasses.replace(parse_dither(DITHER), seed=SEED)  # `blade loop` seed
 _REFERENCE = """
 import sys, numpy as np
 from blade_model.designfile import load_design
-from blade_model.closed_loop import NoiseSpec, run_direct
+from blade_loop.direct import run_direct
+from blade_model.noise import NoiseSpec
 from blade_model.dither import DitherSpec
 from blade_model.plant import build_plant
 df = load_design(sys.argv[1])

@@ -3,7 +3,7 @@
 The executor is the lean `blade_ros.executor.LoopExecutor` unless a test names rclpy's
 SingleThreadedExecutor (``executor="rclpy"``).
 
-The reference is :func:`blade_model.closed_loop.run_direct` — the same loop as direct calls with the
+The reference is :func:`blade_loop.direct.run_direct` — the same loop as direct calls with the
 same seed: the nodes' sensor stream and commands must equal it bit for bit.
 """
 
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from blade_bringup import LoopConfig, LoopError, LoopSummary, run_in_process
-from blade_model.closed_loop import run_direct
+from blade_loop.direct import run_direct
 
 from ..rosenv import fifo_allowed
 from .helpers import DEFAULT_NOISE, Probe, Saboteur
@@ -304,8 +304,8 @@ def test_stability_monitor_trips_in_process(paper_design: Path, plant: Any) -> N
     at zeta_s = 0): the LQR node's monitor trips before ua saturates, reports ERROR on
     diagnostics, the plant is never clamped, the run's verdict is DEGRADED; the nodes trip
     at exactly the step of the direct-call loop."""
-    from blade_model.closed_loop import StabilityMonitor
     from blade_model.designfile import load_design
+    from blade_model.feedback import StabilityMonitor
 
     steps = 3000
     cfg = LoopConfig(str(paper_design), duration=steps / 1000, seed=1,
