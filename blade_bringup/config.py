@@ -7,13 +7,9 @@ from collections.abc import Callable
 from typing import Any
 
 from blade_model.dither import DitherSpec
+from blade_model.names import TOPOLOGIES
 
 __all__ = ["RECORDER_PLACES", "TOPOLOGIES", "LoopConfig"]
-
-#: ``three-node``: plant, estimator and LQR nodes (the set our user designed); ``fused``: the
-#: plant and the fused controller (the LQR node running the estimator's code by a direct
-#: call, ``estimator:=internal``).
-TOPOLOGIES = ("three-node", "fused")
 #: Where the recorder runs: composed into the plant's process (its own topics and the
 #: commands it receives go to it without a DDS delivery), or as a process of its own.
 RECORDER_PLACES = ("plant", "process")
@@ -166,7 +162,7 @@ class LoopConfig:
         dither = {**self.dither_parameters(),
                   "expected_dither_subscribers": 1 if self.record and self.dither.on else 0}
         if fused:
-            out["lqr"] = {**common, **clocked, "estimator": "internal",
+            out["lqr"] = {**common, **clocked, "topology": "fused",
                           "expected_subscribers": 1 + rec, **dither, **self.lqr}
         else:
             out["estimator"] = {**common, **clocked, "expected_subscribers": 1 + estimates,

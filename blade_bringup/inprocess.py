@@ -99,7 +99,7 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
                 executor.spin_once(timeout_sec=0.1)
                 if cfg.progress is not None and time.monotonic() - shown >= 0.5:
                     shown = time.monotonic()
-                    cfg.progress(sim.k, sim.n_steps or 0)
+                    cfg.progress(sim.loop.k, sim.loop.n_steps or 0)
                 if time.monotonic() > end:
                     msg = f"the loop did not finish within {cfg.wall_limit():g} s"
                     raise LoopError(msg)

@@ -23,6 +23,10 @@ from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant
 from blade_model.simplant import simulated_plant
 
+from .controller_step import ControllerStep, Reply
+from .estimator_stream import EstimatorStream
+from .plant_step import PlantStep
+
 __all__ = ["LoopResult", "run_direct"]
 
 FloatArray = NDArray[np.float64]
@@ -54,26 +58,32 @@ class LoopResult:
 
 def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: bool = False,
                noise: NoiseSpec | None = None, observe_nodes: Sequence[int] = (6,),
-               rate_max: float = 1.0e6, plant_kind: str = "linear",
+               rate_max: float = 1.0e6, slew_limit: float = 1.0e6, plant_kind: str = "linear",
                monitor: StabilityMonitor | None = None,
                dither: DitherSpec | None = None) -> LoopResult:
-    """The loop as direct function calls (no DDS): same classes as the nodes, the plant of
-    :func:`simulated_plant` (``plant_kind``, as the sim node's ``plant`` parameter), the
-    stability monitor on the innovations (default :class:`StabilityMonitor`) commanding the
-    safe state when it trips. A ``dither`` is added to the commands as the LQR node adds it
+    """The loop as direct function calls (no transport), in lockstep: the loop layer's
+    :class:`~blade_loop.plant_step.PlantStep`, :class:`~blade_loop.estimator_stream.EstimatorStream`
+    and :class:`~blade_loop.controller_step.ControllerStep` composed as the nodes compose
+    them, on the plant of :func:`blade_model.simplant.simulated_plant` (``plant_kind``, as the
+    sim node's ``plant`` parameter). The stability monitor (default
+    :class:`~blade_model.feedback.StabilityMonitor`) watches the innovations and commands
+    the safe state when it trips; ``rate_max`` is the controller's rate limit, ``slew_limit``
+    the plant's amplifiers'. A ``dither`` is added to the commands as the LQR node adds it
     (open loop: the dither alone is commanded)."""
     nz = NoiseSpec.from_design(des, plant.sensors.noise_std) if noise is None else noise
     sim = simulated_plant(plant_kind, plant, des.params, des.params.structural_damping, nz,
                           seed, observe_nodes)
-    est = KalmanEstimator.from_design(des)
+    sim.rate_max = slew_limit
     d = des.params.delay_steps
     dth = Dither(dither, plant.layout.n_actuators, des.params.dt) \
         if dither is not None and dither.on else None
     gain = np.zeros_like(des.K) if open_loop else des.K
     ctl = LqrController(gain, des.params.dt, plant.layout.max_voltage, rate_max,
                         delay_steps=d, dither=dth)
-    mon = StabilityMonitor() if monitor is None else monitor
-    in_flight = [np.zeros(plant.layout.n_actuators) for _ in range(d)]
+    controller = ControllerStep(ctl, StabilityMonitor() if monitor is None else monitor)
+    stream = EstimatorStream(KalmanEstimator.from_design(des), d)
+    commanding = not open_loop or dth is not None
+    loop = PlantStep(sim, "lockstep", d, steps, open_loop=not commanding)
     n_s, n_a = plant.linear.SM.shape[0], sim.n_act
     us_h = np.zeros((steps, n_s))
     ua_h = np.zeros((steps, n_a))
@@ -81,26 +91,26 @@ def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: b
     w_h = np.zeros((steps, sim.n_el * 6))
     nodes_h = np.zeros((steps, len(observe_nodes), 12))
     dither_h = np.zeros((steps, n_a))
-    last = np.zeros(n_a)
+    x_open = np.zeros_like(stream.x)
     for k in range(steps):
-        us = sim.measure()
-        w = sim.draw_disturbance()
-        nodes_h[k] = sim.node_states()
-        if open_loop:
-            rate = np.zeros(n_a) if dth is None else ctl.command(np.zeros_like(est.x), k)
+        m = loop.measure()
+        nodes_h[k] = m.states
+        loop.sent(0, 0.0)
+        if not commanding:
+            rate, (applied, index) = loop.zero, (loop.zero, -1)
         else:
-            x_hat = est.step(us, last)
-            if mon.update(k, est.innovation_norm):
-                rate = ctl.fallback(mon.since_trip)
+            if open_loop:  # the dither alone
+                decided = controller.estimated(k, x_open, None, 0.0)
             else:
-                rate = ctl.command(x_hat, k)
+                x_hat = stream.update(k, m.us, m.applied_k, m.applied_rate)
+                decided = controller.estimated(k, x_hat, stream.innovation_norm, 0.0)
+            assert not isinstance(decided, Reply)  # every step is decided from its estimate
+            rate = decided
+            loop.offer(k, rate, 0)
+            applied, index = loop.lockstep_command()  # the delay line: command k - d
         dither_h[k] = ctl.dither_voltage
-        us_h[k], ua_h[k], rate_h[k], w_h[k] = us, sim.ua, rate, w.reshape(-1)
-        if d:  # the command computed now is applied d periods later
-            in_flight.append(rate)
-            rate = in_flight.pop(0)
-        sim.advance(rate, w)
-        last = rate  # what the plant applied (the estimator predicts with it)
-    return LoopResult(us_h, ua_h, rate_h, w_h, nodes_h, sim.clamp_count, mon.trip_step,
-                      dither_h if dth is not None else None,
+        us_h[k], ua_h[k], rate_h[k], w_h[k] = m.us, sim.ua, rate, m.w.reshape(-1)
+        loop.advance(applied, index)
+    return LoopResult(us_h, ua_h, rate_h, w_h, nodes_h, sim.clamp_count,
+                      controller.monitor.trip_step, dither_h if dth is not None else None,
                       ctl.rate_limited + ctl.voltage_limited)

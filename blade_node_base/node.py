@@ -2,9 +2,11 @@
 
 It declares the design parameters and the node's own (:class:`blade_ros.params.ParamSpec`),
 loads the design (:mod:`blade_node_base.design`), publishes ``diagnostics``, writes the
-summary file, checks the design digest and the step order of incoming messages. Nothing here
-computes physics: designs come from :mod:`blade_model.designfile` /
-:func:`blade_model.control.design`, the loop's numerics from :mod:`blade_model.closed_loop`.
+summary file, admits incoming messages (authentication, the pinned writer, the design digest)
+and makes the order check of each input topic (:class:`blade_loop.sequence.StepSequence`).
+Nothing here computes physics or decides a step: designs come from
+:mod:`blade_model.designfile` / :func:`blade_model.control.design`, the loop's semantics from
+the loop layer (:mod:`blade_loop`).
 """
 
 from __future__ import annotations
@@ -17,24 +19,18 @@ from typing import Any
 
 from rclpy.node import Node
 
+from blade_loop.checks import Rejections
+from blade_loop.sequence import StepSequence
 from blade_model.jsonsafe import strict
 from blade_ros.errors import ParameterError
 from blade_ros.params import ParamSpec, declare
 
 from .auth import HOSTILE_REASONS, KEY_ENV, Authenticator, WriterPin, read_key
-from .checks import BurstLog, FloatArray, check_vector
 from .design import DESIGN_PARAMETERS, MODES, NodeDesign, load_node_design
 from .errors import NodeConfigError
 from .wire import FlatCodec, pub_options
 
-__all__ = ["HELD_MAX", "LoopNode"]
-
-#: Most outgoing messages a node holds before its expected subscribers have matched (older
-#: ones are dropped and counted: a subscriber that never matches must not grow the node).
-HELD_MAX = 1000
-
-#: Realtime: how far a step index may run ahead of its stamps (ns) before it is poisoned.
-_STAMP_SLACK_NS = 50_000_000
+__all__ = ["LoopNode"]
 
 
 class LoopNode(Node):
@@ -45,7 +41,7 @@ class LoopNode(Node):
         values: every declared parameter's value.
         design: the design the node runs on.
         mode: ``lockstep`` | ``realtime``.
-        burst: rejected messages, counted per reason.
+        rejections: rejected messages, counted per reason.
         finished: the node has done its job (the process may stop unless ``linger``).
         fatal: an error that ends the node's process (reported with its exit code).
         companions: objects with a ``node`` to spin on the same executor and a
@@ -71,11 +67,10 @@ class LoopNode(Node):
         self.mode = mode
         self.design: NodeDesign = load_node_design(self.values)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
-        self.burst = BurstLog(self.log.warning, float(self.values["burst_quiet"]))
-        self.max_jump = int(self.values["max_step_jump"])
+        self.rejections = Rejections(self.log.warning, float(self.values["burst_quiet"]))
         self.key = self._load_key()
         self.pins: dict[str, WriterPin] = {}
-        self.resyncs = 0
+        self.sequences: list[StepSequence] = []
         self.unpinned = 0  # inputs without a publisher GID (rclpy's executors)
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
         from rclpy.clock import Clock
@@ -113,9 +108,10 @@ class LoopNode(Node):
         auth = None if self.key is None else Authenticator(self.key, spec.name)
         return FlatCodec(spec.type_name, auth)
 
-    def input(self, spec: Any, callback: Any, *, poll_only: bool = False) -> Any:
+    def subscribe_pinned(self, spec: Any, callback: Any, *, poll_only: bool = False) -> Any:
         """A raw subscription of loop topic ``spec`` whose ``callback(data, info)`` gets the
-        publisher's GID (`blade_ros.sourcetake`); its writer is pinned by `admit`."""
+        publisher's GID (`blade_ros.sourcetake`); its writer is pinned by `admit`.
+        ``poll_only``: not waited on by the executor (the node takes its messages itself)."""
         from blade_ros import topics
         from blade_ros.executor import POLL_ONLY
         from blade_ros.sourcetake import WITH_SOURCE, available
@@ -135,6 +131,13 @@ class LoopNode(Node):
             setattr(sub, POLL_ONLY, True)
         self.pins[spec.name] = WriterPin(lambda: self._writers(spec.name))
         return sub
+
+    def sequence(self, topic: str) -> StepSequence:
+        """The order check of input ``topic`` (rejections counted in `rejections`)."""
+        seq = StepSequence(topic, self.mode, self.design.dt, int(self.values["max_step_jump"]),
+                           self.rejections, self.log)
+        self.sequences.append(seq)
+        return seq
 
     def make_watchdog(self, periods: str, hold: str, decay: str) -> Any:
         """A `blade_model.feedback.Watchdog` from the parameters named ``periods`` (>= 1),
@@ -160,7 +163,7 @@ class LoopNode(Node):
         gid = info.get("publisher_gid")
         pin = self.pins[topic]
         if gid is not None and gid in pin.banned:
-            self.burst.reject("banned_writer", f"{topic}: writer {gid.hex()} is banned (it "
+            self.rejections.reject("banned_writer", f"{topic}: writer {gid.hex()} is banned (it "
                               "sent unauthenticated messages)")
             return None
         msg = self.decode(codec, topic, data)
@@ -168,7 +171,7 @@ class LoopNode(Node):
             pin.ban(gid)
             return None
         if not codec.authentic(data, msg):
-            self.burst.reject("unauthenticated", f"{topic} k={msg.k}: no valid "
+            self.rejections.reject("unauthenticated", f"{topic} k={msg.k}: no valid "
                               "authentication tag (another participant publishes on the loop "
                               "topics, or a node has another run key); its writer is banned")
             pin.ban(gid)
@@ -178,7 +181,7 @@ class LoopNode(Node):
         else:
             verdict = pin.admit(gid)
             if verdict == "foreign_writer":
-                self.burst.reject("foreign_writer", f"{topic} k={msg.k}: authenticated but "
+                self.rejections.reject("foreign_writer", f"{topic} k={msg.k}: authenticated but "
                                   f"from writer {gid.hex()}, not the pinned "
                                   f"{(pin.pinned or b'').hex()} (a replay, or a second node "
                                   "with the run key)")
@@ -187,7 +190,7 @@ class LoopNode(Node):
                 self.log.warning(f"{topic}: the pinned writer left the graph; pinned the new "
                                  f"writer {gid.hex()} (a restarted node)")
         if msg.design != self.design.digest:
-            self.burst.reject("foreign_design", (
+            self.rejections.reject("foreign_design", (
                 f"{topic} k={msg.k}: a message of design {msg.design[:12] or '(none)'}: this "
                 f"node runs {self.design.describe()}; all loop nodes must load the same design "
                 "(same blade, rate, structural damping, delay, modes and weights)"))
@@ -212,71 +215,27 @@ class LoopNode(Node):
                 "node_time_ns": int(self.get_clock().now().nanoseconds),
                 "rt_priority": current_priority()}
 
-    def step_in_order(self, topic: str, msg: Any, last: int | None, last_stamp: int
-                      ) -> str:
-        """Whether the step of admitted ``msg`` may follow step ``last`` (stamped
-        ``last_stamp`` ns): ``"next"`` (in order, a gap up to ``max_step_jump`` included),
-        ``"resync"`` (a larger jump whose stamps agree: the writer went on while this node
-        heard nothing, e.g. a cut link — the caller restarts its filter), or ``""``
-        (rejected, counted, logged once per burst).
-
-        Checked against the stamps: in lockstep the stamp is the step's sim time k dt
-        exactly (``stamp_mismatch`` otherwise); in realtime the step may not advance faster
-        than the stamps (``step_jump``: a poisoned index). A step not after ``last`` is
-        ``stale_step``."""
-        k = int(msg.k)
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if self.mode == "lockstep" and stamp != round(k * self.design.dt * 1e9):
-            self.burst.reject("stamp_mismatch", f"{topic} k={k}: stamp {stamp} ns is not the "
-                              f"step's sim time {round(k * self.design.dt * 1e9)} ns")
-            return ""
-        if last is None:
-            return "next"
-        if k <= last:
-            self.burst.reject("stale_step", f"{topic} k={k}: not after step {last}")
-            return ""
-        ahead = (k - last) * self.design.dt * 1e9 - (stamp - last_stamp)
-        if self.mode == "realtime" and ahead > _STAMP_SLACK_NS:
-            self.burst.reject("step_jump", f"{topic} k={k}: {k - last} steps after {last} in "
-                              f"{(stamp - last_stamp) * 1e-9:.3f} s of stamps")
-            return ""
-        if k - last > self.max_jump:
-            self.resyncs += 1
-            self.log.warning(f"{topic}: resynchronised at step {k} after a gap of {k - last} "
-                             f"steps (> max_step_jump {self.max_jump})")
-            return "resync"
-        return "next"
-
     def decode(self, codec: Any, topic: str, data: bytes) -> Any:
         """The message in ``data`` (:class:`blade_node_base.wire.FlatCodec`), or None when the
         bytes are not one (rejected as ``undecodable``, counted, logged once per burst)."""
         try:
             return codec.decode(data)
         except ValueError as exc:  # blade_ros.cdr.CdrError
-            self.burst.reject("undecodable", f"{topic}: {exc}")
+            self.rejections.reject("undecodable", f"{topic}: {exc}")
             return None
-
-    def accept_vector(self, topic: str, k: int, values: Any, length: int, field: str
-                      ) -> FloatArray | None:
-        """The ``field`` vector of message ``k`` on ``topic``; None when it is not a finite
-        vector of ``length`` (the rejection is counted and logged once per burst)."""
-        arr, reason, detail = check_vector(values, length, field)
-        if arr is None:
-            self.burst.reject(reason, f"{topic} k={k}: {detail}")
-        return arr
 
     def security_counters(self) -> dict[str, Any]:
         """Pinned writers, re-pins, banned writers, resynchronisations, unpinned inputs."""
         return {"pinned_writers": {t: (p.pinned or b"").hex() for t, p in self.pins.items()},
                 "repins": sum(p.repins for p in self.pins.values()),
                 "banned_writers": sum(len(p.banned) for p in self.pins.values()),
-                "resyncs": self.resyncs, "unpinned": self.unpinned,
+                "resyncs": sum(s.resyncs for s in self.sequences), "unpinned": self.unpinned,
                 "authenticated": self.key is not None}
 
     def security_status(self) -> tuple[int, str] | None:
         """ERROR while messages of another design or unauthenticated ones arrive (the loop is
         misconfigured or attacked), None otherwise."""
-        c = self.burst.counts
+        c = self.rejections.counts
         bad = {r: c[r] for r in HOSTILE_REASONS if c.get(r)}
         if not bad:
             return None

@@ -24,9 +24,11 @@ if TYPE_CHECKING:
 __all__ = [
     "FlatCodec",
     "f64",
+    "header_at",
     "header_with",
     "pub_options",
     "stamp_fields",
+    "stamp_ns",
     "sub_options",
 ]
 
@@ -90,6 +92,17 @@ def stamp_fields(t_ns: int) -> dict[str, int]:
     """``{"sec", "nanosec"}`` of a time in ns (a header stamp for :class:`FlatCodec`)."""
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
     return {"sec": sec, "nanosec": nsec}
+
+
+def stamp_ns(stamp: Any) -> int:
+    """A header stamp (any object with ``sec`` and ``nanosec``) in ns."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def header_at(t_ns: int) -> dict[str, Any]:
+    """The header of an outgoing loop message (for :class:`FlatCodec`) stamped ``t_ns``;
+    ``frame_id`` empty."""
+    return {"stamp": stamp_fields(t_ns), "frame_id": ""}
 
 
 def header_with(stamp: Any) -> dict[str, Any]:

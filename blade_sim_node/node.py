@@ -1,27 +1,16 @@
-"""The plant node: the ATR plant of :func:`blade_model.simplant.simulated_plant`
-(full-order linear by default) behind the loop topics.
+"""The plant node: the loop layer's plant (:class:`blade_loop.plant_step.PlantStep` on the
+simulated plant of :func:`blade_model.simplant.simulated_plant`, full-order linear by
+default) behind the loop topics.
 
-Per control step k it publishes ``/clock`` (t = k dt), ``sensor_voltages`` (us_k, noisy),
-``disturbance`` (w_k it applies over [k, k+1)) and optionally ``plant_state`` (the true F, M,
-V, Ω perturbation at ``state_nodes``), then applies the actuator command due for the period —
-the command of step k - d for a design with loop delay d — plus command noise, ua clamped to
-±V_max (counted), and advances exactly (ZOH).
-
-- **lockstep**: after publishing step k the node waits for the command of step k, then
-  advances and publishes step k+1 at once; deterministic for a seed (the same numbers as
-  :func:`blade_loop.direct.run_direct`), as fast as the loop allows.
-- **realtime**: a wall-clock timer steps at the loop rate; the command due (step k - d) is
-  applied if it has arrived (commands already queued on the subscription are taken first),
-  else the newest one received before it (a **deadline miss**, counted; the realtime design
-  needs d >= 1). A command that arrived after its deadline t0 + k dt (its middleware receive
-  timestamp) is applied if it is the one due but is a miss too: late is never on time.
-  Latency = sensor publish → command received (the middleware's receive timestamp).
-
-The RMS of the ``rms_node`` (paper node 6) F, M, V, Ω over the run and every counter go to
-``diagnostics``, to the summary file and to `counters`, with the linear prediction of that RMS
-for the run's noise and length (:func:`blade_model.sampled_loop.predicted_rms`) — plus, when
-the ``dither_*`` parameters give the LQR's dither, the dither's part over the run
-(:func:`blade_model.sampled_loop.dither_rms`) in quadrature.
+Per step k it publishes ``sensor_voltages`` (us_k, noisy, with the command it applied over the
+last period), ``disturbance`` (w_k), optionally ``plant_state`` (the true F, M, V, Ω at
+``state_nodes``) and in lockstep ``/clock`` (t = k dt) — the last three only when someone
+subscribes or its composed recorder records — then applies the command due and advances.
+Lockstep: it waits for command k, re-sending step k while it waits; realtime: a wall-clock
+timer steps at the loop rate, and the commands queued on the subscription are taken at each
+tick. The RMS of ``rms_node`` (paper node 6) and every counter go to ``diagnostics`` and to
+the summary file, with the linear prediction of that RMS for the run
+(:func:`blade_loop.prediction.predicted_run_rms`).
 """
 
 from __future__ import annotations
@@ -33,101 +22,25 @@ from typing import Any
 
 import numpy as np
 
-from blade_model.dither import Dither, DitherSpec
-from blade_model.feedback import safe_rate
-from blade_model.names import DIRECTIONS, PLANT_KINDS
-from blade_model.noise import NoiseSpec
-from blade_model.sampled_loop import (
-    UnstableLoopError,
-    combined_rms,
-    dither_rms,
-    predicted_rms,
-    stability_for,
-)
+from blade_loop.plant_step import Admission, PlantStep
+from blade_loop.prediction import RmsByLoop, predicted_run_rms
+from blade_model.names import PLANT_KINDS
+from blade_model.sampled_loop import UnstableLoopError, stability_for
 from blade_model.simplant import simulated_plant
-from blade_node_base.checks import Histogram
-from blade_node_base.dither import DITHER_PARAMETERS, dither_from_parameters
+from blade_node_base.dither import dither_from_parameters
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.node import LoopNode
-from blade_node_base.wire import pub_options, stamp_fields
+from blade_node_base.wire import pub_options, stamp_fields, stamp_ns
 from blade_ros import topics
 from blade_ros.executor import take_queued
-from blade_ros.params import ParamSpec
 
-__all__ = ["LOCAL_TOPICS", "MAX_DELAY_STEPS", "SIM_PARAMETERS", "BladeSimNode"]
+from .parameters import SIM_PARAMETERS, noise_from_parameters
 
-SIM_PARAMETERS: dict[str, ParamSpec] = {
-    "duration": ParamSpec(1.0, "simulated seconds to run, then stop (0: until stopped)"),
-    "seed": ParamSpec(0, "seed of the disturbance, command and sensor noise"),
-    "open_loop": ParamSpec(False, "apply zero voltage rate and ignore commands"),
-    "plant": ParamSpec("linear", "linear: the full-order linear plant, exact ZOH; reduced: "
-                       "the design's modes only (the design model as the plant); nonlinear: the "
-                       "full intrinsic equations integrated by generalized-alpha"),
-    "disturbance_std": ParamSpec(0.01, "std of the white disturbance w per sample and "
-                                 "component (N, N m)"),
-    "disturbance_bandwidth_hz": ParamSpec(0.0, "0: w white per sample; else first-order "
-                                          "low-pass corner of w (Hz)"),
-    "disturbance_elements": ParamSpec([0], "1-based elements that receive w ([0]: all)"),
-    "disturbance_directions": ParamSpec(["f2", "f3", "m1"], "components of w: any of "
-                                        + ", ".join(DIRECTIONS)),
-    "command_noise_std": ParamSpec(10.0, "noise added to the applied voltage rate (V/s)"),
-    "sensor_noise_std": ParamSpec(-1.0, "sensor noise std in V (-1: the blade file's)"),
-    "plant_structural_damping": ParamSpec(-1.0, "zeta_s of the simulated plant (-1: the "
-                                          "design's)"),
-    "state_nodes": ParamSpec([6], "1-based FE nodes published on plant_state ([0]: none)"),
-    "rms_node": ParamSpec(6, "FE node whose F, M, V, Omega RMS is reported (paper: 6)"),
-    "expected_subscribers": ParamSpec(-1, "sensor_voltages subscriptions to wait for before "
-                                      "step 0 (-1: 1 closed loop — the estimator, or the "
-                                      "fused controller — 0 open loop; +1 recorder)"),
-    "expected_recorders": ParamSpec(0, "matched subscriptions to wait for on disturbance, "
-                                    "plant_state and /clock before step 0 (1 with a recorder)"),
-    "start_delay": ParamSpec(0.5, "seconds to wait after the peers are matched"),
-    "step_timeout": ParamSpec(10.0, "lockstep: stop with an error when no command arrives "
-                              "within this many wall-clock seconds"),
-    "resend_period": ParamSpec(0.25, "lockstep: re-send the sensor message of the step waited "
-                               "for after this many seconds without its command (a node "
-                               "that joined late or lost a message gets it; the others "
-                               "answer a repeated step by repeating their output)"),
-    "linger": ParamSpec(False, "after the last step keep the node (and its parameter "
-                        "services) up until SIGINT / SIGTERM; the summary file is written at "
-                        "the last step either way"),
-    "ready_file": ParamSpec("", "create this file when step 0 is about to be published (the "
-                            "peers are matched): a start-up signal for whoever launched the "
-                            "node"),
-    "progress_file": ParamSpec("", "write the step reached (\"k n_steps\") to this file twice "
-                               "a second, atomically: progress for whoever launched the node"),
-    "allow_unstable": ParamSpec(False, "close the loop even when the design's sampled closed "
-                                "loop on this plant is unstable (refused otherwise)"),
-    "record_output": ParamSpec("", "record the run to this MCAP file with a recorder composed "
-                               "into this process (node blade_recorder: its parameters come "
-                               "from its section of the parameters file; the plant's own "
-                               "topics and the commands it receives go to it directly, the "
-                               "other topics through its subscriptions)"),
-    "slew_limit": ParamSpec(1.0e6, "the actuator amplifiers' slew limit |ua_dot| (V/s), "
-                            "applied by the plant to every command whatever its sender "
-                            "(counted; the lqr's rate_limit is the same by default)"),
-    "command_timeout_periods": ParamSpec(5, "realtime: periods without a fresh command after "
-                                         "which the plant applies the safe state itself (zero "
-                                         "rate, hold ua, then decay to 0 V)"),
-    "safe_hold_periods": ParamSpec(50, "realtime safe state: periods ua is held before the "
-                                   "decay"),
-    "safe_decay_rate": ParamSpec(500.0, "realtime safe state: rate at which ua decays to "
-                                 "0 V (V/s)"),
-    "flow_control_steps": ParamSpec(0, "lockstep: every N steps wait until every subscriber "
-                                    "acknowledged all messages (0: off; slow: Fast DDS acks "
-                                    "come with heartbeats, every N steps costs up to ~3 s)"),
-    **DITHER_PARAMETERS,  # the lqr's dither, for the predicted RMS (blade loop sets both)
-}
-
+__all__ = ["LOCAL_TOPICS", "SIM_PARAMETERS", "BladeSimNode"]
 
 #: The topics a recorder composed into the plant's process gets from the plant node directly.
 LOCAL_TOPICS = (topics.SENSOR_VOLTAGES.name, topics.DISTURBANCE.name, topics.PLANT_STATE.name,
                 topics.ACTUATOR_COMMAND.name, topics.CLOCK.name)
-
-#: Largest loop delay ``on_time_by_delay`` reports (and ``--delay-steps auto`` may choose).
-MAX_DELAY_STEPS = 8
-
-_CATCH_UP = 5  # realtime: most steps one timer tick runs to catch up with the wall clock
 
 
 class BladeSimNode(LoopNode):
@@ -138,97 +51,68 @@ class BladeSimNode(LoopNode):
         from blade_model.errors import BladeError
         from blade_model.plant import build_plant
 
-        v = self.values
-        des = self.design
+        v, des = self.values, self.design
         self.dt = des.dt
-        self.d = des.params.delay_steps
-        self.open_loop = bool(v["open_loop"])
-        self.linger = bool(v["linger"])
-        duration = float(v["duration"])
+        self.open_loop, self.linger = bool(v["open_loop"]), bool(v["linger"])
+        duration, slew = float(v["duration"]), float(v["slew_limit"])
         if duration < 0:
             msg = f"parameter duration={duration}: must be >= 0"
             raise NodeConfigError(msg)
-        self.n_steps: int | None = round(duration / self.dt) if duration > 0 else None
+        if not slew > 0:
+            msg = f"parameter slew_limit={slew:g}: must be > 0 (V/s)"
+            raise NodeConfigError(msg)
         omega = des.params.omega
         try:
             plant = build_plant(des.blade, None if omega is None else np.array(omega))
         except (BladeError, ValueError) as exc:
             raise NodeConfigError(f"plant of {des.describe()}: {exc}") from None
-        self.n_act = plant.layout.n_actuators
-        self.n_el = plant.disc.n_elements
-        noise = self._noise(v, plant.sensors.noise_std)
+        self.noise = noise_from_parameters(v, plant.disc.n_elements, plant.sensors.noise_std)
         zs = float(v["plant_structural_damping"])
-        zs = des.params.structural_damping if zs < 0 else zs
-        state_nodes = [int(n) for n in v["state_nodes"] if int(n) != 0]
+        self.zs = des.params.structural_damping if zs < 0 else zs
+        self.state_nodes = [int(n) for n in v["state_nodes"] if int(n) != 0]
         self.rms_node = int(v["rms_node"])
-        observe = tuple(dict.fromkeys([self.rms_node, *state_nodes]))
-        self.state_rows = [observe.index(n) for n in state_nodes]
-        self.state_nodes = state_nodes
-        kind = str(v["plant"])
-        if kind not in PLANT_KINDS:
-            msg = f"parameter plant={kind!r}: expected one of {', '.join(PLANT_KINDS)}"
+        observe = tuple(dict.fromkeys([self.rms_node, *self.state_nodes]))
+        self.state_rows = [observe.index(n) for n in self.state_nodes]
+        self.kind = str(v["plant"])
+        if self.kind not in PLANT_KINDS:
+            msg = f"parameter plant={self.kind!r}: expected one of {', '.join(PLANT_KINDS)}"
             raise NodeConfigError(msg)
         try:
-            self.plant = simulated_plant(kind, plant, des.params, zs, noise, int(v["seed"]),
-                                         observe)
+            sim = simulated_plant(self.kind, plant, des.params, self.zs, self.noise,
+                                  int(v["seed"]), observe)
         except (ValueError, BladeError) as exc:
             raise NodeConfigError(str(exc)) from None
-        self.kind, self.zs, self.noise, self.linear_plant = kind, zs, noise, plant
-        slew = float(v["slew_limit"])
-        if not slew > 0:
-            msg = f"parameter slew_limit={slew:g}: must be > 0 (V/s)"
-            raise NodeConfigError(msg)
-        self.plant.rate_max = slew
-        self.safe = self.make_watchdog("command_timeout_periods", "safe_hold_periods",
-                                       "safe_decay_rate")
-        self.safe_steps = 0
-        self.stability = None if self.open_loop else stability_for(des.file, plant, kind, zs)
+        sim.rate_max = slew
+        self.linear_plant = plant
+        self.loop = PlantStep(
+            sim, self.mode, des.params.delay_steps,
+            round(duration / self.dt) if duration > 0 else None, open_loop=self.open_loop,
+            watchdog=self.make_watchdog("command_timeout_periods", "safe_hold_periods",
+                                        "safe_decay_rate"),
+            rejections=self.rejections, log=self.log, on_change=self.publish_diagnostics,
+            resend_period=float(v["resend_period"]), step_timeout=float(v["step_timeout"]))
+        self.stability = (None if self.open_loop else
+                          stability_for(des.file, plant, self.kind, self.zs))
         if self.stability is not None and not self.stability.stable:
             if not bool(v["allow_unstable"]):
                 raise NodeConfigError(f"{UnstableLoopError(self.stability)} (parameter "
                                       "allow_unstable:=true)")
             self.log.warning(f"allow_unstable: closing the loop on a design that is "
                              f"{self.stability.describe()}")
-        self.dither = self._dither(v)
-        self._predicted: dict[str, dict[str, list[float]]] | None = None
-        self._predicted_dither: dict[str, dict[str, list[float]]] | None = None
-        if self.mode == "realtime" and self.d < 1 and not self.open_loop:
+        self.dither = dither_from_parameters(v, self.dt, sim.n_act)
+        if self.dither is not None and self.open_loop:
+            self.log.warning("dither_amplitude is set but the loop is open (no controller "
+                             "adds a dither): left out of the prediction")
+            self.dither = None
+        self._predicted: tuple[RmsByLoop, RmsByLoop | None] = ({}, None)
+        if self.mode == "realtime" and self.loop.d < 1 and not self.open_loop:
             self.log.warning(
                 "realtime mode with delay_steps=0: the command of step k cannot arrive "
                 "before step k is applied, every step will be a deadline miss; use a "
                 "delay-aware design (delay_steps >= 1)")
         self._make_endpoints(v)
-        # loop state
-        self.k = 0
         self.t_step_ns = 0  # stamp of the newest step published (lockstep: its sim time)
-        self.w = np.zeros((self.n_el, 6))
-        self.cmds: dict[int, np.ndarray[Any, Any]] = {}
-        self.applied_index = -1  # command index applied over the last period
-        self.applied_rate = np.zeros(self.n_act)
-        self.t_pub: dict[int, int] = {}
-        self.latency = Histogram()  # sensor publish -> command received
-        self.tick_late = Histogram()  # realtime: plant step run after its nominal time
-        # realtime: command k's receive time after step k's nominal time: on time for a loop
-        # delay d when below d periods (what --delay-steps auto calibrates on)
-        self.command_age = Histogram()
-        self.deadline_misses = 0
-        self.due_steps = 0
-        self.late_commands = 0
-        self.late_applied = 0  # commands due that arrived after their deadline (misses)
-        self.tick_overruns = 0
-        self.skipped_periods = 0
-        self.t0: float | None = None  # realtime: steady time of step 0's deadline
-        self.wall0 = 0  # the same instant on the system clock (ns; rmw receive timestamps)
-        self.arrived: dict[int, int] = {}  # realtime: command index -> receive time (ns)
-        self.newest_command = -1  # realtime: newest command index received (safe state)
-        self.sumsq = np.zeros(12)
-        self.n_pub = 0
-        self.waiting = False
-        self.wait_since = 0.0
-        self.started_at: float | None = None
-        self.finished_at: float | None = None
         self.ready_since: float | None = None
-        self.error: str = ""
         expected = int(v["expected_subscribers"])
         self.expected = (0 if self.open_loop else 1) if expected < 0 else expected
         self.expected_recorders = int(v["expected_recorders"])
@@ -239,56 +123,7 @@ class BladeSimNode(LoopNode):
         self._pump: Any = self.create_guard_condition(self._pump_step)
         self._retry_timer: Any = None
 
-    def _write_progress(self) -> None:
-        """``progress_file``: the step reached and the steps requested (0: unlimited)."""
-        if not self.progress_file:
-            return
-        out = Path(self.progress_file)
-        tmp = out.with_name(out.name + ".tmp")
-        try:
-            tmp.write_text(f"{self.k} {self.n_steps or 0}\n")
-            os.replace(tmp, out)
-        except OSError as exc:
-            self.log.warning(f"progress_file {out}: {exc.strerror or exc}; no more progress")
-            self.progress_file = ""
-
-    # -- set-up ----------------------------------------------------------------------------
-    def _noise(self, v: dict[str, Any], blade_sensor_std: float) -> NoiseSpec:
-        dirs = []
-        for name in v["disturbance_directions"]:
-            if name not in DIRECTIONS:
-                msg = (f"parameter disturbance_directions: {name!r} is not one of "
-                       f"{', '.join(DIRECTIONS)}")
-                raise NodeConfigError(msg)
-            dirs.append(DIRECTIONS.index(name))
-        elements = [int(e) for e in v["disturbance_elements"]]
-        bw = float(v["disturbance_bandwidth_hz"])
-        sensor = float(v["sensor_noise_std"])
-        spec = NoiseSpec(float(v["disturbance_std"]), bw if bw > 0 else None,
-                         None if elements == [0] else tuple(elements), tuple(dirs),
-                         float(v["command_noise_std"]),
-                         blade_sensor_std if sensor < 0 else sensor)
-        try:
-            spec.mask(self.n_el)
-        except ValueError as exc:
-            raise NodeConfigError(f"parameter disturbance_*: {exc}") from None
-        return spec
-
-    def _dither(self, v: dict[str, Any]) -> DitherSpec | None:
-        """The LQR's dither as the ``dither_*`` parameters give it (None: none; ignored in
-        open loop, where no controller adds one)."""
-        spec = dither_from_parameters(v, self.dt, self.n_act)
-        if spec is None:
-            return None
-        if self.open_loop:
-            self.log.warning("dither_amplitude is set but the loop is open (no controller "
-                             "adds a dither): left out of the prediction")
-            return None
-        return spec
-
     def _make_endpoints(self, v: dict[str, Any]) -> None:
-        Clock = topics.message_class(topics.CLOCK.type_name)
-
         def pub(spec: topics.TopicSpec) -> Any:
             cls = topics.message_class(spec.type_name)
             return self.create_publisher(cls, spec.name, topics.loop_qos(spec, self.mode),
@@ -297,31 +132,25 @@ class BladeSimNode(LoopNode):
         self.codec = {spec.name: self.make_codec(spec) for spec in (
             topics.SENSOR_VOLTAGES, topics.DISTURBANCE, topics.PLANT_STATE,
             topics.ACTUATOR_COMMAND)}
-        self.clock_cls = Clock
+        self.clock_cls = topics.message_class(topics.CLOCK.type_name)
         self.sensor_pub = pub(topics.SENSOR_VOLTAGES)
         self.dist_pub = pub(topics.DISTURBANCE)
         self.state_pub = pub(topics.PLANT_STATE) if self.state_nodes else None
         self.clock_pub = pub(topics.CLOCK)
         # realtime: commands are taken at each tick (see _realtime_step)
-        self.cmd_sub = self.input(topics.ACTUATOR_COMMAND, self._on_command,
-                                  poll_only=self.mode == "realtime")
+        self.cmd_sub = self.subscribe_pinned(topics.ACTUATOR_COMMAND, self._on_command,
+                                             poll_only=self.mode == "realtime")
         self.flow_steps = int(v["flow_control_steps"])
-        self.step_timeout = float(v["step_timeout"])
-        self.resend_period = float(v["resend_period"])
-        self.resent = 0
-        self.repeated = 0
-        self._last_sensor = b""
-        self._sent_at = 0.0
         self.start_delay = float(v["start_delay"])
+        self._last_sensor = b""
         self.recorder: Any = None
         self.taps: dict[str, Any] = {}
-        output = str(v["record_output"])
-        if output:
-            self._compose_recorder(output)
+        if str(v["record_output"]):
+            self._compose_recorder(str(v["record_output"]))
 
     def _compose_recorder(self, output: str) -> None:
-        """The recorder in this process (see ``record_output``; its other parameters from
-        its section of the parameters file)."""
+        """The recorder in this process (``record_output``; its other parameters from its
+        section of the parameters file)."""
         from blade_ros.errors import RecorderError
         from blade_ros.recorder import create_recorder
 
@@ -334,15 +163,23 @@ class BladeSimNode(LoopNode):
 
     def compose_recorder(self, rec: Any) -> None:
         """Record with ``rec`` (a `blade_ros.recorder.Recorder` whose ``local_topics`` are
-        `LOCAL_TOPICS`): this node hands it its own messages and the commands it receives
-        (`Recorder.local_sink`), and it joins this node's executor as a companion."""
+        `LOCAL_TOPICS`): this node hands it its own messages and the commands it receives,
+        and it joins this node's executor as a companion."""
         self.recorder = rec
         self.companions.append(rec)
-        for name in LOCAL_TOPICS:
-            sink = rec.local_sink(name)
-            if sink is not None:
-                self.taps[name] = sink
+        self.taps = {n: s for n in LOCAL_TOPICS if (s := rec.local_sink(n)) is not None}
         self.log.info(f"recording to {rec.writer.path} (recorder in this process)")
+
+    def _write_progress(self) -> None:
+        """``progress_file``: the step reached and the steps requested (0: unlimited)."""
+        out = Path(self.progress_file)
+        tmp = out.with_name(out.name + ".tmp")
+        try:
+            tmp.write_text(f"{self.loop.k} {self.loop.n_steps or 0}\n")
+            os.replace(tmp, out)
+        except OSError as exc:
+            self.log.warning(f"progress_file {out}: {exc.strerror or exc}; no more progress")
+            self.progress_file = ""
 
     # -- start -----------------------------------------------------------------------------
     def _ready(self) -> bool:
@@ -365,42 +202,35 @@ class BladeSimNode(LoopNode):
             return
         self._start_timer.cancel()
         self.destroy_timer(self._start_timer)
-        self.started_at = now
-        ready = str(self.values["ready_file"])
-        if ready:
+        self.loop.start(now)
+        if ready := str(self.values["ready_file"]):
             Path(ready).write_text(f"{self.get_fully_qualified_name()} started\n")
-        self.log.info(
-            f"starting: {'open' if self.open_loop else 'closed'} loop, "
-            f"{self.n_steps if self.n_steps is not None else 'unlimited'} steps, seed "
-            f"{self.values['seed']}")
+        n = self.loop.n_steps
+        self.log.info(f"starting: {'open' if self.open_loop else 'closed'} loop, "
+                      f"{n if n is not None else 'unlimited'} steps, seed {self.values['seed']}")
         if self.mode == "realtime":
             self._tick_timer: Any = self.create_timer(self.dt, self._tick, clock=self.steady)
         else:
-            self._watch: Any = self.create_timer(0.05, self._watch_lockstep, clock=self.steady)
+            self.create_timer(0.05, self._watch_lockstep, clock=self.steady)
             self._pump.trigger()
 
     # -- one step --------------------------------------------------------------------------
     def _publish_step(self) -> None:
-        """Measure, draw w_k and publish step k (same call order as run_direct; the sensor
-        message, which the loop waits for, goes out first). Disturbance, plant state and
-        ``/clock`` are built only when someone subscribes or the composed recorder takes
-        them."""
-        k = self.k
-        plant = self.plant
-        us = plant.measure()
-        self.w = plant.draw_disturbance()
+        """Measure and publish step k (the sensor message, which the loop waits for, first).
+        Disturbance, plant state and ``/clock`` are built only when someone subscribes or the
+        composed recorder takes them."""
+        m = self.loop.measure()
+        k, digest = m.k, self.design.digest
         t_ns = round(k * self.dt * 1e9) if self.mode == "lockstep" else time.time_ns()
         self.t_step_ns = t_ns
         stamp = stamp_fields(t_ns)
         header = {"stamp": stamp, "frame_id": ""}
-        digest = self.design.digest
-        applied = self.applied_index
         data = self.codec[topics.SENSOR_VOLTAGES.name].encode({
-            "header": header, "k": k, "us": us, "applied_k": applied,
-            "applied_ua_dot": self.applied_rate, "design": digest})
-        self.t_pub[k] = time.time_ns()  # the clock of the middleware's receive timestamps
+            "header": header, "k": k, "us": m.us, "applied_k": m.applied_k,
+            "applied_ua_dot": m.applied_rate, "design": digest})
+        self.loop.sent(time.time_ns(), time.monotonic())  # the receive timestamps' clock
         self.sensor_pub.publish(data)
-        self._last_sensor, self._sent_at = data, time.monotonic()
+        self._last_sensor = data
         self._tap(topics.SENSOR_VOLTAGES.name, data, t_ns, k)
         if self.mode == "lockstep":  # realtime nodes run on the wall clock
             tap = self.taps.get(topics.CLOCK.name)
@@ -412,26 +242,128 @@ class BladeSimNode(LoopNode):
                     from rclpy.serialization import serialize_message
 
                     tap.write(serialize_message(c), time.time_ns(), t_ns, None)
-        states = plant.node_states()
-        self.sumsq += states[0] ** 2
-        self.n_pub += 1
         name = topics.DISTURBANCE.name
         if name in self.taps or self.dist_pub.get_subscription_count():
-            data = self.codec[name].encode({
-                "header": header, "k": k, "n_elements": self.n_el, "w": self.w.reshape(-1),
-                "design": digest})
+            data = self.codec[name].encode({"header": header, "k": k, "n_elements": m.w.shape[0],
+                                            "w": m.w.reshape(-1), "design": digest})
             self.dist_pub.publish(data)
             self._tap(name, data, t_ns, k)
         name = topics.PLANT_STATE.name
         if self.state_pub is not None and (name in self.taps
                                            or self.state_pub.get_subscription_count()):
-            x = states[self.state_rows]
+            x = m.states[self.state_rows]
             data = self.codec[name].encode({
                 "header": header, "k": k, "nodes": self.state_nodes, "f": x[:, 0:3],
                 "m": x[:, 3:6], "v": x[:, 6:9], "omega": x[:, 9:12], "design": digest})
             self.state_pub.publish(data)
             self._tap(name, data, t_ns, k)
 
+    def _tap(self, topic: str, data: bytes, t_ns: int, k: int | None) -> None:
+        tap = self.taps.get(topic)
+        if tap is not None:
+            tap.write(data, time.time_ns(), t_ns, k)
+
+    def _advance(self, rate: Any, index: int) -> None:
+        if self.loop.advance(rate, index):
+            self._finish()
+
+    def _finish(self, error: str = "") -> None:
+        self.loop.finish(time.monotonic(), error)
+        self.finished = True
+        if error:
+            self.fatal = RuntimeError(error)
+            self.log.error(error)
+        # Leave the loop topics: the controller sees the plant gone (no sensor publisher) and
+        # its watchdog stops deciding steps nobody applies.
+        self.destroy_subscription(self.cmd_sub)
+        self.destroy_publisher(self.sensor_pub)
+        if self.loop.k:
+            self._predicted = predicted_run_rms(
+                self.design.file, self.linear_plant, self.kind, self.zs, self.noise,
+                self.loop.k, self.rms_node, closed=not self.open_loop, dither=self.dither)
+        self.publish_diagnostics()
+        self.write_summary()
+        self.log.info(f"finished {self.loop.k} steps")
+
+    # -- lockstep --------------------------------------------------------------------------
+    def _pump_step(self) -> None:
+        """Publish the next step (lockstep), or in open loop also advance it."""
+        if self.finished or self.loop.waiting:
+            return
+        if (self.flow_steps and self.loop.k and self.loop.k % self.flow_steps == 0
+                and not self._acked()):
+            if self._retry_timer is None:
+                self._retry_timer = self.create_timer(0.001, self._retry, clock=self.steady)
+            return
+        self._publish_step()
+        if self.open_loop:
+            self._advance(self.loop.zero, -1)
+            if not self.finished:
+                self._pump.trigger()
+
+    def _acked(self) -> bool:
+        from rclpy.duration import Duration
+
+        zero = Duration(seconds=0)
+        pubs = [self.sensor_pub, self.dist_pub, self.clock_pub, self.state_pub]
+        return all(p.wait_for_all_acked(zero) for p in pubs if p is not None)
+
+    def _retry(self) -> None:
+        if self._acked() or time.monotonic() - self.loop.sent_at > 5.0:
+            self._retry_timer.cancel()
+            self.destroy_timer(self._retry_timer)
+            self._retry_timer = None
+            self._pump.trigger()
+
+    def _watch_lockstep(self) -> None:
+        now = time.monotonic()
+        if self.loop.resend_due(now):
+            self.sensor_pub.publish(self._last_sensor)  # not recorded again
+        if self.loop.timed_out(now):
+            rejected = dict(self.rejections.counts)
+            self._finish(f"no actuator command for step {self.loop.k} within "
+                         f"{self.loop.step_timeout:g} s (are estimator and lqr running?"
+                         + (f" rejected commands: {rejected}" if rejected else "") + ")")
+
+    def _on_command(self, data: bytes, info: dict[str, Any]) -> None:
+        if self.open_loop or self.finished:
+            return
+        name = topics.ACTUATOR_COMMAND.name
+        msg = self.admit(self.codec[name], name, data, info)
+        if msg is None:
+            return
+        k = int(msg.k)
+        t = int(info.get("received_timestamp") or time.time_ns())
+        if self.loop.offer(k, msg.ua_dot, t) is not Admission.ACCEPTED:
+            return
+        self._tap(name, data, stamp_ns(msg.header.stamp), k)
+        if self.mode == "lockstep":
+            self._advance(*self.loop.lockstep_command())
+            if not self.finished:
+                self._pump_step()
+
+    # -- realtime --------------------------------------------------------------------------
+    def _tick(self) -> None:
+        """Run the steps the wall clock asks for (`blade_loop.realtime.RealtimeGrid`)."""
+        if self.finished:
+            return
+        now, grid = time.monotonic(), self.loop.grid
+        if grid.t0 is None:
+            grid.start(now, self._tick_timer.time_until_next_call(), time.time_ns())
+        for _ in range(grid.due(now, self.loop.k)):
+            now = time.monotonic()
+            if not self.open_loop:
+                # A command that arrived before this step's deadline is on time even when the
+                # executor has not handed it over yet: take the queued ones first.
+                take_queued(self.cmd_sub)
+            rate, index = self.loop.realtime_command(now)
+            self._publish_step()
+            self._advance(rate, index)
+            if self.finished:
+                self._tick_timer.cancel()
+                return
+
+    # -- reporting -------------------------------------------------------------------------
     def diagnostics_stamp(self) -> Any:
         """Lockstep: the sim time of the newest step published (the plant is the clock the
         other nodes follow under ``use_sim_time``); realtime: the wall clock."""
@@ -442,302 +374,17 @@ class BladeSimNode(LoopNode):
         sec, nanosec = divmod(self.t_step_ns, 1_000_000_000)
         return Time(sec=sec, nanosec=nanosec)
 
-    def _tap(self, topic: str, data: bytes, t_ns: int, k: int | None) -> None:
-        tap = self.taps.get(topic)
-        if tap is not None:
-            tap.write(data, time.time_ns(), t_ns, k)
-
-    def _advance(self, rate: np.ndarray[Any, Any], index: int) -> None:
-        self.plant.advance(rate, self.w)
-        self.applied_index = index
-        self.applied_rate = rate
-        self.k += 1
-        for old in [j for j in self.cmds if j < self.k - self.d - 2]:
-            del self.cmds[old]
-            self.arrived.pop(old, None)
-        if self.n_steps is not None and self.k >= self.n_steps:
-            self._finish()
-
-    def _finish(self) -> None:
-        self.finished_at = time.monotonic()
-        self.finished = True
-        self.waiting = False
-        # Leave the loop topics: the controller sees the plant gone (no sensor publisher) and
-        # its watchdog stops deciding steps nobody applies.
-        self.destroy_subscription(self.cmd_sub)
-        self.destroy_publisher(self.sensor_pub)
-        self._predict(self.k)
-        self.publish_diagnostics()
-        self.write_summary()
-        self.log.info(f"finished {self.k} steps")
-
-    # -- lockstep --------------------------------------------------------------------------
-    def _pump_step(self) -> None:
-        """Publish the next step (lockstep), or in open loop also advance it."""
-        if self.finished or self.waiting:
-            return
-        if self.flow_steps and self.k and self.k % self.flow_steps == 0 and not self._acked():
-            if self._retry_timer is None:
-                self._retry_timer = self.create_timer(0.001, self._retry, clock=self.steady)
-            return
-        self._publish_step()
-        if self.open_loop:
-            self._advance(np.zeros(self.n_act), -1)
-            if not self.finished:
-                self._pump.trigger()
-            return
-        self.waiting = True
-        self.wait_since = time.monotonic()
-
-    def _acked(self) -> bool:
-        from rclpy.duration import Duration
-
-        zero = Duration(seconds=0)
-        pubs = [self.sensor_pub, self.dist_pub, self.clock_pub, self.state_pub]
-        return all(p.wait_for_all_acked(zero) for p in pubs if p is not None)
-
-    def _retry(self) -> None:
-        if self._acked() or time.monotonic() - self.wait_since > 5.0:
-            assert self._retry_timer is not None
-            self._retry_timer.cancel()
-            self.destroy_timer(self._retry_timer)
-            self._retry_timer = None
-            self._pump.trigger()
-
-    def _watch_lockstep(self) -> None:
-        now = time.monotonic()
-        if self.waiting and self.resend_period > 0 and now - self._sent_at > self.resend_period:
-            self.sensor_pub.publish(self._last_sensor)  # not recorded again
-            self._sent_at = now
-            self.resent += 1
-        if self.waiting and now - self.wait_since > self.step_timeout:
-            rejected = dict(self.burst.counts)
-            self.error = (f"no actuator command for step {self.k} within "
-                          f"{self.step_timeout:g} s (are estimator and lqr running?"
-                          + (f" rejected commands: {rejected}" if rejected else "") + ")")
-            self.fatal = RuntimeError(self.error)
-            self.log.error(self.error)
-            self._finish()
-
-    # -- commands --------------------------------------------------------------------------
-    def _command_from(self, data: bytes, info: dict[str, Any]) -> tuple[int, Any, Any] | None:
-        """(k, rate, message) of a command the plant can use now; None when it is rejected
-        (counted) or repeats one already applied."""
-        name = topics.ACTUATOR_COMMAND.name
-        msg = self.admit(self.codec[name], name, data, info)
-        if msg is None:
-            return None
-        k = int(msg.k)
-        rate = self.accept_vector(name, k, msg.ua_dot, self.n_act, "ua_dot")
-        if rate is None:
-            return None
-        if k >= self.k + (0 if self.mode == "realtime" else 1):
-            self.burst.reject("future_step", f"actuator_command k={k}: the plant is at step "
-                              f"{self.k}")
-            return None
-        if self.mode == "lockstep" and self.k - 2 <= k < self.k:
-            self.repeated += 1  # answer to a re-sent step that had its command already
-            return None
-        if k in self.cmds or (self.mode == "lockstep" and (k != self.k or not self.waiting)):
-            self.burst.reject("stale_step", f"actuator_command k={k}: already received or "
-                              f"past (plant at step {self.k})")
-            return None
-        return k, rate, msg
-
-    def _on_command(self, data: bytes, info: dict[str, Any]) -> None:
-        if self.open_loop or self.finished:
-            return
-        t = int(info.get("received_timestamp") or time.time_ns())
-        got = self._command_from(data, info)
-        if got is None:
-            return
-        k, rate, msg = got
-        t0 = self.t_pub.pop(k, None)
-        if t0 is not None:
-            self.latency.add(t - t0)
-        for old in [j for j in self.t_pub if j < k - 1000]:
-            del self.t_pub[old]
-        self.cmds[k] = rate
-        self._tap(topics.ACTUATOR_COMMAND.name, data,
-                  msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, k)
-        if self.mode == "realtime":
-            self.arrived[k] = t
-            self.newest_command = max(self.newest_command, k)
-            self.command_age.add(t - self.wall0 - round(k * self.dt * 1e9))
-            if k < self.k - self.d:
-                self.late_commands += 1
-            return
-        self.waiting = False
-        j = k - self.d
-        self._advance(self.cmds[j] if j >= 0 else np.zeros(self.n_act), j if j >= 0 else -1)
-        if not self.finished:
-            self._pump_step()
-
-    # -- realtime --------------------------------------------------------------------------
-    def _tick(self) -> None:
-        """Run the steps the wall clock asks for: step k is due at t0 + k dt. A tick that
-        finds more than one step due (the plant itself fell behind) runs them back to back,
-        up to `_CATCH_UP`; beyond that the time grid is moved (both counted)."""
-        if self.finished:
-            return
-        now = time.monotonic()
-        if self.t0 is None:
-            # The time grid is the timer's own: this tick's nominal time is the next call's
-            # minus one period (the first callback may come late; a grid started at the
-            # callback would put every later tick early or late by that much, and the
-            # deadlines with it).
-            until = self._tick_timer.time_until_next_call()
-            self.t0 = now + (until or 0) * 1e-9 - self.dt
-            self.t0 = min(self.t0, now)
-            self.wall0 = time.time_ns() - round((now - self.t0) * 1e9)
-        due = int((now - self.t0) / self.dt) + 1 - self.k
-        if due > _CATCH_UP:
-            self.skipped_periods += due - _CATCH_UP
-            self.t0 += (due - _CATCH_UP) * self.dt
-            self.wall0 += round((due - _CATCH_UP) * self.dt * 1e9)
-            due = _CATCH_UP
-        if due > 1:
-            self.tick_overruns += due - 1
-        for _ in range(due):
-            self._realtime_step()
-            if self.finished:
-                self._tick_timer.cancel()
-                return
-
-    def _realtime_step(self) -> None:
-        k = self.k
-        assert self.t0 is not None
-        self.tick_late.add(round((time.monotonic() - self.t0 - k * self.dt) * 1e9))
-        if self.open_loop:
-            rate, index = np.zeros(self.n_act), -1
-        else:
-            # A command that arrived before this step's deadline is on time even when the
-            # executor has not handed it over yet (a tick and a command in the same wake-up:
-            # timers run first; catch-up steps run back to back inside one tick); one that
-            # arrived after it is applied if it is the one due, but counted as a miss (its
-            # receive timestamp, from the middleware, against the deadline t0 + k dt).
-            take_queued(self.cmd_sub)
-            due = k - self.d
-            if due >= 0:
-                self.due_steps += 1
-            if due in self.cmds:
-                rate, index = self.cmds[due], due
-                deadline = self.wall0 + round(k * self.dt * 1e9)
-                if self.arrived.get(due, 0) > deadline:
-                    self.deadline_misses += 1
-                    self.late_applied += 1
-            else:
-                older = [j for j in self.cmds if j < due]
-                if due >= 0:
-                    self.deadline_misses += 1
-                index = max(older) if older else -1
-                rate = self.cmds[index] if older else np.zeros(self.n_act)
-            rate = self._safe_state(due, index, rate)
-        self._publish_step()
-        self._advance(rate, index)
-
-    def _safe_state(self, due: int, index: int, rate: np.ndarray[Any, Any]
-                    ) -> np.ndarray[Any, Any]:
-        """Realtime: the rate to apply for the command ``due`` when the newest command at hand
-        is ``index`` — ``rate``, unless no fresh command came for ``command_timeout_periods``
-        periods (a dead controller or a cut link): then the plant's own safe state (zero
-        rate, hold ua, then decay to 0 V; trips counted, recovery when commands return).
-        Before the first command the plant applies zero rate anyway. ``index`` is -1 once the
-        commands at hand have aged out (`_advance` keeps the last few): the newest command
-        ever received is the reference then."""
-        index = max(index, self.newest_command)
-        if index < 0 or due < 0:
-            return rate
-        was = self.safe.tripped
-        if not self.safe.check(due, index):
-            if was:
-                self.log.info(f"commands are back at step {self.k}: safe state left")
-            return rate
-        if not was:
-            self.log.warning(f"no fresh command since command {index} (> "
-                             f"{self.safe.periods} periods) at step {self.k}: safe state (zero "
-                             f"rate, hold ua {self.safe.hold_periods} periods, then decay at "
-                             f"{self.safe.decay_rate:g} V/s)")
-            self.publish_diagnostics()
-        self.safe_steps += 1
-        return safe_rate(self.plant.ua, self.safe.since_trip, self.safe, self.dt)
-
-    # -- reporting -------------------------------------------------------------------------
-    def rms(self) -> dict[str, list[float]]:
-        """RMS over the steps run of the rms_node's F, M, V, Ω perturbation (3-vectors)."""
-        r = np.sqrt(self.sumsq / max(self.n_pub, 1))
-        return {"F": r[0:3].tolist(), "M": r[3:6].tolist(), "V": r[6:9].tolist(),
-                "Omega": r[9:12].tolist()}
-
-    def _predict(self, steps: int) -> None:
-        """Set the prediction for the ``steps`` run, at its end.
-
-        Not in a thread at start-up: that thread shared the plant's lazily built model with
-        the next node's construction, and a test run hung in both, spinning.
-        """
-        if steps:
-            self._predicted, self._predicted_dither = self._predicted_rms(steps)
-
-    def _predicted_rms(self, steps: int) -> tuple[dict[str, dict[str, list[float]]],
-                                                  dict[str, dict[str, list[float]]] | None]:
-        """The RMS the linear analysis predicts for this run's noise and ``steps``, closed
-        (the design's controller; not in open loop) and open loop, at ``rms_node``
-        (:func:`blade_model.sampled_loop.predicted_rms`; the nonlinear plant's
-        linearization); about half a second. With the LQR's dither (``dither_*``) the closed
-        loop's is the total ``sqrt(noise² + dither²)`` and the dither's own part
-        (:func:`blade_model.sampled_loop.dither_rms`: the same multisine as the LQR's, over
-        this run from rest like the noise's — not the periodic steady state, which a lightly
-        damped loop is far from reaching in a run) is the second value; about 2 s more."""
-        kind = "linear" if self.kind == "nonlinear" else self.kind
-        df = self.design.file
-        out = {}
-        part = None
-        for name, ctl in (("open", None), ("closed", None if self.open_loop else df)):
-            if name == "closed" and ctl is None:
-                continue
-            r = predicted_rms(ctl, self.linear_plant, kind, self.zs, df.filter, self.noise,
-                              steps, self.dt, df.params.modes, self.rms_node)
-            if name == "closed" and self.dither is not None:
-                dr = dither_rms(ctl, self.linear_plant, kind, self.zs, df.filter,
-                                Dither(self.dither, self.n_act, self.dt), self.dt,
-                                df.params.modes, self.rms_node, steps=steps)
-                r = combined_rms(r, dr)
-                part = {"closed": {key: val.tolist() for key, val in dr.items()}}
-            out[name] = {key: val.tolist() for key, val in r.items()}
-        return out, part
-
     def counters(self) -> dict[str, Any]:
         """The node's counters (diagnostics values and the summary file)."""
-        wall = None
-        if self.started_at is not None:
-            wall = (self.finished_at or time.monotonic()) - self.started_at
-        on_time = (1.0 - self.deadline_misses / self.due_steps) if self.due_steps else None
+        loop = self.loop.counters(time.monotonic())
         return {
-            "node": "blade_sim", "mode": self.mode, "design": self.design.digest,
-            "steps": self.k, "requested_steps": self.n_steps,
-            "open_loop": self.open_loop, "seed": int(self.values["seed"]),
-            "delay_steps": self.d, "deadline_misses": self.deadline_misses,
-            "due_steps": self.due_steps, "on_time_fraction": on_time,
-            "late_commands": self.late_commands, "late_applied": self.late_applied,
-            "tick_overruns": self.tick_overruns,
-            "resent_sensor_messages": self.resent, "repeated_commands": self.repeated,
-            "skipped_periods": self.skipped_periods,
-            "realtime_factor": (self.k * self.dt / wall) if wall else None,
-            "latency_us": self.latency.summary_us(), "latency_samples": self.latency.n,
-            "tick_lateness_us": self.tick_late.summary_us(),
-            "command_age_us": self.command_age.summary_us(),
-            "on_time_by_delay": {str(d): self.command_age.fraction_below(d * self.dt * 1e9)
-                                 for d in range(1, MAX_DELAY_STEPS + 1)
-                                 } if self.command_age.n else None,
-            "clamp_count": self.plant.clamp_count, "slew_count": self.plant.slew_count,
-            "safe_trips": self.safe.trips, "safe_steps": self.safe_steps,
-            "safe_tripped": self.safe.tripped, "rms_node": self.rms_node,
-            "rms": self.rms(), "rejected": dict(self.burst.counts),
-            "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
-            "error": self.error, "plant": self.kind, "structural_damping": self.zs,
+            "node": "blade_sim", "mode": self.mode, "design": self.design.digest, **loop,
+            "seed": int(self.values["seed"]), "rms_node": self.rms_node, "rms": self.loop.rms(),
+            "rejected": dict(self.rejections.counts), "plant": self.kind,
+            "structural_damping": self.zs,
             "stability": None if self.stability is None else self.stability.as_dict(),
-            "predicted_rms": self._predicted,
-            "predicted_rms_dither": self._predicted_dither,
+            "predicted_rms": self._predicted[0] or None,
+            "predicted_rms_dither": self._predicted[1],
             "predicted_dither": None if self.dither is None else self.dither.describe(),
             "recorded": None if self.recorder is None else self.recorder.counter_summary(),
             **self.security_counters(), **self.runtime_counters(),
@@ -747,17 +394,9 @@ class BladeSimNode(LoopNode):
         """(level 0 OK / 1 WARN / 2 ERROR, message): ERROR on a run error, hostile inputs
         (unauthenticated, foreign writer or design) or in the safe state; WARN on other
         rejected commands and deadline misses."""
-        if self.error:
-            return 2, self.error
+        if self.loop.error:
+            return 2, self.loop.error
         hostile = self.security_status()
         if hostile is not None:
-            return hostile[0], f"step {self.k}; {hostile[1]}"
-        if self.safe.tripped:
-            return 2, (f"SAFE STATE since step {self.k - self.safe.since_trip}: no fresh "
-                       f"command for > {self.safe.periods} periods")
-        if self.started_at is None:
-            return 0, f"waiting for {self.expected} subscribers / the lqr"
-        warnings = [f"{n} {what}" for n, what in ((self.burst.total, "rejected commands"),
-                                                   (self.deadline_misses, "deadline misses"))
-                    if n]
-        return (1 if warnings else 0), "; ".join([f"step {self.k}", *warnings])
+            return hostile[0], f"step {self.loop.k}; {hostile[1]}"
+        return self.loop.status(f"{self.expected} subscribers / the lqr")

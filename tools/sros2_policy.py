@@ -125,7 +125,7 @@ _DIAG = topics.DIAGNOSTICS.name
 _ALL = tuple(s.name for s in topics.TOPICS)
 #: Topology -> node (or `COMPOSED_RECORDER`) -> the loop topics it uses, from the code:
 #: blade_sim_node/node.py (_make_endpoints), estimator_node/node.py and core.py
-#: (EstimatePublisher), lqr_node/node.py (estimator:=external | internal; ``dither`` when
+#: (EstimatePublisher), lqr_node/node.py (topology:=three-node | fused; ``dither`` when
 #: its dither is on),
 #: blade_node_base/node.py (diagnostics), blade_ros/recorder.py (every table topic unless
 #: local, diagnostics).
@@ -297,7 +297,7 @@ def commands(policy: Path, keystore: str = "~/blade_keystore", namespace: str = 
     runs = {
         "/blade_sim": "-p design_file:=D.npz",
         "/estimator": "-p design_file:=D.npz",
-        "/lqr": "-p design_file:=D.npz" + (" -p estimator:=internal"
+        "/lqr": "-p design_file:=D.npz" + (" -p topology:=fused"
                                             if topology == "fused" else ""),
         "/blade_recorder": "-p output:=run.mcap",
     }
@@ -307,7 +307,7 @@ def commands(policy: Path, keystore: str = "~/blade_keystore", namespace: str = 
         lines.append(f"ros2 run {pkg} {exe} {args}")
     if topology == "both":
         lines.append("# fused instead of the estimator: the lqr line with "
-                     "-p estimator:=internal")
+                     "-p topology:=fused")
     return lines
 
 

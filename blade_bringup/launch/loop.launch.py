@@ -9,8 +9,8 @@ Four processes, each with its example parameter file from ``share/blade_bringup/
   estimator and the LQR, still running), and when it has exited the launch stops the others;
 - the estimator, ``estimator_node``/``estimator`` (``estimator.yaml``), in the three-node
   topology only;
-- the LQR, ``lqr_node``/``lqr`` (``lqr.yaml``): with ``estimator:=external`` (three-node) or,
-  the fused controller, ``estimator:=internal`` (it runs the estimator's code itself);
+- the LQR, ``lqr_node``/``lqr`` (``lqr.yaml``): with ``topology:=three-node`` or, the fused
+  controller, ``topology:=fused`` (it runs the estimator's stream itself);
 - the recorder, ``blade_recorder``/``record`` (``recorder.yaml``), unless ``record:=false``.
 
 Arguments (``ros2 launch blade_bringup loop.launch.py --show-args``):
@@ -143,9 +143,7 @@ def generate_launch_description() -> LaunchDescription:
                     {"mode": _text("mode"), "design_file": _text("design_file"),
                      "delay_steps": delay_steps, "auth_key_file": _text("auth_key_file"),
                      "use_sim_time": use_sim_time,
-                     "estimator": ParameterValue(PythonExpression(
-                         ["'internal' if '", topology, "' == 'fused' else 'external'"]),
-                         value_type=str),
+                     "topology": ParameterValue(topology, value_type=str),
                      "expected_subscribers": subscribers(1),  # the plant
                      # the recorder, for the dither topic (when lqr.yaml turns the dither on)
                      "expected_dither_subscribers": ParameterValue(recorders, value_type=int)}],

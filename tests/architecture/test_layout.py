@@ -171,17 +171,37 @@ def test_no_import_cycle_between_modules() -> None:
     assert _cycles(pruned) == []
 
 
-#: The one allowed edge between node packages: the fused controller (lqr_node with
-#: estimator:=internal) runs the estimator's code, which stays in estimator_node.
-FUSED_EDGE = ("lqr_node.node", "estimator_node.core")
-
-
 def test_node_packages_do_not_import_each_other() -> None:
     bad = [f"{i.source}:{i.line} imports {i.target}" for i in IMPORTS
            if _top(i.source) in NODE_PACKAGES and _top(i.target) in NODE_PACKAGES
-           and _top(i.source) != _top(i.target) and (i.source, i.target) != FUSED_EDGE]
+           and _top(i.source) != _top(i.target)]
     assert bad == []
-    assert any((i.source, i.target) == FUSED_EDGE for i in IMPORTS)
+
+
+def test_the_loop_layer_has_no_transport() -> None:
+    """blade_loop is the loop's semantics without transport: it imports neither rclpy nor
+    the ROS side of the project, and the core imports nothing above it."""
+    ros = ("rclpy", "blade_ros", "blade_node_base", "blade_bringup", *NODE_PACKAGES,
+           *STORAGE_MODULES)
+    bad = [f"{i.source}:{i.line} imports {i.target}" for i in IMPORTS
+           if _top(i.source) == "blade_loop" and _top(i.target) in ros]
+    core = [f"{i.source}:{i.line} imports {i.target}" for i in IMPORTS
+            if _top(i.source) == "blade_model" and _top(i.target) in PACKAGES
+            and _top(i.target) != "blade_model"]
+    assert bad == []
+    assert core == []
+
+
+#: Size limits (lines): the node modules are adapters between DDS and the loop layer.
+NODE_MODULE_LINES = {"blade_sim_node.node": 300, "lqr_node.node": 300,
+                     "estimator_node.node": 150}
+MODULE_LINES = 700
+
+
+def test_node_modules_are_adapters_and_no_module_is_too_long() -> None:
+    lines = {m: len(p.read_text().splitlines()) for m, p in MODULES.items()}
+    assert {m: lines[m] for m, n in NODE_MODULE_LINES.items() if lines[m] > n} == {}
+    assert {m: n for m, n in lines.items() if n > MODULE_LINES} == {}
 
 
 def test_only_blade_ros_touches_cdr_and_mcap() -> None:

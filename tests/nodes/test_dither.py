@@ -292,11 +292,11 @@ def test_lqr_node_publishes_each_commands_dither_and_zeros_in_the_safe_state(
         node.pub.publish = sent["cmd"].append
         node.dither_pub.publish = sent["dither"].append
         for k in range(3):
-            node._estimated(k, np.zeros(node.n_x), 0.0,
-                            SimpleNamespace(sec=7, nanosec=k * 1_000_000))
-        node._decide_without_estimate(3)  # stale: the last estimate, step 3's dither
-        node.monitor.tripped = True
-        node._decide_without_estimate(4)  # the safe state: no dither
+            node._outcome(k, SimpleNamespace(sec=7, nanosec=k * 1_000_000),
+                          node.step.estimated(k, np.zeros(node.step.n_x), 0.0, 0.0))
+        node._without_estimate(3)  # stale: the last estimate, step 3's dither
+        node.step.monitor.tripped = True
+        node._without_estimate(4)  # the safe state: no dither
         assert node.key is not None
         codec = FlatCodec(topics.DITHER.type_name, Authenticator(node.key, topics.DITHER.name))
         other = FlatCodec(topics.DITHER.type_name,
@@ -309,7 +309,7 @@ def test_lqr_node_publishes_each_commands_dither_and_zeros_in_the_safe_state(
         assert all(codec.authentic(d, m) for d, m in zip(sent["dither"], dither, strict=True))
         assert not any(other.authentic(d, m)
                        for d, m in zip(sent["dither"], dither, strict=True))
-        d = Dither(SPEC, node.n_act, node.dt).voltages(4)
+        d = Dither(SPEC, node.step.ctl.K.shape[0], node.design.dt).voltages(4)
         np.testing.assert_array_equal([m.ua for m in dither[:4]], d)
         np.testing.assert_allclose([m.ua for m in cmds[:4]], d, rtol=1e-12, atol=1e-9)
         np.testing.assert_array_equal(dither[4].ua, 0.0)

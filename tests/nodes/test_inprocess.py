@@ -81,7 +81,7 @@ def test_fused_controller_equals_run_direct(design0: Path, plant: Any,
     np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
     assert out.estimator is None
     assert out.lqr is not None
-    assert out.lqr["estimator"] == "internal"
+    assert out.lqr["topology"] == "fused"
     assert out.lqr["estimator_estimates"] == steps
     assert out.lqr["estimator_predict_only"] == 0
     assert out.lqr["commands"] == steps
@@ -231,11 +231,11 @@ def test_malformed_input_from_the_pinned_writer_is_rejected(design0: Path) -> No
         send(1, good, stamp_ns=5)
         send(1, good, design="0" * 64)
         send(1, good)
-        counts = node.burst.counts
+        counts = node.rejections.counts
         assert counts == {"wrong_length": 1, "non_finite": 1, "stamp_mismatch": 1,
                           "foreign_design": 1}, counts
-        assert node.core.last_k == 1
-        assert node.core.estimates == 2
+        assert node.stream.last_k == 1
+        assert node.stream.estimates == 2
         assert node.status()[0] == 2  # foreign design: ERROR on diagnostics
     finally:
         node.destroy_node()

@@ -319,7 +319,7 @@ def test_link_cut_trips_the_watchdog_and_the_loop_resumes(
     assert fig["plant_safe_at_cut"], (
         "the plant did not apply its own safe state while the link was down (its commands "
         "aged out of the few it keeps, and the safe state is only checked against a command "
-        f"at hand: blade_sim_node.node BladeSimNode._safe_state): {fig}")
+        f"at hand: blade_loop.plant_step PlantStep._safe_state): {fig}")
     assert fig["safe_steps"] >= 0.9 * CUT_LENGTH / 1e-3, fig
     # (b) closed again within RESUME_MAX of the link's return
     assert fig["resume_bound_ms"] <= 1e3 * RESUME_MAX, fig

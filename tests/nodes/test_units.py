@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from blade_loop.checks import Rejections
 
-from blade_node_base.checks import BurstLog
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.wire import FlatCodec
 from blade_ros import topics
@@ -17,7 +17,7 @@ from blade_ros import topics
 
 def test_burst_log_logs_once_per_burst() -> None:
     logged: list[str] = []
-    log = BurstLog(logged.append, quiet=0.2)
+    log = Rejections(logged.append, quiet=0.2)
     for _ in range(50):
         log.reject("non_finite", "x has NaN")
     assert len(logged) == 1
@@ -80,8 +80,8 @@ def test_parameters_have_descriptions_and_params_file_and_remap_work(
                                       "__node:=lqr2", "-p", "rate_limit:=2.5e5"])
     try:
         assert node.get_name() == "lqr2"
-        assert node.watchdog.periods == 7
-        assert node.ctl.rate_max == 2.5e5
+        assert node.step.watchdog.periods == 7
+        assert node.step.ctl.rate_max == 2.5e5
         from blade_node_base.design import DESIGN_PARAMETERS
         from lqr_node.node import LQR_PARAMETERS
 

@@ -468,7 +468,7 @@ def test_launch_arguments_mode_and_use_sim_time() -> None:
     design = {"design_file", "delay_steps", "auth_key_file"}  # one design, one key: the loop's
     assert all(design <= set(node["keys"]) for pair, node in nodes.items()
                if pair[0] != "blade_recorder")
-    assert "estimator" in nodes["lqr_node", "lqr"]["keys"]  # external | internal (fused)
+    assert "topology" in nodes["lqr_node", "lqr"]["keys"]  # three-node | fused
 
 
 def test_launch_file_imports_only_what_blade_bringup_declares() -> None:

@@ -103,7 +103,7 @@ def test_printed_commands_are_the_stock_ros2_ones(script: ModuleType) -> None:
     assert "ros2 run blade_recorder record --ros-args --enclave /blade_recorder" in text
     fused = "\n".join(script.commands(policy, "KS", topology="fused"))
     assert "/estimator" not in fused
-    assert "-p estimator:=internal" in fused
+    assert "-p topology:=fused" in fused
     ns = "\n".join(script.commands(policy, "KS", namespace="/blade"))
     assert "--enclave /lqr -r __ns:=/blade " in ns
 
@@ -260,7 +260,7 @@ def _processes(count: int) -> Iterator[list[Any]]:
 def observed(design_file: Path, tmp_path_factory: pytest.TempPathFactory
              ) -> dict[str, dict[tuple[str, str], Perms]]:
     """Topology -> (enclave, node) -> the endpoints the real nodes create: the plant with
-    its composed recorder, the estimator, the LQR (estimator:=external | internal; its
+    its composed recorder, the estimator, the LQR (topology:=three-node | fused; its
     dither on, so that it has its ``dither`` publisher), the
     recorder process, and the recorder's parameter-snapshot clients.
 
@@ -293,7 +293,7 @@ def observed(design_file: Path, tmp_path_factory: pytest.TempPathFactory
                 plant = BladeSimNode(c_plant, parameter_overrides=params(
                     record_output=str(tmp / f"composed-{topology}.mcap")))
                 lqr = LqrNode(c_lqr, parameter_overrides=params(  # the dither on: its topic
-                    estimator="internal" if internal else "external", dither_amplitude=1.0))
+                    topology="fused" if internal else "three-node", dither_amplitude=1.0))
                 seen = out[topology]
                 seen[("/blade_sim", "blade_sim")] = _graph_perms(plant)
                 seen[("/lqr", "lqr")] = _graph_perms(lqr)

@@ -1,5 +1,5 @@
-"""Input checks of the loop nodes: vectors from the wire, rejections counted per reason and
-logged once per burst, latency percentiles."""
+"""Input checks of the loop: vectors from the wire, rejections counted per reason and logged
+once per burst, durations in bounded histograms (latency, lateness percentiles)."""
 
 from __future__ import annotations
 
@@ -11,13 +11,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["BurstLog", "Histogram", "check_vector"]
+__all__ = ["FloatArray", "Histogram", "Rejections", "check_vector"]
 
 FloatArray = NDArray[np.float64]
 
 
-class BurstLog:
-    """Counts rejected messages per reason and logs each burst once.
+class Rejections:
+    """Rejected inputs, counted per reason; each burst of one reason is logged once.
 
     A burst ends after ``quiet`` seconds without a rejection of that reason; the first
     rejection of a burst is logged (with the number suppressed in the previous one).
