@@ -144,6 +144,10 @@ class PlantStep:
         self.started_at: float | None = None
         self.finished_at: float | None = None
         self.error = ""
+        if self.realtime and self.d < 1 and not self.open_loop and log is not None:
+            log.warning("realtime mode with delay_steps=0: the command of step k cannot "
+                        "arrive before step k is applied, every step will be a deadline miss; "
+                        "use a delay-aware design (delay_steps >= 1)")
 
     @property
     def finished(self) -> bool:
@@ -295,9 +299,15 @@ class PlantStep:
         self.resent += 1
         return True
 
-    def timed_out(self, now: float) -> bool:
-        """Lockstep, at steady time ``now``: no command for ``step_timeout`` s."""
-        return self.waiting and now - self.wait_since > self.step_timeout
+    def timeout_error(self, now: float) -> str:
+        """Lockstep, at steady time ``now``: why the run must stop when no command came for
+        ``step_timeout`` s, else ""."""
+        if not (self.waiting and now - self.wait_since > self.step_timeout):
+            return ""
+        rejected = dict(self.rejections.counts)
+        return (f"no actuator command for step {self.k} within {self.step_timeout:g} s (are "
+                "estimator and lqr running?"
+                + (f" rejected commands: {rejected}" if rejected else "") + ")")
 
     # -- reporting -------------------------------------------------------------------------
     def rms(self) -> dict[str, list[float]]:

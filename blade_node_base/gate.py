@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, Generic, TypeVar
 
-__all__ = ["HELD_MAX", "OutputGate"]
+__all__ = ["HELD_MAX", "OutputGate", "StartGate"]
 
 #: Most items a gate holds before its subscribers have matched (older ones are dropped and
 #: counted).
@@ -64,3 +64,33 @@ class OutputGate(Generic[T]):
         held, self.held = self.held, []
         for item in held:
             self._release(item)
+
+
+class StartGate:
+    """Start a node's run once ``ready()`` has held for ``delay`` seconds (polled on ``node``'s
+    steady clock every ``period`` s): then ``start(now)``, once.
+
+    ``ready`` is the node's own condition (its subscribers and publishers matched); the delay
+    gives the peers a moment more to match each other.
+    """
+
+    def __init__(self, node: Any, ready: Callable[[], bool], delay: float,
+                 start: Callable[[float], None], period: float = 0.02) -> None:
+        import time
+
+        self._clock = time.monotonic
+        self._node, self._ready, self._delay, self._start = node, ready, float(delay), start
+        self._since: float | None = None
+        self._timer: Any = node.create_timer(period, self._poll, clock=node.steady)
+
+    def _poll(self) -> None:
+        now = self._clock()
+        if self._since is None:
+            if not self._ready():
+                return
+            self._since = now
+        if now - self._since < self._delay:
+            return
+        self._timer.cancel()
+        self._node.destroy_timer(self._timer)
+        self._start(now)

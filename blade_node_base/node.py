@@ -30,7 +30,19 @@ from .design import DESIGN_PARAMETERS, MODES, NodeDesign, load_node_design
 from .errors import NodeConfigError
 from .wire import FlatCodec, pub_options
 
-__all__ = ["LoopNode"]
+__all__ = ["LoopNode", "write_atomic"]
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file beside it (a reader never sees a
+    partial file).
+
+    Raises:
+        OSError: the file cannot be written.
+    """
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
 
 
 class LoopNode(Node):
@@ -51,6 +63,8 @@ class LoopNode(Node):
     finished: bool = False
     linger: bool = False
     fatal: BaseException | None = None
+    #: the time (ns) of the loop's clock when this node is its source (the plant in lockstep)
+    clock_ns: int | None = None
 
     def __init__(self, name: str, parameters: Mapping[str, ParamSpec], *,
                  context: Any = None, **kwargs: Any) -> None:
@@ -260,19 +274,22 @@ class LoopNode(Node):
         self._diag_pub.publish(arr)
 
     def diagnostics_stamp(self) -> Any:
-        """Stamp of this node's diagnostics: the node's ROS clock (sim time under
-        ``use_sim_time``, which the bringup sets in lockstep: one clock per recording)."""
-        return self.get_clock().now().to_msg()
+        """Stamp of this node's diagnostics: its own `clock_ns` when it is the loop's clock
+        (the plant in lockstep), else its ROS clock (sim time under ``use_sim_time``, which
+        the bringup sets in lockstep: one clock per recording)."""
+        if self.clock_ns is None:
+            return self.get_clock().now().to_msg()
+        from builtin_interfaces.msg import Time  # type: ignore[import-untyped]
+
+        sec, nanosec = divmod(self.clock_ns, 1_000_000_000)
+        return Time(sec=sec, nanosec=nanosec)
 
     def write_summary(self) -> None:
         """Write :meth:`counters` to ``summary_file`` (atomically) if one is set."""
         path = str(self.values.get("summary_file", ""))
         if not path:
             return
-        out = Path(path)
-        tmp = out.with_name(out.name + ".tmp")
-        tmp.write_text(json.dumps(strict(self.counters()), indent=1, allow_nan=False))
-        tmp.replace(out)
+        write_atomic(Path(path), json.dumps(strict(self.counters()), indent=1, allow_nan=False))
 
     def close(self) -> None:
         """At the end of the run (before the node is destroyed): write the summary."""

@@ -1,6 +1,5 @@
-"""The plant node: the loop layer's plant (:class:`blade_loop.plant_step.PlantStep` on the
-simulated plant of :func:`blade_model.simplant.simulated_plant`, full-order linear by
-default) behind the loop topics.
+"""The plant node: the loop layer's plant (:class:`blade_loop.plant_step.PlantStep` on a
+:mod:`blade_model.simplant` plant, full-order linear by default) behind the loop topics.
 
 Per step k it publishes ``sensor_voltages`` (us_k, noisy, with the command it applied over the
 last period), ``disturbance`` (w_k), optionally ``plant_state`` (the true F, M, V, Ω at
@@ -15,26 +14,20 @@ the summary file, with the linear prediction of that RMS for the run
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from blade_loop.plant_step import Admission, PlantStep
-from blade_loop.prediction import RmsByLoop, predicted_run_rms
-from blade_model.names import PLANT_KINDS
-from blade_model.sampled_loop import UnstableLoopError, stability_for
-from blade_model.simplant import simulated_plant
-from blade_node_base.dither import dither_from_parameters
-from blade_node_base.errors import NodeConfigError
-from blade_node_base.node import LoopNode
+from blade_loop.prediction import RmsByLoop
+from blade_node_base.gate import StartGate
+from blade_node_base.node import LoopNode, write_atomic
+from blade_node_base.taps import Taps, create_local_recorder
 from blade_node_base.wire import pub_options, stamp_fields, stamp_ns
 from blade_ros import topics
 from blade_ros.executor import take_queued
 
-from .parameters import SIM_PARAMETERS, noise_from_parameters
+from .parameters import SIM_PARAMETERS, plant_from_parameters
 
 __all__ = ["LOCAL_TOPICS", "SIM_PARAMETERS", "BladeSimNode"]
 
@@ -48,75 +41,25 @@ class BladeSimNode(LoopNode):
 
     def __init__(self, context: Any = None, name: str = "blade_sim", **kwargs: Any) -> None:
         super().__init__(name, SIM_PARAMETERS, context=context, **kwargs)
-        from blade_model.errors import BladeError
-        from blade_model.plant import build_plant
-
         v, des = self.values, self.design
         self.dt = des.dt
         self.open_loop, self.linger = bool(v["open_loop"]), bool(v["linger"])
-        duration, slew = float(v["duration"]), float(v["slew_limit"])
-        if duration < 0:
-            msg = f"parameter duration={duration}: must be >= 0"
-            raise NodeConfigError(msg)
-        if not slew > 0:
-            msg = f"parameter slew_limit={slew:g}: must be > 0 (V/s)"
-            raise NodeConfigError(msg)
-        omega = des.params.omega
-        try:
-            plant = build_plant(des.blade, None if omega is None else np.array(omega))
-        except (BladeError, ValueError) as exc:
-            raise NodeConfigError(f"plant of {des.describe()}: {exc}") from None
-        self.noise = noise_from_parameters(v, plant.disc.n_elements, plant.sensors.noise_std)
-        zs = float(v["plant_structural_damping"])
-        self.zs = des.params.structural_damping if zs < 0 else zs
-        self.state_nodes = [int(n) for n in v["state_nodes"] if int(n) != 0]
-        self.rms_node = int(v["rms_node"])
-        observe = tuple(dict.fromkeys([self.rms_node, *self.state_nodes]))
-        self.state_rows = [observe.index(n) for n in self.state_nodes]
-        self.kind = str(v["plant"])
-        if self.kind not in PLANT_KINDS:
-            msg = f"parameter plant={self.kind!r}: expected one of {', '.join(PLANT_KINDS)}"
-            raise NodeConfigError(msg)
-        try:
-            sim = simulated_plant(self.kind, plant, des.params, self.zs, self.noise,
-                                  int(v["seed"]), observe)
-        except (ValueError, BladeError) as exc:
-            raise NodeConfigError(str(exc)) from None
-        sim.rate_max = slew
-        self.linear_plant = plant
+        self.setup = s = plant_from_parameters(v, des)
+        for warning in s.warnings:
+            self.log.warning(warning)
         self.loop = PlantStep(
-            sim, self.mode, des.params.delay_steps,
-            round(duration / self.dt) if duration > 0 else None, open_loop=self.open_loop,
+            s.sim, self.mode, des.params.delay_steps, s.n_steps, open_loop=self.open_loop,
             watchdog=self.make_watchdog("command_timeout_periods", "safe_hold_periods",
                                         "safe_decay_rate"),
             rejections=self.rejections, log=self.log, on_change=self.publish_diagnostics,
             resend_period=float(v["resend_period"]), step_timeout=float(v["step_timeout"]))
-        self.stability = (None if self.open_loop else
-                          stability_for(des.file, plant, self.kind, self.zs))
-        if self.stability is not None and not self.stability.stable:
-            if not bool(v["allow_unstable"]):
-                raise NodeConfigError(f"{UnstableLoopError(self.stability)} (parameter "
-                                      "allow_unstable:=true)")
-            self.log.warning(f"allow_unstable: closing the loop on a design that is "
-                             f"{self.stability.describe()}")
-        self.dither = dither_from_parameters(v, self.dt, sim.n_act)
-        if self.dither is not None and self.open_loop:
-            self.log.warning("dither_amplitude is set but the loop is open (no controller "
-                             "adds a dither): left out of the prediction")
-            self.dither = None
         self._predicted: tuple[RmsByLoop, RmsByLoop | None] = ({}, None)
-        if self.mode == "realtime" and self.loop.d < 1 and not self.open_loop:
-            self.log.warning(
-                "realtime mode with delay_steps=0: the command of step k cannot arrive "
-                "before step k is applied, every step will be a deadline miss; use a "
-                "delay-aware design (delay_steps >= 1)")
+        self.clock_ns = 0 if self.mode == "lockstep" else None  # the plant is the clock
         self._make_endpoints(v)
-        self.t_step_ns = 0  # stamp of the newest step published (lockstep: its sim time)
-        self.ready_since: float | None = None
         expected = int(v["expected_subscribers"])
         self.expected = (0 if self.open_loop else 1) if expected < 0 else expected
         self.expected_recorders = int(v["expected_recorders"])
-        self._start_timer: Any = self.create_timer(0.02, self._try_start, clock=self.steady)
+        self.start_gate = StartGate(self, self._ready, float(v["start_delay"]), self._start)
         self.progress_file = str(v["progress_file"])
         if self.progress_file:
             self.create_timer(0.5, self._write_progress, clock=self.steady)
@@ -135,50 +78,34 @@ class BladeSimNode(LoopNode):
         self.clock_cls = topics.message_class(topics.CLOCK.type_name)
         self.sensor_pub = pub(topics.SENSOR_VOLTAGES)
         self.dist_pub = pub(topics.DISTURBANCE)
-        self.state_pub = pub(topics.PLANT_STATE) if self.state_nodes else None
+        self.state_pub = pub(topics.PLANT_STATE) if self.setup.state_nodes else None
         self.clock_pub = pub(topics.CLOCK)
-        # realtime: commands are taken at each tick (see _realtime_step)
+        # realtime: commands are taken at each tick (see _tick)
         self.cmd_sub = self.subscribe_pinned(topics.ACTUATOR_COMMAND, self._on_command,
                                              poll_only=self.mode == "realtime")
         self.flow_steps = int(v["flow_control_steps"])
-        self.start_delay = float(v["start_delay"])
         self._last_sensor = b""
-        self.recorder: Any = None
-        self.taps: dict[str, Any] = {}
-        if str(v["record_output"]):
-            self._compose_recorder(str(v["record_output"]))
-
-    def _compose_recorder(self, output: str) -> None:
-        """The recorder in this process (``record_output``; its other parameters from its
-        section of the parameters file)."""
-        from blade_ros.errors import RecorderError
-        from blade_ros.recorder import create_recorder
-
-        try:
-            rec = create_recorder(self.context, {"output": output,
-                                                 "local_topics": list(LOCAL_TOPICS)})
-        except (RecorderError, ValueError, ImportError, FileNotFoundError) as exc:
-            raise NodeConfigError(f"parameter record_output={output!r}: {exc}") from None
-        self.compose_recorder(rec)
+        self.taps = Taps()
+        if output := str(v["record_output"]):
+            self.compose_recorder(create_local_recorder(self.context, output, LOCAL_TOPICS))
 
     def compose_recorder(self, rec: Any) -> None:
         """Record with ``rec`` (a `blade_ros.recorder.Recorder` whose ``local_topics`` are
         `LOCAL_TOPICS`): this node hands it its own messages and the commands it receives,
         and it joins this node's executor as a companion."""
-        self.recorder = rec
+        self.taps.attach(rec, LOCAL_TOPICS)
         self.companions.append(rec)
-        self.taps = {n: s for n in LOCAL_TOPICS if (s := rec.local_sink(n)) is not None}
         self.log.info(f"recording to {rec.writer.path} (recorder in this process)")
 
     def _write_progress(self) -> None:
         """``progress_file``: the step reached and the steps requested (0: unlimited)."""
-        out = Path(self.progress_file)
-        tmp = out.with_name(out.name + ".tmp")
+        if not self.progress_file:
+            return
         try:
-            tmp.write_text(f"{self.loop.k} {self.loop.n_steps or 0}\n")
-            os.replace(tmp, out)
+            write_atomic(Path(self.progress_file), f"{self.loop.k} {self.loop.n_steps or 0}\n")
         except OSError as exc:
-            self.log.warning(f"progress_file {out}: {exc.strerror or exc}; no more progress")
+            self.log.warning(f"progress_file {self.progress_file}: {exc.strerror or exc}; no "
+                             "more progress")
             self.progress_file = ""
 
     # -- start -----------------------------------------------------------------------------
@@ -192,16 +119,7 @@ class BladeSimNode(LoopNode):
             return False
         return self.open_loop or self.cmd_sub.get_publisher_count() >= 1
 
-    def _try_start(self) -> None:
-        now = time.monotonic()
-        if self.ready_since is None:
-            if not self._ready():
-                return
-            self.ready_since = now
-        if now - self.ready_since < self.start_delay:
-            return
-        self._start_timer.cancel()
-        self.destroy_timer(self._start_timer)
+    def _start(self, now: float) -> None:
         self.loop.start(now)
         if ready := str(self.values["ready_file"]):
             Path(ready).write_text(f"{self.get_fully_qualified_name()} started\n")
@@ -222,7 +140,8 @@ class BladeSimNode(LoopNode):
         m = self.loop.measure()
         k, digest = m.k, self.design.digest
         t_ns = round(k * self.dt * 1e9) if self.mode == "lockstep" else time.time_ns()
-        self.t_step_ns = t_ns
+        if self.clock_ns is not None:
+            self.clock_ns = t_ns
         stamp = stamp_fields(t_ns)
         header = {"stamp": stamp, "frame_id": ""}
         data = self.codec[topics.SENSOR_VOLTAGES.name].encode({
@@ -231,37 +150,31 @@ class BladeSimNode(LoopNode):
         self.loop.sent(time.time_ns(), time.monotonic())  # the receive timestamps' clock
         self.sensor_pub.publish(data)
         self._last_sensor = data
-        self._tap(topics.SENSOR_VOLTAGES.name, data, t_ns, k)
-        if self.mode == "lockstep":  # realtime nodes run on the wall clock
-            tap = self.taps.get(topics.CLOCK.name)
-            if tap is not None or self.clock_pub.get_subscription_count():
-                c = self.clock_cls()
-                c.clock.sec, c.clock.nanosec = stamp["sec"], stamp["nanosec"]
-                self.clock_pub.publish(c)
-                if tap is not None:
-                    from rclpy.serialization import serialize_message
+        self.taps.write(topics.SENSOR_VOLTAGES.name, data, t_ns, k)
+        clocked = self.taps.wants(topics.CLOCK.name)
+        if self.mode == "lockstep" and (clocked or self.clock_pub.get_subscription_count()):
+            c = self.clock_cls()  # realtime nodes run on the wall clock
+            c.clock.sec, c.clock.nanosec = stamp["sec"], stamp["nanosec"]
+            self.clock_pub.publish(c)
+            if clocked:
+                from rclpy.serialization import serialize_message
 
-                    tap.write(serialize_message(c), time.time_ns(), t_ns, None)
+                self.taps.write(topics.CLOCK.name, serialize_message(c), t_ns, None)
         name = topics.DISTURBANCE.name
-        if name in self.taps or self.dist_pub.get_subscription_count():
+        if self.taps.wants(name) or self.dist_pub.get_subscription_count():
             data = self.codec[name].encode({"header": header, "k": k, "n_elements": m.w.shape[0],
                                             "w": m.w.reshape(-1), "design": digest})
             self.dist_pub.publish(data)
-            self._tap(name, data, t_ns, k)
+            self.taps.write(name, data, t_ns, k)
         name = topics.PLANT_STATE.name
-        if self.state_pub is not None and (name in self.taps
+        if self.state_pub is not None and (self.taps.wants(name)
                                            or self.state_pub.get_subscription_count()):
-            x = m.states[self.state_rows]
+            x = m.states[self.setup.state_rows]
             data = self.codec[name].encode({
-                "header": header, "k": k, "nodes": self.state_nodes, "f": x[:, 0:3],
+                "header": header, "k": k, "nodes": self.setup.state_nodes, "f": x[:, 0:3],
                 "m": x[:, 3:6], "v": x[:, 6:9], "omega": x[:, 9:12], "design": digest})
             self.state_pub.publish(data)
-            self._tap(name, data, t_ns, k)
-
-    def _tap(self, topic: str, data: bytes, t_ns: int, k: int | None) -> None:
-        tap = self.taps.get(topic)
-        if tap is not None:
-            tap.write(data, time.time_ns(), t_ns, k)
+            self.taps.write(name, data, t_ns, k)
 
     def _advance(self, rate: Any, index: int) -> None:
         if self.loop.advance(rate, index):
@@ -278,9 +191,7 @@ class BladeSimNode(LoopNode):
         self.destroy_subscription(self.cmd_sub)
         self.destroy_publisher(self.sensor_pub)
         if self.loop.k:
-            self._predicted = predicted_run_rms(
-                self.design.file, self.linear_plant, self.kind, self.zs, self.noise,
-                self.loop.k, self.rms_node, closed=not self.open_loop, dither=self.dither)
+            self._predicted = self.setup.predicted_rms(self.design.file, self.loop.k)
         self.publish_diagnostics()
         self.write_summary()
         self.log.info(f"finished {self.loop.k} steps")
@@ -304,9 +215,8 @@ class BladeSimNode(LoopNode):
     def _acked(self) -> bool:
         from rclpy.duration import Duration
 
-        zero = Duration(seconds=0)
         pubs = [self.sensor_pub, self.dist_pub, self.clock_pub, self.state_pub]
-        return all(p.wait_for_all_acked(zero) for p in pubs if p is not None)
+        return all(p.wait_for_all_acked(Duration(seconds=0)) for p in pubs if p is not None)
 
     def _retry(self) -> None:
         if self._acked() or time.monotonic() - self.loop.sent_at > 5.0:
@@ -319,11 +229,8 @@ class BladeSimNode(LoopNode):
         now = time.monotonic()
         if self.loop.resend_due(now):
             self.sensor_pub.publish(self._last_sensor)  # not recorded again
-        if self.loop.timed_out(now):
-            rejected = dict(self.rejections.counts)
-            self._finish(f"no actuator command for step {self.loop.k} within "
-                         f"{self.loop.step_timeout:g} s (are estimator and lqr running?"
-                         + (f" rejected commands: {rejected}" if rejected else "") + ")")
+        if error := self.loop.timeout_error(now):
+            self._finish(error)
 
     def _on_command(self, data: bytes, info: dict[str, Any]) -> None:
         if self.open_loop or self.finished:
@@ -336,7 +243,7 @@ class BladeSimNode(LoopNode):
         t = int(info.get("received_timestamp") or time.time_ns())
         if self.loop.offer(k, msg.ua_dot, t) is not Admission.ACCEPTED:
             return
-        self._tap(name, data, stamp_ns(msg.header.stamp), k)
+        self.taps.write(name, data, stamp_ns(msg.header.stamp), k)
         if self.mode == "lockstep":
             self._advance(*self.loop.lockstep_command())
             if not self.finished:
@@ -364,29 +271,20 @@ class BladeSimNode(LoopNode):
                 return
 
     # -- reporting -------------------------------------------------------------------------
-    def diagnostics_stamp(self) -> Any:
-        """Lockstep: the sim time of the newest step published (the plant is the clock the
-        other nodes follow under ``use_sim_time``); realtime: the wall clock."""
-        if self.mode != "lockstep":
-            return super().diagnostics_stamp()
-        from builtin_interfaces.msg import Time  # type: ignore[import-untyped]
-
-        sec, nanosec = divmod(self.t_step_ns, 1_000_000_000)
-        return Time(sec=sec, nanosec=nanosec)
-
     def counters(self) -> dict[str, Any]:
         """The node's counters (diagnostics values and the summary file)."""
-        loop = self.loop.counters(time.monotonic())
+        loop, s = self.loop.counters(time.monotonic()), self.setup
         return {
             "node": "blade_sim", "mode": self.mode, "design": self.design.digest, **loop,
-            "seed": int(self.values["seed"]), "rms_node": self.rms_node, "rms": self.loop.rms(),
-            "rejected": dict(self.rejections.counts), "plant": self.kind,
-            "structural_damping": self.zs,
-            "stability": None if self.stability is None else self.stability.as_dict(),
+            "seed": int(self.values["seed"]), "rms_node": s.rms_node, "rms": self.loop.rms(),
+            "rejected": dict(self.rejections.counts), "plant": s.kind,
+            "structural_damping": s.structural_damping,
+            "stability": None if s.stability is None else s.stability.as_dict(),
             "predicted_rms": self._predicted[0] or None,
             "predicted_rms_dither": self._predicted[1],
-            "predicted_dither": None if self.dither is None else self.dither.describe(),
-            "recorded": None if self.recorder is None else self.recorder.counter_summary(),
+            "predicted_dither": None if s.dither is None else s.dither.describe(),
+            "recorded": (None if self.taps.recorder is None
+                         else self.taps.recorder.counter_summary()),
             **self.security_counters(), **self.runtime_counters(),
         }
 

@@ -1,16 +1,25 @@
-"""The plant node's parameters (:data:`SIM_PARAMETERS`) and the noise they give."""
+"""The plant node's parameters (:data:`SIM_PARAMETERS`) and the simulated plant they give."""
 
 from __future__ import annotations
 
-from typing import Any
+import dataclasses
+from typing import TYPE_CHECKING, Any
 
-from blade_model.names import DIRECTIONS
+from blade_model.names import DIRECTIONS, PLANT_KINDS
 from blade_model.noise import NoiseSpec
-from blade_node_base.dither import DITHER_PARAMETERS
+from blade_node_base.dither import DITHER_PARAMETERS, dither_from_parameters
 from blade_node_base.errors import NodeConfigError
 from blade_ros.params import ParamSpec
 
-__all__ = ["SIM_PARAMETERS", "noise_from_parameters"]
+if TYPE_CHECKING:
+    from blade_loop.prediction import RmsByLoop
+    from blade_model.dither import DitherSpec
+    from blade_model.plant import Plant
+    from blade_model.sampled_loop import LoopStability
+    from blade_model.simplant import SimulatedPlant
+    from blade_node_base.design import NodeDesign
+
+__all__ = ["SIM_PARAMETERS", "PlantSetup", "noise_from_parameters", "plant_from_parameters"]
 
 SIM_PARAMETERS: dict[str, ParamSpec] = {
     "duration": ParamSpec(1.0, "simulated seconds to run, then stop (0: until stopped)"),
@@ -103,3 +112,108 @@ def noise_from_parameters(v: dict[str, Any], n_elements: int, blade_sensor_std: 
     except ValueError as exc:
         raise NodeConfigError(f"parameter disturbance_*: {exc}") from None
     return spec
+
+
+@dataclasses.dataclass(frozen=True)
+class PlantSetup:
+    """The simulated plant of the plant node's parameters (`plant_from_parameters`).
+
+    Attributes:
+        plant: the linear plant of the design's blade at its rotor speed.
+        sim: the simulated plant (of ``kind``; slew limit set).
+        kind: one of `blade_model.names.PLANT_KINDS`.
+        noise: its noise inputs.
+        structural_damping: its ζs.
+        n_steps: steps to run (None: until stopped).
+        rms_node: the FE node whose RMS is reported (the sim's first observed node).
+        state_nodes: the FE nodes published on ``plant_state``; state_rows: their rows in the
+            sim's observed nodes.
+        stability: the design's sampled closed loop on this plant (None in open loop).
+        dither: the LQR's dither (the ``dither_*`` parameters), for the prediction (None:
+            none, or an open loop, where no controller adds one).
+        warnings: what the node should warn of at its start.
+    """
+
+    plant: Plant
+    sim: SimulatedPlant
+    kind: str
+    noise: NoiseSpec
+    structural_damping: float
+    n_steps: int | None
+    rms_node: int
+    state_nodes: list[int]
+    state_rows: list[int]
+    stability: LoopStability | None
+    dither: DitherSpec | None
+    warnings: tuple[str, ...]
+
+    def predicted_rms(self, design: Any, steps: int) -> tuple[RmsByLoop, RmsByLoop | None]:
+        """What the linear analysis predicts for a run of ``steps`` with ``design``'s
+        controller (:func:`blade_loop.prediction.predicted_run_rms`; open loop only when the
+        run is)."""
+        from blade_loop.prediction import predicted_run_rms
+
+        return predicted_run_rms(design, self.plant, self.kind, self.structural_damping,
+                                 self.noise, steps, self.rms_node,
+                                 closed=self.stability is not None, dither=self.dither)
+
+
+def plant_from_parameters(v: dict[str, Any], des: NodeDesign) -> PlantSetup:
+    """The plant node's simulated plant from its parameters ``v`` and design ``des``.
+
+    Raises:
+        NodeConfigError: a bad parameter (named), a blade that gives no plant, or a design
+            whose closed loop is unstable on this plant without ``allow_unstable``.
+    """
+    from blade_model.errors import BladeError
+    from blade_model.plant import build_plant
+    from blade_model.sampled_loop import UnstableLoopError, stability_for
+    from blade_model.simplant import simulated_plant
+
+    duration, slew = float(v["duration"]), float(v["slew_limit"])
+    if duration < 0:
+        msg = f"parameter duration={duration}: must be >= 0"
+        raise NodeConfigError(msg)
+    if not slew > 0:
+        msg = f"parameter slew_limit={slew:g}: must be > 0 (V/s)"
+        raise NodeConfigError(msg)
+    kind = str(v["plant"])
+    if kind not in PLANT_KINDS:
+        msg = f"parameter plant={kind!r}: expected one of {', '.join(PLANT_KINDS)}"
+        raise NodeConfigError(msg)
+    omega = des.params.omega
+    try:
+        import numpy as np
+
+        plant = build_plant(des.blade, None if omega is None else np.array(omega))
+    except (BladeError, ValueError) as exc:
+        raise NodeConfigError(f"plant of {des.describe()}: {exc}") from None
+    noise = noise_from_parameters(v, plant.disc.n_elements, plant.sensors.noise_std)
+    zs = float(v["plant_structural_damping"])
+    zs = des.params.structural_damping if zs < 0 else zs
+    state_nodes = [int(n) for n in v["state_nodes"] if int(n) != 0]
+    rms_node = int(v["rms_node"])
+    observe = tuple(dict.fromkeys([rms_node, *state_nodes]))
+    try:
+        sim = simulated_plant(kind, plant, des.params, zs, noise, int(v["seed"]), observe)
+    except (ValueError, BladeError) as exc:
+        raise NodeConfigError(str(exc)) from None
+    sim.rate_max = slew
+    open_loop = bool(v["open_loop"])
+    warnings = []
+    stability = None if open_loop else stability_for(des.file, plant, kind, zs)
+    if stability is not None and not stability.stable:
+        if not bool(v["allow_unstable"]):
+            raise NodeConfigError(f"{UnstableLoopError(stability)} (parameter "
+                                  "allow_unstable:=true)")
+        warnings.append("allow_unstable: closing the loop on a design that is "
+                        f"{stability.describe()}")
+    dither = dither_from_parameters(v, des.dt, sim.n_act)
+    if dither is not None and open_loop:
+        warnings.append("dither_amplitude is set but the loop is open (no controller adds a "
+                        "dither): left out of the prediction")
+        dither = None
+    return PlantSetup(plant, sim, kind, noise, zs,
+                      round(duration / des.dt) if duration > 0 else None, rms_node,
+                      state_nodes, [observe.index(n) for n in state_nodes], stability, dither,
+                      tuple(warnings))
