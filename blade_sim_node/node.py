@@ -20,6 +20,7 @@ from typing import Any
 
 from blade_loop.plant_step import Admission, PlantStep
 from blade_loop.prediction import RmsByLoop
+from blade_loop.sequence import step_time_ns
 from blade_node_base.gate import StartGate
 from blade_node_base.node import LoopNode, write_atomic
 from blade_node_base.taps import Taps, create_local_recorder
@@ -139,7 +140,7 @@ class BladeSimNode(LoopNode):
         composed recorder takes them."""
         m = self.loop.measure()
         k, digest = m.k, self.design.digest
-        t_ns = round(k * self.dt * 1e9) if self.mode == "lockstep" else time.time_ns()
+        t_ns = step_time_ns(k, self.dt) if self.mode == "lockstep" else time.time_ns()
         if self.clock_ns is not None:
             self.clock_ns = t_ns
         stamp = stamp_fields(t_ns)
@@ -239,8 +240,7 @@ class BladeSimNode(LoopNode):
         msg = self.admit(self.codec[name], name, data, info)
         if msg is None:
             return
-        k = int(msg.k)
-        t = int(info.get("received_timestamp") or time.time_ns())
+        k, t = int(msg.k), int(info.get("received_timestamp") or time.time_ns())
         if self.loop.offer(k, msg.ua_dot, t) is not Admission.ACCEPTED:
             return
         self.taps.write(name, data, stamp_ns(msg.header.stamp), k)

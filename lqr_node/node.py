@@ -28,6 +28,7 @@ import time
 from typing import Any
 
 from blade_loop.controller_step import ControllerStep, FusedController, Outcome, Reply
+from blade_loop.sequence import step_time_ns
 from blade_model.dither import Dither, DitherSpec
 from blade_model.feedback import LqrController, StabilityMonitor
 from blade_model.names import TOPOLOGIES
@@ -227,7 +228,7 @@ class LqrNode(LoopNode):
         now = time.monotonic()
         rate = (self.fused.without_estimate(k, now) if self.fused is not None
                 else self.step.without_estimate(k, now))
-        t_ns = round(k * self.design.dt * 1e9) if self.mode == "lockstep" else time.time_ns()
+        t_ns = step_time_ns(k, self.design.dt) if self.mode == "lockstep" else time.time_ns()
         self._publish(k, header_at(t_ns), rate)
 
     def _plant_reached(self, k: int) -> bool:
@@ -236,7 +237,7 @@ class LqrNode(LoopNode):
         after its last); without, only the graph can tell (the plant is present — a graph
         update can lag a finished plant by a fraction of a second)."""
         if bool(self.get_parameter("use_sim_time").value):
-            return self.get_clock().now().nanoseconds >= round(k * self.design.dt * 1e9)
+            return self.get_clock().now().nanoseconds >= step_time_ns(k, self.design.dt)
         return self._plant_present()
 
     def _plant_present(self) -> bool:

@@ -32,6 +32,7 @@ import pytest
 from blade_bringup.config import LoopConfig
 from blade_bringup.processes import run_processes
 from blade_bringup.summary import LoopSummary
+from blade_loop.realtime import CATCH_UP_STEPS
 from blade_ros.session import loop_environment
 from lqr_node.node import LQR_PARAMETERS
 
@@ -57,9 +58,8 @@ CUT_LENGTH = 2.0
 DURATION = 7.0
 #: The loop must be closed again this soon after the link's return (s).
 RESUME_MAX = 1.0
-#: The LQR's realtime watchdog decides at most this many steps per timer tick
-#: (`lqr_node.node._CATCH_UP`).
-CATCH_UP = 5
+#: The LQR's realtime watchdog decides at most this many steps per timer tick.
+CATCH_UP = CATCH_UP_STEPS
 #: SCHED_FIFO priority of the realtime run's nodes when this process may use it. Measured
 #: across the link on these 2-core machines (three-node, realtime): with it 99.7 % of the
 #: commands arrive within 2 periods, without it 88-96 % within 8 (and the stability monitor

@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from blade_loop.checks import Rejections
 
+from blade_loop.checks import Rejections
 from blade_node_base.errors import NodeConfigError
 from blade_node_base.wire import FlatCodec
 from blade_ros import topics
