@@ -48,7 +48,8 @@ def test_step_order_against_the_stamps() -> None:
     assert seq.check(0, 0) is StepOrder.REJECTED  # not after 0
     assert seq.check(3, step_time_ns(3, DT)) is StepOrder.NEXT  # a gap is fine
     assert seq.check(900, step_time_ns(900, DT)) is StepOrder.RESYNC  # > max_jump
-    assert seq.last == 900 and seq.resyncs == 1
+    assert seq.last == 900
+    assert seq.resyncs == 1
     assert seq.rejections.counts == {"stamp_mismatch": 1, "stale_step": 1}
     rt = sequence("realtime")
     assert rt.check(10, 10**9) is StepOrder.NEXT
@@ -84,7 +85,8 @@ def test_a_gap_is_bridged_with_the_commands_that_were_due() -> None:
                             (None, rates[0]), (None, rates[1]), (us[4], rates[2])])
     np.testing.assert_allclose(stream.x, expect, rtol=1e-12)
     assert stream.kf.predict_only == 2
-    assert stream.repeats(4) and not stream.repeats(3)
+    assert stream.repeats(4)
+    assert not stream.repeats(3)
 
 
 def test_a_long_gap_restarts_the_filter() -> None:
@@ -93,7 +95,8 @@ def test_a_long_gap_restarts_the_filter() -> None:
     stream.accept(0, 0, us, -1, np.zeros(N_ACT))
     stream.accept(1, step_time_ns(1, DT), us, 0, np.ones(N_ACT))
     assert stream.accept(50, step_time_ns(50, DT), us, 49, np.ones(N_ACT)) == 50
-    assert stream.kf.restarts == 1 and stream.kf.predict_only == 0
+    assert stream.kf.restarts == 1
+    assert stream.kf.predict_only == 0
     np.testing.assert_allclose(stream.x, M @ us, rtol=1e-12)  # from x̂ = 0, update only
     assert stream.accept(51, 0, [1.0, 2.0], 50, np.ones(N_ACT)) is None  # too short
     assert stream.sequence is not None
@@ -154,7 +157,8 @@ def test_the_fused_controller_notes_its_commands_for_bridging() -> None:
                             step)
     us = RNG.standard_normal(N_S)
     rate = fused.on_sensor(0, 0, us, -1, np.zeros(N_ACT), 0.0)
-    assert not isinstance(rate, Reply) and rate is not None
+    assert not isinstance(rate, Reply)
+    assert rate is not None
     np.testing.assert_array_equal(fused.stream.known[0], rate)
     assert fused.on_sensor(0, 0, us, -1, np.zeros(N_ACT), 0.0) is Reply.REPEAT
     fused.without_estimate(1, 0.1)
@@ -171,7 +175,8 @@ def test_a_tripped_monitor_commands_the_safe_state_until_rearmed() -> None:
     assert step.monitor.tripped
     np.testing.assert_array_equal(rate, 0.0)
     assert step.status(0, None)[0] == 2
-    assert step.rearm() and not step.monitor.tripped
+    assert step.rearm()
+    assert not step.monitor.tripped
     assert not step.rearm()
 
 

@@ -79,7 +79,8 @@ def test_the_delay_line_applies_command_k_minus_d() -> None:
     # periods 0 and 1 have no command yet; period k applies command k - 2
     assert [float(a[0]) for a in sim.applied] == [0.0, 0.0, 1.0, 2.0, 3.0, 4.0]
     assert applied_k == [-1, -1, -1, 0, 1, 2]  # step k names the command of period k-1
-    assert loop.finished is False and loop.k == 6  # finish() is the caller's
+    assert loop.finished is False
+    assert loop.k == 6
     assert loop.rms()["F"] == [2.0, 2.0, 2.0]
 
 
@@ -154,7 +155,8 @@ def test_the_safe_state_holds_then_decays_at_its_rate_and_is_left() -> None:
         loop.advance(rate, index)
     # command 0 is fresh until step 1 + 3; from due step 4 (k = 5) the safe state: zero rate
     # for 4 periods, then ua ramps to 0 V at 500 V/s = 0.5 V per period
-    assert wd.trips == 1 and wd.tripped
+    assert wd.trips == 1
+    assert wd.tripped
     assert loop.safe_steps == 12 - 5
     np.testing.assert_array_equal(rates[5:9], 0.0)
     np.testing.assert_allclose(rates[9], [-500.0, 300.0, 0.0])  # -0.3 V reaches 0 at once
@@ -196,7 +198,8 @@ def test_lockstep_resend_and_timeout() -> None:
 def test_the_grid_catches_up_five_steps_and_moves_by_the_rest() -> None:
     grid = RealtimeGrid(DT)
     grid.start(0.0, round(DT * 1e9), 5_000)  # the timer's next call one period away
-    assert grid.t0 == 0.0 and grid.wall0 == 5_000
+    assert grid.t0 == 0.0
+    assert grid.wall0 == 5_000
     assert grid.due(0.0, 0) == 1
     assert grid.due(0.5e-3, 1) == 0
     assert grid.due(2.2e-3, 1) == 2  # steps 1 and 2: one overrun
