@@ -6,9 +6,7 @@ default zstd chunks, side by side in one run.
 Each run is `blade loop --in-process --seed 1 --record BAG` as `blade main-job` runs it (the
 design of ``--design``, else one built like the main job's, ``blade design --structural-damping
 0.008``). Prints per run the bag's bytes, bytes per simulated second, the compression ratio of
-the message chunks, and the zstd bag against the uncompressed one; with it, issue 15's
-reference figure for the closed loop before zstd (2.54 MB per simulated second, the figure
-the issue measured, quoted, not measured here).
+the message chunks, and the zstd bag against the uncompressed one.
 """
 
 from __future__ import annotations
@@ -23,8 +21,6 @@ from pathlib import Path
 from typing import Any
 
 BLADE = [sys.executable, "-m", "blade_cli.main"]
-#: Issue 15: "2.54 MB per simulated second closed loop" (uncompressed, at the time).
-ISSUE_REFERENCE_MB_PER_S = 2.54
 
 
 def _bag_bytes(folder: Path) -> int:
@@ -96,22 +92,16 @@ def main() -> None:
           f"lockstep")
     print(f"{'run':8s} {'chunks':10s} {'bag bytes':>12s} {'MB/sim s':>9s} "
           f"{'chunk ratio':>11s} {'run wall s':>10s}")
-    closed_zstd = 0.0
     for row in rows:
         if len(row) == 3:
             print(f"{row[0]:8s} {row[1]:10s} {'':>12s} {'':>9s} {100 * row[2]:10.1f} %")
             continue
         kind, comp, size, per_s, ratio, wall = row
-        if kind == "closed" and comp == "zstd":
-            closed_zstd = per_s
         print(f"{kind:8s} {comp:10s} {size:12d} {per_s / 1e6:9.3f} {ratio:11.3f} {wall:10.1f}")
     print("closed loop, per topic (payload bytes per simulated s; zstd of the topic alone):")
     for topic, (raw, packed) in sorted(topics.items(), key=lambda t: -t[1][1]):
         print(f"  {topic:20s} {raw / args.duration / 1e6:8.3f} MB/s raw "
               f"{packed / args.duration / 1e6:8.3f} MB/s zstd")
-    print(f"closed loop zstd against issue 15's figure before zstd "
-          f"({ISSUE_REFERENCE_MB_PER_S} MB/sim s, quoted): "
-          f"{100 * closed_zstd / 1e6 / ISSUE_REFERENCE_MB_PER_S:.1f} %")
 
 
 if __name__ == "__main__":

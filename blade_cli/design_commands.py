@@ -26,6 +26,7 @@ from .common import (
     EXIT_UNSTABLE,
     Subcommands,
     error,
+    nonneg_int,
     positive_int,
     print_json,
     vector3,
@@ -65,6 +66,10 @@ def register(sub: Subcommands) -> None:
     p.add_argument("--controller-modes", type=positive_int, default=None, metavar="N",
                    help="modes in the controller's model (default: the design modes when "
                    "that controller is stable on the full plant, else every mode)")
+    p.add_argument("--delay-steps", type=nonneg_int, default=0, metavar="D",
+                   help="loop delay in control periods that the design accounts for (the "
+                   "commands in flight enter the LQR state; realtime loops need D >= 1; "
+                   "default 0, lockstep)")
     p.add_argument("--allow-unstable", action="store_true",
                    help="write the design file even when its sampled closed loop on the full "
                    "plant is unstable (the command exits 3 otherwise)")
@@ -98,7 +103,8 @@ def _design(args: argparse.Namespace) -> int:
     params = DesignParameters(modes=args.modes, rate_hz=args.rate, omega=omega,
                               structural_damping=args.structural_damping,
                               sensor_filter=args.sensor_filter,
-                              controller_modes=args.controller_modes)
+                              controller_modes=args.controller_modes,
+                              delay_steps=args.delay_steps)
     t0 = time.perf_counter()
     plant = build_plant(blade, None if omega is None else np.array(omega))
     des = design(plant, params)

@@ -30,8 +30,8 @@ from pathlib import Path
 
 from .common import DAMPING_RATIO, POSITIVE, Subcommands, error
 
-#: The identification run's dither: the issue-16 acceptance's (every design mode of the
-#: closed loop from 60 s; the node loads it costs are in that run's report and summary).
+#: The identification run's dither (it identifies every design mode of the closed loop from
+#: 60 s on held-out seeds; the node loads it costs are in that run's report and summary).
 IDENTIFICATION_DITHER = "350@8-320/0.4"
 
 

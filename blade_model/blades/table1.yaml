@@ -2,7 +2,7 @@
 # Hodges & Rutkowski 1981). Elastic axis and centre of gravity both at 50 % chord, so the
 # mass-centre offset is zero.
 #
-# Not given in the paper (see ../shared/paper/tables.json, "note"): extension and shear are
+# Not given in the paper (see the packaged tables, blade_model/data/paper_tables.json, "note"): extension and shear are
 # treated as rigid (EA = GA2 = GA3 = 1e10 N, i.e. extension/shear frequencies far above
 # the modes of interest), and the sectional rotary inertia for bending is negligible
 # (I22 = I33 = 1e-6 kg m, 1e-5 of the torsional inertia).

@@ -1,4 +1,4 @@
-"""The dither through the ROS loop (issue 16 item 1): `blade loop --dither AMP[@LO-HI]` makes
+"""The dither through the ROS loop: `blade loop --dither AMP[@LO-HI]` makes
 the LQR node add a multisine to its commands and publish it on ``dither``; off by default.
 
 The reference is :func:`blade_loop.direct.run_direct` with the same dither, computed in

@@ -1,4 +1,4 @@
-"""Packages a stock ROS 2 workspace builds (issue 15): each ament_python package has its
+"""Packages a stock ROS 2 workspace builds: each ament_python package has its
 setuptools build (setup.py, setup.cfg, resource marker) with the executables of the venv's
 ament layout, a package.xml that declares what its code imports (every dependency resolvable),
 and blade_bringup a launch file and example parameter files the nodes accept."""
