@@ -22,7 +22,7 @@ to the commands as the LQR node adds it. The records are identified
 the modes are paired with the poles of the loop that ran by frequency and MAC (S2MAC for
 close modes) as the report pairs them (:func:`blade_analysis.predict.pair_modes`), and each
 design mode is compared with its truth, that loop's physical pole
-(:func:`blade_analysis.predict.ran_loop`; open loop: the plant mode at ζs).
+(:func:`blade_analysis.predict.loop_model`; open loop: the plant mode at ζs).
 
 Printed per mode and method: found (seeds), bias and RMS of Δf/f and Δζ/ζ (%), median
 σ_ζ/ζ (%), and coverage: the fraction of the found seeds whose ±2σ interval contains the
@@ -52,7 +52,7 @@ from blade_analysis.identify import (
     identify_io,
     identify_output_only,
 )
-from blade_analysis.predict import RanLoop, paired_by_class, predictions, ran_loop
+from blade_analysis.predict import LoopModel, loop_model, paired_by_class, predictions
 from blade_analysis.stabilization import IdentifiedMode, StabilityCriteria
 from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
@@ -70,13 +70,13 @@ LEGACY_OUTPUT_ONLY = Settings(ssi_whiten=False, ssi_refs=8, ssi_criteria=Stabili
     damping_tol=0.15, mac_min=0.95, min_share=0.3))
 
 
-def truth(loop: RanLoop, classes: tuple[str, ...]) -> dict[str, tuple[float, float]]:
+def truth(loop: LoopModel, classes: tuple[str, ...]) -> dict[str, tuple[float, float]]:
     """True (f Hz, ζ) of each design mode of a run: the physical pole of the loop that ran."""
     return {c: (loop.physical[c].frequency_hz, loop.physical[c].damping_ratio)
             for c in classes}
 
 
-def labelled(res: Identification, loop: RanLoop) -> dict[str, IdentifiedMode]:
+def labelled(res: Identification, loop: LoopModel) -> dict[str, IdentifiedMode]:
     """The identified modes by class (paired with the loop's poles as the report pairs)."""
     return paired_by_class(res.modes, loop)
 
@@ -127,9 +127,9 @@ def run(plant: Plant, des: Design, seeds: list[int], duration: float, open_loop:
         io: bool, dither: DitherSpec | None, legacy: bool = False) -> None:
     """Simulate, identify and tabulate (module docstring)."""
     classes = predictions(plant, des).closed_classes
-    loop = ran_loop(plant, None if open_loop else des, "linear",
-                    des.params.structural_damping, des.params.dt, des.params.modes,
-                    des.filter)
+    loop = loop_model(plant, None if open_loop else des, "linear",
+                      des.params.structural_damping, des.params.dt, des.params.modes,
+                      des.filter)
     tr = truth(loop, classes)
     rows: dict[str, dict[str, list[tuple[float, ...]]]] = {"dither": {}, "oo": {}, "io": {},
                                                            "legacy": {}}

@@ -8,7 +8,7 @@ scatters with a relative standard deviation near ``1 / sqrt(2π ζ f T)`` (an ap
 printed beside the measured spread; T times the half-power bandwidth 2ζf, times π, is the
 record's number of independent correlation times). This script measures that floor per
 design mode of the loop that ran
-(:func:`blade_analysis.predict.ran_loop`: the physical pole's f and ζ; ``--open-loop``:
+(:func:`blade_analysis.predict.loop_model`: the physical pole's f and ζ; ``--open-loop``:
 the plant modes at ζs):
 
 - **ideal output-only estimator**: ``--trials`` records of the mode alone, the exact
@@ -50,7 +50,7 @@ import scipy.linalg
 import scipy.signal
 from bench_identification_mc import NOISE
 
-from blade_analysis.predict import LoopPole, RanLoop, predictions, ran_loop
+from blade_analysis.predict import LoopModel, LoopPole, loop_model, predictions
 from blade_model.blade import load_blade
 from blade_model.control import Design, DesignParameters, design
 from blade_model.plant import Plant, build_plant
@@ -75,7 +75,7 @@ def ideal_estimates(frequency_hz: float, damping: float, dt: float, steps: int, 
     return out
 
 
-def visibility(plant: Plant, des: Design, loop: RanLoop, classes: tuple[str, ...],
+def visibility(plant: Plant, des: Design, loop: LoopModel, classes: tuple[str, ...],
                open_loop: bool) -> dict[str, tuple[float, float]]:
     """Per design mode: (own-shape, best-direction) ratio of its pole pair's sensor spectral
     density to the rest's at its frequency (module docstring)."""
@@ -111,7 +111,7 @@ def visibility(plant: Plant, des: Design, loop: RanLoop, classes: tuple[str, ...
     return out
 
 
-def nearest(loop: RanLoop, pole: LoopPole) -> str:
+def nearest(loop: LoopModel, pole: LoopPole) -> str:
     """The loop's other pole with ζ < 0.3 (one an identification may report) closest in
     frequency to ``pole``, and their separation in units of ``pole``'s half-power bandwidth
     2ζf."""
@@ -137,8 +137,8 @@ def main() -> None:
     des = design(plant, DesignParameters(structural_damping=0.008))
     dt = des.params.dt
     classes = predictions(plant, des).closed_classes
-    loop = ran_loop(plant, None if args.open_loop else des, "linear",
-                    des.params.structural_damping, dt, des.params.modes, des.filter)
+    loop = loop_model(plant, None if args.open_loop else des, "linear",
+                      des.params.structural_damping, dt, des.params.modes, des.filter)
     steps = round(args.duration / dt)
     rng = np.random.default_rng(20261217)
     name = "open loop (ζ = ζs)" if args.open_loop else "closed loop"

@@ -18,7 +18,7 @@ from blade_model.plant import Plant
 from blade_model.validation import paper_tables
 
 from .identify import Identification
-from .predict import Campbell, Predictions, RanLoop
+from .predict import Campbell, LoopModel, Predictions
 from .recording import RunData
 from .stabilization import STABLE, STABLE_FREQUENCY, STABLE_FREQUENCY_DAMPING, mac
 
@@ -203,7 +203,7 @@ def rms_reduction(open_run: RunData | None, closed_run: RunData, node: int = 6) 
     return fig
 
 
-def mac_matrix(res: Identification, loop: RanLoop) -> Figure:
+def mac_matrix(res: Identification, loop: LoopModel) -> Figure:
     """MAC (sensor channels) of the identified modes vs the loop's predicted physical poles."""
     fig = Figure(figsize=(12, 8), layout="constrained")
     ax = fig.add_subplot()
@@ -234,7 +234,7 @@ def mac_matrix(res: Identification, loop: RanLoop) -> Figure:
 
 
 def pole_map(pred: Predictions, identified: Mapping[str, Identification],
-             fmax_hz: float = 500.0, *, loops: Mapping[str, RanLoop] | None = None) -> Figure:
+             fmax_hz: float = 500.0, *, loops: Mapping[str, LoopModel] | None = None) -> Figure:
     """Poles in the s-plane to ``fmax_hz`` (the Nyquist frequency): every pole of the loop
     that ran (physical, estimator, alias, controller), the design's 13-mode eig(A−BK), the
     open-loop plant and the identified poles (Figs. 7, 9).

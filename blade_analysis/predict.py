@@ -10,7 +10,7 @@
   identification finds them, folded, with a raised damping ratio);
 - mode shapes at the sensors ``SM θ`` (the design's sensor matrix times the mode's X̂
   eigenvector, complex, unit norm) for MAC labelling;
-- the loop that ran (:func:`ran_loop`): every pole of the sampled closed loop of the plant
+- the loop that ran (:func:`loop_model`): every pole of the sampled closed loop of the plant
   that was simulated (its kind and ζs; plant + sensor filter + estimator + controller, from
   :mod:`blade_model.sampled_loop`), each labelled physical mode or estimator pole, with its
   shape at the sensors for MAC pairing (:func:`pair_modes`);
@@ -38,15 +38,15 @@ from .subspace import ComplexArray, FloatArray, normalize_shapes
 
 __all__ = [
     "Campbell",
+    "LoopModel",
     "LoopPole",
     "Pairing",
     "Predictions",
-    "RanLoop",
     "campbell",
+    "loop_model",
     "pair_modes",
     "paired_by_class",
     "predictions",
-    "ran_loop",
     "sensor_shapes",
 ]
 
@@ -246,7 +246,7 @@ class LoopPole:
 
 
 @dataclasses.dataclass(frozen=True)
-class RanLoop:
+class LoopModel:
     """The sampled closed loop (or the open loop) of the plant that ran.
 
     Attributes:
@@ -279,8 +279,8 @@ class RanLoop:
                 f"{self.n_states} states")
 
 
-def ran_loop(plant: Plant, des: Controller | None, kind: str, structural_damping: float,
-             dt: float, design_modes: int, filt: object = None) -> RanLoop:
+def loop_model(plant: Plant, des: Controller | None, kind: str, structural_damping: float,
+               dt: float, design_modes: int, filt: object = None) -> LoopModel:
     """Every pole of the sampled loop of the plant of ``kind`` with ζs (``des`` None: open
     loop), labelled (:class:`LoopPole`), from :func:`blade_model.sampled_loop.loop_system`.
 
@@ -360,8 +360,8 @@ def ran_loop(plant: Plant, des: Controller | None, kind: str, structural_damping
                 alias = w * dt > np.pi and abs(f_a / poles[i].frequency_hz - 1) < 0.02
                 poles[i] = dataclasses.replace(poles[i], kind="alias" if alias else "controller")
     order = sorted(physical.values(), key=lambda p: p.frequency_hz)
-    return RanLoop(kind, float(structural_damping), des is None, float(dt), int(cl.A.shape[0]),
-                   tuple(poles), {p.mode: p for p in order})
+    return LoopModel(kind, float(structural_damping), des is None, float(dt),
+                     int(cl.A.shape[0]), tuple(poles), {p.mode: p for p in order})
 
 
 def _per_mode_output(c: FloatArray, z: ComplexArray) -> FloatArray:
@@ -390,7 +390,7 @@ class Pairing:
 
 
 def pair_modes(freq_hz: Sequence[float], damping: Sequence[float],
-               shapes: Sequence[ComplexArray], loop: RanLoop, *, mac_min: float = 0.5,
+               shapes: Sequence[ComplexArray], loop: LoopModel, *, mac_min: float = 0.5,
                frequency_tol: float = 0.03,
                damping_max: float = StabilityCriteria.damping_max) -> Pairing:
     """Pair identified poles with the loop's poles (physical and estimator) one to one by
@@ -452,7 +452,7 @@ def pair_modes(freq_hz: Sequence[float], damping: Sequence[float],
     return Pairing(pole_of, mac_of, best)
 
 
-def paired_by_class(modes: Sequence[IdentifiedMode], loop: RanLoop
+def paired_by_class(modes: Sequence[IdentifiedMode], loop: LoopModel
                     ) -> dict[str, IdentifiedMode]:
     """The identified modes paired (:func:`pair_modes`) with a physical pole of ``loop``,
     by that pole's mode class."""

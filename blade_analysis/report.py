@@ -2,7 +2,7 @@
 
 :func:`analyze` identifies the modes of each run from what a test rig measures (the sensor
 voltages: output-only SSI-COV), pairs them by frequency and mode shape (MAC at the sensors)
-with the poles of the loop that ran (:func:`.predict.ran_loop`: the sampled closed loop of
+with the poles of the loop that ran (:func:`.predict.loop_model`: the sampled closed loop of
 the plant kind and ζs the recording names, with its sensor filter, estimator and controller,
 each pole a physical mode or an estimator pole) and puts them next to the design's own
 13-mode figure and the paper's Table 4. The input–output identification from the recorded
@@ -50,8 +50,16 @@ from .identify import (
     identify_io,
     identify_output_only,
 )
-from .predict import Campbell, Pairing, Predictions, RanLoop, campbell, pair_modes, predictions
-from .predict import ran_loop as make_ran_loop
+from .predict import (
+    Campbell,
+    LoopModel,
+    Pairing,
+    Predictions,
+    campbell,
+    loop_model,
+    pair_modes,
+    predictions,
+)
 from .progress import Progress, quiet
 from .recording import LoopInfo, MeasuredRun, RunData, loop_info, read_recording
 from .stabilization import mac
@@ -93,7 +101,7 @@ class Analysis:
     predictions: Predictions | None
     identified: dict[str, Identification]
     provenance: dict[str, str]
-    loops: dict[str, RanLoop] = dataclasses.field(default_factory=dict)
+    loops: dict[str, LoopModel] = dataclasses.field(default_factory=dict)
     info: dict[str, LoopInfo] = dataclasses.field(default_factory=dict)
     pairings: dict[str, Pairing] = dataclasses.field(default_factory=dict)
     dither_loads: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
@@ -193,7 +201,7 @@ def _dither_loads(run: RunData, des: Design | DesignFile, plant: Plant, inf: Loo
     return out
 
 
-def _label(res: Identification, loop: RanLoop) -> tuple[Identification, Pairing]:
+def _label(res: Identification, loop: LoopModel) -> tuple[Identification, Pairing]:
     """Pair the identified modes with the loop's poles; a mode paired with a physical pole
     takes its class, the others stay unlabelled (estimator pole, alias or nothing)."""
     pr = pair_modes([m.frequency_hz for m in res.modes], [m.damping_ratio for m in res.modes],
@@ -243,7 +251,7 @@ def analyze(run: RunData, baseline: RunData | None = None, *, plant: Plant | Non
                     f"is not the design file's {des.digest[:12]}: the predictions are of the "
                     "design file"))
     pred = None
-    loops: dict[str, RanLoop] = {}
+    loops: dict[str, LoopModel] = {}
     if plant is not None:
         if run.us.shape[1] != plant.linear.SM.shape[0]:
             msg = (f"{run.source}: {run.us.shape[1]} sensor channels but the blade "
@@ -257,8 +265,8 @@ def analyze(run: RunData, baseline: RunData | None = None, *, plant: Plant | Non
                 inf = info[k]
                 zs = inf.structural_damping if inf.structural_damping is not None else 0.0
                 ctrl = None if (k == "open" or r.open_loop is True) else des
-                loops[k] = make_ran_loop(plant, ctrl, inf.plant_kind, zs, r.dt,
-                                         des.params.modes, des.filter)
+                loops[k] = loop_model(plant, ctrl, inf.plant_kind, zs, r.dt,
+                                      des.params.modes, des.filter)
         progress("predictions", 1.0)
     identified = _identify(run, "closed" if run.open_loop is not True else "open", st,
                            progress)
@@ -328,7 +336,7 @@ def _design_of(an: Analysis, label: str | None) -> tuple[float | None, float | N
     return (None, None) if cl is None else cl
 
 
-def _pole_index(loop: RanLoop, pole: object) -> int:
+def _pole_index(loop: LoopModel, pole: object) -> int:
     return next(i for i, p in enumerate(loop.poles) if p is pole)
 
 
@@ -458,7 +466,7 @@ def mode_table(an: Analysis, key: str) -> list[dict[str, Any]]:
     return rows
 
 
-def _why_unpaired(res: Identification, pr: Pairing, loop: RanLoop, pi: int
+def _why_unpaired(res: Identification, pr: Pairing, loop: LoopModel, pi: int
                   ) -> tuple[str, float]:
     """Why the loop's pole ``pi`` got no identified mode although some lie near it."""
     pole = loop.poles[pi]

@@ -25,12 +25,12 @@ from blade_analysis.identify import (
     identify_output_only,
 )
 from blade_analysis.predict import (
+    LoopModel,
     LoopPole,
-    RanLoop,
+    loop_model,
     pair_modes,
     paired_by_class,
     predictions,
-    ran_loop,
 )
 from blade_analysis.stabilization import (
     STABLE,
@@ -319,7 +319,7 @@ def test_close_modes_pair_by_their_subspace() -> None:
     c = np.array([0.0, 0.0, 0.0, 0.0, 1.0])
     poles = (_pole("bf1", 12.09, 0.008, a), _pole("bc1", 12.15, 0.008, b),
              _pole("bf2", 32.0, 0.008, c))
-    loop = RanLoop("linear", 0.008, True, 1e-3, 6, poles, {p.mode: p for p in poles})
+    loop = LoopModel("linear", 0.008, True, 1e-3, 6, poles, {p.mode: p for p in poles})
     mixed = (a + 2 * b) / np.linalg.norm(a + 2 * b)
     pr = pair_modes([12.094, 12.152], [0.0082, 0.0079], [mixed, b / 2], loop)
     assert [loop.poles[i].mode for i in pr.pole_of if i is not None] == ["bf1", "bc1"]
@@ -340,8 +340,8 @@ def test_a_heavily_damped_loop_pole_takes_no_identified_mode() -> None:
     poles = (_pole("ext1", 263.41, 0.05, np.array([0.0, 0.0, 1.0, 0.0])),
              dataclasses.replace(_pole("tors2", 275.83, 0.847, e), kind="estimator"),
              _pole("tors3", 281.23, 0.05, t))
-    loop = RanLoop("linear", 0.008, False, 1e-3, 6, poles,
-                   {p.mode: p for p in poles if p.kind == "physical"})
+    loop = LoopModel("linear", 0.008, False, 1e-3, 6, poles,
+                     {p.mode: p for p in poles if p.kind == "physical"})
     ident = [x / np.linalg.norm(x), t / np.linalg.norm(t)]
     assert mac(ident[0], poles[2].shape)[0, 0] > 0.5  # eligible for tors3 (S2MAC ≥ MAC)
     assert mac(ident[1], poles[1].shape)[0, 0] > 0.5  # and tors3's own pole for the other
@@ -384,9 +384,9 @@ def _acceptance(plant: Plant, des: Design, open_loop: bool, method: str) -> list
     S2MAC for close modes) and return the failures of the issue's acceptance 2: every design
     mode, |Δf| ≤ 0.5 %, |Δζ| ≤ 10 % of the loop's ζ (bf1 15 %; open loop 15 %), ±2σ contains
     the truth (f and ζ) in ≥ 80 % of the (mode, seed) pairs. Prints the per-mode numbers."""
-    loop = ran_loop(plant, None if open_loop else des, "linear",
-                    des.params.structural_damping, des.params.dt, des.params.modes,
-                    des.filter)
+    loop = loop_model(plant, None if open_loop else des, "linear",
+                      des.params.structural_damping, des.params.dt, des.params.modes,
+                      des.filter)
     classes = predictions(plant, des).closed_classes
     fails: list[str] = []
     covered: list[bool] = []
@@ -492,13 +492,13 @@ def test_output_only_on_a_closed_loop_atr_record_finds_the_weak_modes(
         atr_plant: Plant, atr_design: Design) -> None:
     """A 60 s ambient closed-loop ATR record (dev seed 16): the whitened SSI-COV finds at
     least 10 of the 13 design modes, each within 1 % in f of the loop's physical pole and
-    its ζ within 3σ (truth: :func:`ran_loop`, an independent eigen-analysis of the sampled
+    its ζ within 3σ (truth: :func:`loop_model`, an independent eigen-analysis of the sampled
     loop). Against the previous default (unwhitened, 8 pivoted-QR references) over 20
     seeds: ``bench/bench_identification_mc.py --legacy-output-only``."""
     des = atr_design
     res = run_direct(atr_plant, des, 60000, 16, noise=NOISE)
-    loop = ran_loop(atr_plant, des, "linear", des.params.structural_damping, des.params.dt,
-                    des.params.modes, des.filter)
+    loop = loop_model(atr_plant, des, "linear", des.params.structural_damping, des.params.dt,
+                      des.params.modes, des.filter)
     classes = predictions(atr_plant, des).closed_classes
     new = {c: m for c, m in paired_by_class(
         identify_output_only(res.us, des.params.dt).modes, loop).items() if c in classes}

@@ -115,9 +115,9 @@ def test_the_loop_that_ran_labels_every_mode_below_nyquist(atr_plant: Plant,
                                                           atr_design: Design) -> None:
     """Each physical mode below Nyquist has its own pole of the sampled closed loop, next to
     the design's figure for design modes (bf5 included); estimator poles are labelled."""
-    from blade_analysis.predict import ran_loop
+    from blade_analysis.predict import loop_model
 
-    loop = ran_loop(atr_plant, atr_design, "linear", 0.008, 1e-3, atr_design.params.modes)
+    loop = loop_model(atr_plant, atr_design, "linear", 0.008, 1e-3, atr_design.params.modes)
     below = [c for c, f in zip(atr_plant.modes.classes, atr_plant.modes.frequency_hz,
                                strict=True) if f < 500.0]
     assert set(loop.physical) == set(below)
@@ -129,7 +129,7 @@ def test_the_loop_that_ran_labels_every_mode_below_nyquist(atr_plant: Plant,
     residual = [c for c in below if c not in atr_design.kept.classes]
     for cls in residual:  # the residual modes keep (about) ζs
         assert loop.physical[cls].damping_ratio == pytest.approx(0.008, abs=0.004), cls
-    reduced = ran_loop(atr_plant, atr_design, "reduced", 0.008, 1e-3, atr_design.params.modes)
+    reduced = loop_model(atr_plant, atr_design, "reduced", 0.008, 1e-3, atr_design.params.modes)
     assert set(reduced.physical) == set(atr_design.kept.classes)
 
 
