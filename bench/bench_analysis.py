@@ -19,9 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from blade_analysis.compute import analyze
 from blade_analysis.identify import identify_io, identify_output_only
 from blade_analysis.recording import RunData, read_recording, write_recording
-from blade_analysis.report import analyze, write_report
+from blade_analysis.report import write_report
 from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
 from blade_model.control import DesignParameters, design

@@ -68,11 +68,13 @@ def _about(message: str, runs: list[RunData]) -> str:
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Run `blade analyze` (identification, comparison, report); returns the exit code."""
+    from blade_analysis.compute import analyze
     from blade_analysis.errors import AnalysisError
     from blade_analysis.identify import Settings
     from blade_analysis.progress import Progress, StderrProgress, quiet
     from blade_analysis.recording import read_recording
-    from blade_analysis.report import analyze, json_summary, write_report
+    from blade_analysis.report import write_report
+    from blade_analysis.tables import json_summary
     from blade_model.blade import load_blade
     from blade_model.designfile import DesignFileError, load_design
     from blade_model.errors import BladeError

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import pytest
 
+from blade_analysis.compute import analyze
 from blade_analysis.recording import RunData
-from blade_analysis.report import analyze, mode_rows
+from blade_analysis.tables import mode_rows
 from blade_loop.direct import run_direct
 from blade_model.control import Design
 from blade_model.plant import Plant

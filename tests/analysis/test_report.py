@@ -13,7 +13,8 @@ from matplotlib.figure import Figure
 
 from blade_analysis.identify import DITHER, Settings
 from blade_analysis.recording import RunData, read_recording, write_recording
-from blade_analysis.report import build_report, json_summary
+from blade_analysis.report import build_report
+from blade_analysis.tables import json_summary
 from blade_cli.main import main
 from blade_loop.direct import LoopResult, run_direct
 from blade_model.control import Design
@@ -208,7 +209,7 @@ def test_cli_names_a_missing_recording(tmp_path: Path, capsys: pytest.CaptureFix
 
 def test_json_without_a_design(short_runs: tuple[LoopResult, LoopResult]) -> None:
     """No plant, no design: identification still runs, modes are unlabelled."""
-    from blade_analysis.report import analyze
+    from blade_analysis.compute import analyze
 
     closed, _ = short_runs
     an = analyze(RunData.from_loop(closed, 1e-3, open_loop=False), settings=FAST)

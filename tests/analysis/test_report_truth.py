@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from blade_analysis import report
+from blade_analysis import compute, tables
 from blade_analysis.identify import Settings, identify_io, identify_output_only
 from blade_analysis.recording import RunData
 from blade_loop.direct import LoopResult
@@ -73,16 +73,16 @@ def test_identification_reads_no_disturbance_or_plant_state(
         calls.append(("output-only", caller, any(np.shares_memory(y, r.us) for r in runs)))
         return real_oo(y, *a, **k)
 
-    monkeypatch.setattr(report, "identify_io", spy_io)
-    monkeypatch.setattr(report, "identify_output_only", spy_oo)
-    an = report.analyze(_guarded(closed), _guarded(opened), plant=atr_plant,
+    monkeypatch.setattr(compute, "identify_io", spy_io)
+    monkeypatch.setattr(compute, "identify_output_only", spy_oo)
+    an = compute.analyze(_guarded(closed), _guarded(opened), plant=atr_plant,
                         design=atr_design, settings=FAST)
     assert {c[0] for c in calls} == {"io", "output-only"}
     for method, caller, from_own_data in calls:
         assert from_own_data  # output-only from us, io from w
         if method == "io":
             assert caller in ALLOWED, f"identify_io (reads w) called from {caller}()"
-    doc = report.json_summary(an)
+    doc = tables.json_summary(an)
     assert doc["modes"]
     assert all(m["method"] == "output-only" for m in doc["modes"])
     assert doc["input"] == "measured sensor voltages only"
@@ -98,13 +98,13 @@ def test_identification_reads_no_disturbance_or_plant_state(
         return dataclasses.replace(r, w=rng.standard_normal(r.w.shape) * r.w.std(),
                                    node_states=rng.standard_normal(r.node_states.shape))
 
-    again = report.analyze(scrambled(closed), scrambled(opened), plant=atr_plant,
+    again = compute.analyze(scrambled(closed), scrambled(opened), plant=atr_plant,
                            design=atr_design, settings=FAST)
     for key, res in an.identified.items():
         got = again.identified[key]
         f0 = [m.frequency_hz for m in res.modes]
         f1 = [m.frequency_hz for m in got.modes]
-        if key.endswith(report.SIMULATION_CHECK):
+        if key.endswith(compute.SIMULATION_CHECK):
             assert f0 != f1  # this test would see a path that reads w
         else:
             assert f0 == f1, f"{key} depends on the disturbance or the plant state"
