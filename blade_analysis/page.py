@@ -211,8 +211,8 @@ def _no_dither_note() -> Markup:
         "p", "No dither ran: the modes come from the ambient response (output-only). A run "
         "with a known excitation, e.g. ", element("code", "blade loop --dither 350@8-320/0.4 "
                                                   "--record RUN"),
-        ", is identified input–output from it (the issue-16 acceptance: every design mode "
-        "of the closed loop).", class_="note")
+        ", is identified input–output from it (with this dither, 60 s of the ATR's closed "
+        "loop identify every design mode).", class_="note")
 
 
 def report_page(an: Analysis, figures: Sequence[tuple[str, str]],

@@ -30,8 +30,9 @@ from pathlib import Path
 
 from .common import DAMPING_RATIO, POSITIVE, Subcommands, error
 
-#: The identification run's dither: the issue-16 acceptance's (every design mode of the
-#: closed loop from 60 s; the node loads it costs are in that run's report and summary).
+#: The identification run's dither: 350 V RMS per channel, 8-320 Hz, tilt 0.4 (from 60 s it
+#: identifies every design mode of the closed loop; the node loads it costs are in that
+#: run's report and summary).
 IDENTIFICATION_DITHER = "350@8-320/0.4"
 
 
@@ -42,8 +43,8 @@ def register(sub: Subcommands) -> None:
     p.add_argument("-o", "--output", default="out", metavar="DIR",
                    help="output folder (default ./out)")
     p.add_argument("--duration", type=POSITIVE, default=30.0, metavar="S",
-                   help="simulated seconds of each run (default 30; 60 for the tighter "
-                   "damping estimates of the analysis acceptance)")
+                   help="simulated seconds of each run (default 30; 60 for tighter "
+                   "damping estimates)")
     p.add_argument("--processes", action="store_true",
                    help="run the nodes as separate processes (slower on 2 cores)")
     p.add_argument("--structural-damping", type=DAMPING_RATIO, default=0.008, metavar="Z",
