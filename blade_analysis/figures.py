@@ -1,6 +1,8 @@
-"""The report's figures. Each function takes results and returns a matplotlib Figure; the
-caller writes the files (``fig.savefig(path)``). Figures are built without pyplot (no global
-state, no display needed; PNG through the Agg canvas).
+"""The report's figures. Each function takes results computed beforehand (runs, identified
+modes, predictions, :func:`.compute.figure_data`) and returns a matplotlib Figure: no
+design, loop or sweep runs here; the caller writes the files (``fig.savefig(path)``).
+Figures are built without pyplot (no global state, no display needed; PNG through the Agg
+canvas).
 """
 
 from __future__ import annotations
