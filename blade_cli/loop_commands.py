@@ -132,7 +132,18 @@ def register(sub: Subcommands) -> None:
         description="Start blade_sim, estimator and lqr (and the recorder with --record) as "
         "separate processes, or in this process with --in-process, run DURATION seconds of "
         "simulated time, stop everything and print the summary. The design is loaded from "
-        "--design or computed once from the blade and cached by digest.")
+        "--design or computed once from the blade and cached by digest. Every loop message "
+        "is authenticated with a per-run key and every writer pinned; the run is on a private "
+        "ROS domain with discovery on this host unless asked otherwise. A design whose "
+        "sampled closed loop is unstable on the plant that would run is refused (exit 3).",
+        epilog="The summary gives the measured node-6 RMS next to its linear prediction, the "
+        "counters (clamps, slew limits, safe-state, watchdog and monitor trips, rejections by "
+        "node and reason, deadline misses) and a verdict. Exit codes: 0 OK; 1 a node failed; "
+        "2 bad arguments; 3 the design is unstable on this plant; 5 DEGRADED (fewer steps "
+        "than asked, messages from another participant or design, inputs resynchronised "
+        "after a gap, the plant's safe state, the stability monitor or the watchdog tripped, "
+        "clamps or slew limits, deadlines missed, behind the wall clock); 130 interrupted. "
+        "The nodes' manual: docs/nodes.md.")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: deterministic, as fast as possible, sim time on /clock; "
                    "realtime: wall-clock steps at the loop rate (default lockstep)")
