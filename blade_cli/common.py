@@ -68,6 +68,7 @@ def bounded_float(lo: float | None = None, hi: float | None = None, *, lo_open: 
 
 
 POSITIVE = bounded_float(0.0, lo_open=True)  # e.g. durations, rates, standard deviations
+NONNEGATIVE = bounded_float(0.0)  # e.g. a noise std that may be 0 (none)
 UNIT = bounded_float(0.0, 1.0)  # e.g. the spectral radius rho_inf
 DAMPING_RATIO = bounded_float(0.0, 1.0, hi_open=True)  # structural damping ratio in [0, 1)
 

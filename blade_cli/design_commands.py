@@ -24,6 +24,7 @@ from blade_model.validation import table4_paper
 from .common import (
     DAMPING_RATIO,
     EXIT_UNSTABLE,
+    POSITIVE,
     Subcommands,
     error,
     nonneg_int,
@@ -53,7 +54,7 @@ def register(sub: Subcommands) -> None:
     p.add_argument("blade", nargs="?", default="atr", metavar="BLADE",
                    help="blade file or packaged name with actuators (default: atr)")
     p.add_argument("--modes", type=positive_int, default=13, help="modes kept (default 13)")
-    p.add_argument("--rate", type=float, default=1000.0, metavar="HZ",
+    p.add_argument("--rate", type=POSITIVE, default=1000.0, metavar="HZ",
                    help="loop rate of the discrete design (default 1000)")
     p.add_argument("--omega", type=vector3, metavar="WX,WY,WZ",
                    help="rotor angular velocity (rad/s); default: the blade file's")

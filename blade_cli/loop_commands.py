@@ -17,8 +17,10 @@ from blade_model.names import PLANT_KINDS
 from blade_ros.session import DISCOVERY_RANGES
 
 from .common import (
+    DAMPING_RATIO,
     EXIT_DEGRADED,
     EXIT_UNSTABLE,
+    NONNEGATIVE,
     POSITIVE,
     Subcommands,
     error,
@@ -193,7 +195,7 @@ def register(sub: Subcommands) -> None:
     g.add_argument("--design", type=Path, default=None, metavar="DESIGN_FILE",
                    help="design file from `blade design -o` (default: computed and cached)")
     g.add_argument("--blade", default="atr", help="blade for the computed design (atr)")
-    g.add_argument("--structural-damping", type=float, default=None, metavar="Z",
+    g.add_argument("--structural-damping", type=DAMPING_RATIO, default=None, metavar="Z",
                    help="zeta_s of plant and design (default 0 as in the paper)")
     g.add_argument("--delay-steps", type=_delay_steps, default=None, metavar="D|auto",
                    help=f"loop delay the design compensates (default: 0 lockstep, "
@@ -213,7 +215,7 @@ def register(sub: Subcommands) -> None:
                    help="close the loop even when the design's sampled closed loop on this "
                    "plant is unstable (refused with exit code 3 otherwise); the runtime "
                    "stability monitor still trips to the safe state on sustained growth")
-    g.add_argument("--disturbance-std", type=float, default=None, metavar="N",
+    g.add_argument("--disturbance-std", type=NONNEGATIVE, default=None, metavar="N",
                    help="white disturbance std per sample on f2, f3, m1 of every element "
                    "(default 0.01 N, N m)")
     g.add_argument("--disturbance-bandwidth", type=POSITIVE, default=None,

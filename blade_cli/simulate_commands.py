@@ -20,7 +20,16 @@ from blade_model.linear import linearize
 from blade_model.nonlinear import LinearCorrection, NonlinearStepper
 from blade_model.steady import Loads, SteadyState, solve_steady
 
-from .common import POSITIVE, UNIT, Subcommands, error, positive_int, print_json, vector3
+from .common import (
+    DAMPING_RATIO,
+    POSITIVE,
+    UNIT,
+    Subcommands,
+    error,
+    positive_int,
+    print_json,
+    vector3,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -73,7 +82,7 @@ def register(sub: Subcommands) -> None:
                    help="dead tip moment, b frame (N m), applied at t = 0")
     p.add_argument("--release", action="store_true",
                    help="start from the steady state under the tip load and remove it at t = 0")
-    p.add_argument("--zeta", type=float, default=0.008,
+    p.add_argument("--zeta", type=DAMPING_RATIO, default=0.008,
                    help="structural damping ratio on the anchor modes (kelvin-voigt) or on "
                    "every mode (modal); default 0.008; 0: none")
     p.add_argument("--damping", choices=("kelvin-voigt", "modal"), default="kelvin-voigt",

@@ -103,29 +103,104 @@ def design_meta(path: str | Path) -> dict[str, Any]:
     Raises:
         DesignFileError: missing file, or not a design file.
     """
-    src = str(path)
-    content = _read_npz(src, only=("meta",))
-    meta: dict[str, Any] = json.loads(str(content["meta"]))
+    meta: dict[str, Any] = _read_npz(str(path), only=("meta",))["meta"]
     return meta
+
+
+#: Largest uncompressed size of one entry and of all entries of a design file (bytes): a
+#: full-order design of the ATR is a few MB; a file that declares more is refused before
+#: anything is decompressed (a zip bomb must not exhaust memory).
+MAX_ENTRY_BYTES = 256 << 20
+MAX_TOTAL_BYTES = 1 << 30
+
+
+def _check_entries(src: str) -> None:
+    """Refuse design file ``src`` unless it is a zip whose entries are .npy arrays of at most
+    `MAX_ENTRY_BYTES` each (their headers' shapes agreeing with the declared sizes) and
+    `MAX_TOTAL_BYTES` in all — read from the zip directory and the arrays' headers only."""
+    import zipfile
+
+    from numpy.lib import format as npy
+
+    try:
+        with zipfile.ZipFile(src) as zf:
+            infos = zf.infolist()
+            total = sum(i.file_size for i in infos)
+            if total > MAX_TOTAL_BYTES:
+                msg = (f"{src}: its entries declare {total} bytes uncompressed (more than "
+                       f"{MAX_TOTAL_BYTES}): not a design file")
+                raise DesignFileError(msg)
+            for info in infos:
+                if info.file_size > MAX_ENTRY_BYTES:
+                    msg = (f"{src}: entry {info.filename!r} declares {info.file_size} bytes "
+                           f"uncompressed (more than {MAX_ENTRY_BYTES}): not a design file")
+                    raise DesignFileError(msg)
+                with zf.open(info) as fh:
+                    version = npy.read_magic(fh)
+                    shape, _, dtype = (npy.read_array_header_1_0(fh) if version == (1, 0)
+                                       else npy.read_array_header_2_0(fh))
+                size = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+                if size > info.file_size:
+                    msg = (f"{src}: entry {info.filename!r} claims a {shape} {dtype} array "
+                           f"in {info.file_size} bytes: not a design file")
+                    raise DesignFileError(msg)
+    except FileNotFoundError:
+        msg = f"{src}: no such design file"
+        raise DesignFileError(msg) from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        if isinstance(exc, DesignFileError):
+            raise
+        msg = f"{src}: not a design file ({exc})"
+        raise DesignFileError(msg) from None
 
 
 def _read_npz(src: str, only: tuple[str, ...] | None = None) -> dict[str, Any]:
     """The entries of design file ``src`` (``only``: just these, the rest stays on disk);
-    its ``meta`` entry must be there."""
+    its ``meta`` entry must be there and be a JSON object."""
+    _check_entries(src)
     try:
         with np.load(src, allow_pickle=False) as data:
             content = {k: data[k] for k in (data.files if only is None else only)
                        if k in data.files}
-    except FileNotFoundError:
-        msg = f"{src}: no such design file"
-        raise DesignFileError(msg) from None
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError) as exc:
         msg = f"{src}: not a design file ({exc})"
         raise DesignFileError(msg) from None
     if "meta" not in content:
         msg = f"{src}: key 'meta' missing: not a design file"
         raise DesignFileError(msg)
+    try:
+        meta = json.loads(str(content["meta"]))
+    except ValueError as exc:
+        msg = f"{src}: key 'meta': not JSON ({exc})"
+        raise DesignFileError(msg) from None
+    if not isinstance(meta, dict):
+        msg = f"{src}: key 'meta': expected a JSON object, got {type(meta).__name__}"
+        raise DesignFileError(msg)
+    content["meta"] = meta
     return content
+
+
+def _params(src: str, raw: Any) -> DesignParameters:
+    """The design parameters of file ``src``'s ``meta.params`` (checked)."""
+    if not isinstance(raw, dict):
+        msg = f"{src}: key 'params': expected an object of design parameters"
+        raise DesignFileError(msg)
+    known = {f.name for f in dataclasses.fields(DesignParameters)}
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        msg = f"{src}: key 'params.{unknown[0]}': not a design parameter"
+        raise DesignFileError(msg)
+    raw = dict(raw)
+    for key in ("omega", "modal_weights"):
+        if raw.get(key) is not None:
+            raw[key] = tuple(raw[key])
+    try:
+        params = DesignParameters(**raw)
+        params.validate()
+    except (TypeError, ValueError) as exc:
+        msg = f"{src}: key 'params': {exc}"
+        raise DesignFileError(msg) from None
+    return params
 
 
 def load_design(path: str | Path) -> DesignFile:
@@ -136,7 +211,7 @@ def load_design(path: str | Path) -> DesignFile:
     """
     src = str(path)
     content = _read_npz(src)
-    meta = json.loads(str(content.pop("meta")))
+    meta = content.pop("meta")
     if meta.get("format") != FORMAT:
         msg = f"{src}: key 'format': expected {FORMAT!r}, got {meta.get('format')!r}"
         raise DesignFileError(msg)
@@ -144,15 +219,16 @@ def load_design(path: str | Path) -> DesignFile:
         if key not in content:
             msg = f"{src}: array '{key}' missing"
             raise DesignFileError(msg)
-    raw = dict(meta["params"])
-    if raw.get("omega") is not None:
-        raw["omega"] = tuple(raw["omega"])
-    if raw.get("modal_weights") is not None:
-        raw["modal_weights"] = tuple(raw["modal_weights"])
-    params = DesignParameters(**raw)
+    params = _params(src, meta.get("params"))
+    if not isinstance(meta.get("blade"), dict):
+        msg = f"{src}: key 'blade': expected the blade's data"
+        raise DesignFileError(msg)
     blade = blade_from_dict(meta["blade"], f"{src}:blade")
     arrays = {k: np.asarray(v) for k, v in content.items()}
     n_x, n_act = arrays["Ad"].shape[0], arrays["Bd"].shape[1]
+    if any(arrays[k].ndim != 2 for k in ("Ad", "Bd", "C", "K", "M")):
+        msg = f"{src}: arrays 'Ad', 'Bd', 'C', 'K' and 'M' must be matrices"
+        raise DesignFileError(msg)
     for key in ("Bd", "M"):
         if arrays[key].shape[0] != n_x:
             msg = f"{src}: array '{key}' has {arrays[key].shape[0]} rows, expected {n_x}"
@@ -166,12 +242,14 @@ def load_design(path: str | Path) -> DesignFile:
         filt = parse_filter(str(meta["sensor_filter"]), f"{src}: key 'sensor_filter'")
         stability = {k: LoopStability.from_dict(v) for k, v in meta["stability"].items()}
         n_ctrl = int(meta["controller_modes"])
-    except (KeyError, TypeError, ValueError) as exc:
-        msg = f"{src}: the sensor filter, controller size or stability record is invalid ({exc})"
+        digest, blade_digest = str(meta["digest"]), str(meta["blade_digest"])
+        classes = tuple(str(c) for c in meta["classes"])
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        msg = (f"{src}: the sensor filter, controller size, digests, classes or stability "
+               f"record is invalid ({type(exc).__name__}: {exc})")
         raise DesignFileError(msg) from None
-    return DesignFile(src, params, meta["digest"], meta["blade_digest"], blade,
-                      tuple(meta["classes"]), arrays, meta, filt, n_ctrl,
-                      str(meta.get("controller_modes_why", "")), stability)
+    return DesignFile(src, params, digest, blade_digest, blade, classes, arrays, meta, filt,
+                      n_ctrl, str(meta.get("controller_modes_why", "")), stability)
 
 
 def design_cache_dir() -> Path:

@@ -10,9 +10,10 @@ context is shut down. The previous handlers are restored on exit.
 from __future__ import annotations
 
 import contextlib
-import os
+import secrets
 import signal
 from collections.abc import Iterator, Sequence
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -65,8 +66,37 @@ def ros_session(args: Sequence[str]) -> Iterator[tuple[Any, dict[str, int]]]:
 #: pair, tests/nodes/test_multihost.py.)
 DISCOVERY_RANGES = {"subnet": "SUBNET", "localhost": "LOCALHOST", "peers": "LOCALHOST"}
 #: The private domains a run picks from when ``ROS_DOMAIN_ID`` is not set (never 0, the
-#: domain every stock ROS 2 process joins).
-PRIVATE_DOMAINS = range(1, 101)
+#: domain every stock ROS 2 process joins; 232 is the last Fast DDS's port mapping allows).
+PRIVATE_DOMAINS = range(1, 233)
+_PORT_BASE, _DOMAIN_GAIN = 7400, 250  # the DDS port mapping: domain d uses 7400 + 250 d + ...
+
+
+def domains_in_use() -> set[int]:
+    """The ROS domains with a DDS participant on this host: those whose UDP ports (the DDS
+    port mapping, 250 per domain from 7400) a process has bound (``/proc/net/udp*``; empty
+    where that cannot be read)."""
+    used: set[int] = set()
+    for table in ("/proc/net/udp", "/proc/net/udp6"):
+        try:
+            rows = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            fields = row.split()
+            if len(fields) < 2 or ":" not in fields[1]:
+                continue
+            port = int(fields[1].rsplit(":", 1)[1], 16)
+            if _PORT_BASE <= port < _PORT_BASE + _DOMAIN_GAIN * (PRIVATE_DOMAINS.stop):
+                used.add((port - _PORT_BASE) // _DOMAIN_GAIN)
+    return used
+
+
+def private_domain() -> int:
+    """A domain of `PRIVATE_DOMAINS` chosen at random among those no participant on this
+    host uses (any of them when all are taken): not guessable from the process id."""
+    used = domains_in_use()
+    free = [d for d in PRIVATE_DOMAINS if d not in used]
+    return secrets.choice(free or list(PRIVATE_DOMAINS))
 
 
 def loop_environment(base: dict[str, str], *, domain: int | None = None,
@@ -75,7 +105,7 @@ def loop_environment(base: dict[str, str], *, domain: int | None = None,
     """The ROS environment of a loop run: ``base`` with its domain and discovery settled.
 
     Isolation by default: without an explicit ``domain`` or a ``ROS_DOMAIN_ID`` in ``base``
-    the run gets a private domain (from `PRIVATE_DOMAINS`, by process id); without an
+    the run gets a private domain (`private_domain`: a free one, at random); without an
     explicit ``discovery`` or ``ROS_AUTOMATIC_DISCOVERY_RANGE`` in ``base`` discovery stays
     on this host (``LOCALHOST``). Settings the user exported are honoured, as ROS users
     expect. ``peers`` (host names or addresses) become ``ROS_STATIC_PEERS`` and imply
@@ -91,7 +121,7 @@ def loop_environment(base: dict[str, str], *, domain: int | None = None,
             raise ValueError(msg)
         env["ROS_DOMAIN_ID"] = str(domain)
     elif not env.get("ROS_DOMAIN_ID"):
-        env["ROS_DOMAIN_ID"] = str(PRIVATE_DOMAINS[os.getpid() % len(PRIVATE_DOMAINS)])
+        env["ROS_DOMAIN_ID"] = str(private_domain())
     if discovery is None and peers:
         discovery = "peers"
     if discovery is not None:

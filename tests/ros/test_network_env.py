@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from blade_ros.session import PRIVATE_DOMAINS, loop_environment
+from blade_ros.session import PRIVATE_DOMAINS, domains_in_use, loop_environment, private_domain
 
 
 def test_defaults_are_a_private_domain_on_this_host() -> None:
@@ -17,6 +17,32 @@ def test_defaults_are_a_private_domain_on_this_host() -> None:
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert "ROS_STATIC_PEERS" not in env
     assert env["PATH"] == "/bin"
+
+
+def test_the_private_domain_is_a_free_one_at_random() -> None:
+    """A domain whose discovery port a process has bound is in use; the private domain is
+    drawn among the others (here: every domain taken but one)."""
+    import socket
+
+    keep = 77
+    socks = []
+    try:
+        for d in PRIVATE_DOMAINS:
+            if d == keep or d in domains_in_use():
+                continue
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind(("127.0.0.1", 7400 + 250 * d + 11))  # a unicast port of domain d
+            socks.append(s)
+        used = domains_in_use()
+        assert used >= set(PRIVATE_DOMAINS) - {keep}
+        if keep not in used:  # (another process may have it)
+            assert {private_domain() for _ in range(20)} == {keep}
+    finally:
+        for s in socks:
+            s.close()
+    draws = {private_domain() for _ in range(200)}
+    assert len(draws) > 20  # not a function of the process id
 
 
 def test_exported_settings_are_honoured() -> None:
