@@ -70,13 +70,18 @@ class LoopSummary:
         if requested and self.sim["steps"] < requested:
             reasons.append(f"ran {self.sim['steps']} of the {requested} steps requested")
         hostile = {name: {r: n for r, n in c.get("rejected", {}).items()
-                          if r in HOSTILE_REASONS}
+                          if r in HOSTILE_REASONS and r != "parameter_set"}
                    for name, c in self.nodes().items()}
         hostile = {name: h for name, h in hostile.items() if h}
         if hostile:
             reasons.append(f"rejected messages from another participant or design: {hostile} "
                            "(someone else publishes on the loop topics, or a node runs "
                            "another design)")
+        sets = {name: c["rejected"]["parameter_set"] for name, c in self.nodes().items()
+                if c.get("rejected", {}).get("parameter_set")}
+        if sets:
+            reasons.append(f"parameter changes refused: {sets} (a peer called set_parameters "
+                           "on running nodes; their parameters are read-only)")
         resyncs = {name: c["resyncs"] for name, c in self.nodes().items() if c.get("resyncs")}
         if resyncs:
             reasons.append(f"inputs lost for more than max_step_jump steps, resynchronised: "
@@ -93,9 +98,19 @@ class LoopSummary:
                 reasons.append(f"stability monitor tripped at step "
                                f"{self.lqr.get('monitor_trip_step')} (sustained growth; safe "
                                "state commanded)")
+            if self.lqr.get("monitor_rearm_steps"):
+                reasons.append(f"the stability monitor was re-armed by an operator at steps "
+                               f"{self.lqr['monitor_rearm_steps']}")
             if self.lqr.get("watchdog_trips"):
                 reasons.append(f"watchdog tripped {self.lqr['watchdog_trips']} times (estimates "
                                "missing; safe state commanded)")
+            without = self.lqr.get("stale_commands", 0) + self.lqr.get("fallback_commands", 0)
+            if self.sim["mode"] == "lockstep" and without:
+                steps = self.lqr.get("without_estimate_steps") or []
+                more = ", ..." if without > len(steps) else ""
+                reasons.append(f"{without} commands decided without their estimate (the "
+                               f"estimator stalled or left; steps {', '.join(map(str, steps))}"
+                               f"{more}): the lockstep run is not the deterministic one")
         if self.sim["mode"] == "realtime":
             frac = self.sim.get("on_time_fraction")
             if not self.sim["open_loop"] and frac is not None and frac < ON_TIME_MIN:

@@ -249,6 +249,35 @@ def register(sub: Subcommands) -> None:
         "overwritten.")
     k.add_argument("key_file", type=Path, metavar="KEY_FILE")
     k.set_defaults(func=cmd_keygen)
+    r = sub.add_parser(
+        "rearm", help="re-arm a tripped stability monitor of a running loop (an operator's "
+        "authenticated request)",
+        description="Ask the running LQR node to re-arm its tripped stability monitor: a "
+        "request signed with the run's key, for this node and its design, acted on once; the "
+        "node's diagnostics tell what it did. The loop's ROS domain: ROS_DOMAIN_ID (blade loop "
+        "--key prints it). Exit 0: re-armed; 1: nothing done or no answer.")
+    r.add_argument("--key", dest="key_file", required=True, type=Path, metavar="KEY_FILE",
+                   help="the run's key file (blade loop --key KEY_FILE, or the nodes' "
+                   "auth_key_file)")
+    r.add_argument("--node", default="lqr", help="the LQR node's name (default lqr)")
+    r.add_argument("--timeout", type=POSITIVE, default=10.0, metavar="S",
+                   help="seconds to wait for the node's answer (default 10)")
+    r.set_defaults(func=cmd_rearm)
+
+
+def cmd_rearm(args: argparse.Namespace) -> int:
+    """`blade rearm --key KEY_FILE`."""
+    from blade_bringup.operator import send_request
+    from blade_node_base.auth import read_key
+    from blade_node_base.errors import NodeConfigError
+
+    try:
+        key = read_key(args.key_file)
+    except NodeConfigError as exc:
+        return error(str(exc))
+    out = send_request(key, "rearm", args.node, args.timeout)
+    print(f"blade rearm: {args.node}: {out.detail}")
+    return 0 if out.done else 1
 
 
 def cmd_keygen(args: argparse.Namespace) -> int:
@@ -480,6 +509,12 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
                          dither=dither)
     except ValueError as exc:
         return error(str(exc))
+    if args.key is not None and not args.open_loop:  # the operator shares the run's key
+        import os
+
+        domain = os.environ.get("ROS_DOMAIN_ID", "0")
+        print(f"blade loop: ROS domain {domain}; re-arm a tripped stability monitor with "
+              f"`ROS_DOMAIN_ID={domain} blade rearm --key {args.key}`", file=sys.stderr)
     progress = StepProgress() if sys.stderr.isatty() else None
     cfg.progress = progress
     try:

@@ -36,9 +36,12 @@ from blade_model.feedback import LqrController, StabilityMonitor
 
 from .checks import FloatArray, check_vector
 from .realtime import CATCH_UP_STEPS
-from .sequence import Log, StepOrder, StepSequence
+from .sequence import SILENT, Log, StepOrder, StepSequence
 
 __all__ = ["ControllerStep", "FusedController", "Outcome", "Reply"]
+
+
+_STEPS_KEPT = 20  # steps decided without their estimate listed in the counters
 
 
 class Reply(enum.Enum):
@@ -80,7 +83,7 @@ class ControllerStep:
         self.dt = ctl.dt
         self.timeout = float(estimate_timeout)
         self.sequence = sequence
-        self.log = log
+        self.log = SILENT if log is None else log
         self.on_change = on_change or (lambda: None)
         self.n_x = ctl.K.shape[1] - ctl.delay_steps * ctl.K.shape[0]
         self.last_est: int | None = None  # step of the newest estimate
@@ -94,6 +97,9 @@ class ControllerStep:
         self.late_estimates = 0
         self.trip_steps: list[int] = []
         self.recover_steps: list[int] = []
+        self.rearm_steps: list[int] = []  # steps at which an operator re-armed the monitor
+        #: the first steps decided without their estimate (at most `_STEPS_KEPT`)
+        self.without_steps: list[int] = []
 
     # -- inputs ----------------------------------------------------------------------------
     def on_estimate(self, k: int, stamp: int, x_hat: Any, innovation: float, now: float
@@ -152,6 +158,8 @@ class ControllerStep:
         else:
             rate = self.ctl.command(self.last_x, k)
             self.stale_commands += 1
+        if len(self.without_steps) < _STEPS_KEPT:
+            self.without_steps.append(k)
         return self._decided(k, now, rate)
 
     def _decided(self, k: int, now: float, rate: FloatArray) -> FloatArray:
@@ -189,23 +197,23 @@ class ControllerStep:
         was = len(self.trip_steps) > len(self.recover_steps)
         if tripped and not was:
             self.trip_steps.append(k)
-            self._say("warning", f"watchdog tripped at step {k}: no estimate since step "
+            self.log.warning(f"watchdog tripped at step {k}: no estimate since step "
                       f"{self.last_est} (> {self.watchdog.periods} periods); zero rate, hold "
                       f"ua {self.watchdog.hold_periods} periods, then decay at "
                       f"{self.watchdog.decay_rate:g} V/s")
             self.on_change()
         elif was and not tripped:
             self.recover_steps.append(k)
-            self._say("info", f"watchdog recovered at step {k}: estimates are back")
+            self.log.info(f"watchdog recovered at step {k}: estimates are back")
             self.on_change()
 
     def _monitor_tripped(self, k: int) -> None:
         m, w = self.monitor, self.watchdog
-        self._say("error", f"stability monitor tripped at step {k}: the innovation energy grew "
+        self.log.error(f"stability monitor tripped at step {k}: the innovation energy grew "
                   f"past {m.ratio:g} x its reference for {m.hold} windows of {m.window} steps "
                   "(sustained growth: the loop is going unstable); safe state: zero rate, hold "
-                  f"ua {w.hold_periods} periods, then decay at {w.decay_rate:g} V/s; set "
-                  "monitor_reset:=true to re-arm")
+                  f"ua {w.hold_periods} periods, then decay at {w.decay_rate:g} V/s; an "
+                  "operator re-arms it (`blade rearm`)")
         self.on_change()
 
     def rearm(self) -> bool:
@@ -213,13 +221,10 @@ class ControllerStep:
         if not self.monitor.tripped:
             return False
         self.monitor.reset()
-        self._say("warning", "stability monitor re-armed (monitor_reset): closing the loop "
-                  "again")
+        self.rearm_steps.append(self.decided)
+        self.log.warning(f"stability monitor re-armed at step {self.decided} (an "
+                  "operator's request): closing the loop again")
         return True
-
-    def _say(self, level: str, message: str) -> None:
-        if self.log is not None:
-            getattr(self.log, level)(message)
 
     # -- reporting -------------------------------------------------------------------------
     def counters(self) -> dict[str, Any]:
@@ -230,10 +235,11 @@ class ControllerStep:
             "watchdog_tripped": w.tripped, "watchdog_trips": w.trips,
             "trip_steps": self.trip_steps, "recover_steps": self.recover_steps,
             "stale_commands": self.stale_commands, "fallback_commands": self.fallback_commands,
-            "late_estimates": self.late_estimates,
+            "late_estimates": self.late_estimates, "without_estimate_steps": self.without_steps,
             "rate_limited": c.rate_limited, "voltage_limited": c.voltage_limited,
             "monitor_tripped": m.tripped, "monitor_trips": m.trips,
             "monitor_trip_step": m.trip_step, "monitor_max_ratio": m.max_ratio,
+            "monitor_rearm_steps": self.rearm_steps,
             "max_abs_ua": float(np.abs(c.ua).max()),
         }
 
@@ -243,8 +249,8 @@ class ControllerStep:
         watchdog is tripped or on ``rejected`` other inputs."""
         if self.monitor.tripped:
             return 2, (f"STABILITY MONITOR tripped at step {self.monitor.trip_step}: sustained "
-                       f"growth; safe state (zero rate / ua decay), step {self.decided}; set "
-                       "monitor_reset:=true to re-arm")
+                       f"growth; safe state (zero rate / ua decay), step {self.decided}; "
+                       "`blade rearm` re-arms it")
         if hostile is not None:
             return hostile[0], f"step {self.decided}; {hostile[1]}"
         if self.watchdog.tripped:

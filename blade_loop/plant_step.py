@@ -40,7 +40,7 @@ from blade_model.simplant import SimulatedPlant
 
 from .checks import FloatArray, Histogram, Rejections, check_vector
 from .realtime import RealtimeGrid
-from .sequence import Log
+from .sequence import SILENT, Log
 
 __all__ = ["MAX_DELAY_STEPS", "Admission", "Measurement", "PlantStep"]
 
@@ -110,7 +110,7 @@ class PlantStep:
         self.open_loop = bool(open_loop)
         self.watchdog = Watchdog() if watchdog is None else watchdog
         self.rejections = Rejections(lambda _m: None, 0.0) if rejections is None else rejections
-        self.log = log
+        self.log = SILENT if log is None else log
         self.on_change = on_change or (lambda: None)
         self.resend_period = float(resend_period)
         self.step_timeout = float(step_timeout)
@@ -144,8 +144,8 @@ class PlantStep:
         self.started_at: float | None = None
         self.finished_at: float | None = None
         self.error = ""
-        if self.realtime and self.d < 1 and not self.open_loop and log is not None:
-            log.warning("realtime mode with delay_steps=0: the command of step k cannot "
+        if self.realtime and self.d < 1 and not self.open_loop:
+            self.log.warning("realtime mode with delay_steps=0: the command of step k cannot "
                         "arrive before step k is applied, every step will be a deadline miss; "
                         "use a delay-aware design (delay_steps >= 1)")
 
@@ -275,15 +275,13 @@ class PlantStep:
         w = self.watchdog
         was = w.tripped
         if not w.check(due, index):
-            if was and self.log is not None:
+            if was:
                 self.log.info(f"commands are back at step {self.k}: safe state left")
             return rate
         if not was:
-            if self.log is not None:
-                self.log.warning(f"no fresh command since command {index} (> {w.periods} "
-                                 f"periods) at step {self.k}: safe state (zero rate, hold ua "
-                                 f"{w.hold_periods} periods, then decay at {w.decay_rate:g} "
-                                 "V/s)")
+            self.log.warning(f"no fresh command since command {index} (> {w.periods} periods) "
+                             f"at step {self.k}: safe state (zero rate, hold ua "
+                             f"{w.hold_periods} periods, then decay at {w.decay_rate:g} V/s)")
             self.on_change()
         self.safe_steps += 1
         return safe_rate(self.sim.ua, w.since_trip, w, self.dt)

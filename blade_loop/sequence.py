@@ -14,7 +14,7 @@ from typing import Protocol
 
 from .checks import Rejections
 
-__all__ = ["STAMP_SLACK_NS", "Log", "StepOrder", "StepSequence", "step_time_ns"]
+__all__ = ["SILENT", "STAMP_SLACK_NS", "Log", "StepOrder", "StepSequence", "step_time_ns"]
 
 #: Realtime: how far a step index may run ahead of its stamps (ns) before it is poisoned.
 STAMP_SLACK_NS = 50_000_000
@@ -26,7 +26,10 @@ def step_time_ns(k: int, dt: float) -> int:
 
 
 class Log(Protocol):
-    """Where the loop layer says what happened (an rclpy logger or a `logging.Logger`)."""
+    """Where the loop layer says what happened (an rclpy logger or a `logging.Logger`).
+
+    Each call site uses one level: rclpy's logger refuses a second severity from one line.
+    """
 
     def info(self, message: str, /) -> object:
         """An event of note."""
@@ -36,6 +39,23 @@ class Log(Protocol):
 
     def error(self, message: str, /) -> object:
         """Something that makes the run degraded."""
+
+
+class _Silent:
+    """A `Log` that drops everything (the direct-call loop's)."""
+
+    def info(self, message: str, /) -> None:
+        """Drop ``message``."""
+
+    def warning(self, message: str, /) -> None:
+        """Drop ``message``."""
+
+    def error(self, message: str, /) -> None:
+        """Drop ``message``."""
+
+
+#: A log that says nothing.
+SILENT: Log = _Silent()
 
 
 class StepOrder(enum.Enum):

@@ -37,8 +37,8 @@ from pathlib import Path
 
 from .errors import NodeConfigError
 
-__all__ = ["HOSTILE_REASONS", "KEY_BYTES", "KEY_ENV", "Authenticator", "WriterPin", "read_key",
-           "write_key"]
+__all__ = ["HOSTILE_REASONS", "KEY_BYTES", "KEY_ENV", "REQUEST_WINDOW_S", "Authenticator",
+           "RequestGuard", "WriterPin", "read_key", "write_key"]
 
 #: Environment variable naming the key file (when the parameter ``auth_key_file`` is empty).
 KEY_ENV = "BLADE_LOOP_KEY_FILE"
@@ -46,7 +46,10 @@ KEY_ENV = "BLADE_LOOP_KEY_FILE"
 KEY_BYTES = 32
 #: Rejection reasons that mean another participant feeds the loop (or a node runs another
 #: design): ERROR on the node's ``diagnostics``, and a DEGRADED run.
-HOSTILE_REASONS = ("unauthenticated", "banned_writer", "foreign_writer", "foreign_design")
+HOSTILE_REASONS = ("unauthenticated", "banned_writer", "foreign_writer", "foreign_design",
+                   "parameter_set", "stale_request")
+#: An operator request is acted on only within this many seconds of its stamp (either way).
+REQUEST_WINDOW_S = 30.0
 _TAG_HEX = 2 * hashlib.sha256().digest_size
 
 
@@ -151,3 +154,26 @@ class WriterPin:
         self.repins += 1
         self.banned.discard(gid)
         return "repinned"
+
+
+class RequestGuard:
+    """Which authenticated operator requests a node acts on: each at most once, fresh.
+
+    A request's ``k`` (its sender's wall clock in µs) must be above every ``k`` acted on
+    before — a replay of a captured request is refused — and its stamp within
+    ``window`` seconds of this node's wall clock — an old one recorded in another run too.
+    """
+
+    def __init__(self, window: float = REQUEST_WINDOW_S) -> None:
+        self.window_ns = round(window * 1e9)
+        self.last_k = -1
+
+    def admit(self, k: int, stamp_ns: int, now_ns: int) -> str:
+        """"" when the request may be acted on (it becomes the newest), else why not."""
+        if k <= self.last_k:
+            return f"a replay (k {k} is not after {self.last_k}, acted on already)"
+        if abs(now_ns - stamp_ns) > self.window_ns:
+            return (f"stamped {(now_ns - stamp_ns) * 1e-9:+.1f} s from this node's clock "
+                    f"(window ±{self.window_ns * 1e-9:g} s)")
+        self.last_k = k
+        return ""

@@ -71,7 +71,8 @@ class LoopNode(Node):
         super().__init__(name, context=context, **kwargs)
         self.companions: list[Any] = []
         try:
-            self.values: dict[str, Any] = declare(self, {**DESIGN_PARAMETERS, **parameters})
+            self.values: dict[str, Any] = declare(self, {**DESIGN_PARAMETERS, **parameters},
+                                                  read_only=True)
         except ParameterError as exc:
             raise NodeConfigError(str(exc)) from None
         mode = str(self.values["mode"])
@@ -99,7 +100,25 @@ class LoopNode(Node):
         period = float(self.values["diagnostics_period"])
         if period > 0:
             self.create_timer(period, self.publish_diagnostics, clock=self.steady)
+        # Read-only once running: a set (any peer can call the parameter services) is refused
+        # and counted as hostile; get / list / describe keep working.
+        self.add_pre_set_parameters_callback(self._count_parameter_set)
+        self.add_on_set_parameters_callback(self._refuse_parameter_set)
         self.log.info(f"{self.mode} mode, {self.design.describe()}")
+
+    def _count_parameter_set(self, params: list[Any]) -> list[Any]:
+        for p in params:
+            self.rejections.reject("parameter_set", f"set_parameters {p.name}={p.value!r} "
+                                   "refused: the parameters of a running loop node are "
+                                   "read-only (re-arm a tripped monitor with `blade rearm`)")
+        return params
+
+    def _refuse_parameter_set(self, params: list[Any]) -> Any:
+        from rcl_interfaces.msg import SetParametersResult  # type: ignore[import-untyped]
+
+        del params
+        return SetParametersResult(successful=False, reason="the parameters of a running loop "
+                                   "node are read-only")
 
     def _load_key(self) -> bytes | None:
         """The run key (None: ``authenticate`` false), from ``auth_key_file`` or `KEY_ENV`."""

@@ -25,8 +25,10 @@ _TYPE_NAMES = {bool: "a boolean (true / false)", int: "an integer", float: "a fl
                str: "a string", list: "a list"}
 
 
-def declare(node: Node, specs: Mapping[str, ParamSpec]) -> dict[str, Any]:
-    """Declare ``specs`` on ``node`` (with descriptions) and return their values.
+def declare(node: Node, specs: Mapping[str, ParamSpec], *, read_only: bool = False
+            ) -> dict[str, Any]:
+    """Declare ``specs`` on ``node`` (with descriptions; ``read_only``: set once, at the
+    start, as a ROS parameter descriptor says) and return their values.
 
     Raises:
         ParameterError: a value (``-p``, ``--params-file``, overrides) of the wrong type.
@@ -40,7 +42,8 @@ def declare(node: Node, specs: Mapping[str, ParamSpec]) -> dict[str, Any]:
     for name, spec in specs.items():
         try:
             node.declare_parameter(name, spec.default,
-                                   ParameterDescriptor(description=spec.description))
+                                   ParameterDescriptor(description=spec.description,
+                                                       read_only=read_only))
         except InvalidParameterTypeException as exc:
             kind = _TYPE_NAMES.get(type(spec.default), type(spec.default).__name__)
             given_int = "of type 'INTEGER'" in str(exc)

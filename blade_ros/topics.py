@@ -32,6 +32,7 @@ __all__ = [
     "DITHER",
     "LOOP_TOPICS",
     "MODAL_ESTIMATE",
+    "OPERATOR_REQUEST",
     "PLANT_STATE",
     "SENSOR_VOLTAGES",
     "TOPICS",
@@ -75,6 +76,7 @@ class TopicSpec:
         description: What the topic carries.
         units: Unit of each numeric field (field name -> unit).
         layout: Shape of each array field (field name -> shape in words, row-major).
+        steps: Its ``k`` is the control step (one message per step: gaps are losses).
     """
 
     name: str
@@ -84,11 +86,13 @@ class TopicSpec:
     description: str
     units: dict[str, str] = field(default_factory=dict)
     layout: dict[str, str] = field(default_factory=dict)
+    steps: bool = True
 
     @property
     def has_step_index(self) -> bool:
-        """True when the message starts with ``std_msgs/Header header`` + ``uint64 k``."""
-        return self.type_name.startswith("msgs_schema/msg/")
+        """True when the message starts with ``std_msgs/Header header`` + ``uint64 k`` and
+        ``k`` is the control step."""
+        return self.steps and self.type_name.startswith("msgs_schema/msg/")
 
 
 SENSOR_VOLTAGES = TopicSpec(
@@ -168,6 +172,16 @@ PLANT_STATE = TopicSpec(
         "omega": "(n_sel, 3), B frame",
     },
 )
+OPERATOR_REQUEST = TopicSpec(
+    name="operator_request",
+    type_name="msgs_schema/msg/OperatorRequest",
+    qos=QosKind.DIAGNOSTICS,
+    publisher="blade rearm (an operator)",
+    description="An operator's authenticated request to a node (re-arm the stability "
+    "monitor); each one acted on once, logged and counted.",
+    units={"k": "the sender's wall clock (us): a sequence number"},
+    steps=False,
+)
 DIAGNOSTICS = TopicSpec(
     name="/diagnostics",  # absolute, as REP-107 tools expect, whatever the node's namespace
     type_name="diagnostic_msgs/msg/DiagnosticArray",
@@ -192,6 +206,7 @@ TOPICS: tuple[TopicSpec, ...] = (
     ACTUATOR_COMMAND,
     DITHER,
     PLANT_STATE,
+    OPERATOR_REQUEST,
     DIAGNOSTICS,
     CLOCK,
 )

@@ -19,7 +19,7 @@ reached (its ``/clock`` under ``use_sim_time``, else its presence in the graph).
 
 With a dither (``dither_amplitude`` > 0) the dither of each command goes out after it, off its
 critical path, on ``dither`` (same k and stamp; ``ua`` the dither voltage, ``ua_dot`` its rate).
-The stability monitor re-arms on ``monitor_reset:=true``.
+A tripped stability monitor re-arms on an authenticated operator request (``blade rearm``).
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from blade_node_base.errors import NodeConfigError
 from blade_node_base.estimate import EstimatePublisher, estimator_stream
 from blade_node_base.gate import OutputGate
 from blade_node_base.node import LoopNode
+from blade_node_base.requests import OperatorRequests
 from blade_node_base.wire import header_at, header_with, pub_options, stamp_ns
 from blade_ros import topics
 from blade_ros.params import ParamSpec
@@ -55,16 +56,15 @@ LQR_PARAMETERS: dict[str, ParamSpec] = {
     "expected_subscribers": ParamSpec(-1, "matched actuator_command subscriptions to wait "
                                       "for before the first command (-1: 1, the plant; +1 "
                                       "for a recorder process)"),
-    "estimate_timeout": ParamSpec(0.5, "lockstep, three-node: wall-clock seconds to wait for "
-                                  "estimate k+1 after command k before deciding without it"),
+    "estimate_timeout": ParamSpec(2.0, "lockstep, three-node: wall-clock seconds to wait for "
+                                  "estimate k+1 after command k before deciding without it "
+                                  "(counted: the run is then DEGRADED, naming the steps)"),
     "monitor_window": ParamSpec(100, "stability monitor: steps per window of the innovation "
                                 "energy"),
     "monitor_ratio": ParamSpec(6.0, "stability monitor: trip when a window's innovation energy "
                                "exceeds this multiple of the run's reference"),
     "monitor_hold": ParamSpec(3, "stability monitor: consecutive windows over the ratio that "
                               "trip it"),
-    "monitor_reset": ParamSpec(False, "set to true to re-arm a tripped stability monitor (the "
-                               "loop closes again; the reference is learnt anew)"),
     **DITHER_PARAMETERS,
     "expected_dither_subscribers": ParamSpec(0, "matched dither subscriptions (a recorder) to "
                                              "wait for before the first command"),
@@ -84,7 +84,7 @@ class LqrNode(LoopNode):
             raise NodeConfigError(msg)
         self.step = self._controller(v)
         self.dither_spec = self.step.ctl.dither.spec if self.step.ctl.dither else DitherSpec()
-        self.add_on_set_parameters_callback(self._on_parameters)
+        self.requests = OperatorRequests(self, {"rearm": self._rearm})
         cls = topics.message_class(topics.ACTUATOR_COMMAND.type_name)
         self.pub = self.create_publisher(cls, topics.ACTUATOR_COMMAND.name,
                                          topics.loop_qos(topics.ACTUATOR_COMMAND, self.mode),
@@ -195,13 +195,8 @@ class LqrNode(LoopNode):
         if out is not Reply.LATE:
             self._publish(k, header_with(stamp), out)
 
-    def _on_parameters(self, params: list[Any]) -> Any:
-        from rcl_interfaces.msg import SetParametersResult  # type: ignore[import-untyped]
-
-        for p in params:
-            if p.name == "monitor_reset" and p.value is True:
-                self.step.rearm()
-        return SetParametersResult(successful=True)
+    def _rearm(self) -> str:
+        return "" if self.step.rearm() else "the stability monitor is not tripped"
 
     # -- steps without their estimate ------------------------------------------------------
     def _watch_realtime(self) -> None:
@@ -289,8 +284,8 @@ class LqrNode(LoopNode):
             "dither_on": self.step.ctl.dither is not None, "dither": s.describe(),
             "dither_amplitude": s.amplitude, "dither_f_lo": s.f_lo, "dither_f_hi": s.f_hi,
             "dither_tilt": s.tilt, "dither_seed": s.seed, "dither_messages": self.dither_messages,
-            "rejected": dict(self.rejections.counts), **self.security_counters(),
-            **self.runtime_counters(),
+            **self.requests.counters(), "rejected": dict(self.rejections.counts),
+            **self.security_counters(), **self.runtime_counters(),
         }
 
     def status(self) -> tuple[int, str]:

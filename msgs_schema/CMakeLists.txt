@@ -19,6 +19,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ActuatorCommand.msg"
   "msg/ModalEstimate.msg"
   "msg/PlantState.msg"
+  "msg/OperatorRequest.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

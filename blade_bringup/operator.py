@@ -1,0 +1,101 @@
+"""An operator's requests to a running loop (`blade rearm`): `send_request`.
+
+The request goes out on ``operator_request`` signed with the run's key
+(:class:`blade_node_base.requests.OperatorRequests` checks it); the answer is read from the
+node's ``/diagnostics`` (its counters of requests acted on and declined), so the operator
+learns whether anything was done.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["RequestOutcome", "send_request"]
+
+
+@dataclass(frozen=True)
+class RequestOutcome:
+    """What became of a request: ``done`` (acted on), ``declined`` (checked, nothing to do:
+    ``detail`` says why) or neither (no answer: ``detail`` says what was seen)."""
+
+    done: bool
+    declined: bool
+    detail: str
+
+
+def _counters(status: Any) -> dict[str, Any]:
+    out = {}
+    for kv in status.values:
+        try:
+            out[kv.key] = json.loads(kv.value)
+        except ValueError:
+            out[kv.key] = kv.value
+    return out
+
+
+def send_request(key: bytes, request: str, node: str = "lqr", timeout: float = 10.0
+                 ) -> RequestOutcome:
+    """Send ``request`` to the running node ``node`` (its name) of the loop on this process's
+    ROS domain, authenticated with the run's ``key``, and wait up to ``timeout`` s for its
+    diagnostics to say what it did."""
+    from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
+
+    from blade_node_base.auth import Authenticator
+    from blade_node_base.wire import FlatCodec, header_at, pub_options
+    from blade_ros import topics
+    from blade_ros.session import ros_session
+
+    spec = topics.OPERATOR_REQUEST
+    seen: dict[str, Any] = {}
+
+    def on_diagnostics(msg: Any) -> None:
+        for st in msg.status:
+            if st.name.split(":", 1)[0] == node:
+                seen.update(_counters(st))
+                seen["digest"] = st.hardware_id
+
+    with ros_session(["blade_rearm"]) as (context, stop):
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+
+        me = Node(f"blade_operator_{os.getpid()}", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(me)
+        try:
+            me.create_subscription(DiagnosticArray, topics.DIAGNOSTICS.name, on_diagnostics,
+                                   topics.qos_profile(topics.DIAGNOSTICS.qos))
+            pub = me.create_publisher(topics.message_class(spec.type_name), spec.name,
+                                      topics.qos_profile(spec.qos), **pub_options())
+            codec = FlatCodec(spec.type_name, Authenticator(key, spec.name))
+            end = time.monotonic() + timeout
+            while not stop["signal"] and time.monotonic() < end and not (
+                    seen and pub.get_subscription_count()):
+                executor.spin_once(timeout_sec=0.1)
+            if not seen:
+                return RequestOutcome(False, False, f"no diagnostics of a node {node!r} within "
+                                      f"{timeout:g} s (ROS_DOMAIN_ID="
+                                      f"{os.environ.get('ROS_DOMAIN_ID', '0')})")
+            acted = dict(seen.get("operator_requests") or {})
+            declined = dict(seen.get("operator_requests_declined") or {})
+            now = time.time_ns()
+            pub.publish(codec.encode({"header": header_at(now), "k": now // 1000,
+                                      "request": request, "node": node,
+                                      "design": str(seen["digest"])}))
+            while not stop["signal"] and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.1)
+                if (seen.get("operator_requests") or {}).get(request, 0) > acted.get(request, 0):
+                    return RequestOutcome(True, False, str(seen.get("operator_last_request")))
+                if ((seen.get("operator_requests_declined") or {}).get(request, 0)
+                        > declined.get(request, 0)):
+                    return RequestOutcome(False, True, str(seen.get("operator_last_request")))
+            rejected = seen.get("rejected") or {}
+            return RequestOutcome(False, False, f"{node} did not act on the request within "
+                                  f"{timeout:g} s (its rejections: {rejected}; is the key the "
+                                  "run's?)")
+        finally:
+            executor.shutdown()
+            me.destroy_node()  # type: ignore[no-untyped-call]
