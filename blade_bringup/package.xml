@@ -13,6 +13,7 @@
   <exec_depend>lqr_node</exec_depend>
   <exec_depend>blade_recorder</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- launch/loop.launch.py: ros2 launch blade_bringup loop.launch.py -->
   <exec_depend>launch</exec_depend>

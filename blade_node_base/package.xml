@@ -8,12 +8,13 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>msgs_schema</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
-  <!-- pip-only (no rosdep key): blade_model and blade_ros, the libraries this package imports,
+  <!-- pip-only (no rosdep key): blade_model, blade_loop and blade_ros, the libraries this package imports,
        come with the active-blade-loop distribution of this repository (`pip install` the
        repository), which also brings their Python requirements (scipy, numba, mcap, ...:
        pyproject.toml). -->

@@ -124,9 +124,10 @@ class Use:
 _DIAG = topics.DIAGNOSTICS.name
 _ALL = tuple(s.name for s in topics.TOPICS)
 #: Topology -> node (or `COMPOSED_RECORDER`) -> the loop topics it uses, from the code:
-#: blade_sim_node/node.py (_make_endpoints), estimator_node/node.py and core.py
-#: (EstimatePublisher), lqr_node/node.py (topology:=three-node | fused; ``dither`` when
-#: its dither is on),
+#: blade_sim_node/node.py (_make_endpoints), estimator_node/node.py and
+#: blade_node_base/estimate.py (EstimatePublisher), lqr_node/node.py (topology:=three-node |
+#: fused; ``dither`` when its dither is on; ``operator_request``,
+#: blade_node_base/requests.py),
 #: blade_node_base/node.py (diagnostics), blade_ros/recorder.py (every table topic unless
 #: local, diagnostics).
 ENDPOINTS: dict[str, dict[str, Use]] = {
@@ -137,7 +138,7 @@ ENDPOINTS: dict[str, dict[str, Use]] = {
         ESTIMATOR: Use(publish=(topics.MODAL_ESTIMATE.name, _DIAG),
                        subscribe=(topics.SENSOR_VOLTAGES.name,)),
         LQR: Use(publish=(topics.ACTUATOR_COMMAND.name, topics.DITHER.name, _DIAG),
-                 subscribe=(topics.MODAL_ESTIMATE.name,)),
+                 subscribe=(topics.MODAL_ESTIMATE.name, topics.OPERATOR_REQUEST.name)),
     },
     "fused": {
         PLANT: Use(publish=(topics.SENSOR_VOLTAGES.name, topics.DISTURBANCE.name,
@@ -145,7 +146,7 @@ ENDPOINTS: dict[str, dict[str, Use]] = {
                    subscribe=(topics.ACTUATOR_COMMAND.name,)),
         LQR: Use(publish=(topics.ACTUATOR_COMMAND.name, topics.MODAL_ESTIMATE.name,
                           topics.DITHER.name, _DIAG),
-                 subscribe=(topics.SENSOR_VOLTAGES.name,)),
+                 subscribe=(topics.SENSOR_VOLTAGES.name, topics.OPERATOR_REQUEST.name)),
     },
     "recorder": {
         RECORDER: Use(publish=(_DIAG,), subscribe=_ALL),

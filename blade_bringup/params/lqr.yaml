@@ -3,13 +3,13 @@
 # (loop.launch.py passes this file). Every key is a declared parameter of the node:
 # `ros2 param describe /lqr <name>` prints its description. The design parameters must match
 # the plant's and the estimator's (see plant.yaml); the launch file sets mode, design_file,
-# delay_steps, auth_key_file, use_sim_time, expected_subscribers and estimator (from its
+# delay_steps, auth_key_file, use_sim_time, expected_subscribers and topology (from its
 # topology argument).
 lqr:
   ros__parameters:
-    estimator: external           # external: the estimator node; internal: fused controller
+    topology: three-node          # three-node: the estimator node; fused: fused controller
     rate_limit: 1000000.0         # V/s, largest commanded voltage rate
-    estimate_timeout: 2.0         # lockstep: s to wait for an estimate before deciding alone (DEGRADED)
+    estimate_timeout: 2.0         # lockstep: s to wait for an estimate (then DEGRADED)
     watchdog_periods: 5           # periods without an estimate that trip the watchdog
     watchdog_hold_periods: 50     # periods the watchdog holds ua before the decay
     watchdog_decay_rate: 500.0    # V/s, the watchdog's ramp of ua to 0 V

@@ -43,7 +43,7 @@ REPO_PACKAGES = {ET.parse(p).getroot().findtext("name"): p.parent
                  for p in [*REPO.glob("*/package.xml"),
                            *REPO.glob("blade_ros/packaging/*/package.xml")]}
 #: Libraries of the active-blade-loop distribution (pip) that are no ROS package.
-PIP_LIBRARIES = ("blade_model", "blade_ros")
+PIP_LIBRARIES = ("blade_model", "blade_loop", "blade_ros")
 #: rosdep keys used here -> the Python modules they provide.
 ROSDEP_MODULES = {
     "python3-numpy": ("numpy",),
@@ -350,8 +350,9 @@ def test_package_xml_declares_what_the_code_imports(name: str) -> None:
 
 def test_the_import_scan_sees_the_code() -> None:
     direct, indirect = _reached("lqr_node")
-    assert {"blade_node_base", "estimator_node", "numpy", "blade_model"} <= direct
-    assert {"rclpy", "scipy"} <= indirect
+    assert {"blade_node_base", "blade_loop", "blade_model"} <= direct
+    assert "estimator_node" not in direct  # node packages import none of the others
+    assert {"rclpy", "scipy", "numpy"} <= indirect | direct
     direct, _ = _reached("blade_recorder")
     assert {"rclpy", "mcap", "yaml", "blade_model"} <= direct
     assert "blade_ros" not in direct

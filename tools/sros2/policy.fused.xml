@@ -38,6 +38,7 @@
           <topics subscribe="ALLOW">
             <topic>modal_estimate</topic>
             <topic>dither</topic>
+            <topic>operator_request</topic>
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>
@@ -72,6 +73,7 @@
           </topics>
           <topics subscribe="ALLOW">
             <topic>sensor_voltages</topic>
+            <topic>operator_request</topic>
             <topic>/clock</topic>
           </topics>
           <services reply="ALLOW">
@@ -101,6 +103,7 @@
             <topic>actuator_command</topic>
             <topic>dither</topic>
             <topic>plant_state</topic>
+            <topic>operator_request</topic>
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>

@@ -38,6 +38,7 @@
           <topics subscribe="ALLOW">
             <topic>modal_estimate</topic>
             <topic>dither</topic>
+            <topic>operator_request</topic>
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>
@@ -99,6 +100,7 @@
           </topics>
           <topics subscribe="ALLOW">
             <topic>modal_estimate</topic>
+            <topic>operator_request</topic>
             <topic>sensor_voltages</topic>
             <topic>/clock</topic>
           </topics>
@@ -129,6 +131,7 @@
             <topic>actuator_command</topic>
             <topic>dither</topic>
             <topic>plant_state</topic>
+            <topic>operator_request</topic>
             <topic>/diagnostics</topic>
             <topic>/clock</topic>
           </topics>
