@@ -75,6 +75,8 @@ FILES = {"both": "policy.xml", "three-node": "policy.three-node.xml",
          "fused": "policy.fused.xml"}
 
 PLANT, ESTIMATOR, LQR, RECORDER = "blade_sim", "estimator", "lqr", "blade_recorder"
+#: The operator's tool (``blade rearm``; blade_bringup.operator.OPERATOR_NODE).
+OPERATOR = "blade_operator"
 #: Recorder composed into the plant's process (``blade loop --record``, ``record_output``).
 COMPOSED_RECORDER = "blade_recorder (composed)"
 
@@ -84,12 +86,16 @@ ENCLAVES: dict[str, tuple[tuple[str, str], ...]] = {
     "/estimator": ((ESTIMATOR, ESTIMATOR),),
     "/lqr": ((LQR, LQR),),
     "/blade_recorder": ((RECORDER, RECORDER),),
+    "/blade_operator": ((OPERATOR, OPERATOR),),
 }
 #: The package and executable of each enclave's process (``ros2 run PKG EXE``).
 EXECUTABLES = {"/blade_sim": ("blade_sim_node", "blade_sim"),
                "/estimator": ("estimator_node", "estimator"),
                "/lqr": ("lqr_node", "lqr"),
                "/blade_recorder": ("blade_recorder", "record")}
+#: Enclaves of processes that are no ``ros2 run`` executable: how they are started (the
+#: enclave then comes from ``ROS_SECURITY_ENCLAVE_OVERRIDE``).
+TOOLS = {"/blade_operator": "blade rearm --key KEY"}
 
 #: Every rclpy node: rcl's rosout logger and rclpy's parameter-event publisher.
 COMMON_PUBLISH = ("/rosout", "/parameter_events")
@@ -149,6 +155,7 @@ ENDPOINTS: dict[str, dict[str, Use]] = {
                  subscribe=(topics.SENSOR_VOLTAGES.name, topics.OPERATOR_REQUEST.name)),
     },
     "recorder": {
+        OPERATOR: Use(publish=(topics.OPERATOR_REQUEST.name,), subscribe=(_DIAG,)),
         RECORDER: Use(publish=(_DIAG,), subscribe=_ALL),
         COMPOSED_RECORDER: Use(publish=(_DIAG,),
                                subscribe=tuple(n for n in _ALL if n not in PLANT_LOCAL_TOPICS)),
@@ -303,6 +310,9 @@ def commands(policy: Path, keystore: str = "~/blade_keystore", namespace: str = 
         "/blade_recorder": "-p output:=run.mcap",
     }
     for p in paths:
+        if p in TOOLS:
+            lines.append(f"ROS_SECURITY_ENCLAVE_OVERRIDE={p} {TOOLS[p]}")
+            continue
         pkg, exe = EXECUTABLES[p]
         args = " ".join(["--ros-args", "--enclave", p, *ns, runs[p]])
         lines.append(f"ros2 run {pkg} {exe} {args}")

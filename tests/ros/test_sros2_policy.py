@@ -309,6 +309,13 @@ def observed(design_file: Path, tmp_path_factory: pytest.TempPathFactory
                 _destroy(composed.node)
                 _destroy(plant)
                 _destroy(lqr)
+        with _processes(1) as (c_op,):  # blade rearm's node
+            from blade_bringup.operator import Operator
+
+            op = Operator(c_op)
+            for topology in ("three-node", "fused"):
+                out[topology][("/blade_operator", "blade_operator")] = _graph_perms(op.node)
+            _destroy(op.node)
         with _processes(1) as (c_rec,):
             recorder = create_recorder(c_rec, {"output": str(tmp / "process.mcap")})
             process = _graph_perms(recorder.node)
@@ -364,13 +371,14 @@ def test_each_table_topic_for_exactly_its_users(
 def test_publishers_agree_with_the_topic_table() -> None:
     """The table's ``publisher`` column names the packages of the nodes allowed to publish."""
     packages = {"blade_sim": "blade_sim_node", "estimator": "estimator_node",
-                "lqr": "lqr_node", "blade_recorder": "blade_recorder"}
+                "lqr": "lqr_node", "blade_recorder": "blade_recorder",
+                "blade_operator": "blade rearm"}
     allowed = _allowed(ET.parse(POLICY_DIR / "policy.xml").getroot())
     for spec in topics.TOPICS:
         name = topics.resolve(spec.name)
         nodes = {node for (_, node), p in allowed.items() if name in p["publish"]}
-        if spec.publisher == "every node":
-            assert nodes == set(packages), spec.name
+        if spec.publisher == "every node":  # of the loop (the operator's tool publishes none)
+            assert nodes == set(packages) - {"blade_operator"}, spec.name
         else:
             named = {n for n, pkg in packages.items() if pkg in spec.publisher}
             assert nodes == named, f"{spec.name}: table says {spec.publisher!r}, policy {nodes}"

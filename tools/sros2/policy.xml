@@ -155,5 +155,29 @@
         </profile>
       </profiles>
     </enclave>
+    <enclave path="/blade_operator">
+      <profiles>
+        <profile ns="/" node="blade_operator">
+          <topics publish="ALLOW">
+            <topic>operator_request</topic>
+            <topic>/rosout</topic>
+            <topic>/parameter_events</topic>
+          </topics>
+          <topics subscribe="ALLOW">
+            <topic>/diagnostics</topic>
+            <topic>/clock</topic>
+          </topics>
+          <services reply="ALLOW">
+            <service>~/describe_parameters</service>
+            <service>~/get_parameter_types</service>
+            <service>~/get_parameters</service>
+            <service>~/list_parameters</service>
+            <service>~/set_parameters</service>
+            <service>~/set_parameters_atomically</service>
+            <service>~/get_type_description</service>
+          </services>
+        </profile>
+      </profiles>
+    </enclave>
   </enclaves>
 </policy>
