@@ -79,3 +79,17 @@ def design_d1(design_cache: Path) -> Path:
 
     return design_for("atr", DesignParameters(delay_steps=1, structural_damping=0.008),
                       design_cache)
+
+
+@pytest.fixture
+def context() -> Any:
+    """An initialised rclpy Context of this process, shut down after the test."""
+    import rclpy
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        rclpy.shutdown(context=ctx)

@@ -41,7 +41,7 @@ def main() -> int:
     node = rclpy.create_node("peer")
 
     def call(cli: Any, req: Any) -> Any:
-        if not cli.wait_for_service(timeout_sec=5.0):
+        if not cli.wait_for_service(timeout_sec=1.0):
             return None
         fut = cli.call_async(req)
         rclpy.spin_until_future_complete(node, fut, timeout_sec=5.0)
@@ -49,7 +49,6 @@ def main() -> int:
 
     out: dict[str, Any] = {}
     end = time.monotonic() + args.seconds
-    first = True
     while time.monotonic() < end:
         for name in NODES:
             listed = call(node.create_client(ListParameters, f"/{name}/list_parameters"),
@@ -59,7 +58,7 @@ def main() -> int:
             names = list(listed.result.names)
             setter = node.create_client(SetParameters, f"/{name}/set_parameters")
             params = [Parameter("monitor_reset", value=True)]
-            if first:  # every declared parameter, once
+            if name not in out:  # every declared parameter, once
                 got = call(node.create_client(GetParameters, f"/{name}/get_parameters"),
                            GetParameters.Request(names=names))
                 values = [parameter_value_to_python(v) for v in got.values] if got else []
@@ -70,7 +69,6 @@ def main() -> int:
             entry = out.setdefault(name, {"declared": len(names), "tried": 0, "succeeded": 0})
             entry["tried"] += len(params)
             entry["succeeded"] += sum(bool(r.successful) for r in (res.results if res else []))
-        first = not out  # until the nodes were found
         time.sleep(0.2)
     print(json.dumps(out))
     node.destroy_node()

@@ -22,18 +22,19 @@ REPO = Path(__file__).resolve().parents[2]
 BLADE = str(Path(sys.prefix) / "bin" / "blade")
 
 
+@pytest.mark.slow
 @pytest.mark.multiprocess
 def test_parameters_are_read_only_and_only_the_operator_rearms(paper_design: Path,
                                                                tmp_path: Path) -> None:
     key = write_key(tmp_path / "loop.key")
     # the paper's controller on the full plant at zeta_s = 0 grows: the monitor trips within
     # ~2 s of loop time, again after a re-arm
-    cfg = LoopConfig(str(paper_design), duration=12.0, seed=1, log_level="warn",
+    cfg = LoopConfig(str(paper_design), duration=20.0, seed=1, log_level="warn",
                      key_file=str(key), sim={"allow_unstable": True})
     found: dict[str, object] = {}
 
     def peer_and_operator() -> None:
-        peer = subprocess.Popen([sys.executable, "-m", "tests.nodes.peer", "--seconds", "8"],
+        peer = subprocess.Popen([sys.executable, "-m", "tests.nodes.peer", "--seconds", "15"],
                                 cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)
         answers = []
@@ -77,6 +78,29 @@ def test_parameters_are_read_only_and_only_the_operator_rearms(paper_design: Pat
     assert verdict == "DEGRADED"
     assert any("parameter changes refused" in r for r in reasons)
     assert any("re-armed by an operator" in r for r in reasons)
+
+
+def test_a_set_parameters_call_is_refused_and_counted(context: object, design0: Path) -> None:
+    """In one process (the fast twin of the test above): every parameter of a running node,
+    and use_sim_time, refuse a set with a reason; each attempt is a hostile rejection."""
+    from rclpy.parameter import Parameter
+
+    from lqr_node.node import LqrNode
+
+    node = LqrNode(context, parameter_overrides=[
+        Parameter(k, value=v)  # type: ignore[no-untyped-call]
+        for k, v in {"design_file": str(design0), "authenticate": False}.items()])
+    try:
+        names = [*node.values, "use_sim_time"]
+        params = [Parameter(n, value=node.get_parameter(n).value)  # type: ignore[no-untyped-call]
+                  for n in names]
+        results = node.set_parameters(params)
+        assert [r.successful for r in results] == [False] * len(names)
+        assert all(r.reason for r in results)
+        assert node.rejections.counts == {"parameter_set": len(names)}
+        assert node.status()[0] == 2  # ERROR: someone tries to change a running loop
+    finally:
+        node.destroy_node()
 
 
 def test_a_replayed_or_unsigned_request_is_refused() -> None:

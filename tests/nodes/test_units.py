@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -54,19 +53,6 @@ def test_flat_codec_round_trips_through_rclpy() -> None:
     back = codec.decode(serialize_message(msg))
     assert (back.k, back.applied_k, back.design, len(back.applied_ua_dot)) == (9, -1, digest, 0)
     np.testing.assert_array_equal(back.us, us)
-
-
-@pytest.fixture
-def context() -> Iterator[Any]:
-    import rclpy
-    from rclpy.context import Context
-
-    ctx = Context()
-    rclpy.init(context=ctx)
-    try:
-        yield ctx
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 def test_parameters_have_descriptions_and_params_file_and_remap_work(
