@@ -81,7 +81,8 @@ def lockstep(design: Path, steps: int, tmp: Path, reps: int) -> dict[str, float]
     for rep in range(reps):
         for name, extra in cases:
             for ex in EXECUTORS:
-                cfg = LoopConfig(str(design), duration=dur, executor=ex, **extra)
+                cfg = LoopConfig(str(design), duration=dur, executor=ex,
+                                 authenticate=ex != "rclpy", **extra)
                 load = _load()
                 s = run_in_process(cfg) if name == "in-process" else run_processes(cfg)
                 rate = float(s.sim["steps_per_s"])
@@ -148,6 +149,7 @@ def realtime(design: Path, seconds: float, tmp: Path, executors: list[str],
               f"{seconds:g} s at {df.params.rate_hz:g} Hz, delay-aware design d = {d}, zeta_s = "
               f"{df.params.structural_damping:g} ... ({_load()})", flush=True)
         cfg = LoopConfig(str(design), mode="realtime", duration=seconds, executor=ex,
+                         authenticate=ex != "rclpy",
                          record=str(tmp / "rt.mcap"), overwrite=True, rt_priority=prio,
                          sim={"plant": plant_kind})
         if inproc:

@@ -86,12 +86,22 @@ class LoopConfig:
     recorder_place: str = "plant"
     record_estimates: bool = False
     key_file: str | None = None
+    #: the run's identity in every tag (`blade_node_base.auth`; None: the runners draw a
+    #: fresh one for each run, as they make the key)
+    run_nonce: str | None = None
+    #: sign and check every loop message (false: anyone on the domain can feed the loop; what
+    #: rclpy's own executor needs, which gives no publisher GID for the tags to be bound to)
+    authenticate: bool = True
     launch_prefix: dict[str, list[str]] = dataclasses.field(default_factory=dict)
     node_env: dict[str, dict[str, str]] = dataclasses.field(default_factory=dict)
     progress: Callable[[int, int], None] | None = None
     dither: DitherSpec = dataclasses.field(default_factory=DitherSpec)
 
     def __post_init__(self) -> None:
+        if self.executor == "rclpy" and self.authenticate:
+            msg = ("executor 'rclpy' gives the nodes no publisher GID, which every message tag "
+                   "is bound to: run it with authenticate=False (or the loop executor)")
+            raise ValueError(msg)
         if self.topology not in TOPOLOGIES:
             msg = f"topology {self.topology!r}: expected one of {', '.join(TOPOLOGIES)}"
             raise ValueError(msg)
@@ -129,6 +139,8 @@ class LoopConfig:
         """ROS parameters of each node, by node name (``in_process``: every node in one
         process: `run_in_process` composes the recorder into the plant node itself)."""
         common = {"design_file": self.design_file, "mode": self.mode,
+                  **({"run_nonce": self.run_nonce} if self.run_nonce else {}),
+                  **({} if self.authenticate else {"authenticate": False}),
                   **({"auth_key_file": self.key_file} if self.key_file else {})}
         # One clock per run: in lockstep the estimator and the LQR follow the plant's /clock
         # (their diagnostics are stamped in sim time, the LQR's watchdog decides only steps

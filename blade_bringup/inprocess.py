@@ -7,6 +7,7 @@ The executor is `blade_ros.executor.LoopExecutor` unless ``LoopConfig.executor``
 from __future__ import annotations
 
 import dataclasses
+import secrets
 import tempfile
 import time
 from pathlib import Path
@@ -41,7 +42,7 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
         (`blade_bringup.processes.check_record_output`), a recording that fails (e.g. a full
         disk).
     """
-    from blade_node_base.auth import write_key
+    from blade_node_base.auth import RUN_BYTES, write_key
     from blade_ros.errors import RecorderError
     from blade_ros.rtsched import SchedulingError, realtime_priority
 
@@ -51,6 +52,8 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
                 realtime_priority(cfg.rt_priority):
             if cfg.key_file is None:  # the run's own key
                 cfg = dataclasses.replace(cfg, key_file=str(write_key(Path(tmp) / "loop.key")))
+            if cfg.run_nonce is None:  # and its own identity, whatever the key
+                cfg = dataclasses.replace(cfg, run_nonce=secrets.token_hex(RUN_BYTES))
             return _run_in_process(cfg, extra_nodes, context)
     except (SchedulingError, RecorderError) as exc:  # the recorder's name the file
         raise LoopError(str(exc)) from None

@@ -60,6 +60,10 @@ class Operator:
                                       topics.qos_profile(topics.DIAGNOSTICS.qos))
         self.pub = self.node.create_publisher(topics.message_class(spec.type_name), spec.name,
                                               topics.qos_profile(spec.qos), **pub_options())
+        #: the GID of its request publisher (the requests' tags carry it)
+        self.gid = next(bytes(e.endpoint_gid)
+                        for e in self.node.get_publishers_info_by_topic(self.pub.topic_name)
+                        if e.node_name == OPERATOR_NODE)
 
     def _on_diagnostics(self, msg: Any) -> None:
         for st in msg.status:
@@ -73,7 +77,7 @@ def send_request(key: bytes, request: str, node: str = "lqr", timeout: float = 1
     ROS domain, authenticated with the run's ``key``, and wait up to ``timeout`` s for its
     diagnostics to say what it did."""
     from blade_node_base.auth import Authenticator
-    from blade_node_base.wire import FlatCodec, header_at
+    from blade_node_base.wire import FlatCodec, RunIdentity, header_at
     from blade_ros import topics
     from blade_ros.session import ros_session
 
@@ -86,7 +90,6 @@ def send_request(key: bytes, request: str, node: str = "lqr", timeout: float = 1
         executor.add_node(op.node)
         pub = op.pub
         try:
-            codec = FlatCodec(spec.type_name, Authenticator(key, spec.name))
             end = time.monotonic() + timeout
             while not stop["signal"] and time.monotonic() < end and not (
                     node in op.seen and pub.get_subscription_count()):
@@ -96,6 +99,9 @@ def send_request(key: bytes, request: str, node: str = "lqr", timeout: float = 1
                                       f"{timeout:g} s (ROS_DOMAIN_ID="
                                       f"{os.environ.get('ROS_DOMAIN_ID', '0')})")
             before = op.seen[node]
+            codec = FlatCodec(spec.type_name, Authenticator(key, spec.name),
+                              RunIdentity(bytes.fromhex(str(before.get("run") or ""))))
+            codec.writer = op.gid
             acted = dict(before.get("operator_requests") or {})
             declined = dict(before.get("operator_requests_declined") or {})
             now = time.time_ns()

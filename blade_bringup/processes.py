@@ -21,6 +21,7 @@ import contextlib
 import dataclasses
 import json
 import os
+import secrets
 import shutil
 import signal
 import subprocess
@@ -33,7 +34,7 @@ from typing import Any
 
 import yaml
 
-from blade_node_base.auth import write_key
+from blade_node_base.auth import RUN_BYTES, write_key
 from blade_ros.session import stop_on_signals
 
 from .config import LoopConfig
@@ -222,6 +223,8 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     wd = Path(workdir)
     if cfg.key_file is None:  # the run's own key, in the run's private directory
         cfg = dataclasses.replace(cfg, key_file=str(write_key(wd / "loop.key")))
+    if cfg.run_nonce is None:  # and its own identity, whatever the key
+        cfg = dataclasses.replace(cfg, run_nonce=secrets.token_hex(RUN_BYTES))
     params = cfg.node_parameters()
     for name, values in params.items():
         values["summary_file"] = str(wd / f"{name}.json")

@@ -7,14 +7,20 @@ readable by every participant of the domain, digest included. So the loop protec
   readable by its owner only — `write_key`; ``blade loop`` creates one per run, ``ros2 run``
   nodes get its path as the parameter ``auth_key_file`` or the environment variable
   `KEY_ENV`). Every loop message (``sensor_voltages``, ``modal_estimate``,
-  ``actuator_command``) ends with the field ``auth``: HMAC-SHA256 (hex) of the topic name
-  and the message's serialized bytes before that field — header stamp, step k, every value
-  and the design digest. A message without a valid tag is rejected (``unauthenticated``);
-  altering any byte invalidates it; an old message replayed is rejected by the step checks
-  (stale, or a step already applied), and a recording replayed into a later run by the key.
+  ``actuator_command``, ...) ends with the field ``auth``: ``RUN.TAG``, the run's identity
+  (`RUN_BYTES` random bytes in hex, the ``run_nonce`` parameter; ``blade loop`` draws one per
+  run, else the plant draws it and the other nodes take the plant's) and the HMAC-SHA256
+  (hex) of the topic name, the run, **the GID of the writer that publishes it** and the
+  message's serialized bytes before that field — header stamp, step k, every value and the
+  design digest. A message without a valid tag is rejected (``unauthenticated``): altering
+  any byte invalidates it, and so does relaying authentic bytes from another writer (the
+  receiver checks the tag against the GID of the writer it got it from) — a replay of a
+  recording, whatever the key, comes from another writer. A tag of another run is rejected
+  (``foreign_run``): a key used for several runs does not let one run's messages into
+  another. An old message of this run replayed is rejected by the step checks.
 - **Writer pinning** (`WriterPin`): each loop subscriber pins the publisher GID of the first
-  authenticated message on its topic and rejects every other writer (``foreign_writer``) —
-  a replay of captured messages from another participant, or a second node with the key.
+  message on its topic that passes every check (tag, run, design, step) and rejects every
+  other writer (``foreign_writer``) — a second node with the key.
   The pin moves only when the pinned writer has left the graph (a restarted node), and says
   so. A writer whose messages fail authentication is banned for the run: its later messages
   are dropped by a set lookup before they are decoded (``banned_writer``), so a flood costs
@@ -37,8 +43,8 @@ from pathlib import Path
 
 from .errors import NodeConfigError
 
-__all__ = ["HOSTILE_REASONS", "KEY_BYTES", "KEY_ENV", "REQUEST_WINDOW_S", "Authenticator",
-           "RequestGuard", "WriterPin", "read_key", "write_key"]
+__all__ = ["HOSTILE_REASONS", "KEY_BYTES", "KEY_ENV", "REQUEST_WINDOW_S", "RUN_BYTES",
+           "Authenticator", "RequestGuard", "WriterPin", "parse_run", "read_key", "write_key"]
 
 #: Environment variable naming the key file (when the parameter ``auth_key_file`` is empty).
 KEY_ENV = "BLADE_LOOP_KEY_FILE"
@@ -46,8 +52,10 @@ KEY_ENV = "BLADE_LOOP_KEY_FILE"
 KEY_BYTES = 32
 #: Rejection reasons that mean another participant feeds the loop (or a node runs another
 #: design): ERROR on the node's ``diagnostics``, and a DEGRADED run.
-HOSTILE_REASONS = ("unauthenticated", "banned_writer", "foreign_writer", "foreign_design",
-                   "parameter_set", "stale_request")
+HOSTILE_REASONS = ("unauthenticated", "banned_writer", "foreign_writer", "foreign_run",
+                   "foreign_design", "parameter_set", "stale_request")
+#: Bytes of a run's identity (the ``run_nonce``).
+RUN_BYTES = 16
 #: An operator request is acted on only within this many seconds of its stamp (either way).
 REQUEST_WINDOW_S = 30.0
 _TAG_HEX = 2 * hashlib.sha256().digest_size
@@ -95,8 +103,24 @@ def read_key(path: str | os.PathLike[str]) -> bytes:
     return key
 
 
+def parse_run(text: str) -> bytes:
+    """The run identity of ``text`` (`RUN_BYTES` bytes in hex).
+
+    Raises:
+        NodeConfigError: not that many hex digits.
+    """
+    try:
+        run = bytes.fromhex(text)
+    except ValueError:
+        run = b""
+    if len(run) != RUN_BYTES:
+        msg = f"parameter run_nonce={text!r}: expected {2 * RUN_BYTES} hex digits"
+        raise NodeConfigError(msg)
+    return run
+
+
 class Authenticator:
-    """HMAC-SHA256 tags of one topic's messages under one run key."""
+    """HMAC-SHA256 tags of one topic's messages under one key, bound to a run and a writer."""
 
     def __init__(self, key: bytes, topic: str) -> None:
         if len(key) != KEY_BYTES:
@@ -105,13 +129,15 @@ class Authenticator:
         self._key = key
         self._topic = topic.encode() + b"\0"
 
-    def tag(self, signed: bytes) -> str:
-        """The tag (hex) of a message whose bytes before its ``auth`` field are ``signed``."""
-        return hmac.digest(self._key, self._topic + signed, "sha256").hex()
+    def tag(self, signed: bytes, run: bytes, writer: bytes) -> str:
+        """The tag (hex) of a message of ``run`` from ``writer`` (its GID) whose bytes before
+        its ``auth`` field are ``signed``."""
+        return hmac.digest(self._key, self._topic + run + writer + signed, "sha256").hex()
 
-    def valid(self, signed: bytes, tag: str) -> bool:
-        """Whether ``tag`` is the tag of ``signed`` (constant-time comparison)."""
-        return len(tag) == _TAG_HEX and hmac.compare_digest(self.tag(signed), tag)
+    def valid(self, signed: bytes, tag: str, run: bytes, writer: bytes) -> bool:
+        """Whether ``tag`` is the tag of ``signed`` of ``run`` from ``writer`` (constant-time
+        comparison)."""
+        return len(tag) == _TAG_HEX and hmac.compare_digest(self.tag(signed, run, writer), tag)
 
 
 class WriterPin:
@@ -136,24 +162,28 @@ class WriterPin:
         if gid is not None and gid != self.pinned:
             self.banned.add(gid)
 
-    def admit(self, gid: bytes) -> str:
-        """"" when an authenticated message of ``gid`` may pass (pinning the first writer,
-        or moving the pin when the pinned writer has left the graph: ``"repinned"``);
-        ``"foreign_writer"`` when another writer is pinned and still present."""
-        if gid == self.pinned:
-            return ""
-        if self.pinned is None:
-            self.pinned = gid
+    def check(self, gid: bytes) -> str:
+        """"" when an authenticated message of ``gid`` may pass — the pinned writer's, or any
+        while none is pinned or the pinned writer has left the graph (``"repin"``: a restarted
+        node) — else ``"foreign_writer"`` (another writer is pinned and present). Nothing is
+        pinned here: `confirm` pins once the message passed every check."""
+        if gid == self.pinned or self.pinned is None:
             return ""
         now = time.monotonic()
         if now - self._seen_at > self._refresh or self.pinned not in self._seen:
             self._seen, self._seen_at = self._writers(), now
-        if self.pinned in self._seen:
-            return "foreign_writer"
+        return "foreign_writer" if self.pinned in self._seen else "repin"
+
+    def confirm(self, gid: bytes) -> bool:
+        """Pin ``gid`` (its message passed every check: tag, run, design, step) if no writer
+        is pinned, or move the pin to it (counted); whether the pin moved."""
+        if gid == self.pinned:
+            return False
+        moved = self.pinned is not None
         self.pinned = gid
-        self.repins += 1
+        self.repins += moved
         self.banned.discard(gid)
-        return "repinned"
+        return moved
 
 
 class RequestGuard:

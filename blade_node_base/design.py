@@ -65,6 +65,9 @@ DESIGN_PARAMETERS: dict[str, ParamSpec] = {
                                "$BLADE_LOOP_KEY_FILE"),
     "authenticate": ParamSpec(True, "sign the loop messages and accept only authenticated "
                               "ones (false: anyone on the domain can feed the loop)"),
+    "run_nonce": ParamSpec("", "the run's identity, 32 hex digits, in every tag (blade loop "
+                           "draws one per run); empty: the plant draws one and the other "
+                           "nodes take it from its first authentic message"),
 }
 
 

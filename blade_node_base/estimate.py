@@ -39,7 +39,7 @@ class EstimatePublisher:
         cls = topics.message_class(spec.type_name)
         self.pub = node.create_publisher(cls, spec.name, topics.loop_qos(spec, node.mode),
                                          **pub_options())
-        self.codec = node.make_codec(spec)
+        self.codec = node.make_codec(spec, self.pub)
         self.digest = node.design.digest
 
     def publish(self, k: int, stamp: Any, stream: EstimatorStream) -> None:

@@ -68,7 +68,7 @@ def run_main(name: str, factory: Callable[[Context], Any],
 
 
 def _run_node(name: str, factory: Callable[[Context], Any], args: list[str]) -> int:
-    from blade_ros.executor import make_executor, profiled
+    from blade_ros.executor import EXECUTOR_ENV, make_executor, profiled
     from blade_ros.session import ros_session
 
     code = 0
@@ -78,6 +78,11 @@ def _run_node(name: str, factory: Callable[[Context], Any], args: list[str]) -> 
             node = factory(context)
         except NodeConfigError as exc:
             print(f"{name}: {exc}", file=sys.stderr, flush=True)
+            return EXIT_CONFIG
+        if node.key is not None and os.environ.get(EXECUTOR_ENV) == "rclpy":
+            print(f"{name}: ${EXECUTOR_ENV}=rclpy gives no publisher GID, which every message "
+                  "tag is bound to: use the loop executor, or -p authenticate:=false",
+                  file=sys.stderr, flush=True)
             return EXIT_CONFIG
         executor = make_executor(context)
         executor.add_node(node)

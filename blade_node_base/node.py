@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import secrets
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -25,10 +26,18 @@ from blade_model.jsonsafe import strict
 from blade_ros.errors import ParameterError
 from blade_ros.params import ParamSpec, declare
 
-from .auth import HOSTILE_REASONS, KEY_ENV, Authenticator, WriterPin, read_key
+from .auth import (
+    HOSTILE_REASONS,
+    KEY_ENV,
+    RUN_BYTES,
+    Authenticator,
+    WriterPin,
+    parse_run,
+    read_key,
+)
 from .design import DESIGN_PARAMETERS, MODES, NodeDesign, load_node_design
 from .errors import NodeConfigError
-from .wire import FlatCodec, pub_options
+from .wire import FlatCodec, RunIdentity, pub_options
 
 __all__ = ["LoopNode", "write_atomic"]
 
@@ -65,6 +74,8 @@ class LoopNode(Node):
     fatal: BaseException | None = None
     #: the time (ns) of the loop's clock when this node is its source (the plant in lockstep)
     clock_ns: int | None = None
+    #: this node draws the run's identity when no ``run_nonce`` is given (the plant)
+    RUN_SOURCE = False
 
     def __init__(self, name: str, parameters: Mapping[str, ParamSpec], *,
                  context: Any = None, **kwargs: Any) -> None:
@@ -84,6 +95,13 @@ class LoopNode(Node):
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
         self.rejections = Rejections(self.log.warning, float(self.values["burst_quiet"]))
         self.key = self._load_key()
+        nonce = str(self.values["run_nonce"])
+        run = None
+        if nonce:
+            run = parse_run(nonce)
+        elif self.RUN_SOURCE:
+            run = secrets.token_bytes(RUN_BYTES)
+        self.run = RunIdentity(run)
         self.pins: dict[str, WriterPin] = {}
         self.sequences: list[StepSequence] = []
         self.unpinned = 0  # inputs without a publisher GID (rclpy's executors)
@@ -135,15 +153,30 @@ class LoopNode(Node):
             raise NodeConfigError(msg)
         return read_key(path)
 
-    def make_codec(self, spec: Any) -> FlatCodec:
+    def make_codec(self, spec: Any, publisher: Any = None) -> FlatCodec:
         """The flat codec of loop topic ``spec`` (a `blade_ros.topics.TopicSpec`), signing and
-        checking with the run key."""
+        checking with the run key for this node's run; ``publisher``: this node's publisher of
+        the topic, whose GID its tags carry (see `blade_node_base.auth`)."""
         auth = None if self.key is None else Authenticator(self.key, spec.name)
-        return FlatCodec(spec.type_name, auth)
+        codec = FlatCodec(spec.type_name, auth, self.run)
+        if publisher is not None:
+            codec.writer = self.own_gid(publisher.topic_name)
+        return codec
 
-    def subscribe_pinned(self, spec: Any, callback: Any, *, poll_only: bool = False) -> Any:
+    def own_gid(self, topic: str) -> bytes:
+        """The GID of this node's publisher of ``topic`` (resolved name), from the graph (local
+        endpoints are in it from their creation)."""
+        for e in self.get_publishers_info_by_topic(topic):
+            if e.node_name == self.get_name() and e.node_namespace == self.get_namespace():
+                return bytes(e.endpoint_gid)
+        msg = f"no publisher of {topic} of node {self.get_fully_qualified_name()} in the graph"
+        raise NodeConfigError(msg)
+
+    def subscribe_pinned(self, spec: Any, callback: Any, *, poll_only: bool = False,
+                         pinned: bool = True) -> Any:
         """A raw subscription of loop topic ``spec`` whose ``callback(data, info)`` gets the
-        publisher's GID (`blade_ros.sourcetake`); its writer is pinned by `admit`.
+        publisher's GID (`blade_ros.sourcetake`); its writer is pinned by `admit` and
+        `accepted` (``pinned`` false: any authentic writer, e.g. an operator's requests).
         ``poll_only``: not waited on by the executor (the node takes its messages itself)."""
         from blade_ros import topics
         from blade_ros.executor import POLL_ONLY
@@ -162,7 +195,8 @@ class LoopNode(Node):
         setattr(sub, WITH_SOURCE, True)
         if poll_only:
             setattr(sub, POLL_ONLY, True)
-        self.pins[spec.name] = WriterPin(lambda: self._writers(spec.name))
+        if pinned:
+            self.pins[spec.name] = WriterPin(lambda: self._writers(spec.name))
         return sub
 
     def sequence(self, topic: str) -> StepSequence:
@@ -190,38 +224,28 @@ class LoopNode(Node):
               ) -> Any:
         """The message in ``data`` if it may enter the loop, else None (rejected, counted per
         reason, logged once per burst): in this order — a banned writer (dropped before
-        decoding), undecodable bytes or a missing or wrong authentication tag (the writer is
-        banned, unless it is the pinned one), another writer than the pinned one, another
-        design."""
+        decoding), undecodable bytes or a missing or wrong authentication tag for the writer
+        it came from (the writer is banned, unless it is the pinned one), another run's
+        message (banned too), another writer than the pinned one, another design. The writer
+        is pinned only once the loop layer accepted its message too (`accepted`)."""
         gid = info.get("publisher_gid")
         pin = self.pins[topic]
         if gid is not None and gid in pin.banned:
             self.rejections.reject("banned_writer", f"{topic}: writer {gid.hex()} is banned (it "
-                              "sent unauthenticated messages)")
+                                   "sent unauthenticated messages)")
             return None
-        msg = self.decode(codec, topic, data)
+        msg = self._authentic(codec, topic, data, gid)
         if msg is None:
-            pin.ban(gid)
-            return None
-        if not codec.authentic(data, msg):
-            self.rejections.reject("unauthenticated", f"{topic} k={msg.k}: no valid "
-                              "authentication tag (another participant publishes on the loop "
-                              "topics, or a node has another run key); its writer is banned")
             pin.ban(gid)
             return None
         if gid is None:
             self.unpinned += 1
-        else:
-            verdict = pin.admit(gid)
-            if verdict == "foreign_writer":
-                self.rejections.reject("foreign_writer", f"{topic} k={msg.k}: authenticated but "
-                                  f"from writer {gid.hex()}, not the pinned "
-                                  f"{(pin.pinned or b'').hex()} (a replay, or a second node "
-                                  "with the run key)")
-                return None
-            if verdict == "repinned":
-                self.log.warning(f"{topic}: the pinned writer left the graph; pinned the new "
-                                 f"writer {gid.hex()} (a restarted node)")
+        elif pin.check(gid) == "foreign_writer":
+            self.rejections.reject("foreign_writer", f"{topic} k={msg.k}: authenticated but "
+                                   f"from writer {gid.hex()}, not the pinned "
+                                   f"{(pin.pinned or b'').hex()} (a second node with the run "
+                                   "key)")
+            return None
         if msg.design != self.design.digest:
             self.rejections.reject("foreign_design", (
                 f"{topic} k={msg.k}: a message of design {msg.design[:12] or '(none)'}: this "
@@ -229,6 +253,41 @@ class LoopNode(Node):
                 "(same blade, rate, structural damping, delay, modes and weights)"))
             return None
         return msg
+
+    def _authentic(self, codec: FlatCodec, topic: str, data: bytes, gid: bytes | None) -> Any:
+        """The decoded message if its tag is valid for writer ``gid`` and of this run (the
+        first one gives a node without a run its run), else None (rejected, counted)."""
+        msg = self.decode(codec, topic, data)
+        if msg is None:
+            return None
+        run = codec.verify(data, msg, gid)
+        writer = (gid or b"").hex() or "(unknown)"
+        if run is None:
+            self.rejections.reject("unauthenticated", (
+                f"{topic} k={msg.k}: no valid authentication tag for writer {writer} (another "
+                "participant publishes or relays on the loop topics, or a node has another run "
+                "key); its writer is banned"
+                + ("" if gid is not None else
+                   " — this executor gives no publisher GID, which the tags need")))
+            return None
+        if self.key is not None and self.run.value is None:
+            self.run.value = run  # the plant's run, from its first authentic message
+            self.log.info(f"{topic}: joined run {run.hex()} (writer {writer})")
+        elif self.key is not None and run != self.run.value:
+            self.rejections.reject("foreign_run", f"{topic} k={msg.k}: authentic, but of run "
+                                   f"{run.hex()}, not this run {(self.run.value or b'').hex()} "
+                                   f"(a replay of another run, from writer {writer}); its "
+                                   "writer is banned")
+            return None
+        return msg
+
+    def accepted(self, topic: str, info: Mapping[str, Any]) -> None:
+        """The loop layer accepted the message admitted from ``info``'s writer: pin it (or move
+        the pin to it when the pinned writer has left the graph, said and counted)."""
+        gid = info.get("publisher_gid")
+        if gid is not None and self.pins[topic].confirm(gid):
+            self.log.warning(f"{topic}: the pinned writer left the graph; pinned the new "
+                             f"writer {gid.hex()} (a restarted node)")
 
     # to implement
     def counters(self) -> dict[str, Any]:
@@ -259,9 +318,11 @@ class LoopNode(Node):
 
     def security_counters(self) -> dict[str, Any]:
         """Pinned writers, re-pins, banned writers, resynchronisations, unpinned inputs."""
-        return {"pinned_writers": {t: (p.pinned or b"").hex() for t, p in self.pins.items()},
+        return {"run": (self.run.value or b"").hex(),
+                "pinned_writers": {t: (p.pinned or b"").hex() for t, p in self.pins.items()},
                 "repins": sum(p.repins for p in self.pins.values()),
-                "banned_writers": sum(len(p.banned) for p in self.pins.values()),
+                "banned_writers": sorted(g.hex() for p in self.pins.values()
+                                         for g in p.banned)[:20],
                 "resyncs": sum(s.resyncs for s in self.sequences), "unpinned": self.unpinned,
                 "authenticated": self.key is not None}
 

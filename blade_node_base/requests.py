@@ -39,17 +39,18 @@ class OperatorRequests:
         self.acted: dict[str, int] = {}
         self.declined: dict[str, int] = {}
         self.last = ""  # what became of the newest request acted on or declined
-        node.create_subscription(topics.message_class(spec.type_name), spec.name, self._on_request,
-                                 topics.qos_profile(spec.qos), raw=True)
+        node.subscribe_pinned(spec, self._on_request, pinned=False)
 
-    def _on_request(self, data: bytes) -> None:
+    def _on_request(self, data: bytes, info: dict[str, Any]) -> None:
         node, name = self.node, topics.OPERATOR_REQUEST.name
         msg = node.decode(self.codec, name, data)
         if msg is None:
             return
         reject = node.rejections.reject
-        if self.codec.auth is None or not self.codec.authentic(data, msg):
-            reject("unauthenticated", f"{name} {msg.request!r}: no valid authentication tag "
+        run = self.codec.verify(data, msg, info.get("publisher_gid"))
+        if self.codec.auth is None or run != node.run.value:
+            reject("unauthenticated" if run is None else "foreign_run",
+                   f"{name} {msg.request!r}: no valid authentication tag of this run "
                    "(requests need the run's key)")
             return
         if msg.node != node.get_name():

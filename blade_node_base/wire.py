@@ -18,11 +18,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .auth import RUN_BYTES
+
 if TYPE_CHECKING:
     from .auth import Authenticator
 
 __all__ = [
     "FlatCodec",
+    "RunIdentity",
     "f64",
     "header_at",
     "header_with",
@@ -51,7 +54,8 @@ class FlatCodec:
     recording.
     """
 
-    def __init__(self, type_name: str, auth: Authenticator | None = None) -> None:
+    def __init__(self, type_name: str, auth: Authenticator | None = None,
+                 run: RunIdentity | None = None) -> None:
         from blade_ros.cdr import flat_decoder, flat_encoder, flat_fields
         from blade_ros.msgdefs import full_definition
 
@@ -67,25 +71,49 @@ class FlatCodec:
         self._encode = enc
         self.type_name = type_name
         self.auth = auth if self.signed else None
+        self.run = RunIdentity() if run is None else run
+        #: the GID of the writer that publishes this codec's messages (`bind_writer`)
+        self.writer = b""
 
     def encode(self, fields: dict[str, Any]) -> bytes:
-        """The bytes of the message ``fields`` (every field but ``auth``, which is the tag
-        of the run key, `blade_node_base.auth`, or empty when authentication is off)."""
+        """The bytes of the message ``fields`` (every field but ``auth``, which is the run and
+        the tag under the run key, `blade_node_base.auth`, or empty when authentication is
+        off)."""
         if not self.signed:
             return self._encode(fields)
         data = self._encode({**fields, "auth": ""})
         if self.auth is None:
             return data
+        run = self.run.value
+        if run is None or not self.writer:
+            msg = f"{self.type_name}: no run identity or writer GID to sign with yet"
+            raise RuntimeError(msg)
         signed = data[:-5]  # the empty auth string: uint32 length 1 + its NUL
-        tag = self.auth.tag(signed).encode() + b"\0"
-        return signed + struct.pack("<I", len(tag)) + tag
+        auth = f"{run.hex()}.{self.auth.tag(signed, run, self.writer)}".encode() + b"\0"
+        return signed + struct.pack("<I", len(auth)) + auth
 
-    def authentic(self, data: bytes, msg: Any) -> bool:
-        """Whether decoded ``msg`` (of bytes ``data``) carries a valid tag (always true when
-        this codec has no key: authentication off)."""
+    def verify(self, data: bytes, msg: Any, writer: bytes | None) -> bytes | None:
+        """The run of decoded ``msg`` (of bytes ``data``) when its tag is valid for the
+        ``writer`` it came from, else None; ``b""`` when this codec has no key
+        (authentication off)."""
         if self.auth is None:
-            return True
-        return self.auth.valid(data[:msg._tail], msg.auth)
+            return b""
+        run_hex, _, tag = str(msg.auth).partition(".")
+        try:
+            run = bytes.fromhex(run_hex)
+        except ValueError:
+            return None
+        if writer is None or len(run) != RUN_BYTES:
+            return None
+        return run if self.auth.valid(data[:msg._tail], tag, run, writer) else None
+
+
+class RunIdentity:
+    """The run a node's messages belong to (shared by its codecs): ``value``, the run's
+    identity (`blade_node_base.auth.RUN_BYTES` bytes), None until it is known."""
+
+    def __init__(self, value: bytes | None = None) -> None:
+        self.value = value
 
 
 def stamp_fields(t_ns: int) -> dict[str, int]:

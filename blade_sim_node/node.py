@@ -22,7 +22,8 @@ from blade_loop.plant_step import Admission, PlantStep
 from blade_loop.prediction import RmsByLoop
 from blade_loop.sequence import step_time_ns
 from blade_node_base.gate import StartGate
-from blade_node_base.node import LoopNode, write_atomic
+from blade_node_base.launcher import ProgressFile
+from blade_node_base.node import LoopNode
 from blade_node_base.taps import Taps, create_local_recorder
 from blade_node_base.wire import pub_options, stamp_fields, stamp_ns
 from blade_ros import topics
@@ -40,10 +41,11 @@ LOCAL_TOPICS = (topics.SENSOR_VOLTAGES.name, topics.DISTURBANCE.name, topics.PLA
 class BladeSimNode(LoopNode):
     """The plant node (see the module docstring)."""
 
+    RUN_SOURCE = True  # the plant draws the run's identity when none is given
+
     def __init__(self, context: Any = None, name: str = "blade_sim", **kwargs: Any) -> None:
         super().__init__(name, SIM_PARAMETERS, context=context, **kwargs)
         v, des = self.values, self.design
-        self.dt = des.dt
         self.open_loop, self.linger = bool(v["open_loop"]), bool(v["linger"])
         self.setup = s = plant_from_parameters(v, des)
         for warning in s.warnings:
@@ -61,9 +63,9 @@ class BladeSimNode(LoopNode):
         self.expected = (0 if self.open_loop else 1) if expected < 0 else expected
         self.expected_recorders = int(v["expected_recorders"])
         self.start_gate = StartGate(self, self._ready, float(v["start_delay"]), self._start)
-        self.progress_file = str(v["progress_file"])
-        if self.progress_file:
-            self.create_timer(0.5, self._write_progress, clock=self.steady)
+        if v["progress_file"]:
+            ProgressFile(self, str(v["progress_file"]),
+                         lambda: (self.loop.k, self.loop.n_steps or 0))
         self._pump: Any = self.create_guard_condition(self._pump_step)
         self._retry_timer: Any = None
 
@@ -73,14 +75,14 @@ class BladeSimNode(LoopNode):
             return self.create_publisher(cls, spec.name, topics.loop_qos(spec, self.mode),
                                          **pub_options())
 
-        self.codec = {spec.name: self.make_codec(spec) for spec in (
-            topics.SENSOR_VOLTAGES, topics.DISTURBANCE, topics.PLANT_STATE,
-            topics.ACTUATOR_COMMAND)}
         self.clock_cls = topics.message_class(topics.CLOCK.type_name)
         self.sensor_pub = pub(topics.SENSOR_VOLTAGES)
         self.dist_pub = pub(topics.DISTURBANCE)
         self.state_pub = pub(topics.PLANT_STATE) if self.setup.state_nodes else None
         self.clock_pub = pub(topics.CLOCK)
+        self.codec = {spec.name: self.make_codec(spec, publisher) for spec, publisher in (
+            (topics.SENSOR_VOLTAGES, self.sensor_pub), (topics.DISTURBANCE, self.dist_pub),
+            (topics.PLANT_STATE, self.state_pub), (topics.ACTUATOR_COMMAND, None))}
         # realtime: commands are taken at each tick (see _tick)
         self.cmd_sub = self.subscribe_pinned(topics.ACTUATOR_COMMAND, self._on_command,
                                              poll_only=self.mode == "realtime")
@@ -97,17 +99,6 @@ class BladeSimNode(LoopNode):
         self.taps.attach(rec, LOCAL_TOPICS)
         self.companions.append(rec)
         self.log.info(f"recording to {rec.writer.path} (recorder in this process)")
-
-    def _write_progress(self) -> None:
-        """``progress_file``: the step reached and the steps requested (0: unlimited)."""
-        if not self.progress_file:
-            return
-        try:
-            write_atomic(Path(self.progress_file), f"{self.loop.k} {self.loop.n_steps or 0}\n")
-        except OSError as exc:
-            self.log.warning(f"progress_file {self.progress_file}: {exc.strerror or exc}; no "
-                             "more progress")
-            self.progress_file = ""
 
     # -- start -----------------------------------------------------------------------------
     def _ready(self) -> bool:
@@ -128,7 +119,8 @@ class BladeSimNode(LoopNode):
         self.log.info(f"starting: {'open' if self.open_loop else 'closed'} loop, "
                       f"{n if n is not None else 'unlimited'} steps, seed {self.values['seed']}")
         if self.mode == "realtime":
-            self._tick_timer: Any = self.create_timer(self.dt, self._tick, clock=self.steady)
+            self._tick_timer: Any = self.create_timer(self.loop.dt, self._tick,
+                                                      clock=self.steady)
         else:
             self.create_timer(0.05, self._watch_lockstep, clock=self.steady)
             self._pump.trigger()
@@ -140,7 +132,7 @@ class BladeSimNode(LoopNode):
         composed recorder takes them."""
         m = self.loop.measure()
         k, digest = m.k, self.design.digest
-        t_ns = step_time_ns(k, self.dt) if self.mode == "lockstep" else time.time_ns()
+        t_ns = step_time_ns(k, self.loop.dt) if self.mode == "lockstep" else time.time_ns()
         if self.clock_ns is not None:
             self.clock_ns = t_ns
         stamp = stamp_fields(t_ns)
@@ -243,6 +235,7 @@ class BladeSimNode(LoopNode):
         k, t = int(msg.k), int(info.get("received_timestamp") or time.time_ns())
         if self.loop.offer(k, msg.ua_dot, t) is not Admission.ACCEPTED:
             return
+        self.accepted(name, info)
         self.taps.write(name, data, stamp_ns(msg.header.stamp), k)
         if self.mode == "lockstep":
             self._advance(*self.loop.lockstep_command())

@@ -46,9 +46,10 @@ class EstimatorNode(LoopNode):
     def _on_sensor(self, data: bytes, info: dict[str, Any]) -> None:
         msg = self.admit(self.in_codec, topics.SENSOR_VOLTAGES.name, data, info)
         if msg is not None:
-            self.gate.submit(msg)
+            self.gate.submit((msg, info))
 
-    def _estimate(self, msg: Any) -> None:
+    def _estimate(self, item: tuple[Any, dict[str, Any]]) -> None:
+        msg, info = item
         k = int(msg.k)
         if self.stream.repeats(k):  # the plant asks again: the estimate may have been lost
             self.resent += 1
@@ -56,6 +57,7 @@ class EstimatorNode(LoopNode):
             return
         if self.stream.accept(k, stamp_ns(msg.header.stamp), msg.us, int(msg.applied_k),
                               msg.applied_ua_dot) is not None:
+            self.accepted(topics.SENSOR_VOLTAGES.name, info)
             self.out.publish(k, msg.header.stamp, self.stream)
 
     # -- reporting -------------------------------------------------------------------------

@@ -89,14 +89,14 @@ class LqrNode(LoopNode):
         self.pub = self.create_publisher(cls, topics.ACTUATOR_COMMAND.name,
                                          topics.loop_qos(topics.ACTUATOR_COMMAND, self.mode),
                                          **pub_options())
-        self.codec = self.make_codec(topics.ACTUATOR_COMMAND)
+        self.codec = self.make_codec(topics.ACTUATOR_COMMAND, self.pub)
         # The dither's own topic, only when it is on (off: no endpoint at all).
         self.dither_pub: Any = None
         if self.step.ctl.dither is not None:
             self.dither_pub = self.create_publisher(
                 cls, topics.DITHER.name, topics.loop_qos(topics.DITHER, self.mode),
                 **pub_options())
-            self.dither_codec = self.make_codec(topics.DITHER)
+            self.dither_codec = self.make_codec(topics.DITHER, self.dither_pub)
         self.dither_messages = 0
         self.fused: FusedController | None = None
         self.est_out: EstimatePublisher | None = None
@@ -166,7 +166,7 @@ class LqrNode(LoopNode):
         k, stamp = int(msg.k), msg.header.stamp
         out = self.fused.on_sensor(k, stamp_ns(stamp), msg.us, int(msg.applied_k),
                                    msg.applied_ua_dot, time.monotonic())
-        self._outcome(k, stamp, out)
+        self._outcome(k, stamp, out, info)
         if out is not None and out is not Reply.REPEAT and self.est_out is not None \
                 and self.est_out.pub.get_subscription_count():  # after the command
             self.est_out.publish(k, stamp, self.fused.stream)
@@ -178,11 +178,12 @@ class LqrNode(LoopNode):
         k, stamp = int(msg.k), msg.header.stamp
         self._outcome(k, stamp, self.step.on_estimate(k, stamp_ns(stamp), msg.x_hat,
                                                       float(msg.innovation_norm),
-                                                      time.monotonic()))
+                                                      time.monotonic()), info)
 
-    def _outcome(self, k: int, stamp: Any, out: Outcome) -> None:
+    def _outcome(self, k: int, stamp: Any, out: Outcome, info: dict[str, Any]) -> None:
         if out is None:
             return
+        self.accepted(self.in_topic, info)
         if out is Reply.REPEAT:  # the plant asked again: the command may have been lost
             if self.gate.open:
                 self.pub.publish(self.last_command)

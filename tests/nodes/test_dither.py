@@ -293,7 +293,7 @@ def test_lqr_node_publishes_each_commands_dither_and_zeros_in_the_safe_state(
         node.dither_pub.publish = sent["dither"].append
         for k in range(3):
             node._outcome(k, SimpleNamespace(sec=7, nanosec=k * 1_000_000),
-                          node.step.estimated(k, np.zeros(node.step.n_x), 0.0, 0.0))
+                          node.step.estimated(k, np.zeros(node.step.n_x), 0.0, 0.0), {})
         node._without_estimate(3)  # stale: the last estimate, step 3's dither
         node.step.monitor.tripped = True
         node._without_estimate(4)  # the safe state: no dither

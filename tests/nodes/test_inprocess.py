@@ -41,11 +41,11 @@ def _run_probed(cfg: LoopConfig) -> tuple[LoopSummary, Probe]:
 def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_loaded: Any,
                                            executor: str) -> None:
     """Both executors (the lean LoopExecutor, rclpy's SingleThreadedExecutor) give run_direct's
-    numbers bit for bit."""
+    numbers bit for bit (rclpy's without authentication: it gives no publisher GID)."""
     steps = 300
     cfg = LoopConfig(str(design0), duration=steps / 1000, seed=11,
                      sim={"expected_subscribers": 2}, parameter_services=False,
-                     executor=executor)
+                     executor=executor, authenticate=executor != "rclpy")
     out, p = _run_probed(cfg)
     ref = run_direct(plant, design0_loaded, steps, 11, noise=DEFAULT_NOISE)
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
@@ -113,7 +113,8 @@ def test_closed_loop_lowers_node6_rms(design0: Path, paper_design: Path, plant: 
     loaded = load_design(design)
     seed, steps = 0, 1000
     common: dict[str, Any] = {"duration": 1.0, "seed": seed, "parameter_services": False,
-                              "executor": "rclpy", "sim": {"plant": plant_kind}}
+                              "executor": "rclpy", "authenticate": False,
+                              "sim": {"plant": plant_kind}}
     closed = _run(LoopConfig(str(design), **common))
     opened = _run(LoopConfig(str(design), open_loop=True, **common))
     r = _ratios(closed.sim["rms"], opened.sim["rms"])
