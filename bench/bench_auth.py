@@ -2,10 +2,11 @@
 
 1. **Per message** (one process, the ATR default design's real message sizes): encode
    without / with the HMAC tag, decode + verify + pin, and a take through rcl with the
-   publisher's GID (`blade_ros.sourcetake`) against rclpy's raw take of the same queued
-   messages; medians over ``--reps`` batches. The per-step figure adds what one lockstep
-   step of the three-node set does: 3 messages signed (sensor, estimate, command), 3
-   verified, 3 taken with the GID.
+   publisher's GID (`blade_ros.rcl_compat.take_with_source`) against rclpy's raw take
+   (`blade_ros.rcl_compat.take_message`) of the same queued messages; medians over
+   ``--reps`` batches. The per-step figure adds what one lockstep step of the three-node
+   set does: 3 messages signed (sensor, estimate, command), 3 verified, 3 taken with the
+   GID.
 2. **Lockstep throughput**: three-node runs of ``--steps`` steps, authentication on (the
    default) and off (``authenticate:=false`` on every node; writer pinning stays on),
    alternating, ``--loops`` times each; medians of steps/s and their ratio.
@@ -93,7 +94,7 @@ def take_costs(reps: int) -> tuple[float, float]:
     from rclpy.qos import QoSProfile
 
     from blade_ros import topics
-    from blade_ros.sourcetake import take_with_source
+    from blade_ros.rcl_compat import take_message, take_with_source
 
     ctx = Context()
     rclpy.init(context=ctx)
@@ -113,11 +114,7 @@ def take_costs(reps: int) -> tuple[float, float]:
             kind = "rclpy" if i % 2 == 0 else "rcl+gid"
             t, n = time.perf_counter(), 0
             while True:
-                if kind == "rclpy":
-                    with sub.handle:
-                        got = sub.handle.take_message(sub.msg_type, True)
-                else:
-                    got = take_with_source(sub)
+                got = take_message(sub) if kind == "rclpy" else take_with_source(sub)
                 if got is None:
                     break
                 n += 1

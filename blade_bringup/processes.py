@@ -212,8 +212,11 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     Raises:
         LoopError: a node failed (its exit code and the end of its log), or the timeout; an
             unusable ``cfg.record`` before any node starts (`check_record_output`).
+        blade_ros.errors.RclCompatError: `blade_ros.rcl_compat` refuses the installed rclpy
+            / rmw (checked here once, not by each node).
     """
     check_record_output(cfg.record, cfg.overwrite)
+    from blade_ros import rcl_compat  # noqa: F401 - its version gate
     if workdir is None:
         _remove_stale_workdirs()
         with tempfile.TemporaryDirectory(prefix=_WORKDIR_PREFIX) as tmp:

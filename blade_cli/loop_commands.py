@@ -305,6 +305,7 @@ def cmd_loop(args: argparse.Namespace) -> int:
     from blade_model.errors import BladeError
     from blade_model.sampled_loop import UnstableLoopError
     from blade_node_base.errors import NodeConfigError
+    from blade_ros import rcl_compat  # noqa: F401 - its rclpy / rmw version gate, first
 
     if args.open_loop and args.dither is not None and args.dither.on:
         return error("--dither needs the closed loop: the LQR node adds the dither, and "

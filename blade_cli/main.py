@@ -47,13 +47,22 @@ def build_parser() -> argparse.ArgumentParser:
 EXIT_BROKEN_PIPE = 141
 
 
+#: Exit code when `blade_ros.rcl_compat` refuses the installed rclpy / rmw (a usage error).
+EXIT_INCOMPATIBLE_ROS = 2
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the `blade` command line; returns the process exit code."""
+    from blade_ros.errors import RclCompatError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         code: int = args.func(args)
         sys.stdout.flush()
+    except RclCompatError as exc:  # a subcommand needing rclpy's internals: one line
+        print(f"blade {args.command}: {exc}", file=sys.stderr)
+        return EXIT_INCOMPATIBLE_ROS
     except BrokenPipeError:
         # The reader closed the pipe: stop quietly, and keep Python's own flush at exit from
         # failing again on the dead descriptor.

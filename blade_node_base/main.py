@@ -3,7 +3,8 @@
 Every option is a ROS parameter: ``--ros-args -p name:=value``, ``--params-file FILE``,
 remapping (``-r from:=to``, ``-r __node:=name``) and ``-p use_sim_time:=true`` work as for
 any rclpy node. Exit codes: 0 clean, `EXIT_ERROR` 1, `EXIT_CONFIG` 2 (bad parameters, a
-refused real-time priority, a missing or unsafe loop key). Nothing a peer sends ends a
+refused real-time priority, a missing or unsafe loop key, an rclpy / rmw that
+`blade_ros.rcl_compat` refuses). Nothing a peer sends ends a
 node: messages it cannot accept are rejected and counted.
 """
 
@@ -54,15 +55,18 @@ def run_main(name: str, factory: Callable[[Context], Any],
     ``ROS_STATIC_PEERS``): a node started by hand does not announce itself to the whole LAN
     by default.
     """
+    from blade_ros.errors import RclCompatError
     from blade_ros.rtsched import SchedulingError, realtime_priority
 
     if not os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE"):
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
     try:
+        from blade_ros import rcl_compat  # noqa: F401 - its version gate, before rclpy starts
+
         with realtime_priority():
             return _run_node(name, factory, list(sys.argv if argv is None else argv))
-    except SchedulingError as exc:
+    except (SchedulingError, RclCompatError) as exc:
         print(f"{name}: {exc}", file=sys.stderr, flush=True)
         return EXIT_CONFIG
 

@@ -115,14 +115,14 @@ class LoopNode(Node):
 
     def input(self, spec: Any, callback: Any, *, poll_only: bool = False) -> Any:
         """A raw subscription of loop topic ``spec`` whose ``callback(data, info)`` gets the
-        publisher's GID (`blade_ros.sourcetake`); its writer is pinned by `admit`."""
+        publisher's GID (`blade_ros.rcl_compat`); its writer is pinned by `admit`."""
         from blade_ros import topics
-        from blade_ros.executor import POLL_ONLY
-        from blade_ros.sourcetake import WITH_SOURCE, available
+        from blade_ros.executor import mark_subscription
+        from blade_ros.rcl_compat import gid_take_unavailable_reason
 
         from .wire import sub_options
 
-        why = available()
+        why = gid_take_unavailable_reason()
         if why and not self.pins:
             self.log.warning(f"publisher GIDs unavailable ({why}): inputs cannot be pinned to "
                              "their writer (counted as unpinned); authentication still holds")
@@ -130,9 +130,7 @@ class LoopNode(Node):
         sub = self.create_subscription(
             topics.message_class(spec.type_name), spec.name, callback,
             topics.loop_qos(spec, self.mode), raw=True, **sub_options())
-        setattr(sub, WITH_SOURCE, True)
-        if poll_only:
-            setattr(sub, POLL_ONLY, True)
+        mark_subscription(sub, with_source=True, poll_only=poll_only)
         self.pins[spec.name] = WriterPin(lambda: self._writers(spec.name))
         return sub
 

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-__all__ = ["BladeRosError", "McapReadError", "ParameterError", "RecorderError", "ReplayError"]
+__all__ = [
+    "BladeRosError",
+    "McapReadError",
+    "ParameterError",
+    "RclCompatError",
+    "RecorderError",
+    "ReplayError",
+]
 
 
 class BladeRosError(Exception):
@@ -19,6 +26,12 @@ class ReplayError(BladeRosError):
 
 class McapReadError(BladeRosError):
     """A recording cannot be read or lacks what the reader needs."""
+
+
+class RclCompatError(BladeRosError):
+    """The installed rclpy / rmw is not the one `blade_ros.rcl_compat` was written for (raised
+    when that module is imported; one line naming what was expected and what was found), or
+    rcl did something that module's mirror of its structures does not allow for."""
 
 
 class ParameterError(BladeRosError, ValueError):

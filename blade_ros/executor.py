@@ -6,13 +6,15 @@ and a coroutine per callback, and it runs at most one callback per wait. Profile
 (cProfile, 3 loop processes + recorder, lockstep): that machinery took about as much CPU as
 the nodes' own work.
 
-`LoopExecutor` keeps one ``_rclpy.WaitSet`` and the nodes' entity lists, read again whenever
-rclpy reports a change (`wake`: timers, subscriptions ... created or destroyed in a callback
-take effect at the next wait, as with rclpy), waits
-with the timeout given to rcl directly, and then runs **every** ready callback of that wait:
-timers, subscriptions (each drained of what is already queued, at most `DRAIN_LIMIT`
-messages), guard conditions, clients (futures are completed), services (requests answered)
-and waitables (QoS event handlers), in rclpy's order per node.
+`LoopExecutor` keeps one wait set (`blade_ros.rcl_compat.WaitSet`) over the nodes' entities,
+built again whenever rclpy reports a change (`wake`: timers, subscriptions ... created or
+destroyed in a callback take effect at the next wait, as with rclpy), waits with the timeout
+given to rcl directly, and then runs **every** ready callback of that wait: timers,
+subscriptions (each drained of what is already queued, at most `DRAIN_LIMIT` messages),
+guard conditions, clients (futures are completed), services (requests answered) and
+waitables (QoS event handlers), in rclpy's order per node. What it needs of rclpy's and
+rcl's internals is in `blade_ros.rcl_compat` (imported when an executor is made or a
+subscription marked, so importing this module stays free of rclpy).
 
 Semantics kept: callbacks run in the calling thread one at a time (callback groups need no
 arbitration); an exception raised in a callback propagates out of `spin_once`; entities
@@ -28,8 +30,6 @@ import os
 from collections.abc import Coroutine, Iterator
 from typing import TYPE_CHECKING, Any
 
-from .sourcetake import WITH_SOURCE, available, take_with_source
-
 if TYPE_CHECKING:
     from rclpy.context import Context
     from rclpy.node import Node
@@ -38,20 +38,37 @@ __all__ = [
     "DRAIN_LIMIT",
     "EXECUTORS",
     "EXECUTOR_ENV",
-    "POLL_ONLY",
     "PROFILE_ENV",
     "LoopExecutor",
     "make_executor",
+    "mark_subscription",
     "profiled",
     "take_queued",
 ]
 
 #: Most messages one subscription hands over per wake-up (the others keep their turn).
 DRAIN_LIMIT = 100
-#: A subscription with this attribute set true is not waited on by `LoopExecutor`: its node
-#: takes the queued messages itself (`take_queued`) when it needs them — the realtime plant
-#: reads its commands at each tick, so a command's arrival costs no wake-up of its own.
-POLL_ONLY = "blade_poll_only"
+#: Attributes `mark_subscription` sets on a subscription (read by `LoopExecutor` and
+#: `take_queued`).
+_POLL_ONLY = "blade_poll_only"
+_WITH_SOURCE = "blade_with_source"
+
+
+def mark_subscription(sub: Any, *, with_source: bool = False, poll_only: bool = False) -> None:
+    """How `LoopExecutor` and `take_queued` treat rclpy subscription ``sub``.
+
+    Args:
+        sub: A subscription (``with_source``: a raw one whose callback takes the info).
+        with_source: Take its messages with the publisher's GID in the info
+            (`blade_ros.rcl_compat.take_with_source`), when that works in this process
+            (`blade_ros.rcl_compat.gid_take_unavailable_reason`); under rclpy's own executors
+            the info has no ``publisher_gid``.
+        poll_only: Do not wait on it: its node takes the queued messages itself
+            (`take_queued`) when it needs them. The realtime plant reads its commands at each
+            tick, so a command's arrival costs no wake-up of its own.
+    """
+    setattr(sub, _WITH_SOURCE, with_source)
+    setattr(sub, _POLL_ONLY, poll_only)
 
 
 def _run_to_end(result: Any) -> None:
@@ -70,17 +87,21 @@ def _run_to_end(result: Any) -> None:
 class LoopExecutor:
     """A SingleThreadedExecutor replacement that runs all ready callbacks per wait (see the
     module docstring). API: `add_node`, `remove_node`, `get_nodes`, `spin_once`, `spin`,
-    `wake`, `shutdown`."""
+    `wake`, `shutdown`.
+
+    Raises:
+        blade_ros.errors.RclCompatError: the installed rclpy / rmw is not the one
+            `blade_ros.rcl_compat` is written for (its version gate).
+    """
 
     def __init__(self, *, context: Context) -> None:
-        from rclpy.impl.implementation_singleton import rclpy_implementation
+        from . import rcl_compat
 
         self.context = context
-        self._rclpy = rclpy_implementation
+        self._compat = rcl_compat
         self._nodes: list[Node] = []
         self._wait_set: Any = None
-        self._dirty = True  # the entity lists must be read again (see `wake`)
-        self._entities: tuple[list[Any], ...] = ([], [], [], [], [], [])
+        self._dirty = True  # the wait set must be built again (see `wake`)
         self._is_shutdown = False
 
     # -- nodes -----------------------------------------------------------------------------
@@ -106,7 +127,7 @@ class LoopExecutor:
 
     def wake(self) -> None:
         """Called by rclpy whenever a node of this executor creates or destroys an entity:
-        the entity lists are read again before the next wait."""
+        the wait set is built again before the next wait."""
         self._dirty = True
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:  # noqa: ARG002 - rclpy's API
@@ -127,7 +148,7 @@ class LoopExecutor:
             self.spin_once()
 
     def _refresh(self) -> None:
-        """Read the nodes' entity lists and size the wait set for them."""
+        """Build the wait set over the nodes' entities (rclpy's order: node by node)."""
         self._dirty = False
         subs: list[Any] = []
         timers: list[Any] = []
@@ -136,23 +157,15 @@ class LoopExecutor:
         services: list[Any] = []
         waitables: list[Any] = []
         for node in self._nodes:
-            subs += [s for s in node.subscriptions if not getattr(s, POLL_ONLY, False)]
+            subs += [s for s in node.subscriptions if not getattr(s, _POLL_ONLY, False)]
             timers += node.timers
             guards += node.guards
             clients += node.clients
             services += node.services
             waitables += node.waitables
-        sizes = [len(subs), len(guards), len(timers), len(clients), len(services), 0]
-        for w in waitables:
-            e = w.get_num_entities()
-            sizes[0] += e.num_subscriptions
-            sizes[1] += e.num_guard_conditions
-            sizes[2] += e.num_timers
-            sizes[3] += e.num_clients
-            sizes[4] += e.num_services
-            sizes[5] += e.num_events
-        self._entities = (subs, timers, guards, clients, services, waitables)
-        self._wait_set = self._rclpy.WaitSet(*sizes, self.context.handle)
+        self._wait_set = self._compat.WaitSet(
+            self.context, subscriptions=subs, timers=timers, guards=guards, clients=clients,
+            services=services, waitables=waitables)
 
     def spin_once(self, timeout_sec: float | None = None) -> int:
         """Wait up to ``timeout_sec`` (None: forever) for work and run every ready callback.
@@ -164,151 +177,77 @@ class LoopExecutor:
             return 0
         if self._dirty:
             self._refresh()
-        subs, timers, guards, clients, services, waitables = self._entities
         ws = self._wait_set
-        ws.clear_entities()
-        for s in subs:
-            ws.add_subscription(s.handle)
-        for t in timers:
-            ws.add_timer(t.handle)
-        for g in guards:
-            ws.add_guard_condition(g.handle)
-        for c in clients:
-            ws.add_client(c.handle)
-        for v in services:
-            ws.add_service(v.handle)
-        for w in waitables:
-            w.add_to_wait_set(ws)
-        if timeout_sec is None or timeout_sec < 0:
-            timeout_ns = -1
-        else:
-            timeout_ns = int(timeout_sec * 1e9)
-        ctx: Any = self.context.handle
-        with ctx:
-            ws.wait(timeout_ns)
+        ws.wait(timeout_sec)
         if not self.context.ok():
             return 0
+        compat = self._compat
         ran = 0
-        for w in waitables:
-            if w.is_ready(ws):
-                _run_to_end(w.execute(w.take_data()))
-                ran += 1
-        ready_t = ws.get_ready_entities("timer") if timers else None
-        ready_s = ws.get_ready_entities("subscription") if subs else None
-        ready_g = ws.get_ready_entities("guard_condition") if guards else None
-        ready_c = ws.get_ready_entities("client") if clients else None
-        ready_v = ws.get_ready_entities("service") if services else None
-        if ready_t:
-            ran += self._timers(timers, set(ready_t))
-        if ready_s:
-            ran += self._subscriptions(subs, set(ready_s))
-        if ready_g:
-            for g in guards:
-                if g.handle.pointer in ready_g:
-                    g.callback()
-                    ran += 1
-        if ready_c:
-            ran += self._clients(clients, set(ready_c))
-        if ready_v:
-            ran += self._services(services, set(ready_v))
-        return ran
-
-    @staticmethod
-    def _timers(timers: list[Any], ready: set[int]) -> int:
-        from rclpy.exceptions import InvalidHandle
-
-        ran = 0
+        for w in ws.ready_waitables():
+            _run_to_end(w.execute(w.take_data()))
+            ran += 1
+        # Every kind's ready list is read before any callback of this wake-up runs.
+        timers = ws.ready_timers()
+        subs = ws.ready_subscriptions()
+        guards = ws.ready_guards()
+        clients = ws.ready_clients()
+        services = ws.ready_services()
         for t in timers:
-            try:
-                with t.handle:
-                    if t.handle.pointer not in ready or not t.handle.is_timer_ready():
-                        continue  # (a cancelled timer can be reported ready by rcl)
-                    t.handle.call_timer()
-            except InvalidHandle:  # destroyed by an earlier callback of this wake-up
-                continue
-            _run_to_end(t.callback())
-            ran += 1
-        return ran
-
-    @staticmethod
-    def _subscriptions(subs: list[Any], ready: set[int]) -> int:
-        from rclpy.exceptions import InvalidHandle
-
-        ran = 0
+            if compat.call_timer(t):
+                _run_to_end(t.callback())
+                ran += 1
         for s in subs:
-            try:
-                if s.handle.pointer not in ready:
-                    continue
-            except InvalidHandle:
-                continue
             ran += take_queued(s)
-        return ran
-
-    @staticmethod
-    def _clients(clients: list[Any], ready: set[int]) -> int:
-        from rclpy.exceptions import InvalidHandle
-
-        ran = 0
+        for g in guards:
+            g.callback()
+            ran += 1
         for c in clients:
-            try:
-                with c.handle:
-                    if c.handle.pointer not in ready:
-                        continue
-                    header, response = c.handle.take_response(c.srv_type.Response)
-            except InvalidHandle:
-                continue
-            if header is None:
-                continue
-            try:
-                future = c.get_pending_request(header.request_id.sequence_number)
-            except KeyError:  # the request was cancelled
-                continue
-            future.set_result(response)
-            ran += 1
-        return ran
-
-    @staticmethod
-    def _services(services: list[Any], ready: set[int]) -> int:
-        from rclpy.exceptions import InvalidHandle
-
-        ran = 0
+            ran += self._client(c)
         for v in services:
-            try:
-                with v.handle:
-                    if v.handle.pointer not in ready:
-                        continue
-                    request, header = v.handle.service_take_request(v.srv_type.Request)
-            except InvalidHandle:
-                continue
-            if header is None:
-                continue
-            response = v.callback(request, v.srv_type.Response())
-            v.send_response(response, header)
-            ran += 1
+            ran += self._service(v)
         return ran
 
+    def _client(self, client: Any) -> int:
+        taken = self._compat.take_response(client)
+        if taken is None:
+            return 0
+        sequence, response = taken
+        try:
+            future = client.get_pending_request(sequence)
+        except KeyError:  # the request was cancelled
+            return 0
+        future.set_result(response)
+        return 1
+
+    def _service(self, service: Any) -> int:
+        taken = self._compat.take_request(service)
+        if taken is None:
+            return 0
+        request, header = taken
+        response = service.callback(request, service.srv_type.Response())
+        service.send_response(response, header)
+        return 1
 
 
 def take_queued(sub: Any, limit: int = DRAIN_LIMIT) -> int:
     """Run ``sub``'s callback on each message already queued on it (at most ``limit``);
     returns how many (what the executor does for a ready subscription). A raw subscription
-    with `blade_ros.sourcetake.WITH_SOURCE` set gets the publisher's GID in its info."""
-    from rclpy.exceptions import InvalidHandle
-    from rclpy.subscription import Subscription
+    marked ``with_source`` (`mark_subscription`) gets the publisher's GID in its info.
 
-    handle = sub.handle
-    info = sub._callback_type is Subscription.CallbackType.WithMessageInfo
-    source = info and getattr(sub, WITH_SOURCE, False) and not available()
+    Raises:
+        blade_ros.errors.RclCompatError: `blade_ros.rcl_compat`'s version gate refused.
+    """
+    from . import rcl_compat
+
+    info = rcl_compat.wants_message_info(sub)
+    if (info and getattr(sub, _WITH_SOURCE, False)
+            and not rcl_compat.gid_take_unavailable_reason()):
+        take = rcl_compat.take_with_source
+    else:
+        take = rcl_compat.take_message
     ran = 0
     for _ in range(limit):
-        try:
-            if source:  # the publisher's GID too (blade_ros.sourcetake)
-                taken = take_with_source(sub)
-            else:
-                with handle:
-                    taken = handle.take_message(sub.msg_type, sub.raw)
-        except InvalidHandle:  # destroyed by an earlier callback
-            break
+        taken = take(sub)
         if taken is None:
             break
         _run_to_end(sub.callback(*taken) if info else sub.callback(taken[0]))

@@ -69,7 +69,8 @@ from blade_ros import topics as topic_table
 from blade_ros.bag import DEFAULT_CHUNK_SIZE, INFINITE_DURATION, BagWriter, ChannelStats
 from blade_ros.cdr import CdrError, leading_stamp, stamp_and_step
 from blade_ros.counters import TopicCounter
-from blade_ros.errors import RecorderError
+from blade_ros.errors import RclCompatError, RecorderError
+from blade_ros.executor import DRAIN_LIMIT
 from blade_ros.params import ParamSpec, declare
 
 if TYPE_CHECKING:
@@ -93,7 +94,6 @@ EXIT_ERROR = 1
 EXIT_USAGE = 2
 #: The recorder's node name (the section of a parameters file it reads).
 NODE_NAME = "blade_recorder"
-_DRAIN_LIMIT = 200
 #: Default ``flush_period`` (s): what a SIGKILL may lose, against the memory every chunk
 #: keeps until the file closes (see the module docstring).
 DEFAULT_FLUSH_PERIOD = 0.25
@@ -175,7 +175,8 @@ class _TopicSink:
     The executor hands over one message per wake-up, and a wake-up (rebuilding rclpy's wait
     set) costs far more than writing a message; so after the message it was given, the
     callback also takes whatever else is already queued on its subscription (up to
-    `_DRAIN_LIMIT`, so the other topics and timers keep their turn). In wall-clock mode it
+    `blade_ros.executor.DRAIN_LIMIT`, as the executor, so the other topics and timers keep
+    their turn). In wall-clock mode it
     takes the other topics' queues too and writes the whole batch in the order the
     middleware received it: taken topic by topic, a message received before the newest one
     of another topic would be written after it, and the `WallClock` would raise its log time
@@ -227,17 +228,8 @@ class _TopicSink:
         counter.received += 1
 
     def take(self) -> list[tuple[bytes, dict[str, Any]]]:
-        """What is queued on the subscription now (up to `_DRAIN_LIMIT` messages)."""
-        out = []
-        handle = self.sub.handle
-        msg_type = self.sub.msg_type
-        with handle:
-            for _ in range(_DRAIN_LIMIT):
-                taken = handle.take_message(msg_type, True)
-                if taken is None:
-                    break
-                out.append((taken[0], taken[1]))
-        return out
+        """What is queued on the subscription now (up to `DRAIN_LIMIT` messages)."""
+        return self.rec.take_messages(self.sub, DRAIN_LIMIT)
 
     def callback(self, data: bytes, info: dict[str, Any]) -> None:
         """Subscription callback: write the message and what is queued (class docstring)."""
@@ -347,12 +339,17 @@ class Recorder:
             missing attachment) or an output file that cannot be created.
         ValueError: A bad compression or chunk size.
         ImportError: A topic's message package is not installed.
+        blade_ros.errors.RclCompatError: `blade_ros.rcl_compat`'s version gate refused
+            (before the output file is created).
     """
 
     def __init__(self, node: Node) -> None:
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 
+        from blade_ros.rcl_compat import take_messages
+
         self.node = node
+        self.take_messages = take_messages
         self.params = declare(node, PARAMETERS)
         output = str(self.params["output"])
         if not output:
@@ -696,11 +693,17 @@ def run_recorder(
 
     Returns:
         Exit code: 0 on a finalized file, `EXIT_ERROR` when recording or finalizing failed,
-        `EXIT_USAGE` for a bad configuration.
+        `EXIT_USAGE` for a bad configuration or an rclpy / rmw that `blade_ros.rcl_compat`
+        refuses (one line on stderr).
     """
     from blade_ros.executor import make_executor, profiled
     from blade_ros.session import ros_session
 
+    try:
+        from blade_ros import rcl_compat  # noqa: F401 - its version gate, before rclpy starts
+    except RclCompatError as exc:
+        print(f"blade record: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     args = list(sys.argv if argv is None else argv)
     code = 0
     with ros_session(args) as (context, stop):
