@@ -219,8 +219,10 @@ def compatibility_error(rclpy_version: str, layout: RmwLayout, *,
     """Why this module cannot work with ``rclpy_version`` and ``layout`` (one line), or ""."""
     problems = []
     if not _matches(expected_rclpy, rclpy_version):
-        problems.append(f"rclpy {expected_rclpy}{'' if expected_rclpy.count('.') > 1 else '.x'}"
-                        f" expected, found rclpy {rclpy_version}")
+        series = "" if expected_rclpy.count(".") > 1 else ".x"
+        source = "" if expected_rclpy == RCLPY_SERIES else f" (${EXPECT_RCLPY_ENV})"
+        problems.append(f"rclpy {expected_rclpy}{series} expected{source}, found rclpy "
+                        f"{rclpy_version}")
     if layout.gid_storage_size != GID_STORAGE_SIZE:
         problems.append(f"RMW_GID_STORAGE_SIZE {GID_STORAGE_SIZE} expected, found "
                         f"{layout.gid_storage_size or 'none'} in {layout.header}")
