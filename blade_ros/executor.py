@@ -193,7 +193,7 @@ class LoopExecutor:
         clients = ws.ready_clients()
         services = ws.ready_services()
         for t in timers:
-            if compat.call_timer(t):
+            if compat.advance_timer(t):
                 _run_to_end(t.callback())
                 ran += 1
         for s in subs:

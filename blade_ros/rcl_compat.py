@@ -10,7 +10,7 @@ ctypes (``tests/architecture/test_layout.py`` checks it):
 - `WaitSet`: one rcl wait set over given subscriptions, timers, guard conditions, clients,
   services and waitables, waited on again and again (`WaitSet.wait`), and which of them it
   found ready (`WaitSet.ready_subscriptions`, ...);
-- `call_timer`: advance a timer the wait set reported (its callback is then the caller's);
+- `advance_timer`: advance a timer the wait set reported (its callback is then the caller's);
 - `wants_message_info`, `take_message`, `take_messages`: rclpy's take of one / the queued
   messages of a subscription (raw bytes or message objects, with rclpy's info dict);
 - `take_with_source`: a raw take whose info also has the ``publisher_gid`` (below);
@@ -84,7 +84,7 @@ __all__ = [
     "RCLPY_TESTED",
     "RmwLayout",
     "WaitSet",
-    "call_timer",
+    "advance_timer",
     "compatibility_error",
     "gid_take_unavailable_reason",
     "installed_rclpy_version",
@@ -339,7 +339,7 @@ class WaitSet:
         return [w for w in self._waitables if w.is_ready(self._ws)]
 
     def ready_timers(self) -> list[Any]:
-        """The timers rcl reported ready (a cancelled one can be among them: `call_timer`)."""
+        """The timers rcl reported ready (a cancelled one can be among them: `advance_timer`)."""
         return self._ready(self._timers, "timer")
 
     def ready_subscriptions(self) -> list[Any]:
@@ -362,7 +362,7 @@ class WaitSet:
 # -- timers, clients, services -----------------------------------------------------------------
 
 
-def call_timer(timer: Any) -> bool:
+def advance_timer(timer: Any) -> bool:
     """Advance rclpy ``timer`` to its next period if it is due now; True when it was (run its
     callback then), False when it is not (cancelled: rcl can report those ready) or was
     destroyed."""

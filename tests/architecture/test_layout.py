@@ -1,6 +1,7 @@
 """The project's structure: package and module imports form no cycle, node packages do not
-import each other, only blade_ros touches CDR and MCAP, nobody uses another package's private
-names, one version everywhere, and the README's layout table lists the tree."""
+import each other, only blade_ros touches CDR and MCAP, only blade_ros.rcl_compat touches
+rclpy's and rcl's internals, nobody uses another package's private names, one version
+everywhere, and the README's layout table lists the tree."""
 
 from __future__ import annotations
 
@@ -192,6 +193,51 @@ def test_only_blade_ros_touches_cdr_and_mcap() -> None:
            ("blade_ros", "blade_node_base")]
     assert bad == []
     assert cdr == []
+
+
+#: The one module allowed to use rclpy's / rcl's private names.
+RCL_COMPAT = "blade_ros.rcl_compat"
+#: Attributes that reach into rclpy's internals: an entity's C handle, the subscription's
+#: callback kind, the handles' methods.
+RCLPY_PRIVATE_ATTRIBUTES = frozenset({
+    "handle", "_callback_type", "call_timer", "is_timer_ready", "service_take_request",
+    "_rclpy", "rclpy_implementation", "implementation_singleton", "_rclpy_pybind11"})
+#: Modules of rclpy's C extension.
+RCLPY_PRIVATE_MODULES = ("implementation_singleton", "_rclpy_pybind11")
+#: A native ROS library named in a string (a ctypes load of rcl, rcutils or rmw).
+ROS_LIBRARY = re.compile(r"\blib(rcl|rcutils|rmw)\w*\.so|^(lib)?(rcl|rcutils|rmw)$")
+
+
+def _rclpy_internals(tree: ast.AST) -> Iterator[tuple[int, str]]:
+    """(line, what) of every use of rclpy's / rcl's private names in ``tree``."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and node.attr in RCLPY_PRIVATE_ATTRIBUTES:
+            yield node.lineno, f".{node.attr}"
+        elif isinstance(node, ast.Name) and node.id == "_rclpy":
+            yield node.lineno, node.id
+        elif isinstance(node, ast.ImportFrom | ast.Import):
+            modules = [a.name for a in node.names]
+            if isinstance(node, ast.ImportFrom):
+                modules = [f"{node.module or ''}.{m}" for m in modules]
+            modules += [a.asname for a in node.names if a.asname]
+            for m in modules:
+                if any(p in m.split(".") for p in (*RCLPY_PRIVATE_MODULES, "_rclpy")):
+                    yield node.lineno, f"import {m}"
+        elif (isinstance(node, ast.Constant) and isinstance(node.value, str)
+              and ROS_LIBRARY.search(node.value)):
+            yield node.lineno, repr(node.value)
+
+
+def test_rclpy_internals_are_used_in_rcl_compat_only() -> None:
+    bad = [f"{mod}:{line} uses {what}" for mod, path in MODULES.items() if mod != RCL_COMPAT
+           for line, what in _rclpy_internals(ast.parse(path.read_text(), str(path)))]
+    assert bad == [], ("rclpy / rcl internals belong in blade_ros/rcl_compat.py (add a "
+                       "public function there): " + "; ".join(bad))
+    # the scanner sees them where they are
+    found = {what for _, what in _rclpy_internals(ast.parse(MODULES[RCL_COMPAT].read_text()))}
+    assert {".handle", "._callback_type", ".call_timer", "'librcl.so'", "'librcutils.so'",
+            "import rclpy.impl.implementation_singleton.rclpy_implementation",
+            "import _rclpy"} <= found, found
 
 
 def test_no_private_name_of_another_package_is_used() -> None:

@@ -140,10 +140,10 @@ def test_every_public_function_against_real_entities(ros_context: Any) -> None:
     # timers: due -> advanced; cancelled (rcl may still report it) -> not
     due = _wait_until(ws, ws.ready_timers)
     assert due == [timer]
-    assert rc.call_timer(timer)
+    assert rc.advance_timer(timer)
     timer.cancel()
-    assert not rc.call_timer(timer)
-    uses("WaitSet.ready_timers", "call_timer")
+    assert not rc.advance_timer(timer)
+    uses("WaitSet.ready_timers", "advance_timer")
 
     # guard conditions
     guard.trigger()
@@ -189,7 +189,7 @@ def test_every_public_function_against_real_entities(ros_context: Any) -> None:
     node.destroy_service(service)
     assert rc.take_message(raw) is None
     assert rc.take_messages(raw, 10) == []
-    assert not rc.call_timer(timer)
+    assert not rc.advance_timer(timer)
     assert rc.take_response(client) is None
     assert rc.take_request(service) is None
     node.destroy_subscription(gid)
