@@ -1,10 +1,10 @@
-"""Write throughput of the recorder's bag writer (`blade_ros.bag.BagWriter`) against the
+"""Write throughput of the recorder's bag writer (`blade_ros.bag_writer.BagWriter`) against the
 reference implementation `rosbags.rosbag2.Writer` (MCAP storage), side by side in one run.
 
     python bench/bench_bag_writer.py [--steps 30000] [--reps 3]
 
 Both write the same pre-serialized loop messages (sensor_voltages, actuator_command,
-disturbance, plant_state per step, from `blade_ros.bag.write_loop_series`'s sample layout:
+disturbance, plant_state per step, from `blade_ros.bag_writer.write_loop_series`'s sample layout:
 real CDR of the installed types, sizes as the main job's) into a bag folder; ours with its
 default zstd chunks and with none, rosbags' with none and with zstd chunks (its STORAGE
 compression mode). Prints median messages per second, microseconds per message and the bag
@@ -60,7 +60,7 @@ def _messages(steps: int) -> list[tuple[str, str, bytes]]:
 
 def _ours(path: Path, msgs: list[tuple[str, str, bytes]], compression: str) -> float:
     from blade_ros import topics
-    from blade_ros.bag import BagWriter
+    from blade_ros.bag_writer import BagWriter
 
     w = BagWriter(path, compression=compression)
     chans: dict[str, Any] = {}

@@ -6,8 +6,8 @@ isolated ROS domain; or the file given with ``--loop``) and a synthetic one of `
 written by `blade_analysis.recording.write_recording` (ATR sizes: 8 sensors, 120 disturbance
 channels, 24 actuators, one node). For each, the median over ``--reps`` repetitions of
 
-- read messages: `blade_ros.mcap_read.Recording.messages` (the MCAP reading alone);
-- decode: `blade_ros.mcap_read.Recording.values` over the four loop topics the analysis reads
+- read messages: `blade_ros.bag_reader.Recording.messages` (the MCAP reading alone);
+- decode: `blade_ros.bag_reader.Recording.values` over the four loop topics the analysis reads
   (``flat=True``: the flat decoder; ``flat=False``: mcap_ros2 for every message);
 - read_recording: the analysis's whole read (`blade_analysis.recording.read_recording`),
   as it is and with `Recording.values` forced to ``flat=False``.
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from blade_analysis.recording import RunData, read_recording, write_recording
-from blade_ros.mcap_read import Recording
+from blade_ros.bag_reader import Recording
 
 LOOP_TOPICS = ("sensor_voltages", "disturbance", "actuator_command", "plant_state")
 

@@ -29,7 +29,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from blade_ros import topics as topic_table
-from blade_ros.mcap_read import Recording
+from blade_ros.bag_reader import Recording
 
 BLADE = str(Path(sys.prefix) / "bin" / "blade")
 # Sizes of an ATR-like loop: 8 sensors, 20 elements, 24 actuators, 16 modal states, 3 nodes.

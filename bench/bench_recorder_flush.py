@@ -6,7 +6,7 @@ stream of loop-sized messages — 4 topics at 1 kHz (sensor_voltages, disturbanc
 actuator_command, plant_state: the composed recorder's local topics, ATR sizes), ``--seconds``
 of sim time — through the recorder's real write path (a `blade_ros.recorder.Recorder` with
 those topics as ``local_topics``, written with `Recorder.local_sink` sinks, flushed with
-`blade_ros.bag.BagWriter.flush` as its flush timer does) once per flush period, as fast as
+`blade_ros.bag_writer.BagWriter.flush` as its flush timer does) once per flush period, as fast as
 possible (``--source RUN.mcap``: those topics' messages from a recording instead). The
 flush schedule runs on the stream's sim time: every ``period`` s of data
 (period × 4000 messages) the chunk is closed, exactly the chunks a real 1 kHz run gets from
@@ -84,8 +84,8 @@ def stream(seconds: float, seed: int = 0) -> list[tuple[int, list[bytes]]]:
 def recorded_stream(path: Path, seconds: float) -> list[tuple[int, list[bytes]]]:
     """The `STREAM` topics' messages of a recording, step by step (the steps every topic has),
     at most ``seconds`` of them."""
+    from blade_ros.bag_reader import Recording
     from blade_ros.cdr import stamp_and_step
-    from blade_ros.mcap_read import Recording
 
     wanted = {topic_table.resolve(s.name): i for i, s in enumerate(STREAM)}
     by_k: dict[int, list[bytes | None]] = {}

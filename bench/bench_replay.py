@@ -24,8 +24,8 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(101 + os.getpid() % 100))
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 from blade_ros import topics as topic_table
-from blade_ros.bag import BagWriter
-from blade_ros.mcap_read import Recording
+from blade_ros.bag_reader import Recording
+from blade_ros.bag_writer import BagWriter
 from blade_ros.replay import replay
 
 BLADE = str(Path(sys.prefix) / "bin" / "blade")

@@ -12,8 +12,8 @@ from the ``user.loop.open_loop`` entry of ``blade_run``.
 Time series: (n_samples, n_channels), sample k at t = k·dt; node states
 (n_samples, n_nodes, 12) = [F, M, V, Ω] (B frame) per node.
 
-Files are opened, decoded and written by :mod:`blade_ros` only (:class:`blade_ros.mcap_read.
-Recording`, :func:`blade_ros.bag.write_loop_series`); this module turns their messages into a
+Files are opened, decoded and written by :mod:`blade_ros` only (:class:`blade_ros.bag_reader.
+Recording`, :func:`blade_ros.bag_writer.write_loop_series`); this module turns their messages into a
 :class:`RunData` and back.
 """
 
@@ -68,7 +68,7 @@ class RunData:
         dither: (n, n_actuators) the dither voltage the controller added (V), or None (no
             dither ran).
         incomplete: for a recording without a usable summary (its writer was killed), its
-            `blade_ros.mcap_read.Recording.recover_hint`: what is missing, where reading
+            `blade_ros.bag_reader.Recording.recover_hint`: what is missing, where reading
             stopped and the ``blade record --recover`` command; None for a complete one.
     """
 
@@ -244,8 +244,8 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
             inconsistent sample counts; the message names the file and the topic, and for an
             incomplete file also says so and names ``blade record --recover``.
     """
+    from blade_ros.bag_reader import Recording
     from blade_ros.errors import McapReadError
-    from blade_ros.mcap_read import Recording
 
     p = Path(path)
     try:
@@ -384,7 +384,7 @@ def _attached(attachments: dict[str, tuple[str, bytes]], path: Path
                     continue
                 except (zipfile.BadZipFile, EOFError, KeyError, ValueError) as exc:
                     # numpy reads the members lazily: a damaged archive fails past load_design's
-                    # own checks (an attachment written without a CRC, else mcap_read refuses it)
+                    # own checks (an attachment written without a CRC, else bag_reader refuses it)
                     msg = (f"{where}: the attached design file is damaged "
                            f"({type(exc).__name__}: {exc})")
                     raise AnalysisError(msg) from None
@@ -401,9 +401,9 @@ def write_recording(path: str | Path, run: RunData, *, metadata: dict[str, str] 
 
     Header stamps are k·dt (sim time); a ``blade_run`` metadata record holds ``rate_hz``,
     ``mode``, the software version and ``metadata``. Needs the installed msgs_schema
-    definitions (tools/setup_ros.sh). The writing is :func:`blade_ros.bag.write_loop_series`.
+    definitions (tools/setup_ros.sh). The writing is :func:`blade_ros.bag_writer.write_loop_series`.
     """
-    from blade_ros.bag import write_loop_series
+    from blade_ros.bag_writer import write_loop_series
 
     run_meta = {"software_version": provenance.version(), "rate_hz": repr(1.0 / run.dt),
                 "source": run.source, **(metadata or {})}

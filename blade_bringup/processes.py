@@ -175,7 +175,7 @@ def check_record_output(record: str | Path | None, overwrite: bool) -> None:
     computes a design): the recorder opens ``record`` only once its node is up (composed
     into the plant node, as a process of its own, or on the in-process executor), so a bad
     path would otherwise surface only after the nodes started, as a node's failure. The rules
-    are `blade_ros.bag.BagWriter`'s, which still reports what only writing shows (e.g. a full
+    are `blade_ros.bag_writer.BagWriter`'s, which still reports what only writing shows (e.g. a full
     disk).
 
     Raises:

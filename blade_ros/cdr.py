@@ -8,7 +8,7 @@ CDR (XCDR1, the ROS 2 wire format) that is: 4-byte encapsulation header, ``int32
 The loop messages continue with scalars and arrays of numbers only (the *flat layout*);
 `flat_decoder` and `flat_encoder` build a codec for such a root message from its ``ros2msg``
 schema text (the definition a recording stores). Any other type goes through mcap_ros2 (reading,
-`blade_ros.mcap_read`) or rclpy (publishing). This module is the project's only struct-level
+`blade_ros.bag_reader`) or rclpy (publishing). This module is the project's only struct-level
 CDR code.
 """
 

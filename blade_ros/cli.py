@@ -87,15 +87,15 @@ def record_command(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    """``blade record --recover BAG|FILE [-o OUT] [--force]``: `blade_ros.mcap_read.recover`.
+    """``blade record --recover BAG|FILE [-o OUT] [--force]``: `blade_ros.bag_reader.recover`.
 
     The output is a complete recording (summary, indexes, footer) that rosbags, mcap_ros2 and
     ``mcap info`` open: a bag folder ``BAG.recovered`` (with ``metadata.yaml``) for a bag
     folder, ``FILE.recovered.mcap`` for a file, or ``-o``. Exit 2: the input cannot be read;
     1: the output cannot be written.
     """
+    from blade_ros.bag_reader import recover
     from blade_ros.errors import BladeRosError, McapReadError
-    from blade_ros.mcap_read import recover
 
     src: Path = args.recover
     default = (src.with_name(src.name + ".recovered") if src.is_dir()

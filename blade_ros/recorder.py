@@ -36,7 +36,7 @@ slower (the GIL hand-over per message costs more than the write itself), so it i
   (default `DEFAULT_FLUSH_PERIOD`, 0.25 s: 250 steps of a 1 kHz loop), plus those still on
   their way to the recorder (not yet taken from DDS: a few ms, see ``batch_period``) and the
   flush timer's lateness (one executor turn). Every ``flush_period`` seconds the open chunk is
-  closed, written and the Python file object flushed to the OS (`blade_ros.bag.BagWriter.
+  closed, written and the Python file object flushed to the OS (`blade_ros.bag_writer.BagWriter.
   flush`; a chunk also closes at ``chunk_size`` bytes); the page cache outlives the killed
   process, so no fsync is needed for this bound (fsync would only guard against a kernel crash
   or power loss). bench/bench_recorder_flush.py measures the cost of the period: 0.1 s against
@@ -46,7 +46,7 @@ slower (the GIL hand-over per message costs more than the write itself), so it i
   bench/bench_recorder_flush.py --memory 600 --periods 1.0 0.25 0.1``: RSS growth over 10
   minutes 1.7 MB at 1 s, 1.8 MB at 0.25 s, 4.6 MB at 0.1 s), and a recorder must stay flat
   over long runs.
-  Such a file has every completed chunk but no summary or footer: `blade_ros.mcap_read`
+  Such a file has every completed chunk but no summary or footer: `blade_ros.bag_reader`
   reads it (and names the fix), indexed readers (rosbags, mcap_ros2, ``mcap info``) refuse it
   ("File end magic is invalid") until ``blade record --recover FILE`` rewrites it as a
   complete file.
@@ -66,7 +66,7 @@ from typing import TYPE_CHECKING, Any
 
 from blade_model import provenance
 from blade_ros import topics as topic_table
-from blade_ros.bag import DEFAULT_CHUNK_SIZE, INFINITE_DURATION, BagWriter, ChannelStats
+from blade_ros.bag_writer import DEFAULT_CHUNK_SIZE, INFINITE_DURATION, BagWriter, ChannelStats
 from blade_ros.cdr import CdrError, leading_stamp, stamp_and_step
 from blade_ros.counters import TopicCounter
 from blade_ros.errors import RclCompatError, RecorderError

@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from blade_ros import topics as topic_table
+from blade_ros.bag_reader import RecordedTopic, Recording
 from blade_ros.errors import ReplayError
-from blade_ros.mcap_read import RecordedTopic, Recording
 
 __all__ = ["ReplayStats", "parse_remaps", "replay"]
 

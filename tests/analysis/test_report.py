@@ -150,7 +150,7 @@ def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResu
                                       atr_plant: Plant, atr_design: Design,
                                       capsys: pytest.CaptureFixture[str]) -> None:
     try:
-        from blade_ros.bag import loop_definitions as _definitions
+        from blade_ros.bag_writer import loop_definitions as _definitions
 
         _definitions()
     except FileNotFoundError as exc:
@@ -219,7 +219,7 @@ def test_json_without_a_design(short_runs: tuple[LoopResult, LoopResult]) -> Non
 
 def test_fast_decoder_matches_mcap_ros2() -> None:
     """The schema-driven CDR fast path decodes exactly what mcap_ros2 decodes."""
-    from blade_ros.bag import loop_definitions as _definitions
+    from blade_ros.bag_writer import loop_definitions as _definitions
     from blade_ros.cdr import flat_decoder as fast_decoder
     from blade_ros.cdr import flat_encoder
     from tests.ros.helpers import mcap_ros2_decoder as generate_dynamic
@@ -252,8 +252,8 @@ def test_two_runs_in_one_recording_are_refused(tmp_path: Path,
                                                ) -> None:
     from blade_analysis.errors import AnalysisError
     from blade_ros import topics
-    from blade_ros.bag import BagWriter
-    from blade_ros.bag import loop_definitions as _definitions
+    from blade_ros.bag_writer import BagWriter
+    from blade_ros.bag_writer import loop_definitions as _definitions
     from blade_ros.cdr import flat_encoder
 
     try:
@@ -338,7 +338,7 @@ def test_a_dithered_run_is_identified_from_its_dither(tmp_path: Path, atr_plant:
     (dithered − ambient) node states of the same seed (the loop is linear: superposition) —
     next to the measured RMS."""
     try:
-        from blade_ros.bag import loop_definitions as _definitions
+        from blade_ros.bag_writer import loop_definitions as _definitions
 
         _definitions()
     except FileNotFoundError as exc:

@@ -139,7 +139,7 @@ def test_analyze_a_six_byte_file(tmp_path: Path, content: bytes, says: str) -> N
 
 @pytest.mark.multiprocess
 def test_recover_keeps_what_precedes_the_damage(recording: Path, tmp_path: Path) -> None:
-    from blade_ros.mcap_read import Recording
+    from blade_ros.bag_reader import Recording
 
     bad = _chunk_damaged(recording, tmp_path / "bad.mcap")
     out = tmp_path / "out.mcap"

@@ -180,7 +180,7 @@ def test_readers_take_the_folder_and_recover_makes_a_bag(
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from blade_ros.mcap_read import Recording
+    from blade_ros.bag_reader import Recording
 
     folder, _ = bag
     via_folder = [(m.topic, m.data) for m in Recording(folder).messages()]

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from blade_model.dither import Dither, DitherSpec, parse_dither
-from blade_ros.mcap_read import Recording
+from blade_ros.bag_reader import Recording
 
 BLADE = str(Path(sys.prefix) / "bin" / "blade")
 STEPS, SEED, DITHER = 300, 3, "50@10-300"

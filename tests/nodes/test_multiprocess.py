@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from blade_ros.mcap_read import Recording
+from blade_ros.bag_reader import Recording
 
 from ..ros.helpers import wait_until
 from ..rosenv import fifo_allowed
@@ -426,7 +426,7 @@ def test_stability_monitor_trips_across_processes(tmp_path: Path, paper_design: 
     assert summary["verdict"] == "DEGRADED"
     assert any("stability monitor tripped" in r for r in summary["reasons"])
     assert "--allow-unstable" in res.stderr  # the warning
-    from blade_ros.mcap_read import Recording
+    from blade_ros.bag_reader import Recording
 
     rec = Recording(out)
     levels = [(st.name, st.level[0] if isinstance(st.level, bytes) else st.level)

@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 
 from blade_ros import topics as topic_table
-from blade_ros.bag import BagWriter
+from blade_ros.bag_reader import Recording, recover
+from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError
-from blade_ros.mcap_read import Recording, recover
 from tests.ros.helpers import plain, sample
 
 SPECS = [topic_table.SENSOR_VOLTAGES, topic_table.PLANT_STATE, topic_table.DIAGNOSTICS]
@@ -32,7 +32,7 @@ def _write(path: Path, steps: int, **kwargs: object) -> list[tuple[str, bytes]]:
 
 
 @pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
-def test_every_compression_reads_back_in_rosbags_and_mcap_read(tmp_path: Path,
+def test_every_compression_reads_back_in_rosbags_and_bag_reader(tmp_path: Path,
                                                               compression: str) -> None:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
@@ -165,7 +165,7 @@ def test_recordings_from_before_the_design_fields_still_read(tmp_path: Path) -> 
     before: the reader decodes by the definition stored in the file."""
     import numpy as np
 
-    from blade_ros.bag import loop_definitions
+    from blade_ros.bag_writer import loop_definitions
     from blade_ros.cdr import flat_encoder, flat_fields
 
     new = loop_definitions()["SensorVoltages"]

@@ -11,9 +11,9 @@ from typing import Any
 import pytest
 
 from blade_ros import topics as topic_table
-from blade_ros.bag import BagWriter
+from blade_ros.bag_reader import Recording
+from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError, RecorderError
-from blade_ros.mcap_read import Recording
 from tests.ros.helpers import BLADE
 
 

@@ -20,9 +20,9 @@ from typing import Any
 import pytest
 
 from blade_ros import topics as topic_table
-from blade_ros.bag import BagWriter
+from blade_ros.bag_reader import Recording, recover, recover_command
+from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError, RecorderError
-from blade_ros.mcap_read import Recording, recover, recover_command
 from blade_ros.recorder import DEFAULT_FLUSH_PERIOD, PARAMETERS
 from tests.ros.helpers import BLADE, Publishers, sample
 
@@ -114,7 +114,7 @@ def test_sigkill_loses_at_most_the_last_flush_period_and_recovers_for_rosbags(
         pubs.close()
 
     # (b) our reader: the completed chunks, a gap-free prefix, and the fix named.
-    with caplog.at_level(logging.WARNING, logger="blade_ros.mcap_read"):
+    with caplog.at_level(logging.WARNING, logger="blade_ros.bag_reader"):
         rec = Recording(out)
     assert not rec.complete
     assert recover_command(out) in caplog.text

@@ -13,9 +13,9 @@ from typing import Any
 import pytest
 
 from blade_ros import topics as topic_table
-from blade_ros.bag import BagWriter
+from blade_ros.bag_reader import Recording
+from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import ReplayError
-from blade_ros.mcap_read import Recording
 from blade_ros.replay import parse_remaps, replay
 from tests.ros.helpers import BLADE, sample, start_recorder, stop
 

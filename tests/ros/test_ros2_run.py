@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from blade_ros.ament_layout import PACKAGES
-from blade_ros.mcap_read import Recording
+from blade_ros.bag_reader import Recording
 
 
 def ros2_run_lookup(package: str, executable: str) -> Path:

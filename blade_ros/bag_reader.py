@@ -33,7 +33,7 @@ Example (offline analysis)::
     for m, msg in rec.decoded(["/sensor_voltages"]):
         print(m.log_time, msg.k, list(msg.us))
 
-This module and `blade_ros.bag` are the only ones that open MCAP files.
+This module and `blade_ros.bag_writer` are the only ones that open MCAP files.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ from mcap.records import Message as McapMessage
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
-from blade_ros.bag import resolve_bag
+from blade_ros.bag_writer import resolve_bag
 from blade_ros.cdr import flat_decoder
 from blade_ros.errors import McapReadError, RecorderError
 
@@ -159,7 +159,7 @@ class Recording:
     """A recording on disk, read lazily.
 
     Args:
-        path: The recording: a rosbag2 bag folder (its MCAP file is read, `blade_ros.bag.
+        path: The recording: a rosbag2 bag folder (its MCAP file is read, `blade_ros.bag_writer.
             resolve_bag`) or the ``.mcap`` file.
         quiet: Do not log `recover_hint` when the file is incomplete (`recover` itself).
 
@@ -662,7 +662,7 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> dic
 
     Args:
         src: The damaged recording (bag folder or MCAP file).
-        dst: The new recording, a bag folder or a ``.mcap`` file (`blade_ros.bag.BagWriter`;
+        dst: The new recording, a bag folder or a ``.mcap`` file (`blade_ros.bag_writer.BagWriter`;
             must not exist unless ``overwrite``).
         overwrite: Replace ``dst``.
 
@@ -673,7 +673,7 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> dic
         McapReadError: ``src`` cannot be read.
         RecorderError: ``dst`` cannot be written, or is ``src`` itself.
     """
-    from blade_ros.bag import BagWriter, bag_layout
+    from blade_ros.bag_writer import BagWriter, bag_layout
     from blade_ros.cdr import CdrError, stamp_and_step
     from blade_ros.counters import TopicCounter
 
