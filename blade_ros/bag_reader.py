@@ -57,6 +57,7 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Metadata, 
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
+from zstandard import ZstdError
 
 from blade_ros.bag_writer import resolve_bag
 from blade_ros.cdr import flat_decoder
@@ -75,23 +76,22 @@ _PREFIX = 9
 #: The Footer record (prefix, summary start, summary offset start, summary CRC).
 _FOOTER_SIZE = _PREFIX + 20
 _OPCODES = frozenset(int(op) for op in Opcode)
-#: What the mcap parser raises on bytes that are not a valid record: its own errors, a read
-#: past the end, a bad UTF-8 string or CRC (ValueError), a short buffer (struct.error), an
-#: absurd length (OverflowError, MemoryError), an unknown id (KeyError), a failed lz4 / zstd
-#: decompression (RuntimeError, zstandard.ZstdError).
-_READ_ERRORS: tuple[type[BaseException], ...] = (
-    McapError, EOFError, ValueError, struct.error, OverflowError, MemoryError, KeyError,
-    IndexError, RuntimeError)
+#: What mcap (1.5, 1.6: ``mcap.data_stream``, ``records``, ``stream_reader``, ``reader``)
+#: raises on bytes that are not a valid record, outside chunks: its own errors (``McapError``:
+#: a read past the end, a bad magic, a record longer than its limit), a string that is not
+#: UTF-8, a buffer too short for its field (``struct.error``), an absurd length
+#: (``OverflowError``, ``MemoryError`` for the read it asks for). Those are what damaged
+#: recordings raised, fuzzed here (bytes, bits and runs overwritten, cuts, record lengths
+#: blown up; none, zstd and lz4 chunks), besides the chunk errors below.
+_RECORD_ERRORS: tuple[type[BaseException], ...] = (
+    McapError, UnicodeDecodeError, struct.error, OverflowError, MemoryError)
 #: A zstd chunk whose compressed bytes are damaged fails to decompress before its CRC (of the
 #: uncompressed records) can be checked.
-_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = ()
-try:
-    from zstandard import ZstdError
-except ImportError:  # pragma: no cover - zstandard is a dependency of mcap's zstd support
-    pass
-else:
-    _READ_ERRORS = (*_READ_ERRORS, ZstdError)
-    _DECOMPRESS_ERRORS = (ZstdError,)
+_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = (ZstdError,)
+#: ... and opening a chunk: its CRC (``CRCValidationError``), a failed decompression
+#: (zstandard's ``ZstdError``; lz4.frame raises ``RuntimeError``).
+_CHUNK_ERRORS: tuple[type[BaseException], ...] = (
+    *_RECORD_ERRORS, CRCValidationError, *_DECOMPRESS_ERRORS, RuntimeError)
 #: What mcap_ros2's decoder raises on bytes that do not fit the definition.
 _DECODE_ERRORS = (ValueError, RuntimeError, struct.error, IndexError, KeyError, TypeError,
                   OverflowError, McapError)
@@ -250,7 +250,7 @@ class Recording:
             try:
                 reader = SeekingReader(f)
                 header = reader.get_header()
-            except _READ_ERRORS as exc:
+            except _RECORD_ERRORS as exc:
                 raise self._unreadable(f"corrupt Header record: {_cause(exc)}") from None
             if header.profile != "ros2":
                 msg = f"{self.path} has MCAP profile {header.profile!r}, expected 'ros2'"
@@ -263,7 +263,7 @@ class Recording:
                 return None, True
             try:
                 return reader.get_summary(), True
-            except _READ_ERRORS as exc:
+            except _RECORD_ERRORS as exc:
                 self.truncation = f"no readable summary ({_cause(exc)})"
                 return None, True
 
@@ -314,7 +314,7 @@ class Recording:
                     record = next(it)
                 except StopIteration:
                     return
-                except _READ_ERRORS as exc:
+                except _RECORD_ERRORS as exc:
                     cut = None if self.complete else self._cut_short(f, start)
                     if cut is not None:
                         where = ("at the end of the file" if start >= size else
@@ -333,7 +333,7 @@ class Recording:
                 if isinstance(record, Chunk):
                     try:
                         inner = breakup_chunk(record, validate_crc=True)
-                    except _READ_ERRORS as exc:
+                    except _CHUNK_ERRORS as exc:
                         fault = f"Chunk record at byte {at}: {_cause(exc)}"
                     else:
                         yield from inner
@@ -446,7 +446,7 @@ class Recording:
         except KeyError as exc:  # from the chunk of a writer that stores no CRCs
             raise self._unreadable(f"a message refers to channel id {exc.args[0]}, which the "
                                    "summary does not have", salvageable=True) from None
-        except _READ_ERRORS as exc:
+        except _CHUNK_ERRORS as exc:
             raise self._unreadable(f"reading its messages: {_cause(exc)}",
                                    salvageable=True) from None
 
@@ -609,7 +609,7 @@ class Recording:
                 if what == "metadata":
                     return list(reader.iter_metadata())
                 found = list(reader.iter_attachments())
-        except _READ_ERRORS as exc:
+        except _RECORD_ERRORS as exc:
             raise self._unreadable(f"{what}: {_cause(exc)}", salvageable=True) from None
         for record, index in zip(found, self._summary.attachment_indexes, strict=True):
             why = self._attachment_fault(record, index.offset)

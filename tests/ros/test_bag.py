@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import random
 from pathlib import Path
 
 import pytest
@@ -68,6 +69,44 @@ def test_a_file_cut_anywhere_reads_a_prefix_and_recovers(tmp_path: Path) -> None
         assert Recording(fixed).complete
         assert [(m.topic, m.data) for m in Recording(fixed).messages()] == got
     assert previous > len(written) // 2  # late cuts keep most of the file
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
+def test_damage_of_any_kind_is_a_read_error(tmp_path: Path, compression: str) -> None:
+    """Bytes, bits and runs overwritten, cuts, a record length blown up: reading, listing and
+    recovering a damaged file give its messages or a McapReadError, never another exception
+    (what mcap and its decompressors raise is caught as the reader's error)."""
+    src = tmp_path / "src.mcap"
+    _write(src, 40, compression=compression, chunk_size=1500)
+    base = src.read_bytes()
+    rng = random.Random(22)
+    damaged = tmp_path / "damaged.mcap"
+    kinds = ("bytes", "run", "cut", "length")
+    errors: list[str] = []
+    for i in range(40):
+        data = bytearray(base)
+        kind = kinds[i % len(kinds)]
+        at = rng.randrange(8, len(data) - 9)
+        if kind == "bytes":
+            for _ in range(4):
+                data[rng.randrange(8, len(data))] = rng.randrange(256)
+        elif kind == "run":
+            data[at:at + 32] = rng.randbytes(32)
+        elif kind == "cut":
+            data = data[:at]
+            data[rng.randrange(8, len(data))] ^= 0xFF
+        else:
+            data[at + 1:at + 9] = rng.randrange(2**64).to_bytes(8, "little")
+        damaged.write_bytes(bytes(data))
+        for op in (lambda r: r.topics(), lambda r: list(r.messages()), lambda r: r.metadata(),
+                   lambda r: r.attachments(),
+                   lambda _r: recover(damaged, tmp_path / "out.mcap", overwrite=True)):
+            try:
+                op(Recording(damaged))
+            except McapReadError as exc:
+                errors.append(str(exc))
+    assert errors  # (the damage is seen)
+    assert [e for e in errors if "\n" in e] == []
 
 
 def test_schema_text_contains_every_nested_definition(tmp_path: Path) -> None:
