@@ -16,6 +16,14 @@ waitables (QoS event handlers), in rclpy's order per node. What it needs of rclp
 rcl's internals is in `blade_ros.rcl_compat` (imported when an executor is made or a
 subscription marked, so importing this module stays free of rclpy).
 
+rclpy's own ``rclpy.experimental.EventsExecutor`` (in the pinned rclpy 7.1.6) does not run
+the loop: it refuses guard conditions ("Guard conditions not supported"; the lockstep plant
+pumps its steps with one) and raises ``SystemError`` in ``spin_once`` for a raw subscription
+whose callback takes the message info (the loop nodes' and the recorder's kind). Run
+``python bench/bench_executor.py`` to see that, and both executors side by side on a bare
+3-process ring of typed subscriptions; `make_executor` offers ``loop`` (the default) and
+``rclpy`` only.
+
 Semantics kept: callbacks run in the calling thread one at a time (callback groups need no
 arbitration); an exception raised in a callback propagates out of `spin_once`; entities
 destroyed by an earlier callback of the same wake-up are skipped. Not supported: coroutine
@@ -283,7 +291,8 @@ def profiled(name: str) -> Iterator[None]:
 
 
 #: Environment variable choosing the executor of the loop processes: ``loop`` (default,
-#: `LoopExecutor`) or ``rclpy`` (rclpy's SingleThreadedExecutor, for comparisons).
+#: `LoopExecutor`) or ``rclpy`` (rclpy's SingleThreadedExecutor, for comparisons; rclpy's
+#: EventsExecutor does not run the loop, see the module docstring).
 EXECUTOR_ENV = "BLADE_EXECUTOR"
 
 
