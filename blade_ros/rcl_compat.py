@@ -42,17 +42,20 @@ of each input topic (:mod:`blade_node_base.auth`), so `take_with_source` calls
 the subscription's own, and adds ``publisher_gid`` (16 bytes: the writer's GUID, the same
 bytes as ``endpoint_gid`` in ``Node.get_publishers_info_by_topic``) to rclpy's keys. The
 message info is followed by guard bytes; a take that changes them (rcl wrote past the
-struct) raises `RclCompatError`. Cost, measured with ``python bench/bench_auth.py``: a
-microsecond or two per message over rclpy's own raw take.
+struct) raises `RclCompatError`. What the take costs against rclpy's own raw take: run
+``python bench/bench_auth.py`` to see.
 
-*When this can go:* rclpy's ``Subscription::take_message`` (``rclpy/src/rclpy/
-subscription.cpp``) puts ``publisher_gid`` into the info dict since ros2/rclpy PR #1466
-("add MessageInfo.publisher_gid", merged 2025-06-05 for issue #1465), released in rclpy
-10.0.0 (Rolling, ros/rosdistro PR #46719) and backported to Kilted as PR #1468 in rclpy
-9.1.1 (ros/rosdistro PR #46806). Not in Jazzy: the Jazzy releases' changelogs up to 7.1.11
-that could be read (7.1.3, 7.1.5, 7.1.7, 7.1.11) do not list it, nor does the jazzy branch
-of rclpy as far as it was read (to 7.1.3). On Kilted (9.1.1+) or later the nodes can take
-``info["publisher_gid"]`` from rclpy's own take, and the ctypes part of this module goes.
+*When this can go:* up to rclpy 8.0.0 (Rolling, December 2024) ``Subscription::take_message``
+(``rclpy/src/rclpy/subscription.cpp``) builds the info dict from ``rmw_message_info_t``
+without ``publisher_gid`` (read in ros2/rclpy). ros2/rclpy PR #1466 "add
+``MessageInfo.publisher_gid``" (for issue #1465, merged 2025-06-05) adds it; it was released
+in rclpy 10.0.0 (Rolling, ros/rosdistro PR #46719) and, backported as PR #1468, in rclpy
+9.1.1 (Kilted, ros/rosdistro PR #46806). The PR's diff itself was not read here. Not in
+Jazzy as far as checked: the installed 7.1.6 has no ``publisher_gid`` in its info (tested in
+``tests/ros/test_rcl_compat.py``), and the changelogs of Jazzy's 7.1.3, 7.1.5, 7.1.7, 7.1.8
+and 7.1.11 do not list it (7.1.4, 7.1.9 and 7.1.10 were not read). On Kilted 9.1.1 or later
+the nodes can take ``info["publisher_gid"]`` from rclpy's own take and the ctypes part of
+this module can go.
 """
 
 from __future__ import annotations

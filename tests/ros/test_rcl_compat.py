@@ -101,6 +101,7 @@ def test_every_public_function_against_real_entities(ros_context: Any) -> None:
     assert first is not None
     data, info = first
     assert isinstance(data, bytes)
+    # rclpy 7.1's info: no publisher_gid (rclpy 9.1.1 / 10.0.0 add it, see rcl_compat)
     assert set(info) == {"source_timestamp", "received_timestamp",
                          "publication_sequence_number", "reception_sequence_number"}
     rest = rc.take_messages(raw, 3)  # at most 3 of the 4 left
