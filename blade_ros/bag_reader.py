@@ -57,7 +57,6 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Metadata, 
 from mcap.records import Message as McapMessage
 from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from zstandard import ZstdError
 
 from blade_ros.bag_writer import resolve_bag
 from blade_ros.cdr import flat_decoder
@@ -87,7 +86,13 @@ _RECORD_ERRORS: tuple[type[BaseException], ...] = (
     McapError, UnicodeDecodeError, struct.error, OverflowError, MemoryError)
 #: A zstd chunk whose compressed bytes are damaged fails to decompress before its CRC (of the
 #: uncompressed records) can be checked.
-_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = (ZstdError,)
+_DECOMPRESS_ERRORS: tuple[type[BaseException], ...] = ()
+try:
+    from zstandard import ZstdError
+except ImportError:  # pragma: no cover - zstandard comes with mcap (its zstd support)
+    pass
+else:
+    _DECOMPRESS_ERRORS = (ZstdError,)
 #: ... and opening a chunk: its CRC (``CRCValidationError``), a failed decompression
 #: (zstandard's ``ZstdError``; lz4.frame raises ``RuntimeError``).
 _CHUNK_ERRORS: tuple[type[BaseException], ...] = (
