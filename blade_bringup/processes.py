@@ -176,7 +176,7 @@ def check_record_output(record: str | Path | None, overwrite: bool) -> None:
     computes a design): the recorder opens ``record`` only once its node is up (composed
     into the plant node, as a process of its own, or on the in-process executor), so a bad
     path would otherwise surface only after the nodes started, as a node's failure. The rules
-    are `blade_ros.bag.BagWriter`'s, which still reports what only writing shows (e.g. a full
+    are `blade_ros.bag_writer.BagWriter`'s, which still reports what only writing shows (e.g. a full
     disk).
 
     Raises:
@@ -213,8 +213,11 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     Raises:
         LoopError: a node failed (its exit code and the end of its log), or the timeout; an
             unusable ``cfg.record`` before any node starts (`check_record_output`).
+        blade_ros.errors.RclCompatError: `blade_ros.rcl_compat` refuses the installed rclpy
+            / rmw (checked here once, not by each node).
     """
     check_record_output(cfg.record, cfg.overwrite)
+    from blade_ros import rcl_compat  # noqa: F401 - its version gate
     if workdir is None:
         _remove_stale_workdirs()
         with tempfile.TemporaryDirectory(prefix=_WORKDIR_PREFIX) as tmp:

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+import random
 from pathlib import Path
 
 import pytest
 
 from blade_ros import topics as topic_table
-from blade_ros.bag import BagWriter
+from blade_ros.bag_reader import Recording, recover
+from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError
-from blade_ros.mcap_read import Recording, recover
 from tests.ros.helpers import plain, sample
 
 SPECS = [topic_table.SENSOR_VOLTAGES, topic_table.PLANT_STATE, topic_table.DIAGNOSTICS]
@@ -32,7 +33,7 @@ def _write(path: Path, steps: int, **kwargs: object) -> list[tuple[str, bytes]]:
 
 
 @pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
-def test_every_compression_reads_back_in_rosbags_and_mcap_read(tmp_path: Path,
+def test_every_compression_reads_back_in_rosbags_and_bag_reader(tmp_path: Path,
                                                               compression: str) -> None:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
@@ -68,6 +69,44 @@ def test_a_file_cut_anywhere_reads_a_prefix_and_recovers(tmp_path: Path) -> None
         assert Recording(fixed).complete
         assert [(m.topic, m.data) for m in Recording(fixed).messages()] == got
     assert previous > len(written) // 2  # late cuts keep most of the file
+
+
+@pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
+def test_damage_of_any_kind_is_a_read_error(tmp_path: Path, compression: str) -> None:
+    """Bytes, bits and runs overwritten, cuts, a record length blown up: reading, listing and
+    recovering a damaged file give its messages or a McapReadError, never another exception
+    (what mcap and its decompressors raise is caught as the reader's error)."""
+    src = tmp_path / "src.mcap"
+    _write(src, 40, compression=compression, chunk_size=1500)
+    base = src.read_bytes()
+    rng = random.Random(22)
+    damaged = tmp_path / "damaged.mcap"
+    kinds = ("bytes", "run", "cut", "length")
+    errors: list[str] = []
+    for i in range(40):
+        data = bytearray(base)
+        kind = kinds[i % len(kinds)]
+        at = rng.randrange(8, len(data) - 9)
+        if kind == "bytes":
+            for _ in range(4):
+                data[rng.randrange(8, len(data))] = rng.randrange(256)
+        elif kind == "run":
+            data[at:at + 32] = rng.randbytes(32)
+        elif kind == "cut":
+            data = data[:at]
+            data[rng.randrange(8, len(data))] ^= 0xFF
+        else:
+            data[at + 1:at + 9] = rng.randrange(2**64).to_bytes(8, "little")
+        damaged.write_bytes(bytes(data))
+        for op in (lambda r: r.topics(), lambda r: list(r.messages()), lambda r: r.metadata(),
+                   lambda r: r.attachments(),
+                   lambda _r: recover(damaged, tmp_path / "out.mcap", overwrite=True)):
+            try:
+                op(Recording(damaged))
+            except McapReadError as exc:
+                errors.append(str(exc))
+    assert errors  # (the damage is seen)
+    assert [e for e in errors if "\n" in e] == []
 
 
 def test_schema_text_contains_every_nested_definition(tmp_path: Path) -> None:
@@ -165,7 +204,7 @@ def test_recordings_from_before_the_design_fields_still_read(tmp_path: Path) -> 
     before: the reader decodes by the definition stored in the file."""
     import numpy as np
 
-    from blade_ros.bag import loop_definitions
+    from blade_ros.bag_writer import loop_definitions
     from blade_ros.cdr import flat_encoder, flat_fields
 
     new = loop_definitions()["SensorVoltages"]
