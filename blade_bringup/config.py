@@ -145,7 +145,7 @@ class LoopConfig:
         # One clock per run: in lockstep the estimator and the LQR follow the plant's /clock
         # (their diagnostics are stamped in sim time, the LQR's watchdog decides only steps
         # the plant reached); the plant is the clock, the recorder reads it from the plant's
-        # stamps (blade_ros.recorder.SimClock).
+        # stamps (blade_ros.record_clock.SimClock).
         clocked = {"use_sim_time": self.mode == "lockstep"}
         separate = self.recorder_process() and not in_process
         composed = bool(self.record) and not separate and not in_process

@@ -87,14 +87,14 @@ def record_command(args: argparse.Namespace) -> int:
 
 
 def _recover(args: argparse.Namespace) -> int:
-    """``blade record --recover BAG|FILE [-o OUT] [--force]``: `blade_ros.bag_reader.recover`.
+    """``blade record --recover BAG|FILE [-o OUT] [--force]``: `blade_ros.bag_recover.recover`.
 
     The output is a complete recording (summary, indexes, footer) that rosbags, mcap_ros2 and
     ``mcap info`` open: a bag folder ``BAG.recovered`` (with ``metadata.yaml``) for a bag
     folder, ``FILE.recovered.mcap`` for a file, or ``-o``. Exit 2: the input cannot be read;
     1: the output cannot be written.
     """
-    from blade_ros.bag_reader import recover
+    from blade_ros.bag_recover import recover
     from blade_ros.errors import BladeRosError, McapReadError
 
     src: Path = args.recover
@@ -168,3 +168,5 @@ def replay_main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="replay", description="Replay a recording.")
     add_replay_arguments(parser)
     return replay_command(parser.parse_args(sys.argv[1:] if argv is None else list(argv)))
+
+

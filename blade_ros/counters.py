@@ -1,6 +1,6 @@
 """Per-topic receive counters from the step index ``k`` every msgs_schema message carries.
 
-Used by the recorder (live) and by `blade_ros.bag_reader.recover` (recomputed from a file).
+Used by the recorder (live) and by `blade_ros.bag_recover.recover` (recomputed from a file).
 """
 
 from __future__ import annotations

@@ -66,12 +66,13 @@ from typing import TYPE_CHECKING, Any
 
 from blade_model import provenance
 from blade_ros import topics as topic_table
-from blade_ros.bag_writer import DEFAULT_CHUNK_SIZE, INFINITE_DURATION, BagWriter, ChannelStats
-from blade_ros.cdr import CdrError, leading_stamp, stamp_and_step
+from blade_ros.bag_folder import INFINITE_DURATION
+from blade_ros.bag_writer import DEFAULT_CHUNK_SIZE, BagWriter
 from blade_ros.counters import TopicCounter
 from blade_ros.errors import RclCompatError, RecorderError
-from blade_ros.executor import DRAIN_LIMIT
 from blade_ros.params import ParamSpec, declare
+from blade_ros.record_clock import SimClock, WallClock
+from blade_ros.record_sinks import LocalSink, TopicSink
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -169,159 +170,6 @@ def _clean_list(values: Sequence[str]) -> list[str]:
     return [v for v in values if v]
 
 
-class _TopicSink:
-    """Writes one topic's messages; the subscription callback of the recorder.
-
-    The executor hands over one message per wake-up, and a wake-up (rebuilding rclpy's wait
-    set) costs far more than writing a message; so after the message it was given, the
-    callback also takes whatever else is already queued on its subscription (up to
-    `blade_ros.executor.DRAIN_LIMIT`, as the executor, so the other topics and timers keep
-    their turn). In wall-clock mode it
-    takes the other topics' queues too and writes the whole batch in the order the
-    middleware received it: taken topic by topic, a message received before the newest one
-    of another topic would be written after it, and the `WallClock` would raise its log time
-    by up to a batch period.
-    """
-
-    stats: ChannelStats  # set by _register() at the first message
-    counter: TopicCounter
-    sub: Any  # the rclpy subscription, set right after it is created
-
-    def __init__(self, rec: Recorder, spec: topic_table.TopicSpec) -> None:
-        self.rec = rec
-        self.spec = spec
-        self.step_index = spec.has_step_index
-        self.registered = False
-
-    def _register(self) -> None:
-        rec = self.rec
-        topic = self.sub.topic_name
-        self.stats = rec.writer.add_topic(topic, self.spec.type_name,
-                                          rec._offered_qos(topic, self.spec))
-        self.counter = rec.counters[topic]
-        self.registered = True
-
-    def write(self, data: bytes, info: dict[str, Any]) -> None:
-        """Count and write one message."""
-        counter = self.counter
-        rec = self.rec
-        stamp: int | None = None
-        if self.step_index:
-            try:
-                stamp, k = stamp_and_step(data)
-            except CdrError:
-                counter.undecodable += 1
-            else:
-                counter.step(k)
-        elif rec.sim_clock is not None:
-            try:
-                stamp = leading_stamp(data)
-            except CdrError:
-                counter.undecodable += 1
-        if rec.sim_clock is not None:
-            log_time = rec.sim_clock.receive(self.spec.name, stamp)
-            publish_time = stamp if stamp is not None else log_time
-        else:
-            log_time = rec.wall_clock.receive(info.get("received_timestamp") or time.time_ns())
-            publish_time = info.get("source_timestamp") or stamp or log_time
-        rec.writer.write(self.stats, data, log_time, publish_time)
-        counter.received += 1
-
-    def take(self) -> list[tuple[bytes, dict[str, Any]]]:
-        """What is queued on the subscription now (up to `DRAIN_LIMIT` messages)."""
-        return self.rec.take_messages(self.sub, DRAIN_LIMIT)
-
-    def callback(self, data: bytes, info: dict[str, Any]) -> None:
-        """Subscription callback: write the message and what is queued (class docstring)."""
-        if not self.registered:
-            self._register()
-        if self.rec.sim_clock is not None:  # lockstep: log times from the plant's stamps
-            self.write(data, info)
-            for d, i in self.take():
-                self.write(d, i)
-            return
-        batch = [(self, data, info)] + [(self, d, i) for d, i in self.take()]
-        for sink in self.rec.sinks:
-            if sink is not self:
-                batch += [(sink, d, i) for d, i in sink.take()]
-        batch.sort(key=lambda m: m[2].get("received_timestamp") or 0)  # stable: take order
-        for sink, d, i in batch:
-            if not sink.registered:
-                sink._register()
-            sink.write(d, i)
-
-
-class LocalSink:
-    """A topic the hosting process writes itself (see `Recorder.local_sink`)."""
-
-    def __init__(self, rec: Recorder, spec: topic_table.TopicSpec, topic: str) -> None:
-        self.rec, self.spec, self.topic = rec, spec, topic
-        self.stats: ChannelStats | None = None
-        self.counter = rec.counters[topic]
-
-    def write(self, data: bytes, log_time: int, publish_time: int, k: int | None) -> None:
-        """Write one serialized message (``k``: its step index, counted; None: none)."""
-        if self.stats is None:
-            qos = [topic_table.qos_settings(topic_table.loop_qos_kind(self.spec, self.rec.mode))]
-            self.stats = self.rec.writer.add_topic(self.topic, self.spec.type_name, qos)
-        if k is not None:
-            self.counter.step(k)
-        if self.rec.sim_clock is not None:
-            log_time = self.rec.sim_clock.receive(self.spec.name, publish_time)
-        else:
-            log_time = self.rec.wall_clock.receive(log_time)
-        self.rec.writer.write(self.stats, data, log_time, publish_time)
-        self.counter.received += 1
-
-
-class SimClock:
-    """The recorder's clock in lockstep: sim time, as a node under ``use_sim_time`` sees it
-    with the plant as the clock source — the newest stamp of the plant's own topics
-    (``/clock``, ``sensor_voltages``, ``disturbance``, ``plant_state``; any stamp when none of
-    them is recorded). Every message is logged at this clock when received, so log times
-    never decrease in the file (no overlapping chunks) and span the sim time of the run; a
-    message of another node is logged at the plant's time it arrived (its own stamp is its
-    publish time). A peer's stamp cannot move this clock: only the plant's topics do.
-    """
-
-    SOURCES = frozenset({"/clock", "sensor_voltages", "disturbance", "plant_state"})
-
-    def __init__(self, recorded: Sequence[str]) -> None:
-        self.sources = self.SOURCES & set(recorded) or frozenset(recorded)
-        self.now = 0
-
-    def receive(self, topic: str, stamp: int | None) -> int:
-        """Log time (ns) of a message of table topic ``topic`` stamped ``stamp`` (None: no
-        readable stamp) received now."""
-        if stamp is not None and stamp > self.now and topic in self.sources:
-            self.now = stamp
-        return self.now
-
-
-class WallClock:
-    """The recorder's clock in wall time: the middleware's receive timestamp of each message,
-    raised to the newest one logged when it is older (the recorder takes its subscriptions'
-    queues one after the other, so a message received earlier on one topic can be written
-    after a later one of another): log times never decrease in the file and no two chunks
-    overlap. ``raised`` counts the messages so moved and ``max_raise_ns`` the largest move
-    (at most a batch of takes, ``batch_period``); both are stored in the file's
-    ``blade_recorder`` record."""
-
-    def __init__(self) -> None:
-        self.now = 0
-        self.raised = 0
-        self.max_raise_ns = 0
-
-    def receive(self, received_ns: int) -> int:
-        """Log time (ns) of a message the middleware received at ``received_ns``."""
-        if received_ns >= self.now:
-            self.now = received_ns
-        else:
-            self.raised += 1
-            self.max_raise_ns = max(self.max_raise_ns, self.now - received_ns)
-        return self.now
-
-
 class Recorder:
     """The recorder around its rclpy node: subscriptions, output file, timers, counters.
 
@@ -417,14 +265,14 @@ class Recorder:
         from rclpy.event_handler import SubscriptionEventCallbacks
 
         self.local: dict[str, LocalSink] = {}
-        self.sinks: list[_TopicSink] = []
+        self.sinks: list[TopicSink] = []
         for spec in self.specs:
             if spec.name in local:
                 topic = topic_table.resolve(spec.name, node.get_namespace())
                 self.counters[topic] = TopicCounter()
                 self.local[spec.name] = LocalSink(self, spec, topic)
                 continue
-            sink = _TopicSink(self, spec)
+            sink = TopicSink(self, spec)
             callback: Any = sink.callback  # rclpy's stub lacks the (msg, info) signature
             sub = node.create_subscription(
                 topic_table.message_class(spec.type_name), spec.name, callback,
@@ -483,7 +331,7 @@ class Recorder:
         run.update({f"user.{k}": v for k, v in self.user_meta.items()})
         self.writer.add_metadata("blade_run", run)
 
-    def _incompatible(self, sink: _TopicSink) -> Any:
+    def _incompatible(self, sink: TopicSink) -> Any:
         def report(info: Any) -> None:
             name = sink.sub.topic_name
             self.incompatible[name] = int(info.total_count)
@@ -755,12 +603,13 @@ def run_recorder(
     return code
 
 
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Process entry point: ``python -m blade_ros.recorder --ros-args ...`` (plain ROS
     arguments only: ``-p name:=value``, ``--params-file FILE``, remaps; node `NODE_NAME`).
 
-    Records until SIGINT/SIGTERM. Returns the exit code of `run_recorder` (0, `EXIT_ERROR`,
-    `EXIT_USAGE`); `EXIT_USAGE` also for arguments outside ``--ros-args``.
+    Records until SIGINT/SIGTERM. Returns the exit code of `run_recorder` (0,
+    `EXIT_ERROR`, `EXIT_USAGE`); `EXIT_USAGE` also for arguments outside ``--ros-args``.
     """
     from rclpy.utilities import remove_ros_args
 

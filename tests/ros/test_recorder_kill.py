@@ -20,7 +20,8 @@ from typing import Any
 import pytest
 
 from blade_ros import topics as topic_table
-from blade_ros.bag_reader import Recording, recover, recover_command
+from blade_ros.bag_reader import Recording, recover_command
+from blade_ros.bag_recover import recover
 from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError, RecorderError
 from blade_ros.recorder import DEFAULT_FLUSH_PERIOD, PARAMETERS

@@ -57,7 +57,7 @@ def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     # Receive timing is measured on the wall clock: the copy logs receive times. The
     # measuring recorder batches its takes (the default 5 ms) and writes each batch in receive
     # order; taken topic by topic, it had raised a message received before the newest one
-    # logged to that one's time (blade_ros.recorder.WallClock), by up to its batch period,
+    # logged to that one's time (blade_ros.record_clock.WallClock), by up to its batch period,
     # which put this error's median at ~1 ms.
     proc = start_recorder(copy, "--clock", "wall", topics=[s.name for s in REPLAY_SPECS])
     try:
