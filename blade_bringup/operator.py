@@ -60,10 +60,10 @@ class Operator:
                                       topics.qos_profile(topics.DIAGNOSTICS.qos))
         self.pub = self.node.create_publisher(topics.message_class(spec.type_name), spec.name,
                                               topics.qos_profile(spec.qos), **pub_options())
+        from blade_ros.rcl_compat import publisher_gid
+
         #: the GID of its request publisher (the requests' tags carry it)
-        self.gid = next(bytes(e.endpoint_gid)
-                        for e in self.node.get_publishers_info_by_topic(self.pub.topic_name)
-                        if e.node_name == OPERATOR_NODE)
+        self.gid = publisher_gid(self.pub)
 
     def _on_diagnostics(self, msg: Any) -> None:
         for st in msg.status:

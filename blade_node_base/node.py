@@ -157,20 +157,17 @@ class LoopNode(Node):
         """The flat codec of loop topic ``spec`` (a `blade_ros.topics.TopicSpec`), signing and
         checking with the run key for this node's run; ``publisher``: this node's publisher of
         the topic, whose GID its tags carry (see `blade_node_base.auth`)."""
+        from blade_ros.rcl_compat import publisher_gid
+
         auth = None if self.key is None else Authenticator(self.key, spec.name)
         codec = FlatCodec(spec.type_name, auth, self.run)
-        if publisher is not None:
-            codec.writer = self.own_gid(publisher.topic_name)
+        if publisher is not None and auth is not None:
+            try:
+                codec.writer = publisher_gid(publisher)
+            except OSError as exc:
+                msg = f"{spec.name}: the tags need this publisher's GID: {exc}"
+                raise NodeConfigError(msg) from None
         return codec
-
-    def own_gid(self, topic: str) -> bytes:
-        """The GID of this node's publisher of ``topic`` (resolved name), from the graph (local
-        endpoints are in it from their creation)."""
-        for e in self.get_publishers_info_by_topic(topic):
-            if e.node_name == self.get_name() and e.node_namespace == self.get_namespace():
-                return bytes(e.endpoint_gid)
-        msg = f"no publisher of {topic} of node {self.get_fully_qualified_name()} in the graph"
-        raise NodeConfigError(msg)
 
     def subscribe_pinned(self, spec: Any, callback: Any, *, poll_only: bool = False,
                          pinned: bool = True) -> Any:

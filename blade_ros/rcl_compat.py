@@ -92,6 +92,7 @@ __all__ = [
     "gid_take_unavailable_reason",
     "installed_rclpy_version",
     "installed_rmw_layout",
+    "publisher_gid",
     "take_message",
     "take_messages",
     "take_request",
@@ -492,6 +493,28 @@ class _Rcl:
         self.take.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Uint8Array),
                               ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
         self.take.restype = ctypes.c_int
+        self.rmw_handle = self.rcl.rcl_publisher_get_rmw_handle
+        self.rmw_handle.argtypes = [ctypes.c_void_p]
+        self.rmw_handle.restype = ctypes.c_void_p
+        self._gid_for_publisher: Any = None
+
+    def gid_for_publisher(self, rmw_publisher: int, gid: _Gid) -> int:
+        """``rmw_get_gid_for_publisher`` of the RMW rcl runs on (its library, loaded already:
+        rcl links the implementation itself, librmw only declares the function)."""
+        if self._gid_for_publisher is None:
+            from rclpy.utilities import get_rmw_implementation_identifier
+
+            name = f"lib{get_rmw_implementation_identifier()}.so"
+            try:
+                fn = ctypes.CDLL(name).rmw_get_gid_for_publisher
+            except AttributeError:
+                msg = f"{name} has no rmw_get_gid_for_publisher"
+                raise OSError(msg) from None
+            fn.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Gid)]
+            fn.restype = ctypes.c_int
+            self._gid_for_publisher = fn
+        rc: int = self._gid_for_publisher(rmw_publisher, ctypes.byref(gid))
+        return rc
 
     def buffer(self) -> _Uint8Array:
         arr = _Uint8Array()
@@ -526,6 +549,28 @@ def gid_take_unavailable_reason() -> str:
     empty when it can."""
     _lib()
     return _failed
+
+
+def publisher_gid(pub: Any) -> bytes:
+    """The GID (`GID_STORAGE_SIZE` bytes) of rclpy publisher ``pub``: what a subscriber's
+    message info names as the ``publisher_gid`` of its messages (the writer of this process,
+    whatever other participants call their nodes).
+
+    Raises:
+        OSError: rmw failed, or the binding is unavailable (`gid_take_unavailable_reason`).
+    """
+    lib = _lib()
+    if lib is None:
+        msg = f"publisher GID unavailable: {_failed}"
+        raise OSError(msg)
+    gid = _Gid()
+    with pub.handle:
+        rmw = lib.rmw_handle(pub.handle.pointer)
+        rc = lib.gid_for_publisher(rmw, gid) if rmw else -1
+    if rc != _RET_OK:
+        msg = f"rmw_get_gid_for_publisher failed ({rc}) on {pub.topic_name}"
+        raise OSError(msg)
+    return bytes(gid.data)
 
 
 class _TakeState:

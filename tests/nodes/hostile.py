@@ -7,9 +7,9 @@ Phases, started once the plant has published step ``--start``:
    ``actuator_command`` of step k at 1e7 V/s, the right design digest, and a made-up
    authentication tag (no key);
 2. ``poison``, once the estimator and the plant are matched readers of its keyed writers:
-   with the run key if given (``--key``: an insider or a replay from another participant),
-   one sensor message of step k + 500, one of a foreign design, one command of a foreign
-   design;
+   with the run key if given (``--key``: an insider, which also reads the run's identity off
+   the plant's messages and signs as its own writers), one sensor message of step k + 500,
+   one of a foreign design, one command of a foreign design;
 3. ``flood`` (``--flood N`` messages in ``--flood-seconds``): stale commands with the right
    digest, as fast as asked.
 
@@ -40,8 +40,9 @@ def main() -> int:
     from rclpy.node import Node
 
     from blade_node_base.auth import Authenticator, read_key
-    from blade_node_base.wire import FlatCodec
+    from blade_node_base.wire import FlatCodec, RunIdentity
     from blade_ros import topics
+    from blade_ros.rcl_compat import publisher_gid
 
     rclpy.init()
     node = Node("intruder")
@@ -53,8 +54,11 @@ def main() -> int:
 
     pubs, pubs_keyed = writers(), writers()  # the keyed phases from other writers (GIDs)
     plain = {n: FlatCodec(s.type_name) for n, s in specs.items()}
-    keyed = {n: FlatCodec(s.type_name, None if key is None else Authenticator(key, n))
+    run = RunIdentity()  # the run's identity, read off the plant's messages (it is no secret)
+    keyed = {n: FlatCodec(s.type_name, None if key is None else Authenticator(key, n), run)
              for n, s in specs.items()}
+    for n, codec in keyed.items():
+        codec.writer = publisher_gid(pubs_keyed[n])
     seen: dict[str, Any] = {"k": -1, "stamp": None}
     sent = {"forged": 0, "poison": 0, "flood": 0}
     forge_until = [0.0]
@@ -72,7 +76,10 @@ def main() -> int:
         return data
 
     def on_sensor(data: bytes) -> None:
-        k = int(plain["sensor_voltages"].decode(data).k)
+        msg = plain["sensor_voltages"].decode(data)
+        k = int(msg.k)
+        if run.value is None and "." in str(msg.auth):
+            run.value = bytes.fromhex(str(msg.auth).split(".", 1)[0])
         seen["k"] = max(seen["k"], k)
         if time.monotonic() < forge_until[0]:
             pubs["actuator_command"].publish(command(k, 1e7, args.digest,

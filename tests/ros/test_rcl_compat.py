@@ -124,7 +124,9 @@ def test_every_public_function_against_real_entities(ros_context: Any) -> None:
     assert {k: v for k, v in with_gid[1].items() if k != "publisher_gid"}.keys() == info.keys()
     assert with_gid[1]["publication_sequence_number"] == info["publication_sequence_number"]
     assert with_gid[1]["reception_sequence_number"] == info["reception_sequence_number"]
-    uses("take_message", "take_messages", "take_with_source")
+    # the writer's own GID, as the reader's message info names it
+    assert rc.publisher_gid(pub) == with_gid[1]["publisher_gid"]
+    uses("take_message", "take_messages", "take_with_source", "publisher_gid")
 
     # a take that finds the guard bytes after the message info changed refuses
     state = gid._blade_take_state
