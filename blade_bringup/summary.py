@@ -74,9 +74,12 @@ class LoopSummary:
                    for name, c in self.nodes().items()}
         hostile = {name: h for name, h in hostile.items() if h}
         if hostile:
+            banned = sorted({g for c in self.nodes().values()
+                             for g in c.get("banned_writers") or []})
             reasons.append(f"rejected messages from another participant or design: {hostile} "
                            "(someone else publishes on the loop topics, or a node runs "
-                           "another design)")
+                           "another design)"
+                           + (f"; writers banned: {', '.join(banned)}" if banned else ""))
         sets = {name: c["rejected"]["parameter_set"] for name, c in self.nodes().items()
                 if c.get("rejected", {}).get("parameter_set")}
         if sets:

@@ -103,6 +103,7 @@ class LoopNode(Node):
             run = secrets.token_bytes(RUN_BYTES)
         self.run = RunIdentity(run)
         self.pins: dict[str, WriterPin] = {}
+        self.own_writers: dict[str, str] = {}  # topic -> the GID (hex) of this node's writer
         self.sequences: list[StepSequence] = []
         self.unpinned = 0  # inputs without a publisher GID (rclpy's executors)
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
@@ -167,6 +168,7 @@ class LoopNode(Node):
             except OSError as exc:
                 msg = f"{spec.name}: the tags need this publisher's GID: {exc}"
                 raise NodeConfigError(msg) from None
+            self.own_writers[spec.name] = codec.writer.hex()
         return codec
 
     def subscribe_pinned(self, spec: Any, callback: Any, *, poll_only: bool = False,
@@ -313,7 +315,7 @@ class LoopNode(Node):
 
     def security_counters(self) -> dict[str, Any]:
         """Pinned writers, re-pins, banned writers, resynchronisations, unpinned inputs."""
-        return {"run": (self.run.value or b"").hex(),
+        return {"run": (self.run.value or b"").hex(), "writers": self.own_writers,
                 "pinned_writers": {t: (p.pinned or b"").hex() for t, p in self.pins.items()},
                 "repins": sum(p.repins for p in self.pins.values()),
                 "banned_writers": sorted(g.hex() for p in self.pins.values()
