@@ -146,7 +146,8 @@ class LoopConfig:
         # (their diagnostics are stamped in sim time, the LQR's watchdog decides only steps
         # the plant reached); the plant is the clock, the recorder reads it from the plant's
         # stamps (blade_ros.record_clock.SimClock).
-        clocked = {"use_sim_time": self.mode == "lockstep"}
+        # (the estimator and the LQR stay until this runner stops them)
+        clocked = {"use_sim_time": self.mode == "lockstep", "persist": True}
         separate = self.recorder_process() and not in_process
         composed = bool(self.record) and not separate and not in_process
         fused = self.topology == "fused"

@@ -6,14 +6,9 @@ import dataclasses
 import math
 from typing import Any
 
-from blade_node_base.auth import HOSTILE_REASONS
+from blade_loop.verdict import run_verdict
 
-__all__ = ["ON_TIME_MIN", "REALTIME_FACTOR_MIN", "LoopSummary", "rejections_text"]
-
-#: A realtime closed loop with fewer commands on time than this is DEGRADED.
-ON_TIME_MIN = 0.99
-#: A realtime run whose plant kept less than this fraction of wall-clock speed is DEGRADED.
-REALTIME_FACTOR_MIN = 0.9
+__all__ = ["LoopSummary", "rejections_text"]
 
 
 def rejections_text(counters: dict[str, dict[str, Any] | None]) -> str:
@@ -63,74 +58,9 @@ class LoopSummary:
                                         ("lqr", self.lqr)) if c is not None}
 
     def verdict(self) -> tuple[str, list[str]]:
-        """("OK" | "DEGRADED", reasons): a run that lost control, fell short, fell behind or
-        was fed by someone else says so."""
-        reasons = []
-        requested = self.sim.get("requested_steps")
-        if requested and self.sim["steps"] < requested:
-            reasons.append(f"ran {self.sim['steps']} of the {requested} steps requested")
-        hostile = {name: {r: n for r, n in c.get("rejected", {}).items()
-                          if r in HOSTILE_REASONS and r != "parameter_set"}
-                   for name, c in self.nodes().items()}
-        hostile = {name: h for name, h in hostile.items() if h}
-        if hostile:
-            banned = sorted({g for c in self.nodes().values()
-                             for g in c.get("banned_writers") or []})
-            reasons.append(f"rejected messages from another participant or design: {hostile} "
-                           "(someone else publishes on the loop topics, or a node runs "
-                           "another design)"
-                           + (f"; writers banned: {', '.join(banned)}" if banned else ""))
-        sets = {name: c["rejected"]["parameter_set"] for name, c in self.nodes().items()
-                if c.get("rejected", {}).get("parameter_set")}
-        if sets:
-            reasons.append(f"parameter changes refused: {sets} (a peer called set_parameters "
-                           "on running nodes; their parameters are read-only)")
-        resyncs = {name: c["resyncs"] for name, c in self.nodes().items() if c.get("resyncs")}
-        if resyncs:
-            reasons.append(f"inputs lost for more than max_step_jump steps, resynchronised: "
-                           f"{resyncs}")
-        if self.sim.get("safe_trips"):
-            reasons.append(f"the plant applied its own safe state {self.sim['safe_trips']} "
-                           f"times ({self.sim.get('safe_steps', 0)} steps without a fresh "
-                           "command)")
-        if self.sim.get("slew_count"):
-            reasons.append(f"actuator slew limit applied {self.sim['slew_count']} times "
-                           "(commands beyond the amplifiers' rate)")
-        if self.lqr is not None:
-            if self.lqr.get("monitor_trips"):
-                reasons.append(f"stability monitor tripped at step "
-                               f"{self.lqr.get('monitor_trip_step')} (sustained growth; safe "
-                               "state commanded)")
-            if self.lqr.get("monitor_rearm_steps"):
-                reasons.append(f"the stability monitor was re-armed by an operator at steps "
-                               f"{self.lqr['monitor_rearm_steps']}")
-            if self.lqr.get("watchdog_trips"):
-                reasons.append(f"watchdog tripped {self.lqr['watchdog_trips']} times (estimates "
-                               "missing; safe state commanded)")
-            without = self.lqr.get("stale_commands", 0) + self.lqr.get("fallback_commands", 0)
-            if self.sim["mode"] == "lockstep" and without:
-                steps = self.lqr.get("without_estimate_steps") or []
-                more = ", ..." if without > len(steps) else ""
-                reasons.append(f"{without} commands decided without their estimate (the "
-                               f"estimator stalled or left; steps {', '.join(map(str, steps))}"
-                               f"{more}): the lockstep run is not the deterministic one")
-        if self.sim["mode"] == "realtime":
-            frac = self.sim.get("on_time_fraction")
-            if not self.sim["open_loop"] and frac is not None and frac < ON_TIME_MIN:
-                reasons.append(f"only {100 * frac:.1f} % of the commands on time (< "
-                               f"{100 * ON_TIME_MIN:g} %): the loop fell behind its deadline")
-            factor = self.sim.get("realtime_factor")
-            if factor is not None and factor < REALTIME_FACTOR_MIN:
-                reasons.append(f"realtime factor {factor:.3f} (< {REALTIME_FACTOR_MIN:g}): "
-                               "the plant fell behind the wall clock")
-        if self.sim.get("clamp_count"):
-            reasons.append(f"actuator voltage clamped {self.sim['clamp_count']} times")
-        if self.lqr is not None and self.lqr.get("voltage_limited"):
-            reasons.append(f"the controller held its commands at the voltage limit "
-                           f"{self.lqr['voltage_limited']} times (saturated actuators)")
-        if self.interrupted:
-            reasons.append("interrupted before the end of the run")
-        return ("DEGRADED" if reasons else "OK"), reasons
+        """("OK" | "DEGRADED", reasons): `blade_loop.verdict.run_verdict` of the nodes'
+        counters."""
+        return run_verdict(self.sim, self.estimator, self.lqr, interrupted=self.interrupted)
 
     def as_json(self) -> dict[str, Any]:
         """The ``blade loop --json`` object: ``steps`` (and ``requested_steps``),

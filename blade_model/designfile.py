@@ -268,6 +268,8 @@ def design_for(blade_name: str, params: DesignParameters, cache: Path | None = N
     Raises:
         BladeError / ValueError: bad blade or parameters.
     """
+    import fcntl
+
     from .blade import load_blade
     from .control import design, digest
     from .plant import build_plant
@@ -276,18 +278,31 @@ def design_for(blade_name: str, params: DesignParameters, cache: Path | None = N
     dig = digest(blade.digest(), params)
     folder = design_cache_dir() if cache is None else cache
     path = folder / f"{dig}.npz"
-    if path.is_file():
-        try:
-            if load_design(path).digest == dig:
-                return path
-        except DesignFileError:
-            pass  # a damaged cache entry is recomputed below
-    if log is not None:
-        log(f"computing the design {dig[:12]} of {blade.name} (cached in {folder}) ...")
-    plant = build_plant(blade, None if params.omega is None else np.array(params.omega))
-    des = design(plant, params)
+    if _cached(path, dig):
+        return path
     folder.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp")
-    save_design(des, blade, tmp)
-    tmp.replace(path)
+    # One computation for every process that asks at once (three nodes started together):
+    # the first takes the lock and computes, the others wait and find it cached.
+    with (folder / f"{dig}.lock").open("a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if _cached(path, dig):
+            return path
+        if log is not None:
+            log(f"computing the design {dig[:12]} of {blade.name} (cached in {folder}) ...")
+        plant = build_plant(blade, None if params.omega is None else np.array(params.omega))
+        des = design(plant, params)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        save_design(des, blade, tmp)
+        tmp.replace(path)
     return path
+
+
+def _cached(path: Path, dig: str) -> bool:
+    """Whether the cache holds an intact design file of digest ``dig`` at ``path`` (a
+    damaged one is computed again)."""
+    if not path.is_file():
+        return False
+    try:
+        return load_design(path).digest == dig
+    except DesignFileError:
+        return False

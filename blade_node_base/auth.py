@@ -41,6 +41,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from blade_loop.verdict import HOSTILE_REASONS
+
 from .errors import NodeConfigError
 
 __all__ = ["HOSTILE_REASONS", "KEY_BYTES", "KEY_ENV", "REQUEST_WINDOW_S", "RUN_BYTES",
@@ -50,10 +52,7 @@ __all__ = ["HOSTILE_REASONS", "KEY_BYTES", "KEY_ENV", "REQUEST_WINDOW_S", "RUN_B
 KEY_ENV = "BLADE_LOOP_KEY_FILE"
 #: Bytes of key.
 KEY_BYTES = 32
-#: Rejection reasons that mean another participant feeds the loop (or a node runs another
-#: design): ERROR on the node's ``diagnostics``, and a DEGRADED run.
-HOSTILE_REASONS = ("unauthenticated", "banned_writer", "foreign_writer", "foreign_run",
-                   "foreign_design", "parameter_set", "stale_request")
+
 #: Bytes of a run's identity (the ``run_nonce``).
 RUN_BYTES = 16
 #: An operator request is acted on only within this many seconds of its stamp (either way).

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -54,6 +54,8 @@ DESIGN_PARAMETERS: dict[str, ParamSpec] = {
     "mode": ParamSpec("lockstep", "timing mode: lockstep (sim waits for each command, sim "
                       "time on /clock) | realtime (wall-clock steps, latest command)"),
     "summary_file": ParamSpec("", "write the node's counters as JSON here at shutdown"),
+    "persist": ParamSpec(False, "estimator and lqr: keep running once the plant has finished "
+                         "and left the graph (default: they finish then, as the plant does)"),
     "diagnostics_period": ParamSpec(1.0, "seconds (wall clock) between diagnostics messages"),
     "burst_quiet": ParamSpec(1.0, "seconds without a rejected message that end a burst "
                              "(rejections are logged once per burst)"),
@@ -150,9 +152,11 @@ def design_parameters(values: Mapping[str, Any],
     return params
 
 
-def load_node_design(values: Mapping[str, Any]) -> NodeDesign:
+def load_node_design(values: Mapping[str, Any], log: Callable[[str], None] | None = None
+                     ) -> NodeDesign:
     """The design named by a node's parameters (see the module docstring); a design computed
-    from the blade is cached (:func:`blade_model.designfile.design_for`).
+    from the blade is cached (:func:`blade_model.designfile.design_for`: computed once for
+    every node that asks at once; ``log`` says when this node computes it).
 
     Raises:
         NodeConfigError: unreadable design file, unknown blade, inconsistent parameters.
@@ -170,7 +174,7 @@ def load_node_design(values: Mapping[str, Any]) -> NodeDesign:
         return NodeDesign(params, df.digest, df.blade, df, path)
     params = design_parameters(values)
     try:
-        df = load_design(design_for(str(values["blade"]), params))
+        df = load_design(design_for(str(values["blade"]), params, log=log))
     except (BladeError, OSError) as exc:
         raise NodeConfigError(f"design from blade {values['blade']!r}: {exc}") from None
     return NodeDesign(params, df.digest, df.blade, df, f"blade {values['blade']}")

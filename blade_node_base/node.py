@@ -22,6 +22,7 @@ from rclpy.node import Node
 
 from blade_loop.checks import Rejections
 from blade_loop.sequence import StepSequence
+from blade_loop.verdict import node_summary
 from blade_model.jsonsafe import strict
 from blade_ros.errors import ParameterError
 from blade_ros.params import ParamSpec, declare
@@ -91,8 +92,8 @@ class LoopNode(Node):
             msg = f"parameter mode={mode!r}: expected one of {', '.join(MODES)}"
             raise NodeConfigError(msg)
         self.mode = mode
-        self.design: NodeDesign = load_node_design(self.values)
         self.log: Any = self.get_logger()  # type: ignore[no-untyped-call]
+        self.design: NodeDesign = load_node_design(self.values, self.log.info)
         self.rejections = Rejections(self.log.warning, float(self.values["burst_quiet"]))
         self.key = self._load_key()
         nonce = str(self.values["run_nonce"])
@@ -119,11 +120,38 @@ class LoopNode(Node):
         period = float(self.values["diagnostics_period"])
         if period > 0:
             self.create_timer(period, self.publish_diagnostics, clock=self.steady)
+        if self.mode == "lockstep" and not self.RUN_SOURCE:  # the plant's /clock is the time
+            from rclpy.parameter import Parameter
+
+            self.set_parameters([Parameter("use_sim_time", value=True)])  # type: ignore[no-untyped-call]
+        if not self.RUN_SOURCE and not bool(self.values["persist"]):
+            self._plant_seen, self._plant_gone = False, 0
+            self.create_timer(0.5, self._watch_plant, clock=self.steady)
         # Read-only once running: a set (any peer can call the parameter services) is refused
         # and counted as hostile; get / list / describe keep working.
         self.add_pre_set_parameters_callback(self._count_parameter_set)
         self.add_on_set_parameters_callback(self._refuse_parameter_set)
         self.log.info(f"{self.mode} mode, {self.design.describe()}")
+
+    def _watch_plant(self) -> None:
+        """Finish once the plant has been in the graph and left it (its ``sensor_voltages``
+        publisher gone for two checks): a node started by hand stops with its loop."""
+        from blade_ros import topics
+
+        if self.count_publishers(topics.SENSOR_VOLTAGES.name) > 0:
+            self._plant_seen, self._plant_gone = True, 0
+            return
+        self._plant_gone += self._plant_seen
+        if self._plant_gone >= 2 and not self.finished:
+            self.finish_run()
+
+    def finish_run(self) -> None:
+        """The node's part of the run is done: write its summary, say what it did (one
+        paragraph, `blade_loop.verdict.node_summary`), and let its process end."""
+        self.finished = True
+        self.publish_diagnostics()
+        self.write_summary()
+        self.log.info(node_summary(self.counters()))
 
     def _count_parameter_set(self, params: list[Any]) -> list[Any]:
         for p in params:

@@ -185,9 +185,7 @@ class BladeSimNode(LoopNode):
         self.destroy_publisher(self.sensor_pub)
         if self.loop.k:
             self._predicted = self.setup.predicted_rms(self.design.file, self.loop.k)
-        self.publish_diagnostics()
-        self.write_summary()
-        self.log.info(f"finished {self.loop.k} steps")
+        self.finish_run()
 
     # -- lockstep --------------------------------------------------------------------------
     def _pump_step(self) -> None:
