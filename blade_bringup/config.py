@@ -205,6 +205,7 @@ class LoopConfig:
                 "loop.plant": str(self.sim.get("plant", "linear")),
                 "loop.structural_damping": zs_text, "loop.design_digest": digest,
                 "loop.topology": self.topology, "loop.dither": self.dither.describe(),
+                "loop.faults": str(self.sim.get("faults", "")),
                 **{f"loop.{k}": f"{v:g}" if isinstance(v, float) else str(v)
                    for k, v in self.dither_parameters().items()},
                 **self.metadata}

@@ -127,6 +127,18 @@ def _delay_steps(text: str) -> int | str:
     return nonneg_int(text)
 
 
+def _fault(text: str) -> str:
+    """An argparse type: a fault spec (`blade_loop.faults`; its channels are checked against
+    the blade by the plant node)."""
+    from blade_loop.faults import FaultError, parse_fault
+
+    try:
+        parse_fault(text, 1 << 30, 1 << 30)
+    except FaultError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def register(sub: Subcommands) -> None:
     """Add `loop`."""
     p = sub.add_parser(
@@ -182,6 +194,11 @@ def register(sub: Subcommands) -> None:
                    help="the LQR node adds a random-phase multisine of AMP V RMS per actuator "
                    "in the band LO-HI Hz (default: up to Nyquist) to its commands, recorded "
                    "on the dither topic (closed loop only; default: off)")
+    p.add_argument("--fault", type=_fault, action="append", default=[], metavar="SPEC",
+                   help="inject a fault in the plant from time T on (repeatable): "
+                   "actuator:dead:CH@T, actuator:stuck:CH@T, sensor:dead:CH@T, "
+                   "controller:off@T, gain:G@T (channels 0-based, A-B ranges; the run is then "
+                   "DEGRADED, naming it)")
     p.add_argument("--in-process", action="store_true",
                    help="all nodes in this process on one executor (blade_ros.executor."
                    "LoopExecutor; BLADE_EXECUTOR=rclpy: rclpy's SingleThreadedExecutor)")
@@ -494,6 +511,8 @@ def _run(args: argparse.Namespace, design_file: str) -> int:
     sim: dict[str, Any] = {"plant": args.plant, "allow_unstable": args.allow_unstable}
     if args.disturbance_std is not None:
         sim["disturbance_std"] = args.disturbance_std
+    if args.fault:
+        sim["faults"] = ";".join(args.fault)
     if args.disturbance_bandwidth is not None:
         sim["disturbance_bandwidth_hz"] = args.disturbance_bandwidth
     try:

@@ -25,6 +25,7 @@ from blade_model.simplant import simulated_plant
 
 from .controller_step import ControllerStep, Reply
 from .estimator_stream import EstimatorStream
+from .faults import Fault
 from .plant_step import PlantStep
 
 __all__ = ["LoopResult", "run_direct"]
@@ -60,7 +61,7 @@ def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: b
                noise: NoiseSpec | None = None, observe_nodes: Sequence[int] = (6,),
                rate_max: float = 1.0e6, slew_limit: float = 1.0e6, plant_kind: str = "linear",
                monitor: StabilityMonitor | None = None,
-               dither: DitherSpec | None = None) -> LoopResult:
+               dither: DitherSpec | None = None, faults: Sequence[Fault] = ()) -> LoopResult:
     """The loop as direct function calls (no transport), in lockstep: the loop layer's
     :class:`~blade_loop.plant_step.PlantStep`, :class:`~blade_loop.estimator_stream.EstimatorStream`
     and :class:`~blade_loop.controller_step.ControllerStep` composed as the nodes compose
@@ -69,7 +70,8 @@ def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: b
     :class:`~blade_model.feedback.StabilityMonitor`) watches the innovations and commands
     the safe state when it trips; ``rate_max`` is the controller's rate limit, ``slew_limit``
     the plant's amplifiers'. A ``dither`` is added to the commands as the LQR node adds it
-    (open loop: the dither alone is commanded)."""
+    (open loop: the dither alone is commanded); ``faults`` act in the plant
+    (:mod:`blade_loop.faults`)."""
     nz = NoiseSpec.from_design(des, plant.sensors.noise_std) if noise is None else noise
     sim = simulated_plant(plant_kind, plant, des.params, des.params.structural_damping, nz,
                           seed, observe_nodes)
@@ -83,7 +85,7 @@ def run_direct(plant: Plant, des: Design, steps: int, seed: int, *, open_loop: b
     controller = ControllerStep(ctl, StabilityMonitor() if monitor is None else monitor)
     stream = EstimatorStream(KalmanEstimator.from_design(des), d)
     commanding = not open_loop or dth is not None
-    loop = PlantStep(sim, "lockstep", d, steps, open_loop=not commanding)
+    loop = PlantStep(sim, "lockstep", d, steps, open_loop=not commanding, faults=faults)
     n_s, n_a = plant.linear.SM.shape[0], sim.n_act
     us_h = np.zeros((steps, n_s))
     ua_h = np.zeros((steps, n_a))

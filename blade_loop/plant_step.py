@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -39,6 +39,7 @@ from blade_model.feedback import Watchdog, safe_rate
 from blade_model.simplant import SimulatedPlant
 
 from .checks import FloatArray, Histogram, Rejections, check_vector
+from .faults import Fault
 from .realtime import RealtimeGrid
 from .sequence import SILENT, Log
 
@@ -94,13 +95,14 @@ class PlantStep:
         on_change: called when the safe state trips (report now).
         resend_period, step_timeout: lockstep (s): re-send the step waited for after
             ``resend_period`` (0: never), give up after ``step_timeout``.
+        faults: what the plant suffers from their onset on (:mod:`blade_loop.faults`).
     """
 
     def __init__(self, sim: SimulatedPlant, mode: str, delay_steps: int, n_steps: int | None,
                  *, open_loop: bool = False, watchdog: Watchdog | None = None,
                  rejections: Rejections | None = None, log: Log | None = None,
                  on_change: Callable[[], None] | None = None, resend_period: float = 0.25,
-                 step_timeout: float = 10.0) -> None:
+                 step_timeout: float = 10.0, faults: Sequence[Fault] = ()) -> None:
         self.sim = sim
         self.mode = mode
         self.realtime = mode == "realtime"
@@ -114,6 +116,7 @@ class PlantStep:
         self.on_change = on_change or (lambda: None)
         self.resend_period = float(resend_period)
         self.step_timeout = float(step_timeout)
+        self.faults = tuple(faults)
         self.grid = RealtimeGrid(self.dt)
         self.zero = np.zeros(sim.n_act)
         self.k = 0
@@ -169,6 +172,8 @@ class PlantStep:
         """Step k: sensors (with noise), the disturbance drawn for [k, k+1), the observed
         nodes' states (accumulated into the RMS)."""
         us = self.sim.measure()
+        for f in self.faults:
+            us = f.measured(self.k, self.dt, us)
         self.w = self.sim.draw_disturbance()
         states = self.sim.node_states()
         self.sumsq += states[0] ** 2
@@ -185,8 +190,12 @@ class PlantStep:
 
     def advance(self, rate: FloatArray, index: int) -> bool:
         """Apply ``rate`` (command ``index``, -1: none) and the drawn disturbance over the
-        period; whether the run is complete."""
-        self.sim.advance(rate, self.w)
+        period (through the faults: the rate reported as applied stays the commanded one);
+        whether the run is complete."""
+        effective = rate
+        for f in self.faults:
+            effective = f.applied(self.k, self.dt, effective, self.sim.ua)
+        self.sim.advance(effective, self.w)
         self.applied_index, self.applied_rate = index, rate
         self.k += 1
         for old in [j for j in self.cmds if j < self.k - self.d - 2]:
@@ -340,7 +349,7 @@ class PlantStep:
             "safe_trips": self.watchdog.trips, "safe_steps": self.safe_steps,
             "safe_tripped": self.watchdog.tripped,
             "wall_time_s": wall, "steps_per_s": (self.k / wall) if wall else None,
-            "error": self.error,
+            "error": self.error, "faults": [f.spec() for f in self.faults],
         }
 
     def status(self, waiting_for: str) -> tuple[int, str]:

@@ -92,6 +92,8 @@ def run_verdict(sim: dict[str, Any] | None, estimator: dict[str, Any] | None = N
     if lqr is not None and lqr.get("voltage_limited"):
         reasons.append(f"the controller held its commands at the voltage limit "
                        f"{lqr['voltage_limited']} times (saturated actuators)")
+    if s.get("faults"):
+        reasons.append(f"faults injected: {'; '.join(s['faults'])}")
     if interrupted:
         reasons.append("interrupted before the end of the run")
     return ("DEGRADED" if reasons else "OK"), reasons

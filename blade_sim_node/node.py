@@ -55,7 +55,8 @@ class BladeSimNode(LoopNode):
             watchdog=self.make_watchdog("command_timeout_periods", "safe_hold_periods",
                                         "safe_decay_rate"),
             rejections=self.rejections, log=self.log, on_change=self.publish_diagnostics,
-            resend_period=float(v["resend_period"]), step_timeout=float(v["step_timeout"]))
+            resend_period=float(v["resend_period"]), step_timeout=float(v["step_timeout"]),
+            faults=s.faults)
         self._predicted: tuple[RmsByLoop, RmsByLoop | None] = ({}, None)
         self.clock_ns = 0 if self.mode == "lockstep" else None  # the plant is the clock
         self._make_endpoints(v)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING, Any
 
+from blade_loop.faults import Fault, FaultError, parse_fault
 from blade_model.names import DIRECTIONS, PLANT_KINDS
 from blade_model.noise import NoiseSpec
 from blade_node_base.dither import DITHER_PARAMETERS, dither_from_parameters
@@ -81,6 +82,8 @@ SIM_PARAMETERS: dict[str, ParamSpec] = {
     "flow_control_steps": ParamSpec(0, "lockstep: every N steps wait until every subscriber "
                                     "acknowledged all messages (0: off; slow: Fast DDS acks "
                                     "come with heartbeats, every N steps costs up to ~3 s)"),
+    "faults": ParamSpec("", "faults to inject, SPEC;SPEC (e.g. actuator:dead:4-7@20, "
+                        "controller:off@30, gain:0.5@10; blade_loop.faults; empty: none)"),
     **DITHER_PARAMETERS,  # the lqr's dither, for the predicted RMS (blade loop sets both)
 }
 
@@ -132,6 +135,7 @@ class PlantSetup:
         dither: the LQR's dither (the ``dither_*`` parameters), for the prediction (None:
             none, or an open loop, where no controller adds one).
         warnings: what the node should warn of at its start.
+        faults: the faults it injects (``faults``).
     """
 
     plant: Plant
@@ -146,6 +150,7 @@ class PlantSetup:
     stability: LoopStability | None
     dither: DitherSpec | None
     warnings: tuple[str, ...]
+    faults: tuple[Fault, ...] = ()
 
     def predicted_rms(self, design: Any, steps: int) -> tuple[RmsByLoop, RmsByLoop | None]:
         """What the linear analysis predicts for a run of ``steps`` with ``design``'s
@@ -213,7 +218,12 @@ def plant_from_parameters(v: dict[str, Any], des: NodeDesign) -> PlantSetup:
         warnings.append("dither_amplitude is set but the loop is open (no controller adds a "
                         "dither): left out of the prediction")
         dither = None
+    try:
+        faults = tuple(parse_fault(f, sim.n_act, plant.linear.SM.shape[0])
+                       for f in str(v["faults"]).split(";") if f.strip())
+    except FaultError as exc:
+        raise NodeConfigError(f"parameter faults: {exc}") from None
     return PlantSetup(plant, sim, kind, noise, zs,
                       round(duration / des.dt) if duration > 0 else None, rms_node,
                       state_nodes, [observe.index(n) for n in state_nodes], stability, dither,
-                      tuple(warnings))
+                      tuple(warnings), faults)
