@@ -23,14 +23,14 @@ UP_TO_BC2 = ("bf1", "bc1", "bf2", "tors1", "bf3", "bc2")
 
 
 @pytest.mark.slow
-def test_closed_and_open_loop_damping_60s(atr_plant: Plant, atr_design: Design) -> None:
-    closed = run_direct(atr_plant, atr_design, 60_000, 7, noise=NOISE)
-    opened = run_direct(atr_plant, atr_design, 60_000, 8, open_loop=True, noise=NOISE)
+def test_closed_and_open_loop_damping_60s(atr_plant: Plant, atr_design_zs008: Design) -> None:
+    closed = run_direct(atr_plant, atr_design_zs008, 60_000, 7, noise=NOISE)
+    opened = run_direct(atr_plant, atr_design_zs008, 60_000, 8, open_loop=True, noise=NOISE)
     assert closed.clamp_count == 0
     assert abs(closed.ua).max() < 1500.0
     an = analyze(RunData.from_loop(closed, 1e-3, open_loop=False),
                  RunData.from_loop(opened, 1e-3, open_loop=True),
-                 plant=atr_plant, design=atr_design)
+                 plant=atr_plant, design=atr_design_zs008)
     for key, z_tol, f_tol in (("closed io", 0.15, 0.01), ("open io", 0.20, 0.01)):
         rows = {r["class"]: r for r in mode_rows(an, key) if r["class"] is not None}
         for cls in UP_TO_BC2:

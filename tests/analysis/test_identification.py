@@ -436,12 +436,12 @@ def _acceptance(plant: Plant, des: Design, open_loop: bool, method: str) -> list
 
 @pytest.mark.slow
 @pytest.mark.parametrize("open_loop", [False, True], ids=["closed", "open"])
-def test_acceptance_2_dither_atr_60s(atr_plant: Plant, atr_design: Design,
+def test_acceptance_2_dither_atr_60s(atr_plant: Plant, atr_design_zs008: Design,
                                      open_loop: bool) -> None:
     """Acceptance 2 of the issue from measurable signals: the recorded dither
     (:data:`ACCEPTANCE_DITHER`, added by the controller as the LQR node adds it) and the
     sensor voltages; no disturbance, no plant state."""
-    fails = _acceptance(atr_plant, atr_design, open_loop, DITHER)
+    fails = _acceptance(atr_plant, atr_design_zs008, open_loop, DITHER)
     assert not fails, f"{len(fails)} failures:\n" + "\n".join(fails)
 
 
@@ -454,10 +454,10 @@ def test_acceptance_2_dither_atr_60s(atr_plant: Plant, atr_design: Design,
                    "bench/bench_output_only_floor.py); the bar stays here, and this marker "
                    "goes when the test passes")
 @pytest.mark.parametrize("open_loop", [False, True], ids=["closed", "open"])
-def test_acceptance_2_output_only_atr_60s(atr_plant: Plant, atr_design: Design,
+def test_acceptance_2_output_only_atr_60s(atr_plant: Plant, atr_design_zs008: Design,
                                           open_loop: bool) -> None:
     """The same bar for the output-only method from ambient records (the sensors alone)."""
-    fails = _acceptance(atr_plant, atr_design, open_loop, OUTPUT_ONLY)
+    fails = _acceptance(atr_plant, atr_design_zs008, open_loop, OUTPUT_ONLY)
     assert not fails, f"{len(fails)} failures:\n" + "\n".join(fails)
 
 
@@ -489,13 +489,13 @@ def test_whitened_output_only_returns_the_shapes_in_the_sensor_channels() -> Non
 
 
 def test_output_only_on_a_closed_loop_atr_record_finds_the_weak_modes(
-        atr_plant: Plant, atr_design: Design) -> None:
+        atr_plant: Plant, atr_design_zs008: Design) -> None:
     """A 60 s ambient closed-loop ATR record (dev seed 16): the whitened SSI-COV finds at
     least 10 of the 13 design modes, each within 1 % in f of the loop's physical pole and
     its ζ within 3σ (truth: :func:`loop_model`, an independent eigen-analysis of the sampled
     loop). Against the previous default (unwhitened, 8 pivoted-QR references) over 20
     seeds: ``bench/bench_identification_mc.py --legacy-output-only``."""
-    des = atr_design
+    des = atr_design_zs008
     res = run_direct(atr_plant, des, 60000, 16, noise=NOISE)
     loop = loop_model(atr_plant, des, "linear", des.params.structural_damping, des.params.dt,
                       des.params.modes, des.filter)

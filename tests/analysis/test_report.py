@@ -22,6 +22,7 @@ from blade_model.designfile import save_design
 from blade_model.dither import DitherSpec
 from blade_model.plant import Plant
 
+from ..commands import BLADE
 from .conftest import NOISE
 
 FIGURES = ("time_histories.png", "time_histories_paper_setup.png", "psd_overlay.png",
@@ -63,7 +64,7 @@ def _frequency_axes_reach(fig: Figure, nyquist: float) -> bool:
 
 
 def test_report_from_loop_results(tmp_path: Path, short_runs: tuple[LoopResult, LoopResult],
-                                  atr_plant: Plant, atr_design: Design,
+                                  atr_plant: Plant, atr_design_zs008: Design,
                                   monkeypatch: pytest.MonkeyPatch) -> None:
     """Acceptance 4: every figure exists, is non-empty and (spectral ones) reaches Nyquist;
     per mode the page and the JSON show identified ± 2σ, the loop that ran, the design and
@@ -79,8 +80,8 @@ def test_report_from_loop_results(tmp_path: Path, short_runs: tuple[LoopResult, 
 
     monkeypatch.setattr(report, "_render", keep)
     closed, opened = short_runs
-    meta = {"plant": "linear", "structural_damping": "0.008", "design_digest": atr_design.digest,
-            "seed": "3"}
+    meta = {"plant": "linear", "structural_damping": "0.008",
+            "design_digest": atr_design_zs008.digest, "seed": "3"}
     runs = [RunData.from_loop(r, 1e-3, open_loop=o, loop=meta, source=f"direct {o}")
             for r, o in ((closed, False), (opened, True))]
     # reports in subfolders (the main job's identification report) are linked
@@ -93,7 +94,7 @@ def test_report_from_loop_results(tmp_path: Path, short_runs: tuple[LoopResult, 
     (tmp_path / "rep" / "broken").mkdir()
     (tmp_path / "rep" / "broken" / "index.html").write_text("<html></html>")
     page, an = build_report(runs[0], runs[1], out_dir=tmp_path / "rep", plant=atr_plant,
-                            design=atr_design, campbell_speeds=3, settings=FAST)
+                            design=atr_design_zs008, campbell_speeds=3, settings=FAST)
     assert page == tmp_path / "rep" / "index.html"
     text = page.read_text()
     assert ("<a href='identification/index.html'>identification/index.html</a> — "
@@ -108,14 +109,14 @@ def test_report_from_loop_results(tmp_path: Path, short_runs: tuple[LoopResult, 
     assert isinstance(loop, dict)
     assert loop["plant_kind"] == "linear"
     assert loop["structural_damping"] == 0.008
-    assert loop["design_digest"] == atr_design.digest
+    assert loop["design_digest"] == atr_design_zs008.digest
     assert loop["notes"] == []  # everything from the run's metadata
     modes = doc["modes"]
     assert isinstance(modes, list)
     assert all(set(m) == JSON_KEYS and m["method"] == "output-only" for m in modes)
     labels = [m["class"] for m in modes]
     assert len(labels) == len(set(labels))  # one entry per mode
-    assert set(atr_design.kept.classes) <= set(labels)  # every design mode has a row
+    assert set(atr_design_zs008.kept.classes) <= set(labels)  # every design mode has a row
     assert an.loops["closed"].physical.keys() <= set(labels)  # every predicted mode too
     assert {"bf5", "bc4", "tors4"} <= set(labels)
     html_page = page.read_text()
@@ -144,11 +145,11 @@ def test_report_from_loop_results(tmp_path: Path, short_runs: tuple[LoopResult, 
             ident[cls]["predicted_frequency_hz"], rel=0.01)
     assert "Simulation check" in html_page
     assert "baseline" in doc
-    assert an.provenance["design"].startswith("sha256 " + atr_design.digest[:16])
+    assert an.provenance["design"].startswith("sha256 " + atr_design_zs008.digest[:16])
 
 
 def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResult, LoopResult],
-                                      atr_plant: Plant, atr_design: Design,
+                                      atr_plant: Plant, atr_design_zs008: Design,
                                       capsys: pytest.CaptureFixture[str]) -> None:
     try:
         from blade_ros.bag_writer import loop_definitions as _definitions
@@ -157,7 +158,7 @@ def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResu
     except FileNotFoundError as exc:
         pytest.skip(f"msgs_schema definitions not installed: {exc}")
     closed, opened = short_runs
-    dfile = save_design(atr_design, atr_plant.blade, tmp_path / "design.npz")
+    dfile = save_design(atr_design_zs008, atr_plant.blade, tmp_path / "design.npz")
     att = {"design.npz": dfile.read_bytes()}
     runs = {}
     for name, res, ol in (("closed", closed, False), ("open", opened, True)):
@@ -165,7 +166,7 @@ def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResu
                                              res.w[:1500], res.node_states[:1500], 0),
                                1e-3, open_loop=ol)
         meta = {} if ol else {"user.loop.plant": "linear", "user.loop.structural_damping":
-                              "0.008", "user.loop.design_digest": atr_design.digest}
+                              "0.008", "user.loop.design_digest": atr_design_zs008.digest}
         runs[name] = write_recording(tmp_path / f"{name}.mcap", rd, attachments=att,
                                      metadata=meta)
         back = read_recording(runs[name])
@@ -179,7 +180,7 @@ def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResu
         assert back.open_loop is ol
         assert back.nodes == (6,)
         assert back.design is not None
-        assert back.design.digest == atr_design.digest
+        assert back.design.digest == atr_design_zs008.digest
     code = main(["analyze", str(runs["closed"]), "--baseline", str(runs["open"]), "--json",
                  "--quiet", "--segments", "2"])
     assert code == 0
@@ -192,7 +193,7 @@ def test_recording_round_trip_and_cli(tmp_path: Path, short_runs: tuple[LoopResu
     # recording without loop.* entries) falls back to the attached design file and says so
     assert doc["loop"]["plant_kind"] == "linear"
     assert doc["loop"]["structural_damping"] == 0.008
-    assert doc["loop"]["design_digest"] == atr_design.digest
+    assert doc["loop"]["design_digest"] == atr_design_zs008.digest
     assert doc["loop"]["notes"] == []
     base_notes = " ".join(doc["baseline"]["loop"]["notes"])
     assert "loop.plant" in base_notes
@@ -278,13 +279,13 @@ def test_two_runs_in_one_recording_are_refused(tmp_path: Path,
         read_recording(tmp_path / "two.mcap")
 
 
-def test_predicted_aliases_of_modes_above_nyquist(atr_plant: Plant, atr_design: Design
+def test_predicted_aliases_of_modes_above_nyquist(atr_plant: Plant, atr_design_zs008: Design
                                                   ) -> None:
     """A mode above 500 Hz sampled at 1 kHz folds into the band with a raised ζ; the
     full-plant closed loop (discrete) holds the same pole."""
     from blade_analysis.predict import predictions
 
-    pred = predictions(atr_plant, atr_design)
+    pred = predictions(atr_plant, atr_design_zs008)
     cls, f_true, f_a, z_a = next(a for a in pred.aliases if a[0] == "tors7")
     assert f_true > 500.0
     assert f_a == pytest.approx(abs(1000.0 - f_true), rel=0.05)
@@ -302,13 +303,11 @@ def test_a_blade_loop_recording_is_analysed(tmp_path: Path,
     isolated ROS domain): the attached design labels the modes."""
     import os
     import subprocess
-    import sys
 
-    blade = Path(sys.prefix) / "bin" / "blade"
     out = tmp_path / "loop.mcap"
     env = {**os.environ, "ROS_DOMAIN_ID": str(101 + os.getpid() % 100),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    res = subprocess.run([str(blade), "loop", "--in-process", "--duration", "3",
+    res = subprocess.run([BLADE, "loop", "--in-process", "--duration", "3",
                           "--structural-damping", "0.008", "--record", str(out)],
                          capture_output=True, text=True, timeout=900, env=env, check=False)
     if res.returncode != 0 and "rclpy" in res.stderr:
@@ -330,7 +329,7 @@ def test_a_blade_loop_recording_is_analysed(tmp_path: Path,
 
 
 def test_a_dithered_run_is_identified_from_its_dither(tmp_path: Path, atr_plant: Plant,
-                                                     atr_design: Design,
+                                                     atr_design_zs008: Design,
                                                      capsys: pytest.CaptureFixture[str]
                                                      ) -> None:
     """A dithered closed-loop run, written as a recording with its ``dither`` topic and read
@@ -346,14 +345,14 @@ def test_a_dithered_run_is_identified_from_its_dither(tmp_path: Path, atr_plant:
         pytest.skip(f"msgs_schema definitions not installed: {exc}")
     spec = DitherSpec(200.0, 8.0, 320.0, seed=9, tilt=0.4)
     n = 8000
-    dith = run_direct(atr_plant, atr_design, n, 9, noise=NOISE, dither=spec)
-    amb = run_direct(atr_plant, atr_design, n, 9, noise=NOISE)
+    dith = run_direct(atr_plant, atr_design_zs008, n, 9, noise=NOISE, dither=spec)
+    amb = run_direct(atr_plant, atr_design_zs008, n, 9, noise=NOISE)
     assert dith.dither is not None
     assert dith.command_limited == 0
     rd = RunData.from_loop(dith, 1e-3, open_loop=False)
-    dfile = save_design(atr_design, atr_plant.blade, tmp_path / "design.npz")
+    dfile = save_design(atr_design_zs008, atr_plant.blade, tmp_path / "design.npz")
     meta = {"user.loop.plant": "linear", "user.loop.structural_damping": "0.008",
-            "user.loop.design_digest": atr_design.digest, "user.loop.dither": spec.describe()}
+            "user.loop.design_digest": atr_design_zs008.digest, "user.loop.dither": spec.describe()}
     path = write_recording(tmp_path / "dithered.mcap", rd, metadata=meta,
                            attachments={"design.npz": dfile.read_bytes()})
     back = read_recording(path)

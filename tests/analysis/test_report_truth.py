@@ -56,7 +56,7 @@ def runs(short_runs: tuple[LoopResult, LoopResult]) -> tuple[RunData, RunData]:
 
 
 def test_identification_reads_no_disturbance_or_plant_state(
-        runs: tuple[RunData, RunData], atr_plant: Plant, atr_design: Design,
+        runs: tuple[RunData, RunData], atr_plant: Plant, atr_design_zs008: Design,
         monkeypatch: pytest.MonkeyPatch) -> None:
     calls: list[tuple[str, str, bool]] = []
     real_io, real_oo = identify_io, identify_output_only
@@ -76,7 +76,7 @@ def test_identification_reads_no_disturbance_or_plant_state(
     monkeypatch.setattr(compute, "identify_io", spy_io)
     monkeypatch.setattr(compute, "identify_output_only", spy_oo)
     an = compute.analyze(_guarded(closed), _guarded(opened), plant=atr_plant,
-                        design=atr_design, settings=FAST)
+                        design=atr_design_zs008, settings=FAST)
     assert {c[0] for c in calls} == {"io", "output-only"}
     for method, caller, from_own_data in calls:
         assert from_own_data  # output-only from us, io from w
@@ -99,7 +99,7 @@ def test_identification_reads_no_disturbance_or_plant_state(
                                    node_states=rng.standard_normal(r.node_states.shape))
 
     again = compute.analyze(scrambled(closed), scrambled(opened), plant=atr_plant,
-                           design=atr_design, settings=FAST)
+                           design=atr_design_zs008, settings=FAST)
     for key, res in an.identified.items():
         got = again.identified[key]
         f0 = [m.frequency_hz for m in res.modes]
@@ -112,37 +112,39 @@ def test_identification_reads_no_disturbance_or_plant_state(
 
 
 def test_the_loop_that_ran_labels_every_mode_below_nyquist(atr_plant: Plant,
-                                                          atr_design: Design) -> None:
+                                                          atr_design_zs008: Design) -> None:
     """Each physical mode below Nyquist has its own pole of the sampled closed loop, next to
     the design's figure for design modes (bf5 included); estimator poles are labelled."""
     from blade_analysis.predict import loop_model
 
-    loop = loop_model(atr_plant, atr_design, "linear", 0.008, 1e-3, atr_design.params.modes)
+    loop = loop_model(atr_plant, atr_design_zs008, "linear", 0.008, 1e-3,
+                      atr_design_zs008.params.modes)
     below = [c for c, f in zip(atr_plant.modes.classes, atr_plant.modes.frequency_hz,
                                strict=True) if f < 500.0]
     assert set(loop.physical) == set(below)
-    for i, cls in enumerate(atr_design.kept.classes):
+    for i, cls in enumerate(atr_design_zs008.kept.classes):
         p = loop.physical[cls]
-        f_d = atr_design.closed_loop_freq[i] / (2 * np.pi)
+        f_d = atr_design_zs008.closed_loop_freq[i] / (2 * np.pi)
         assert p.frequency_hz == pytest.approx(f_d, rel=0.02), cls
     assert any(p.kind == "estimator" for p in loop.poles)
-    residual = [c for c in below if c not in atr_design.kept.classes]
+    residual = [c for c in below if c not in atr_design_zs008.kept.classes]
     for cls in residual:  # the residual modes keep (about) ζs
         assert loop.physical[cls].damping_ratio == pytest.approx(0.008, abs=0.004), cls
-    reduced = loop_model(atr_plant, atr_design, "reduced", 0.008, 1e-3, atr_design.params.modes)
-    assert set(reduced.physical) == set(atr_design.kept.classes)
+    reduced = loop_model(atr_plant, atr_design_zs008, "reduced", 0.008, 1e-3,
+                         atr_design_zs008.params.modes)
+    assert set(reduced.physical) == set(atr_design_zs008.kept.classes)
 
 
 def test_the_recording_metadata_says_what_ran(tmp_path: Path, atr_plant: Plant,
-                                              atr_design: Design) -> None:
+                                              atr_design_zs008: Design) -> None:
     from blade_bringup.config import LoopConfig
     from blade_model.designfile import save_design
 
-    f = save_design(atr_design, atr_plant.blade, tmp_path / "d.npz")
+    f = save_design(atr_design_zs008, atr_plant.blade, tmp_path / "d.npz")
     meta = dict(m.split("=", 1) for m in LoopConfig(str(f)).recorder_parameters()["metadata"])
     assert meta["loop.plant"] == "linear"
     assert meta["loop.structural_damping"] == "0.008"  # -1 resolved: the design's
-    assert meta["loop.design_digest"] == atr_design.digest
+    assert meta["loop.design_digest"] == atr_design_zs008.digest
     cfg = LoopConfig(str(f), sim={"plant": "reduced", "plant_structural_damping": 0.02})
     meta = dict(m.split("=", 1) for m in cfg.recorder_parameters()["metadata"])
     assert (meta["loop.plant"], meta["loop.structural_damping"]) == ("reduced", "0.02")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
+from tests.commands import BLADE
 
 
 def _env() -> dict[str, str]:

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from blade_cli.main import main
+from tests.commands import BLADE
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -99,11 +100,8 @@ def test_closed_pipe_ends_quietly() -> None:
     exits at once, the command needs a second to start); the command stops without a
     traceback, with the shell's SIGPIPE status (128 + 13)."""
     import subprocess
-    import sys
-    from pathlib import Path
 
-    blade = str(Path(sys.prefix) / "bin" / "blade")
-    res = subprocess.run(f"'{blade}' modes table1 --count 30 --json | true; "
+    res = subprocess.run(f"'{BLADE}' modes table1 --count 30 --json | true; "
                          "echo \" ${PIPESTATUS[0]}\"", shell=True, executable="/bin/bash",
                          capture_output=True, text=True, timeout=120, check=False)
     assert "Traceback" not in res.stderr, res.stderr

@@ -18,7 +18,6 @@ from blade_model.control import (
     Design,
     DesignParameters,
     controllability,
-    design,
     lqr_weights,
     spillover,
 )
@@ -26,17 +25,6 @@ from blade_model.designfile import DesignFileError, load_design, save_design
 from blade_model.fe import discretize
 from blade_model.plant import Plant, build_plant
 from blade_model.validation import table3, table4_paper
-
-
-@pytest.fixture(scope="module")
-def plant() -> Plant:
-    return build_plant(load_blade("atr"))
-
-
-@pytest.fixture(scope="module")
-def des(plant: Plant) -> Design:
-    """The paper's design: its 13-mode reduced-order controller, no sensor filter."""
-    return design(plant, DesignParameters.paper())
 
 
 def test_table3_both_columns() -> None:
@@ -53,21 +41,21 @@ def test_table3_both_columns() -> None:
                                                         "bc2"]
 
 
-def test_atr_configuration_and_steady_state(plant: Plant, paper: dict[str, Any]) -> None:
+def test_atr_configuration_and_steady_state(atr_plant: Plant, paper: dict[str, Any]) -> None:
     cfg = paper["atr_configuration"]
-    blade = plant.blade
+    blade = atr_plant.blade
     assert blade.span == cfg["radius_m"]
     assert blade.elements == cfg["elements"]
     assert blade.actuators is not None
     assert blade.actuators.n_actuators == cfg["afcs_total"]
     assert blade.actuators.max_voltage == cfg["max_voltage_V"]
-    om = float(plant.omega[2])
+    om = float(atr_plant.omega[2])
     assert om == cfg["nominal_rotor_speed_rad_s"]
     assert om**2 * blade.span / 9.80665 == pytest.approx(cfg["tip_centrifugal_load_g"], rel=2e-3)
     # Fig. 5: steady root tension about 3.5 kN at 72 rad/s
-    assert plant.steady.nodal[0, 0] == pytest.approx(3500.0, rel=0.05)
+    assert atr_plant.steady.nodal[0, 0] == pytest.approx(3500.0, rel=0.05)
     # the rotating discretized model has positively damped poles (paper: min -2.37e-3)
-    zmin = plant.modes.damping_ratio.min()
+    zmin = atr_plant.modes.damping_ratio.min()
     assert -1e-2 < zmin < -1e-4
 
 
@@ -90,11 +78,11 @@ def test_max_voltage_gives_the_papers_max_strains(paper: dict[str, Any]) -> None
         np.testing.assert_allclose(am[6] @ ua, 0.0)
 
 
-def test_sensor_feedthrough_and_mechanical_strain(plant: Plant) -> None:
-    blade = plant.blade
+def test_sensor_feedthrough_and_mechanical_strain(atr_plant: Plant) -> None:
+    blade = atr_plant.blade
     assert blade.actuators is not None
     assert blade.sensors is not None
-    sm, sa = plant.linear.SM, plant.linear.SA
+    sm, sa = atr_plant.linear.SM, atr_plant.linear.SA
     ua = np.zeros(24)
     ua[5] = blade.actuators.max_voltage  # station 2, upper-aft AFC alone at full voltage
     us = sa @ ua
@@ -118,9 +106,9 @@ def test_sensor_feedthrough_and_mechanical_strain(plant: Plant) -> None:
     assert np.abs((sm @ x)[last]).max() > 0
 
 
-def test_controllability_matches_fig8(plant: Plant) -> None:
-    blade = plant.blade
-    c72 = controllability(plant, 13)
+def test_controllability_matches_fig8(atr_plant: Plant) -> None:
+    blade = atr_plant.blade
+    c72 = controllability(atr_plant, 13)
     assert c72.controllable.all()  # PBH: every kept mode is controllable
     bf1 = c72.classes.index("bf1")
     assert int(np.argmax(c72.per_station[bf1])) == 0  # confined to the root station
@@ -131,7 +119,8 @@ def test_controllability_matches_fig8(plant: Plant) -> None:
     assert np.all(np.diff(measures) < 0), measures  # falls with rotor speed
 
 
-def test_closed_loop_damping_table4(des: Design) -> None:
+def test_closed_loop_damping_table4(atr_design_paper: Design) -> None:
+    des = atr_design_paper
     paper = table4_paper()
     assert des.kept.classes[:7] == ("bf1", "bc1", "bf2", "tors1", "bf3", "bc2", "bf4")
     assert set(des.kept.classes) == set(paper)  # the same 13 modes as Table 4
@@ -144,16 +133,18 @@ def test_closed_loop_damping_table4(des: Design) -> None:
     assert np.all(des.estimator_poles.real < 0)
 
 
-def test_spillover_on_the_full_plant(des: Design, plant: Plant, paper: dict[str, Any]) -> None:
-    s0 = spillover(des, plant, 0.0)
+def test_spillover_on_the_full_plant(atr_design_paper: Design, atr_plant: Plant,
+                                     paper: dict[str, Any]) -> None:
+    s0 = spillover(atr_design_paper, atr_plant, 0.0)
     assert s0.n_states == (144 + 24) + (26 + 24)  # full plant + 13-mode estimator
     assert s0.worst_damping_ratio >= paper["table4_closed_loop_damping_ratio"][
         "worst_spillover_damping_ratio_72_mode_plant"]
-    s8 = spillover(des, plant, 0.008)
+    s8 = spillover(atr_design_paper, atr_plant, 0.008)
     assert s8.stable
 
 
-def test_riccati_solutions_match_python_control(des: Design) -> None:
+def test_riccati_solutions_match_python_control(atr_design_paper: Design) -> None:
+    des = atr_design_paper
     import control
 
     p = des.params
@@ -165,11 +156,12 @@ def test_riccati_solutions_match_python_control(des: Design) -> None:
                                atol=1e-8 * np.abs(l_pred).max())
 
 
-def test_design_file_roundtrip(des: Design, plant: Plant, tmp_path: Path) -> None:
-    path = save_design(des, plant.blade, tmp_path / "atr.npz")
+def test_design_file_roundtrip(atr_design_paper: Design, atr_plant: Plant, tmp_path: Path) -> None:
+    des = atr_design_paper
+    path = save_design(des, atr_plant.blade, tmp_path / "atr.npz")
     loaded = load_design(path)
     assert loaded.digest == des.digest
-    assert loaded.blade.digest() == plant.blade.digest() == des.blade_digest
+    assert loaded.blade.digest() == atr_plant.blade.digest() == des.blade_digest
     assert loaded.params == des.params
     np.testing.assert_array_equal(loaded.K, des.K)
     np.testing.assert_array_equal(loaded.M, des.M)

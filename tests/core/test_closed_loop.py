@@ -7,41 +7,31 @@ import pytest
 import scipy.signal as ss
 
 from blade_loop.direct import run_direct
-from blade_model.blade import load_blade
-from blade_model.control import Design, DesignParameters, design, spillover
+from blade_model.control import Design, spillover
 from blade_model.feedback import KalmanEstimator, LqrController, Watchdog
 from blade_model.noise import NoiseSpec
-from blade_model.plant import Plant, build_plant
+from blade_model.plant import Plant
 from blade_model.simplant import SimulatedLinearPlant, simulated_plant
 
 QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
 
 
-@pytest.fixture(scope="module")
-def plant() -> Plant:
-    return build_plant(load_blade("atr"))
-
-
-@pytest.fixture(scope="module")
-def des(plant: Plant) -> Design:
-    return design(plant, DesignParameters(structural_damping=0.008))
-
-
-def test_plant_is_the_exact_zoh_of_the_modal_model(plant: Plant) -> None:
-    sim = SimulatedLinearPlant(plant, 1e-3, 0.008, QUIET, seed=0)
-    model = plant.modal_model(None, structural_damping=0.008)
+def test_plant_is_the_exact_zoh_of_the_modal_model(atr_plant: Plant) -> None:
+    sim = SimulatedLinearPlant(atr_plant, 1e-3, 0.008, QUIET, seed=0)
+    model = atr_plant.modal_model(None, structural_damping=0.008)
     ref = ss.cont2discrete((model.system.A, model.system.B, model.system.C, 0.0), 1e-3,
                            method="zoh")
     np.testing.assert_allclose(sim.Ad, ref[0], atol=1e-9)
     np.testing.assert_allclose(sim.Bd, ref[1], atol=1e-9 * np.abs(ref[1]).max())
 
 
-def test_reduced_plant_is_the_design_model(plant: Plant, des: Design) -> None:
+def test_reduced_plant_is_the_design_model(atr_plant: Plant, atr_design_zs008: Design) -> None:
     """plant:=reduced keeps the design's 13 modes: its ZOH matrices are the design model's
     (control.design discretizes the same modal form independently), the full plant has all
     72; an unknown kind is refused by name."""
-    red = simulated_plant("reduced", plant, des.params, 0.008, QUIET, 0)
-    full = simulated_plant("linear", plant, des.params, 0.008, QUIET, 0)
+    des = atr_design_zs008
+    red = simulated_plant("reduced", atr_plant, des.params, 0.008, QUIET, 0)
+    full = simulated_plant("linear", atr_plant, des.params, 0.008, QUIET, 0)
     assert isinstance(red, SimulatedLinearPlant)
     assert isinstance(full, SimulatedLinearPlant)
     assert red.n_modal == 2 * des.params.modes
@@ -51,11 +41,11 @@ def test_reduced_plant_is_the_design_model(plant: Plant, des: Design) -> None:
     np.testing.assert_allclose(red.Bd[:, :na], des.Bd, atol=1e-9 * np.abs(des.Bd).max())
     np.testing.assert_allclose(red.C, des.C, atol=1e-12 * np.abs(des.C).max())
     with pytest.raises(ValueError, match="plant kind 'modal'"):
-        simulated_plant("modal", plant, des.params, 0.008, QUIET, 0)
+        simulated_plant("modal", atr_plant, des.params, 0.008, QUIET, 0)
 
 
-def test_voltage_clamp_is_exact_and_counted(plant: Plant) -> None:
-    sim = SimulatedLinearPlant(plant, 1e-3, 0.0, QUIET, seed=0)
+def test_voltage_clamp_is_exact_and_counted(atr_plant: Plant) -> None:
+    sim = SimulatedLinearPlant(atr_plant, 1e-3, 0.0, QUIET, seed=0)
     rate = np.full(24, 1e6)  # 1000 V per period
     sim.advance(rate, np.zeros((12, 6)))
     assert sim.clamp_count == 0
@@ -66,11 +56,11 @@ def test_voltage_clamp_is_exact_and_counted(plant: Plant) -> None:
     assert sim.clamp_count == 24
 
 
-def test_plant_slew_limit_applies_whatever_the_sender(plant: Plant) -> None:
+def test_plant_slew_limit_applies_whatever_the_sender(atr_plant: Plant) -> None:
     """The amplifiers' slew limit at the plant (1e6 V/s, 1 ms periods): 0 -> +1500 V in one
     step becomes +1000 V; +1000 -> -1500 V becomes 0 V; each limited channel-step counted,
     before the voltage clamp (which then has nothing to do)."""
-    sim = SimulatedLinearPlant(plant, 1e-3, 0.0, QUIET, seed=0)
+    sim = SimulatedLinearPlant(atr_plant, 1e-3, 0.0, QUIET, seed=0)
     sim.rate_max = 1e6
     sim.advance(np.full(24, 1.5e6), np.zeros((12, 6)))  # asks for +1500 V in 1 ms
     np.testing.assert_allclose(sim.ua, 1000.0)
@@ -109,12 +99,13 @@ def test_controller_limits_and_watchdog() -> None:
     assert wd.trips == 1
 
 
-def test_estimator_tracks_the_reduced_model(des: Design) -> None:
+def test_estimator_tracks_the_reduced_model(atr_design_zs008: Design) -> None:
     """On the design model itself (no truncation), the modal estimate converges to the state.
 
     ua starts at 0 V, as in every run: it is the integral of the commands, which the
     estimator knows (its estimate is corrected by the sensors only slowly, by design).
     """
+    des = atr_design_zs008
     rng = np.random.default_rng(3)
     x = rng.normal(size=des.n_x) * 1e-3
     x[2 * des.kept.eigenvalues.shape[0]:] = 0.0
@@ -132,21 +123,24 @@ def test_estimator_tracks_the_reduced_model(des: Design) -> None:
     assert est.predict_only == 1
 
 
-def test_direct_loop_is_deterministic_and_stable(plant: Plant, des: Design) -> None:
+def test_direct_loop_is_deterministic_and_stable(atr_plant: Plant,
+                                                 atr_design_zs008: Design) -> None:
+    des = atr_design_zs008
     nz = NoiseSpec(0.01, 50.0, None, (1, 2, 3), 10.0, 1e-3)
-    a = run_direct(plant, des, 600, seed=7, noise=nz)
-    b = run_direct(plant, des, 600, seed=7, noise=nz)
+    a = run_direct(atr_plant, des, 600, seed=7, noise=nz)
+    b = run_direct(atr_plant, des, 600, seed=7, noise=nz)
     np.testing.assert_array_equal(a.us, b.us)
-    assert spillover(des, plant).stable
+    assert spillover(des, atr_plant).stable
     late = np.abs(a.node_states[-200:]).max()
     assert np.isfinite(late)
-    opened = run_direct(plant, des, 600, seed=7, noise=nz, open_loop=True)
+    opened = run_direct(atr_plant, des, 600, seed=7, noise=nz, open_loop=True)
     assert np.linalg.norm(opened.rms_node()["M"]) > 1.5 * np.linalg.norm(a.rms_node()["M"])
 
 
-def test_delay_aware_design_keeps_damping(plant: Plant) -> None:
-    d1 = design(plant, DesignParameters(delay_steps=1, structural_damping=0.008))
+def test_delay_aware_design_keeps_damping(atr_plant: Plant,
+                                          atr_design_d1_zs008: Design) -> None:
+    d1 = atr_design_d1_zs008
     assert d1.K.shape == (24, d1.n_x + 24)
     others = np.delete(d1.closed_loop_damping, d1.kept.classes.index("bf1"))
     assert others.min() >= 0.04
-    assert spillover(d1, plant).stable
+    assert spillover(d1, atr_plant).stable

@@ -5,18 +5,17 @@ from __future__ import annotations
 import numpy as np
 
 from blade_model.actuators import PATTERN
-from blade_model.blade import load_blade
 from blade_model.noise import NoiseSpec
-from blade_model.plant import build_plant
+from blade_model.plant import Plant
 from blade_model.simplant import SimulatedLinearPlant, SimulatedNonlinearPlant
 
 QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
 
 
-def test_nonlinear_plant_rests_at_the_steady_state_and_matches_a_slow_actuation() -> None:
-    plant = build_plant(load_blade("atr"))
-    nl = SimulatedNonlinearPlant(plant, 1e-3, 0.008, QUIET, seed=0)
-    lin = SimulatedLinearPlant(plant, 1e-3, 0.008, QUIET, seed=0)
+def test_nonlinear_plant_rests_at_the_steady_state_and_matches_a_slow_actuation(
+        atr_plant: Plant) -> None:
+    nl = SimulatedNonlinearPlant(atr_plant, 1e-3, 0.008, QUIET, seed=0)
+    lin = SimulatedLinearPlant(atr_plant, 1e-3, 0.008, QUIET, seed=0)
     w = np.zeros((12, 6))
     for _ in range(50):  # no input: the rotating blade stays at its steady state
         nl.advance(np.zeros(24), w)

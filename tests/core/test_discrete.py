@@ -14,6 +14,7 @@ from blade_model.discrete import DiscreteStateSpace, LinearStepper, linear_stepp
 from blade_model.fe import Discretization, discretize
 from blade_model.linear import linearize
 from blade_model.nonlinear import LinearCorrection
+from blade_model.plant import Plant
 from blade_model.steady import SteadyState, solve_steady
 
 
@@ -75,19 +76,17 @@ def test_modal_form_zoh_plant_reproduces_the_full_zoh_plant() -> None:
                                atol=1e-6 * np.abs(x_full).max())
 
 
-def test_corrected_linear_plant_is_the_sim_loops_full_order_plant() -> None:
+def test_corrected_linear_plant_is_the_sim_loops_full_order_plant(atr_plant: Plant) -> None:
     """How the plants' damping relate: Eq. (19) with the pole correction at ζs (FE states,
     ``linear_stepper(correction=...)``) and the sim loop's linear plant (all modes in real
     modal form, pole-corrected, ζs) give the same sensor voltages for the same inputs."""
     from blade_model.actuators import PATTERN
     from blade_model.noise import NoiseSpec
-    from blade_model.plant import build_plant
     from blade_model.simplant import SimulatedLinearPlant
 
-    plant = build_plant(load_blade("atr"))
-    lin = plant.linear
+    lin = atr_plant.linear
     quiet = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
-    loop_plant = SimulatedLinearPlant(plant, 1e-3, 0.008, quiet, seed=0)
+    loop_plant = SimulatedLinearPlant(atr_plant, 1e-3, 0.008, quiet, seed=0)
     fe_plant, _ = linear_stepper(lin, 1e-3, correction=LinearCorrection.pole_correction(
         lin, 0.008))
     rate = np.zeros(24)

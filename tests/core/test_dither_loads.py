@@ -16,19 +16,14 @@ state, exact in the frequency domain) against time-domain simulations of the sam
 
 from __future__ import annotations
 
-import os
-
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy: shared 2-core machines
-
 import numpy as np
 import pytest
 
 from blade_loop.direct import LoopResult, run_direct
-from blade_model.blade import load_blade
-from blade_model.control import Design, DesignParameters, design
+from blade_model.control import Design
 from blade_model.dither import Dither, DitherSpec
 from blade_model.noise import NoiseSpec
-from blade_model.plant import Plant, build_plant
+from blade_model.plant import Plant
 from blade_model.sampled_loop import (
     combined_rms,
     dither_rms,
@@ -51,19 +46,9 @@ RATE_MAX = 1.0e6  # run_direct's default
 
 
 @pytest.fixture(scope="module")
-def plant() -> Plant:
-    return build_plant(load_blade("atr"))
-
-
-@pytest.fixture(scope="module")
-def des(plant: Plant) -> Design:
-    return design(plant, DesignParameters(structural_damping=ZS))
-
-
-@pytest.fixture(scope="module")
-def dither(plant: Plant, des: Design) -> Dither:
+def dither(atr_plant: Plant, atr_design_zs008: Design) -> Dither:
     """The dither `run_direct` builds for `SPEC` (default period)."""
-    return Dither(SPEC, plant.layout.n_actuators, des.params.dt)
+    return Dither(SPEC, atr_plant.layout.n_actuators, atr_design_zs008.params.dt)
 
 
 def _loop(des: Design, plant: Plant, closed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -123,41 +108,43 @@ def _check_from_rest(des: Design, plant: Plant, closed: bool, res: LoopResult,
 
 
 def test_the_sampled_loops_dither_input_is_how_run_direct_commands_it(
-        plant: Plant, des: Design, dither: Dither) -> None:
+        atr_plant: Plant, atr_design_zs008: Design, dither: Dither) -> None:
     """``s_{k+1} = A s_k + G_d r_k`` with the dither rate r_k = (d_k − d_{k−1}) / dt gives
     run_direct's node-6 states, closed loop (the estimator knows the dither) and open loop
     (the rate alone); `dither_rms` over the run from rest is its RMS."""
+    des = atr_design_zs008
     steps = 400
     r = np.array([dither.rate(k) for k in range(steps)])
     for closed in (True, False):
-        res = run_direct(plant, des, steps, 0, open_loop=not closed, noise=QUIET,
+        res = run_direct(atr_plant, des, steps, 0, open_loop=not closed, noise=QUIET,
                          dither=SPEC)
         assert np.abs(res.ua_dot).max() < 0.5 * RATE_MAX  # linear
         ref = res.node_states[:, 0]
-        y, _ = _simulate(*_loop(des, plant, closed), r)
+        y, _ = _simulate(*_loop(des, atr_plant, closed), r)
         err = np.abs(y - ref).max(axis=0) / np.abs(ref).max(axis=0).max()
         print(f"{'closed' if closed else 'open'} loop: largest difference {err.max():.2g} "
               "of the largest node value")
         assert err.max() < 1e-9
-        _check_from_rest(des, plant, closed, res, dither)
+        _check_from_rest(des, atr_plant, closed, res, dither)
 
 
-def test_the_dither_input_with_a_loop_delay(plant: Plant, dither: Dither) -> None:
+def test_the_dither_input_with_a_loop_delay(atr_plant: Plant, atr_design_d1_zs008: Design,
+                                            dither: Dither) -> None:
     """A loop delay d = 1: the dither rate enters the register with the command (the
     identity there) and reaches plant and estimator a period later, as run_direct's
     in-flight command."""
-    d1 = design(plant, DesignParameters(delay_steps=1, structural_damping=ZS))
+    d1 = atr_design_d1_zs008
     steps = 300
-    res = run_direct(plant, d1, steps, 0, noise=QUIET, dither=SPEC)
+    res = run_direct(atr_plant, d1, steps, 0, noise=QUIET, dither=SPEC)
     assert np.abs(res.ua_dot).max() < 0.5 * RATE_MAX
     r = np.array([dither.rate(k) for k in range(steps)])
-    y, _ = _simulate(*_loop(d1, plant, True), r)
+    y, _ = _simulate(*_loop(d1, atr_plant, True), r)
     ref = res.node_states[:, 0]
     assert np.abs(y - ref).max() < 1e-9 * np.abs(ref).max()
-    _check_from_rest(d1, plant, True, res, dither)
+    _check_from_rest(d1, atr_plant, True, res, dither)
     # and the periodic steady state with the delay (short period)
-    short = Dither(SPEC, plant.layout.n_actuators, d1.params.dt, period=4096)
-    _check_periodic(d1, plant, short, closed=True)
+    short = Dither(SPEC, atr_plant.layout.n_actuators, d1.params.dt, period=4096)
+    _check_periodic(d1, atr_plant, short, closed=True)
 
 
 def _check_periodic(des: Design, plant: Plant, short: Dither, closed: bool) -> None:
@@ -175,24 +162,26 @@ def _check_periodic(des: Design, plant: Plant, short: Dither, closed: bool) -> N
 
 
 @pytest.mark.parametrize("closed", [True, False], ids=["closed", "open"])
-def test_dither_rms_is_the_periodic_steady_state(plant: Plant, des: Design,
+def test_dither_rms_is_the_periodic_steady_state(atr_plant: Plant, atr_design_zs008: Design,
                                                  closed: bool) -> None:
     """A 4096-sample period of the same spec: `dither_rms` (frequency domain) equals the
     time-domain periodic steady state to 1e-6 (measured ~1e-10)."""
-    short = Dither(SPEC, plant.layout.n_actuators, des.params.dt, period=4096)
-    _check_periodic(des, plant, short, closed)
+    short = Dither(SPEC, atr_plant.layout.n_actuators, atr_design_zs008.params.dt, period=4096)
+    _check_periodic(atr_design_zs008, atr_plant, short, closed)
 
 
-def test_atr_run_from_rest_is_near_the_periodic_prediction(plant: Plant, des: Design) -> None:
+def test_atr_run_from_rest_is_near_the_periodic_prediction(atr_plant: Plant,
+                                                           atr_design_zs008: Design) -> None:
     """300 V RMS, 8-320 Hz, default period: the 20 000-step run's node-6 RMS is within 5 % of
     the periodic steady state's (loose: the run is 30 % of a period, from rest, and the rate
     limit clips a few commands), and within 0.5 % of the from-rest figure (the clipping
     only)."""
-    run = run_direct(plant, des, ATR_STEPS, 0, noise=QUIET, dither=ATR_SPEC)
-    dth = Dither(ATR_SPEC, plant.layout.n_actuators, des.params.dt)  # the run's
-    pred = dither_rms(des, plant, "linear", ZS, des.filter, dth, des.params.dt,
+    des = atr_design_zs008
+    run = run_direct(atr_plant, des, ATR_STEPS, 0, noise=QUIET, dither=ATR_SPEC)
+    dth = Dither(ATR_SPEC, atr_plant.layout.n_actuators, des.params.dt)  # the run's
+    pred = dither_rms(des, atr_plant, "linear", ZS, des.filter, dth, des.params.dt,
                       des.params.modes)
-    rest = dither_rms(des, plant, "linear", ZS, des.filter, dth, des.params.dt,
+    rest = dither_rms(des, atr_plant, "linear", ZS, des.filter, dth, des.params.dt,
                       des.params.modes, steps=ATR_STEPS)
     meas = run.rms_node()
     assert run.clamp_count == 0

@@ -8,24 +8,13 @@ import numpy as np
 import pytest
 
 from blade_loop.direct import run_direct
-from blade_model.blade import load_blade
-from blade_model.control import Design, DesignParameters, design
+from blade_model.control import Design
 from blade_model.dither import Dither, DitherSpec, check, parse_dither
 from blade_model.feedback import LqrController, Watchdog, safe_rate
 from blade_model.noise import NoiseSpec
-from blade_model.plant import Plant, build_plant
+from blade_model.plant import Plant
 
 DT = 1e-3
-
-
-@pytest.fixture(scope="module")
-def atr_plant() -> Plant:
-    return build_plant(load_blade("atr"))
-
-
-@pytest.fixture(scope="module")
-def atr_design(atr_plant: Plant) -> Design:
-    return design(atr_plant, DesignParameters(structural_damping=0.008))
 
 
 @pytest.mark.parametrize("tilt", [0.0, 0.4])
@@ -103,14 +92,14 @@ def test_controller_adds_the_dither_voltage_and_none_in_the_safe_state() -> None
     np.testing.assert_allclose(dithered.ua, before + DT * r)
 
 
-def test_open_loop_ua_is_the_dither(atr_plant: Plant, atr_design: Design) -> None:
+def test_open_loop_ua_is_the_dither(atr_plant: Plant, atr_design_zs008: Design) -> None:
     """Open loop, no noise: the only command is the dither's rate, so the actuator voltage
     at step k + 1 is d_k exactly; the recorded dither is the generator's table."""
     spec = DitherSpec(100.0, 8.0, 320.0, seed=4)
     quiet = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
-    res = run_direct(atr_plant, atr_design, 300, 1, open_loop=True, noise=quiet, dither=spec)
+    res = run_direct(atr_plant, atr_design_zs008, 300, 1, open_loop=True, noise=quiet, dither=spec)
     assert res.dither is not None
-    table = Dither(spec, atr_plant.layout.n_actuators, atr_design.params.dt).voltages(300)
+    table = Dither(spec, atr_plant.layout.n_actuators, atr_design_zs008.params.dt).voltages(300)
     np.testing.assert_array_equal(res.dither, table)
     np.testing.assert_allclose(res.ua[1:], table[:-1], atol=1e-9)
     assert res.clamp_count == 0

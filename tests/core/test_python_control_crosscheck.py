@@ -21,7 +21,6 @@ import pytest
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from blade_model.blade import load_blade
 from blade_model.control import (
     Design,
     DesignParameters,
@@ -31,7 +30,7 @@ from blade_model.control import (
     residual_sensor_covariance,
 )
 from blade_model.modal import modal_reduction
-from blade_model.plant import Plant, build_plant
+from blade_model.plant import Plant
 from blade_model.sampled_loop import loop_system, plant_model
 
 Q_MODES = (1.0e6,) * 13  # fixed modal weights: no tuning iterations
@@ -55,11 +54,6 @@ def _names(prefix: str, n: int) -> list[str]:
     return [f"{prefix}[{i}]" for i in range(n)]
 
 
-@pytest.fixture(scope="module")
-def plant() -> Plant:
-    return build_plant(load_blade("atr"))
-
-
 def _design(plant: Plant, delay: int) -> Design:
     return design(plant, DesignParameters.paper(sensor_filter=None, delay_steps=delay,
                                                 modal_weights=Q_MODES,
@@ -67,28 +61,28 @@ def _design(plant: Plant, delay: int) -> Design:
 
 
 @pytest.fixture(scope="module")
-def des0(plant: Plant) -> Design:
+def des0(atr_plant: Plant) -> Design:
     """13 modes + the blade's 2nd-order anti-aliasing filter, no loop delay."""
-    return _design(plant, 0)
+    return _design(atr_plant, 0)
 
 
 @pytest.fixture(scope="module")
-def des1(plant: Plant) -> Design:
+def des1(atr_plant: Plant) -> Design:
     """The same with a loop delay of one period."""
-    return _design(plant, 1)
+    return _design(atr_plant, 1)
 
 
-def test_design_model_is_c2d_of_the_series_filter(plant: Plant, des1: Design) -> None:
+def test_design_model_is_c2d_of_the_series_filter(atr_plant: Plant, des1: Design) -> None:
     """Ad, Bd, Bwd, C of the design: ZOH of the 13-mode model with the filter in series."""
     assert des1.filter is not None
     p = des1.params
-    model = plant.modal_model(p.modes, structural_damping=p.structural_damping)
+    model = atr_plant.modal_model(p.modes, structural_damping=p.structural_damping)
     n_s = model.system.C.shape[0]
     af, bf, cf = des1.filter.state_space(n_s)
     cont = ct.series(ct.ss(model.system.A, model.system.B, model.system.C, 0),
                      ct.ss(af, bf, cf, 0))
     dsys = ct.c2d(cont, p.dt, "zoh")
-    na = plant.layout.n_actuators
+    na = atr_plant.layout.n_actuators
     assert des1.n_x == 2 * 13 + na + af.shape[0]
     assert _rel(des1.Ad, dsys.A) < 1e-13
     assert _rel(des1.Bd, dsys.B[:, :na]) < 1e-13
@@ -135,14 +129,14 @@ def test_kalman_with_filter_states_is_dlqe(des1: Design) -> None:
     assert np.abs(residual).max() < 1e-9 * np.abs(pf).max()
 
 
-def test_residual_noise_covariance_is_dlyap(plant: Plant, des1: Design) -> None:
+def test_residual_noise_covariance_is_dlyap(atr_plant: Plant, des1: Design) -> None:
     """The measurement noise Rn = σ² I + diag(us covariance of the 59 truncated modes
     through the filter), that covariance from dlyap of c2d(series(residual modes, filter))."""
     p = des1.params
     assert des1.filter is not None
-    na, first = plant.layout.n_actuators, des1.controller_modes
-    res = plant.modes.subset(slice(first, None))
-    rm = modal_reduction(plant.linear, res, structural_damping=p.residual_damping)
+    na, first = atr_plant.layout.n_actuators, des1.controller_modes
+    res = atr_plant.modes.subset(slice(first, None))
+    rm = modal_reduction(atr_plant.linear, res, structural_damping=p.residual_damping)
     n2, n_s = 2 * len(res), rm.system.C.shape[0]
     af, bf, cf = des1.filter.state_space(n_s)
     cont = ct.series(ct.ss(rm.system.A[:n2, :n2], rm.system.B[:n2, na:], rm.system.C[:, :n2],
@@ -152,9 +146,9 @@ def test_residual_noise_covariance_is_dlyap(plant: Plant, des1: Design) -> None:
     x = ct.dlyap(dsys.A, q)
     assert np.abs(dsys.A @ x @ dsys.A.T - x + q).max() < 1e-10 * np.abs(x).max()
     cov = dsys.C @ x @ dsys.C.T
-    ours = residual_sensor_covariance(plant, p, first, des1.filter)
+    ours = residual_sensor_covariance(atr_plant, p, first, des1.filter)
     assert _rel(ours, 0.5 * (cov + cov.T)) < 1e-12
-    sigma = plant.sensors.noise_std
+    sigma = atr_plant.sensors.noise_std
     assert _rel(des1.Rn, sigma**2 * np.eye(n_s) + np.diag(np.diag(cov))) < 1e-12
 
 
@@ -168,12 +162,12 @@ def _check_loop(des: Design, ours_a: NDArray[np.float64], ref_a: NDArray[np.floa
     assert growth[0] == pytest.approx(des.stability["linear"].growth_rate, abs=1e-8)
 
 
-def test_closed_loop_without_delay_is_feedback(plant: Plant, des0: Design) -> None:
+def test_closed_loop_without_delay_is_feedback(atr_plant: Plant, des0: Design) -> None:
     """No delay: the full sampled plant (72 modes + filter) with the controller us -> u̇a
     (state x⁻) in positive feedback; same state order [plant; x⁻], so A, G_c, G_w compare
     entry by entry."""
     p = des0.params
-    pm = plant_model(plant, "linear", p.structural_damping, p.modes, des0.filter)
+    pm = plant_model(atr_plant, "linear", p.structural_damping, p.modes, des0.filter)
     cl = loop_system(des0, pm, p.dt)
     nw, ns = pm.B.shape[1] - pm.n_act, pm.C.shape[0]
     plant_d = ct.c2d(ct.ss(pm.A, pm.B, pm.C, 0), p.dt, "zoh")
@@ -188,12 +182,12 @@ def test_closed_loop_without_delay_is_feedback(plant: Plant, des0: Design) -> No
     assert _rel(np.hstack([cl.G_c, cl.G_w]), loop.B) < 1e-12
 
 
-def test_closed_loop_with_delay_is_interconnect(plant: Plant, des1: Design) -> None:
+def test_closed_loop_with_delay_is_interconnect(atr_plant: Plant, des1: Design) -> None:
     """One period of delay: plant, estimator (us, applied u̇a -> x̂), delay line (commanded -> applied
     u̇a, its state u_{k-1} also an output) and LQR gain ([x̂; u_{k-1}] -> commanded u̇a),
     connected by signal name in the order of our state [plant; x⁻; u_{k-1}]."""
     p = des1.params
-    pm = plant_model(plant, "linear", p.structural_damping, p.modes, des1.filter)
+    pm = plant_model(atr_plant, "linear", p.structural_damping, p.modes, des1.filter)
     cl = loop_system(des1, pm, p.dt)
     na, nw, ns, nx = pm.n_act, pm.B.shape[1] - pm.n_act, pm.C.shape[0], des1.n_x
     pd = ct.c2d(ct.ss(pm.A, pm.B, pm.C, 0), p.dt, "zoh")

@@ -13,12 +13,11 @@ import numpy as np
 import pytest
 
 from blade_loop.direct import run_direct
-from blade_model.blade import load_blade
-from blade_model.control import Design, DesignParameters, design
+from blade_model.control import Design
 from blade_model.discrete import zoh
 from blade_model.feedback import StabilityMonitor
 from blade_model.noise import NoiseSpec
-from blade_model.plant import Plant, build_plant
+from blade_model.plant import Plant
 from blade_model.sampled_loop import (
     UnstableLoopError,
     _weighted_sums,
@@ -31,56 +30,46 @@ from blade_model.sampled_loop import (
 NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
 
 
-@pytest.fixture(scope="module")
-def plant() -> Plant:
-    return build_plant(load_blade("atr"))
-
-
-@pytest.fixture(scope="module")
-def paper(plant: Plant) -> Design:
-    return design(plant, DesignParameters.paper())
-
-
-@pytest.fixture(scope="module")
-def default(plant: Plant) -> Design:
-    return design(plant)
-
-
 def test_the_papers_controller_is_unstable_on_the_full_plant_at_zero_damping(
-        paper: Design, plant: Plant) -> None:
+        atr_design_paper: Design, atr_plant: Plant) -> None:
     """bf9 (815 Hz) folds to |815.3 − 1000| Hz and grows; on the reduced plant the same
     controller is exact and stable."""
-    st = paper.stability["linear"]
-    bf9 = float(plant.modes.frequency_hz[plant.modes.index_of("bf9")])
+    st = atr_design_paper.stability["linear"]
+    bf9 = float(atr_plant.modes.frequency_hz[atr_plant.modes.index_of("bf9")])
     assert not st.stable
     assert st.mode == "bf9"
     assert st.mode_frequency_hz == pytest.approx(bf9)
     assert st.frequency_hz == pytest.approx(1000.0 - bf9, abs=0.5)
     assert st.growth_rate == pytest.approx(np.log(st.spectral_radius) * 1000.0, rel=1e-9)
     assert 0.5 < st.growth_rate < 3.0  # 1/s
-    assert paper.stability["reduced"].stable
+    assert atr_design_paper.stability["reduced"].stable
     with pytest.raises(UnstableLoopError, match=r"bf9, aliased from 815\.3 Hz.*Remedies"):
         require_stable(st)
     require_stable(st, allow_unstable=True)
 
 
-def test_the_default_design_is_stable_on_every_plant(default: Design, plant: Plant) -> None:
+def test_the_default_design_is_stable_on_every_plant(atr_design_default: Design,
+                                                     atr_design_zs008: Design,
+                                                     atr_plant: Plant) -> None:
+    default = atr_design_default
     assert default.filter is not None  # the blade file's anti-aliasing filter
-    assert default.controller_modes == len(plant.modes)  # every mode: see the paper's
+    assert default.controller_modes == len(atr_plant.modes)  # every mode: see the paper's
     assert "unstable on the full plant" in default.why
     assert default.stability["linear"].stable
     assert default.stability["reduced"].stable
     others = np.delete(default.closed_loop_damping, default.kept.classes.index("bf1"))
     assert np.all(np.abs(others / 0.05 - 1) < 2e-3)  # the design modes reach the target
-    realistic = design(plant, DesignParameters(structural_damping=0.008))
+    realistic = atr_design_zs008
     assert realistic.controller_modes == 13  # the paper's controller is stable there
     assert realistic.stability["linear"].stable
 
 
-def test_separation_principle_on_the_exact_model(default: Design, plant: Plant) -> None:
+def test_separation_principle_on_the_exact_model(atr_design_default: Design,
+                                                 atr_plant: Plant) -> None:
     """The full-order controller around the plant it models (every mode, the filter, ζs of
     the design): the loop's poles are eig(Ad − Bd K) ∪ eig((I − M C) Ad)."""
-    pm = plant_model(plant, "linear", 0.0, 13, default.filter)
+    default = atr_design_default
+    pm = plant_model(atr_plant, "linear", 0.0, 13, default.filter)
     ap, _ = zoh(pm.A, pm.B[:, :24], 1e-3)
     np.testing.assert_allclose(ap, default.Ad, atol=1e-10)  # the same model
     loop = np.linalg.eigvals(loop_system(default, pm, 1e-3).A)
@@ -107,14 +96,16 @@ def test_weighted_sums_match_the_recursion() -> None:
         np.testing.assert_allclose(_weighted_sums(a, q, n), acc / n, rtol=1e-10, atol=1e-12)
 
 
-def test_default_loop_is_no_worse_than_open_loop(default: Design, plant: Plant) -> None:
+def test_default_loop_is_no_worse_than_open_loop(atr_design_default: Design,
+                                                 atr_plant: Plant) -> None:
     """60 s on the full plant at ζs = 0 with the default design (the loop the in-process and
     multi-process nodes run, bit for bit): every node-6 RMS at or below the open loop's, no
     clamp, no monitor trip."""
     for seed in (0, 1):
         mon = StabilityMonitor()
-        closed = run_direct(plant, default, 60_000, seed, noise=NOISE, monitor=mon)
-        opened = run_direct(plant, default, 60_000, seed, noise=NOISE, open_loop=True)
+        closed = run_direct(atr_plant, atr_design_default, 60_000, seed, noise=NOISE, monitor=mon)
+        opened = run_direct(atr_plant, atr_design_default, 60_000, seed, noise=NOISE,
+                            open_loop=True)
         c, o = closed.rms_node(), opened.rms_node()
         for k in c:
             assert np.linalg.norm(c[k]) <= np.linalg.norm(o[k]), (seed, k)
@@ -124,15 +115,16 @@ def test_default_loop_is_no_worse_than_open_loop(default: Design, plant: Plant) 
 
 
 def test_monitor_trips_before_saturation_and_before_3x_the_open_loop(
-        paper: Design, plant: Plant) -> None:
+        atr_design_paper: Design, atr_plant: Plant) -> None:
     """The paper's controller on the full plant at ζs = 0 (an unstable loop): the monitor
     trips to the safe state before ua reaches its limit and while the loads are still below
     3x the open-loop RMS of the same seed; without the monitor the loop diverges."""
+    paper = atr_design_paper
     steps = 8000
     for seed in (0, 1):
         mon = StabilityMonitor()
-        res = run_direct(plant, paper, steps, seed, noise=NOISE, monitor=mon)
-        opened = run_direct(plant, paper, steps, seed, noise=NOISE, open_loop=True)
+        res = run_direct(atr_plant, paper, steps, seed, noise=NOISE, monitor=mon)
+        opened = run_direct(atr_plant, paper, steps, seed, noise=NOISE, open_loop=True)
         k = mon.trip_step
         assert k is not None
         assert k < 4000
@@ -143,7 +135,7 @@ def test_monitor_trips_before_saturation_and_before_3x_the_open_loop(
             ref = np.sqrt(np.mean(np.sum(xo[:, sl] ** 2, axis=1)))
             assert window < 3.0 * ref
         assert np.all(res.ua_dot[k + 1:k + 40] == 0.0)  # safe state: zero rate, then decay
-    off = run_direct(plant, paper, steps, 0, noise=NOISE, monitor=StabilityMonitor(ratio=1e12))
+    off = run_direct(atr_plant, paper, steps, 0, noise=NOISE, monitor=StabilityMonitor(ratio=1e12))
     assert off.clamp_count > 0  # what the monitor prevents: the actuators saturate
 
 

@@ -13,16 +13,11 @@ import scipy.signal as ss
 from blade_model.blade import load_blade
 from blade_model.errors import BladeFileError
 from blade_model.noise import NoiseSpec
-from blade_model.plant import Plant, build_plant
+from blade_model.plant import Plant
 from blade_model.sensorchain import AntiAliasFilter, parse_filter
 from blade_model.simplant import SimulatedLinearPlant, SimulatedNonlinearPlant
 
 QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
-
-
-@pytest.fixture(scope="module")
-def plant() -> Plant:
-    return build_plant(load_blade("atr"))
 
 
 def test_spelling() -> None:
@@ -53,12 +48,12 @@ def test_blade_file_key(tmp_path: Path) -> None:
         load_blade(str(bad))
 
 
-def test_linear_plant_with_filter_is_the_zoh_of_the_augmented_system(plant: Plant) -> None:
+def test_linear_plant_with_filter_is_the_zoh_of_the_augmented_system(atr_plant: Plant) -> None:
     """Plant + filter built here by hand (every channel's 2nd-order Butterworth driven by the
     plant's sensor output), discretized by scipy: the simulated plant steps exactly so."""
     filt = AntiAliasFilter(2, 200.0)
-    sim = SimulatedLinearPlant(plant, 1e-3, 0.008, QUIET, seed=0, sensor_filter=filt)
-    model = plant.modal_model(None, structural_damping=0.008)
+    sim = SimulatedLinearPlant(atr_plant, 1e-3, 0.008, QUIET, seed=0, sensor_filter=filt)
+    model = atr_plant.modal_model(None, structural_damping=0.008)
     a, b, c = model.system.A, model.system.B, model.system.C
     num, den = ss.butter(2, 2 * np.pi * 200.0, analog=True)
     fa, fb, fc, _ = ss.tf2ss(num, den)
@@ -85,15 +80,15 @@ def test_linear_plant_with_filter_is_the_zoh_of_the_augmented_system(plant: Plan
     np.testing.assert_allclose(sim.ua, x[n - 24:n], rtol=1e-9)  # ua: the plant's own states
 
 
-def test_nonlinear_plant_filters_like_the_linear_one(plant: Plant) -> None:
+def test_nonlinear_plant_filters_like_the_linear_one(atr_plant: Plant) -> None:
     """A small actuator ramp: the nonlinear plant's filtered sensors follow the linear
     plant's (first-order hold of the resolved signal vs the exact augmented ZOH)."""
     filt = AntiAliasFilter(2, 200.0)
-    lin = SimulatedLinearPlant(plant, 1e-3, 0.008, QUIET, seed=0, sensor_filter=filt)
-    non = SimulatedNonlinearPlant(plant, 1e-3, 0.008, QUIET, seed=0, sensor_filter=filt)
+    lin = SimulatedLinearPlant(atr_plant, 1e-3, 0.008, QUIET, seed=0, sensor_filter=filt)
+    non = SimulatedNonlinearPlant(atr_plant, 1e-3, 0.008, QUIET, seed=0, sensor_filter=filt)
     rate = np.zeros(24)
     rate[0] = 2000.0  # V/s on one channel: 2 V per step, 60 V after 30 steps
-    w = np.zeros((plant.disc.n_elements, 6))
+    w = np.zeros((atr_plant.disc.n_elements, 6))
     for _ in range(30):
         lin.advance(rate, w)
         non.advance(rate, w)

@@ -7,7 +7,6 @@ import itertools
 import json
 import os
 import subprocess
-import sys
 import time
 from collections import Counter
 from pathlib import Path
@@ -18,7 +17,8 @@ import yaml
 
 from blade_ros.cdr import leading_stamp
 
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
+from ..commands import BLADE
+
 STEPS = 400
 
 
@@ -55,9 +55,10 @@ def _mcap_facts(path: Path) -> dict[str, Any]:
 
 
 @pytest.fixture(scope="module")
-def bag(design0: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+def bag(atr_design_file_default: Path, tmp_path_factory: pytest.TempPathFactory
+        ) -> tuple[Path, dict[str, Any]]:
     out = tmp_path_factory.mktemp("bags") / "run1"
-    return out, _loop(design0, out)
+    return out, _loop(atr_design_file_default, out)
 
 
 def test_the_recording_is_a_bag_folder_rosbags_opens(bag: tuple[Path, dict[str, Any]]) -> None:
@@ -110,7 +111,7 @@ def test_a_lockstep_recording_has_one_clock(bag: tuple[Path, dict[str, Any]]) ->
 
 
 def test_zstd_recording_is_smaller_and_compression_is_an_option(
-        design0: Path, bag: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
+        atr_design_file_default: Path, bag: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
     folder, _ = bag
     zstd = _mcap_facts(folder / "run1_0.mcap")["chunks"]
     # The messages (the attached design file is stored as it is): noisy float64 payloads
@@ -118,15 +119,16 @@ def test_zstd_recording_is_smaller_and_compression_is_an_option(
     ratio = sum(c.compressed_size for c in zstd) / sum(c.uncompressed_size for c in zstd)
     assert ratio < 0.6, ratio
     plain = tmp_path / "plain"
-    _loop(design0, plain, "--compression", "none")
+    _loop(atr_design_file_default, plain, "--compression", "none")
     chunks = _mcap_facts(plain / "plain_0.mcap")["chunks"]
     assert {c.compression for c in chunks} == {""}
     assert all(c.compressed_size == c.uncompressed_size for c in chunks)
 
 
-def test_a_single_mcap_file_is_still_possible(design0: Path, tmp_path: Path) -> None:
+def test_a_single_mcap_file_is_still_possible(atr_design_file_default: Path,
+                                              tmp_path: Path) -> None:
     out = tmp_path / "one.mcap"
-    _loop(design0, out)
+    _loop(atr_design_file_default, out)
     assert out.is_file()
     assert not (tmp_path / "metadata.yaml").exists()
 
@@ -143,14 +145,14 @@ def test_the_summary_reports_the_commands_true_wall_time(
         summary["command_wall_s"], wall)
 
 
-def test_progress_on_a_terminal(design0: Path) -> None:
+def test_progress_on_a_terminal(atr_design_file_default: Path) -> None:
     """On a terminal, `blade loop` redraws steps, rate and ETA; in a pipe it stays quiet."""
     import pty
 
     master, slave = pty.openpty()
     proc = subprocess.Popen([BLADE, "loop", "--in-process", "--duration", "2", "--design",
-                             str(design0)], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                            stderr=slave, env=dict(os.environ))
+                             str(atr_design_file_default)], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.PIPE, stderr=slave, env=dict(os.environ))
     os.close(slave)
     chunks = []
     while True:
@@ -205,11 +207,12 @@ def test_readers_take_the_folder_and_recover_makes_a_bag(
 
 
 def test_a_realtime_recording_is_wall_time_without_overlapping_chunks(
-        design0: Path, tmp_path: Path) -> None:
+        atr_design_file_default: Path, tmp_path: Path) -> None:
     out = tmp_path / "rt"
     t0 = time.time_ns()
     res = subprocess.run([BLADE, "loop", "--in-process", "--mode", "realtime", "--duration",
-                          "1.5", "--design", str(design0), "--record", str(out), "--json"],
+                          "1.5", "--design", str(atr_design_file_default), "--record", str(out),
+                          "--json"],
                          capture_output=True, text=True, timeout=600, check=False)
     # 5 (DEGRADED): this delay-0 design misses deadlines in realtime; the clock is the point
     assert res.returncode in (0, 5), res.stderr

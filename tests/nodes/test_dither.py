@@ -23,7 +23,8 @@ import pytest
 from blade_model.dither import Dither, DitherSpec, parse_dither
 from blade_ros.bag_reader import Recording
 
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
+from ..commands import BLADE
+
 STEPS, SEED, DITHER = 300, 3, "50@10-300"
 SPEC = dataclasses.replace(parse_dither(DITHER), seed=SEED)  # `blade loop` seeds it so
 
@@ -90,11 +91,12 @@ def _env() -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def reference(design0: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+def reference(atr_design_file_default: Path,
+              tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """run_direct of `STEPS` steps, `SEED`, with `SPEC` and without a dither."""
     out = tmp_path_factory.mktemp("dither-ref") / "ref.npz"
-    subprocess.run([sys.executable, "-c", _REFERENCE, str(design0), str(STEPS), str(SEED),
-                    str(out), str(SPEC.amplitude), str(SPEC.f_lo), str(SPEC.f_hi)],
+    subprocess.run([sys.executable, "-c", _REFERENCE, str(atr_design_file_default), str(STEPS),
+                    str(SEED), str(out), str(SPEC.amplitude), str(SPEC.f_lo), str(SPEC.f_hi)],
                    check=True, env=_env(), timeout=300)
     with np.load(out) as data:
         return {k: data[k] for k in data.files}
@@ -160,27 +162,28 @@ def _check_dithered(path: Path, summary: dict[str, Any], ref: dict[str, Any],
 
 @pytest.mark.multiprocess
 def test_dithered_three_node_recording_is_run_direct_with_the_dither(
-        design0: Path, tmp_path: Path, reference: dict[str, Any]) -> None:
+        atr_design_file_default: Path, tmp_path: Path, reference: dict[str, Any]) -> None:
     """Three processes, lockstep, recorded: ``dither`` has one message per step, its ``ua``
     is the dither's table, the sensor voltages and commands are run_direct's with it."""
     out = tmp_path / "dithered.mcap"
-    summary = _loop(design0, out, "--dither", DITHER, "--topology", "three-node")
+    summary = _loop(atr_design_file_default, out, "--dither", DITHER, "--topology", "three-node")
     _check_dithered(out, summary, reference, "three-node")
 
 
 def test_dithered_fused_in_process_recording_is_run_direct_with_the_dither(
-        design0: Path, tmp_path: Path, reference: dict[str, Any]) -> None:
+        atr_design_file_default: Path, tmp_path: Path, reference: dict[str, Any]) -> None:
     """The fused controller, every node in one process: the same numbers."""
     out = tmp_path / "fused.mcap"
-    summary = _loop(design0, out, "--dither", DITHER, "--topology", "fused", "--in-process")
+    summary = _loop(atr_design_file_default, out, "--dither", DITHER, "--topology", "fused",
+                    "--in-process")
     _check_dithered(out, summary, reference, "fused")
 
 
-def test_without_dither_there_is_no_dither_topic(design0: Path, tmp_path: Path,
+def test_without_dither_there_is_no_dither_topic(atr_design_file_default: Path, tmp_path: Path,
                                                  reference: dict[str, Any]) -> None:
     """Off by default: no ``dither`` topic, the commands are the undithered run_direct's."""
     out = tmp_path / "plain.mcap"
-    summary = _loop(design0, out, "--in-process")
+    summary = _loop(atr_design_file_default, out, "--in-process")
     rec, meta = _series(out)
     assert "/dither" not in rec
     assert "/actuator_command" in rec
@@ -244,7 +247,7 @@ def _cfg(**kw: Any) -> Any:
     return LoopConfig("design.npz", **kw)
 
 
-def test_lqr_node_refuses_a_bad_dither_naming_its_parameters(design0: Path) -> None:
+def test_lqr_node_refuses_a_bad_dither_naming_its_parameters(atr_design_file_default: Path) -> None:
     import rclpy
     from rclpy.context import Context
     from rclpy.parameter import Parameter
@@ -255,7 +258,7 @@ def test_lqr_node_refuses_a_bad_dither_naming_its_parameters(design0: Path) -> N
     ctx = Context()
     rclpy.init(context=ctx)
     try:
-        values = {"design_file": str(design0), "authenticate": False,
+        values = {"design_file": str(atr_design_file_default), "authenticate": False,
                   "dither_amplitude": 50.0, "dither_f_lo": 600.0}  # above Nyquist (500 Hz)
         with pytest.raises(NodeConfigError, match=r"dither_amplitude=50, dither_f_lo=600"):
             LqrNode(ctx, parameter_overrides=[
@@ -266,7 +269,7 @@ def test_lqr_node_refuses_a_bad_dither_naming_its_parameters(design0: Path) -> N
 
 
 def test_lqr_node_publishes_each_commands_dither_and_zeros_in_the_safe_state(
-        design0: Path) -> None:
+        atr_design_file_default: Path) -> None:
     """Node level: after command k, ``dither`` of step k with the command's stamp, signed
     for its own topic; ``ua`` = d_k (with x̂ = 0 the command is the dither alone); the stale
     command of a step without estimate carries that step's dither; the safe state none."""
@@ -283,8 +286,9 @@ def test_lqr_node_publishes_each_commands_dither_and_zeros_in_the_safe_state(
     rclpy.init(context=ctx)
     node: Any = None
     try:
-        values = {"design_file": str(design0), "dither_amplitude": 50.0, "dither_f_lo": 10.0,
-                  "dither_f_hi": 300.0, "dither_seed": SEED, "expected_subscribers": 0}
+        values = {"design_file": str(atr_design_file_default), "dither_amplitude": 50.0,
+                  "dither_f_lo": 10.0, "dither_f_hi": 300.0, "dither_seed": SEED,
+                  "expected_subscribers": 0}
         node = LqrNode(ctx, parameter_overrides=[
             Parameter(k, value=v)  # type: ignore[no-untyped-call]
             for k, v in values.items()])

@@ -24,16 +24,18 @@ def _norm(v: list[float]) -> float:
 
 
 @pytest.mark.multiprocess
-def test_hostile_peer_changes_nothing_and_is_reported(design0: Path, tmp_path: Path) -> None:
+def test_hostile_peer_changes_nothing_and_is_reported(atr_design_file_default: Path,
+                                                      tmp_path: Path) -> None:
     steps, seed = 3000, 3
-    clean = run_processes(LoopConfig(str(design0), duration=steps / 1000, seed=seed,
+    clean = run_processes(LoopConfig(str(atr_design_file_default), duration=steps / 1000, seed=seed,
                                      log_level="warn"))
     key = write_key(tmp_path / "loop.key")
-    cfg = LoopConfig(str(design0), duration=steps / 1000, seed=seed, log_level="warn",
-                     key_file=str(key))
+    cfg = LoopConfig(str(atr_design_file_default), duration=steps / 1000, seed=seed,
+                     log_level="warn", key_file=str(key))
     intruder = subprocess.Popen(
-        [sys.executable, "-m", "tests.nodes.hostile", "--digest", load_design(design0).digest,
-         "--key", str(key), "--flood", "20000", "--flood-seconds", "2"],
+        [sys.executable, "-m", "tests.nodes.hostile", "--digest",
+         load_design(atr_design_file_default).digest, "--key", str(key), "--flood", "20000",
+         "--flood-seconds", "2"],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         attacked = run_processes(cfg)

@@ -38,16 +38,17 @@ def _run_probed(cfg: LoopConfig) -> tuple[LoopSummary, Probe]:
 
 
 @pytest.mark.parametrize("executor", ["loop", "rclpy"])
-def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_loaded: Any,
+def test_lockstep_streams_equal_run_direct(atr_design_file_default: Path, atr_plant: Any,
+                                           atr_design_file_default_loaded: Any,
                                            executor: str) -> None:
     """Both executors (the lean LoopExecutor, rclpy's SingleThreadedExecutor) give run_direct's
     numbers bit for bit (rclpy's without authentication: it gives no publisher GID)."""
     steps = 300
-    cfg = LoopConfig(str(design0), duration=steps / 1000, seed=11,
+    cfg = LoopConfig(str(atr_design_file_default), duration=steps / 1000, seed=11,
                      sim={"expected_subscribers": 2}, parameter_services=False,
                      executor=executor, authenticate=executor != "rclpy")
     out, p = _run_probed(cfg)
-    ref = run_direct(plant, design0_loaded, steps, 11, noise=DEFAULT_NOISE)
+    ref = run_direct(atr_plant, atr_design_file_default_loaded, steps, 11, noise=DEFAULT_NOISE)
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
     np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
     assert out.sim["steps"] == steps
@@ -67,16 +68,16 @@ def test_lockstep_streams_equal_run_direct(design0: Path, plant: Any, design0_lo
         assert node["node_time_ns"] == (steps - 1) * 1_000_000
 
 
-def test_fused_controller_equals_run_direct(design0: Path, plant: Any,
-                                           design0_loaded: Any) -> None:
+def test_fused_controller_equals_run_direct(atr_design_file_default: Path, atr_plant: Any,
+                                           atr_design_file_default_loaded: Any) -> None:
     """The fused topology (the LQR node runs the estimator's code directly): the same
     numbers as run_direct, bit for bit, with one node less; it publishes modal_estimate only
     because the probe subscribes to it."""
     steps = 300
-    cfg = LoopConfig(str(design0), duration=steps / 1000, seed=11, topology="fused",
+    cfg = LoopConfig(str(atr_design_file_default), duration=steps / 1000, seed=11, topology="fused",
                      sim={"expected_subscribers": 2}, parameter_services=False)
     out, p = _run_probed(cfg)
-    ref = run_direct(plant, design0_loaded, steps, 11, noise=DEFAULT_NOISE)
+    ref = run_direct(atr_plant, atr_design_file_default_loaded, steps, 11, noise=DEFAULT_NOISE)
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
     np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
     assert out.estimator is None
@@ -93,7 +94,8 @@ def _ratios(closed: dict[str, list[float]], opened: dict[str, list[float]]) -> d
 
 
 @pytest.mark.parametrize("plant_kind", ["reduced", "linear"])
-def test_closed_loop_lowers_node6_rms(design0: Path, paper_design: Path, plant: Any,
+def test_closed_loop_lowers_node6_rms(atr_design_file_default: Path,
+                                      atr_design_file_paper: Path, atr_plant: Any,
                                       plant_kind: str) -> None:
     """The paper's Fig. 10 measure: 1 s of sim time, same seed, zeta_s = 0, lockstep, in
     process (rclpy's SingleThreadedExecutor); the ratios open/closed of the RMS of |F|, |M|,
@@ -109,7 +111,7 @@ def test_closed_loop_lowers_node6_rms(design0: Path, paper_design: Path, plant: 
     """
     from blade_model.designfile import load_design
 
-    design = paper_design if plant_kind == "reduced" else design0
+    design = atr_design_file_paper if plant_kind == "reduced" else atr_design_file_default
     loaded = load_design(design)
     seed, steps = 0, 1000
     common: dict[str, Any] = {"duration": 1.0, "seed": seed, "parameter_services": False,
@@ -121,8 +123,8 @@ def test_closed_loop_lowers_node6_rms(design0: Path, paper_design: Path, plant: 
     print(f"\nnode 6 RMS (plant:={plant_kind}, lockstep, in-process, 1 s, seed {seed}, "
           f"zeta_s = 0): RMS node 6 open/closed: |F| {r['F']:.3f}x  |M| {r['M']:.3f}x  "
           f"|V| {r['V']:.3f}x  |Omega| {r['Omega']:.3f}x")
-    ref_c = run_direct(plant, loaded, steps, seed, noise=DEFAULT_NOISE, plant_kind=plant_kind)
-    ref_o = run_direct(plant, loaded, steps, seed, noise=DEFAULT_NOISE, open_loop=True,
+    ref_c = run_direct(atr_plant, loaded, steps, seed, noise=DEFAULT_NOISE, plant_kind=plant_kind)
+    ref_o = run_direct(atr_plant, loaded, steps, seed, noise=DEFAULT_NOISE, open_loop=True,
                        plant_kind=plant_kind)
     ref = _ratios({k: v.tolist() for k, v in ref_c.rms_node().items()},
                   {k: v.tolist() for k, v in ref_o.rms_node().items()})
@@ -140,7 +142,8 @@ def test_closed_loop_lowers_node6_rms(design0: Path, paper_design: Path, plant: 
 
 @pytest.mark.parametrize("keyed", [False, True], ids=["no-key", "run-key"])
 def test_hostile_writer_is_rejected_and_the_loop_is_unaffected(
-        design0: Path, plant: Any, design0_loaded: Any, tmp_path: Path, keyed: bool) -> None:
+        atr_design_file_default: Path, atr_plant: Any, atr_design_file_default_loaded: Any,
+        tmp_path: Path, keyed: bool) -> None:
     """Another participant publishes on sensor_voltages, modal_estimate and actuator_command
     (the design's digest; wrong lengths, NaN/Inf, stale steps). Without the run key its
     messages are rejected as unauthenticated and its writers banned; with the key (an
@@ -163,19 +166,19 @@ def test_hostile_writer_is_rejected_and_the_loop_is_unaffected(
         def active() -> bool:  # while the loop runs (afterwards its writers have left the
             return 20 < len(holder["probe"].us) < steps - 10  # graph: a keyed writer repins)
 
-        digest = load_design(design0).digest
-        holder["sab"] = Saboteur(ctx, digest, design0_loaded.Ad.shape[0], active,
+        digest = load_design(atr_design_file_default).digest
+        holder["sab"] = Saboteur(ctx, digest, atr_design_file_default_loaded.Ad.shape[0], active,
                                  key=read_key(key_file) if keyed else None)
         assert isinstance(holder["sab"].node, rclpy.node.Node)
         return holder["sab"].node
 
-    cfg = LoopConfig(str(design0), duration=steps / 1000, seed=5,
+    cfg = LoopConfig(str(atr_design_file_default), duration=steps / 1000, seed=5,
                      sim={"expected_subscribers": 2}, parameter_services=False,
                      key_file=str(key_file))
     out = _run(cfg, probe, saboteur)
     sent = holder["sab"].sent
     assert sum(sent.values()) >= 27, sent
-    ref = run_direct(plant, design0_loaded, steps, 5, noise=DEFAULT_NOISE)
+    ref = run_direct(atr_plant, atr_design_file_default_loaded, steps, 5, noise=DEFAULT_NOISE)
     p = holder["probe"]
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
     assert out.sim["steps"] == steps
@@ -196,7 +199,7 @@ def test_hostile_writer_is_rejected_and_the_loop_is_unaffected(
     assert any("another participant" in r for r in reasons), reasons
 
 
-def test_malformed_input_from_the_pinned_writer_is_rejected(design0: Path) -> None:
+def test_malformed_input_from_the_pinned_writer_is_rejected(atr_design_file_default: Path) -> None:
     """Authenticated messages of the pinned writer that are malformed (wrong length, NaN/Inf,
     a stale step, a stamp that is not the step's sim time, another design): each rejected
     with its reason; a good one after them is accepted."""
@@ -209,7 +212,7 @@ def test_malformed_input_from_the_pinned_writer_is_rejected(design0: Path) -> No
     ctx = Context()
     rclpy.init(context=ctx)
     node = EstimatorNode(ctx, parameter_overrides=[
-        Parameter("design_file", value=str(design0)),  # type: ignore[no-untyped-call]
+        Parameter("design_file", value=str(atr_design_file_default)),  # type: ignore[no-untyped-call]
         Parameter("expected_subscribers", value=0)])  # type: ignore[no-untyped-call]
     try:
         codec = node.in_codec
@@ -243,11 +246,11 @@ def test_malformed_input_from_the_pinned_writer_is_rejected(design0: Path) -> No
         rclpy.shutdown(context=ctx)
 
 
-def test_design_mismatch_never_closes_the_loop(design0: Path) -> None:
+def test_design_mismatch_never_closes_the_loop(atr_design_file_default: Path) -> None:
     """A plant computed for 500 Hz with estimator/lqr on the 1 kHz design: its messages are
     rejected (no node stops on what a peer sends), the loop never closes, and the run's
     error says why."""
-    cfg = LoopConfig(str(design0), duration=0.05, parameter_services=False)
+    cfg = LoopConfig(str(atr_design_file_default), duration=0.05, parameter_services=False)
     cfg.sim = {"design_file": "", "blade": "atr", "rate_hz": 500.0, "step_timeout": 2.0}
     with pytest.raises(LoopError) as info:
         _run(cfg)
@@ -257,7 +260,7 @@ def test_design_mismatch_never_closes_the_loop(design0: Path) -> None:
     assert "foreign_design" in text
 
 
-def test_realtime_mode_counts_deadlines_and_latency(design_d1: Path) -> None:
+def test_realtime_mode_counts_deadlines_and_latency(atr_design_file_d1_zs008: Path) -> None:
     """Realtime, in process: wall-clock steps; every due command is either on time or a
     counted deadline miss; latency statistics come from every command received. Under
     SCHED_FIFO where this process may use it (the nodes report it; the previous policy is
@@ -265,7 +268,7 @@ def test_realtime_mode_counts_deadlines_and_latency(design_d1: Path) -> None:
     from blade_ros.rtsched import current_priority
 
     prio = 11 if fifo_allowed() else 0
-    out = _run(LoopConfig(str(design_d1), mode="realtime", duration=0.5,
+    out = _run(LoopConfig(str(atr_design_file_d1_zs008), mode="realtime", duration=0.5,
                           parameter_services=False, rt_priority=prio))
     s = out.sim
     assert [c["rt_priority"] for c in (s, out.estimator, out.lqr) if c] == [prio] * 3
@@ -283,16 +286,17 @@ def test_realtime_mode_counts_deadlines_and_latency(design_d1: Path) -> None:
     assert out.lqr["commands"] > 0
 
 
-def test_nonlinear_plant_closes_the_loop_like_run_direct(design0: Path, plant: Any,
-                                                        design0_loaded: Any) -> None:
+def test_nonlinear_plant_closes_the_loop_like_run_direct(
+        atr_design_file_default: Path, atr_plant: Any,
+        atr_design_file_default_loaded: Any) -> None:
     """`plant:=nonlinear`: the nodes around the nonlinear plant reproduce the direct-call
     loop with the same plant bit for bit."""
     steps = 150
-    cfg = LoopConfig(str(design0), duration=steps / 1000, seed=4,
+    cfg = LoopConfig(str(atr_design_file_default), duration=steps / 1000, seed=4,
                      sim={"expected_subscribers": 2, "plant": "nonlinear"},
                      parameter_services=False)
     out, p = _run_probed(cfg)
-    ref = run_direct(plant, design0_loaded, steps, 4, noise=DEFAULT_NOISE,
+    ref = run_direct(atr_plant, atr_design_file_default_loaded, steps, 4, noise=DEFAULT_NOISE,
                      plant_kind="nonlinear")
     np.testing.assert_array_equal(p.series(p.us, steps), ref.us)
     np.testing.assert_array_equal(p.series(p.ua_dot, steps), ref.ua_dot)
@@ -300,7 +304,7 @@ def test_nonlinear_plant_closes_the_loop_like_run_direct(design0: Path, plant: A
     assert np.all(np.isfinite(ref.node_states))
 
 
-def test_stability_monitor_trips_in_process(paper_design: Path, plant: Any) -> None:
+def test_stability_monitor_trips_in_process(atr_design_file_paper: Path, atr_plant: Any) -> None:
     """An unstable design closed with allow_unstable (the paper's controller on the full plant
     at zeta_s = 0): the LQR node's monitor trips before ua saturates, reports ERROR on
     diagnostics, the plant is never clamped, the run's verdict is DEGRADED; the nodes trip
@@ -309,13 +313,13 @@ def test_stability_monitor_trips_in_process(paper_design: Path, plant: Any) -> N
     from blade_model.feedback import StabilityMonitor
 
     steps = 3000
-    cfg = LoopConfig(str(paper_design), duration=steps / 1000, seed=1,
+    cfg = LoopConfig(str(atr_design_file_paper), duration=steps / 1000, seed=1,
                      sim={"allow_unstable": True, "expected_subscribers": 2},
                      parameter_services=False, lqr={"diagnostics_period": 0.05})
     out, p = _run_probed(cfg)
     assert out.lqr is not None
     mon = StabilityMonitor()
-    run_direct(plant, load_design(paper_design), steps, 1, noise=DEFAULT_NOISE,
+    run_direct(atr_plant, load_design(atr_design_file_paper), steps, 1, noise=DEFAULT_NOISE,
                      monitor=mon)
     assert out.lqr["monitor_trips"] == 1
     assert out.lqr["monitor_trip_step"] == mon.trip_step
@@ -330,9 +334,9 @@ def test_stability_monitor_trips_in_process(paper_design: Path, plant: Any) -> N
     assert out.sim["stability"]["stable"] is False
 
 
-def test_an_unstable_design_is_refused_by_the_plant_node(paper_design: Path) -> None:
+def test_an_unstable_design_is_refused_by_the_plant_node(atr_design_file_paper: Path) -> None:
     from blade_node_base.errors import NodeConfigError
 
-    cfg = LoopConfig(str(paper_design), duration=0.01, parameter_services=False)
+    cfg = LoopConfig(str(atr_design_file_paper), duration=0.01, parameter_services=False)
     with pytest.raises(NodeConfigError, match=r"refusing to close the loop.*bf9.*allow_unstable"):
         _run(cfg)

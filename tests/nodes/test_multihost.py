@@ -5,9 +5,9 @@ with ``LoopConfig.launch_prefix`` and ``LoopConfig.node_env``).
 
 - The discovery recipe: which ``ROS_AUTOMATIC_DISCOVERY_RANGE`` / ``ROS_STATIC_PEERS``
   combinations find a participant across the link (Jazzy's rmw_fastrtps).
-- Realtime (a d = 2 design, `design_d2`), the link cut for 2 s and restored: the LQR's
-  watchdog and the plant's safe state trip, the loop resumes within 1 s of the link's return,
-  every process ends, and the verdict says what happened.
+- Realtime (a d = 2 design, `atr_design_file_d2_zs008`), the link cut for 2 s and restored:
+  the LQR's watchdog and the plant's safe state trip, the loop resumes within 1 s of the
+  link's return, every process ends, and the verdict says what happened.
 - Lockstep across the link: every step, and the numbers of run_direct.
 
 Root and iproute2's ``ip`` are needed (skipped otherwise, with the reason). Domains 200-219.
@@ -64,26 +64,19 @@ CATCH_UP = CATCH_UP_STEPS
 #: across the link on these 2-core machines (three-node, realtime): with it 99.7 % of the
 #: commands arrive within 2 periods, without it 88-96 % within 8 (and the stability monitor
 #: tripped in 3 of 3 runs of the d = 2 design); within 1 period 17-65 % with it, 0.2-24 %
-#: without — too few for a d = 1 design (`design_d2`).
+#: without — too few for a d = 1 design (`atr_design_file_d2_zs008`).
 RT_PRIORITY = 50
 _LOG_LINE = re.compile(r"^\[(\w+)\] \[(\d+\.\d+)\] \[[^\]]+\]: (.*)$")
 _REPO = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture(scope="session")
-def design_d2(design_cache: Path) -> Path:
-    """The realtime run's design: delay-aware with d = 2 (zeta_s = 0.008), like
-    ``design_d1`` otherwise. Three nodes across the link deliver 17-65 % of the commands
-    within one period, so a d = 1 design runs with a step more delay than it was designed
-    for and grows until the actuators saturate (measured: sensor RMS 20 x run_direct's, the
-    LQR voltage-limited 52357 times and the plant clamping 227 times in 2.5 s; the stability
-    monitor saw a ratio of 1.4 only, its reference learnt while the loop was already
-    growing); with d = 2 (99.7 % within two periods) the loop stays at run_direct's level."""
-    from blade_model.control import DesignParameters
-    from blade_model.designfile import design_for
-
-    return design_for("atr", DesignParameters(delay_steps=2, structural_damping=0.008),
-                      design_cache)
+#: The realtime run's design is `atr_design_file_d2_zs008` (tests/conftest.py): delay-aware
+#: with d = 2 (zeta_s = 0.008). Three nodes across the link deliver 17-65 % of the commands
+#: within one period, so a d = 1 design runs with a step more delay than it was designed for
+#: and grows until the actuators saturate (measured: sensor RMS 20 x run_direct's, the LQR
+#: voltage-limited 52357 times and the plant clamping 227 times in 2.5 s; the stability
+#: monitor saw a ratio of 1.4 only, its reference learnt while the loop was already
+#: growing); with d = 2 (99.7 % within two periods) the loop stays at run_direct's level.
 
 
 @pytest.fixture
@@ -282,7 +275,7 @@ def test_static_peers_find_each_other_across_the_link(hosts: netns.HostPair) -> 
 
 
 def test_link_cut_trips_the_watchdog_and_the_loop_resumes(
-        hosts: netns.HostPair, design_d2: Path, tmp_path: Path) -> None:
+        hosts: netns.HostPair, atr_design_file_d2_zs008: Path, tmp_path: Path) -> None:
     """Realtime, three-node, the plant on host a, estimator and LQR on b; the link cut
     for 2 s mid-run (`CUT_AT`).
 
@@ -295,8 +288,8 @@ def test_link_cut_trips_the_watchdog_and_the_loop_resumes(
     process ends and none is left; (d) the verdict is DEGRADED and names the watchdog, the
     safe state and the resynchronisation."""
     rt = RT_PRIORITY if fifo_allowed() else 0
-    cfg = LoopConfig(str(design_d2), mode="realtime", duration=DURATION, topology="three-node",
-                     rt_priority=rt, timeout=90.0, **across(hosts))
+    cfg = LoopConfig(str(atr_design_file_d2_zs008), mode="realtime", duration=DURATION,
+                     topology="three-node", rt_priority=rt, timeout=90.0, **across(hosts))
     periods = int(LQR_PARAMETERS["watchdog_periods"].default)  # not set: the default
     cutter = LinkCutter(hosts, tmp_path / "blade_sim.ready", CUT_AT, CUT_LENGTH)
     cutter.start()
@@ -344,12 +337,12 @@ def test_link_cut_trips_the_watchdog_and_the_loop_resumes(
 
 
 def test_lockstep_across_hosts_is_run_direct(
-        hosts: netns.HostPair, design_d1: Path, tmp_path: Path) -> None:
+        hosts: netns.HostPair, atr_design_file_d1_zs008: Path, tmp_path: Path) -> None:
     """Lockstep, three-node, across the link (no cut): every step, an OK verdict, no
     rejection, and run_direct's numbers (node-6 RMS to 1e-12)."""
     steps, seed = 1000, 3
-    cfg = LoopConfig(str(design_d1), mode="lockstep", duration=steps * 1e-3, seed=seed,
-                     topology="three-node", timeout=120.0, **across(hosts))
+    cfg = LoopConfig(str(atr_design_file_d1_zs008), mode="lockstep", duration=steps * 1e-3,
+                     seed=seed, topology="three-node", timeout=120.0, **across(hosts))
     t0 = time.monotonic()
     summary = run_processes(cfg, str(tmp_path))
     print(f"\nlockstep across hosts: {time.monotonic() - t0:.1f} s wall, "
@@ -360,6 +353,6 @@ def test_lockstep_across_hosts_is_run_direct(
     assert summary.lqr is not None
     assert summary.lqr["watchdog_trips"] == 0
     assert not processes_with(str(tmp_path / "run_params.yaml"))
-    ref = reference_in_child(design_d1, steps, seed, tmp_path / "ref.npz")
+    ref = reference_in_child(atr_design_file_d1_zs008, steps, seed, tmp_path / "ref.npz")
     for key in ("F", "M", "V", "Omega"):
         np.testing.assert_allclose(summary.sim["rms"][key], ref[key], rtol=1e-12)

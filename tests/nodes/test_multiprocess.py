@@ -21,11 +21,11 @@ import pytest
 
 from blade_ros.bag_reader import Recording
 
+from ..commands import BLADE
 from ..ros.helpers import wait_until
 from ..rosenv import fifo_allowed
 from .helpers import SpinThread, reference_in_child
 
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
 LOOP_TOPICS = ("/sensor_voltages", "/disturbance", "/modal_estimate", "/actuator_command",
                "/plant_state")
 FIELDS = {"/sensor_voltages": ("us",), "/disturbance": ("w",), "/modal_estimate": ("x_hat",),
@@ -71,7 +71,7 @@ def _read(path: Path) -> dict[str, list[Any]]:
 
 @pytest.mark.multiprocess
 def test_recorded_runs_have_every_step_and_are_bit_identical(
-        tmp_path: Path, design0: Path) -> None:
+        tmp_path: Path, atr_design_file_default: Path) -> None:
     """`blade loop`, closed loop, 2 s, recorded (the recorder in the plant's process): the
     three-node set, then the fused controller — both recordings complete from k = 0 and
     identical, and equal to run_direct."""
@@ -81,8 +81,8 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
         out = tmp_path / f"run{i}.mcap"
         t0 = time.monotonic()
         res = subprocess.run([BLADE, "loop", "--duration", "2", "--record", str(out), "--seed",
-                              str(seed), "--design", str(design0), "--json", "--topology",
-                              topology, "--record-estimates"],
+                              str(seed), "--design", str(atr_design_file_default), "--json",
+                              "--topology", topology, "--record-estimates"],
                              capture_output=True, text=True, timeout=600, check=False)
         assert res.returncode == 0, res.stderr
         summary = json.loads(res.stdout)
@@ -116,7 +116,7 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
             assert a[:3] == b[:3]
             for x, y in zip(a[3:], b[3:], strict=True):
                 assert x.tobytes() == y.tobytes(), topic
-    ref = reference_in_child(design0, steps, seed, tmp_path / "ref.npz")
+    ref = reference_in_child(atr_design_file_default, steps, seed, tmp_path / "ref.npz")
     us = np.array([r[3] for r in r1["/sensor_voltages"]])
     np.testing.assert_array_equal(us, ref["us"])  # the recording is run_direct, bit for bit
     ua_dot = np.array([r[3] for r in r1["/actuator_command"]])
@@ -135,14 +135,15 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
 
 
 @pytest.mark.multiprocess
-def test_recorder_process_has_every_topic_from_step_0(design0: Path, tmp_path: Path) -> None:
+def test_recorder_process_has_every_topic_from_step_0(atr_design_file_default: Path,
+                                                      tmp_path: Path) -> None:
     """The recorder as a process of its own (`--recorder process`, estimates too): no
     start-up race — every loop topic is complete from k = 0, with no gap or repeat."""
     steps = 1000
     out = tmp_path / "proc.mcap"
     res = subprocess.run([BLADE, "loop", "--duration", str(steps / 1000), "--record", str(out),
                           "--recorder", "process", "--record-estimates", "--design",
-                          str(design0), "--json"],
+                          str(atr_design_file_default), "--json"],
                          capture_output=True, text=True, timeout=600, check=False)
     assert res.returncode == 0, res.stderr
     rec = _read(out)
@@ -175,12 +176,12 @@ def _stop(proc: subprocess.Popen[bytes], timeout: float = 20.0) -> int:
 
 @pytest.mark.multiprocess
 def test_killed_estimator_trips_the_watchdog_and_restart_resumes(
-        tmp_path: Path, design0: Path, probe: SpinThread) -> None:
+        tmp_path: Path, atr_design_file_default: Path, probe: SpinThread) -> None:
     """Lockstep: SIGKILL the estimator mid-run; the LQR commands zero
     rate within watchdog_periods, the plant keeps stepping, diagnostics report it; a new
     estimator process brings closed-loop control back."""
     periods = 5
-    common = {"design_file": design0}
+    common = {"design_file": atr_design_file_default}
     p = probe.probe
     sim = _node("blade_sim_node.main", tmp_path, "blade_sim", duration=600.0, **common,
                 expected_subscribers=2)  # estimator, probe
@@ -275,12 +276,13 @@ def _threads_sched(pid: int) -> set[tuple[int, int]]:
 
 
 @pytest.mark.multiprocess
-def test_blade_loop_sigint_stops_every_process(design_d1: Path,
+def test_blade_loop_sigint_stops_every_process(atr_design_file_d1_zs008: Path,
                                                realtime_probe: SpinThread) -> None:
     """A realtime loop (default topology: plant + fused controller), its nodes under
     SCHED_FIFO (every thread of theirs) where this machine allows it; SIGINT stops them all."""
     prio = 13 if fifo_allowed() else 0
-    loop = _start_long_loop(design_d1, "--mode", "realtime", "--rt-priority", str(prio))
+    loop = _start_long_loop(atr_design_file_d1_zs008, "--mode", "realtime", "--rt-priority",
+                            str(prio))
     try:
         probe = realtime_probe.probe
         wait_until(lambda: probe.newest(probe.us) > 100, 120, "the loop to run")
@@ -301,8 +303,8 @@ def test_blade_loop_sigint_stops_every_process(design_d1: Path,
 
 @pytest.mark.multiprocess
 def test_node_crash_stops_the_loop_and_sigkill_leaves_no_orphans(
-        design0: Path, probe: SpinThread) -> None:
-    loop = _start_long_loop(design0)
+        atr_design_file_default: Path, probe: SpinThread) -> None:
+    loop = _start_long_loop(atr_design_file_default)
     try:
         wait_until(lambda: probe.probe.newest(probe.probe.us) > 100, 120, "the loop to run")
         kids = _children(loop.pid)
@@ -317,7 +319,7 @@ def test_node_crash_stops_the_loop_and_sigkill_leaves_no_orphans(
     assert "lqr exited with code -9" in err
     assert not [k for k in kids if _alive(k)]
     # SIGKILL of `blade loop` itself: the children get SIGTERM (PR_SET_PDEATHSIG)
-    loop = _start_long_loop(design0)
+    loop = _start_long_loop(atr_design_file_default)
     n0 = probe.probe.newest(probe.probe.us)
     try:
         wait_until(lambda: len(_children(loop.pid)) == 3, 60, "the node processes")
@@ -338,9 +340,9 @@ def test_node_crash_stops_the_loop_and_sigkill_leaves_no_orphans(
     # start removes it (its owner is dead)
     assert len(workdirs) == 1
     assert workdirs[0].is_dir()
-    res = subprocess.run([BLADE, "loop", "--duration", "0.05", "--design", str(design0),
-                          "--open-loop"], capture_output=True, text=True, timeout=300,
-                         check=False)
+    res = subprocess.run([BLADE, "loop", "--duration", "0.05", "--design",
+                          str(atr_design_file_default), "--open-loop"], capture_output=True,
+                         text=True, timeout=300, check=False)
     assert res.returncode == 0, res.stderr
     assert not workdirs[0].exists()
 
@@ -376,13 +378,14 @@ def test_ros2_run_executables_take_ros_args_and_report_bad_parameters(tmp_path: 
 
 
 @pytest.mark.multiprocess
-def test_stalled_controller_makes_the_plant_safe_and_the_run_degraded(design_d1: Path) -> None:
+def test_stalled_controller_makes_the_plant_safe_and_the_run_degraded(
+        atr_design_file_d1_zs008: Path) -> None:
     """Realtime three-node run; the LQR process is stopped (SIGSTOP) for 0.5 s mid-run: the
     plant applies its own safe state after command_timeout_periods, the deadline misses and
     the LQR's watchdog are counted, `blade loop` exits 5 with a DEGRADED verdict naming
     them, and the counters are in --json."""
     loop = subprocess.Popen([BLADE, "loop", "--mode", "realtime", "--duration", "4",
-                             "--topology", "three-node", "--design", str(design_d1),
+                             "--topology", "three-node", "--design", str(atr_design_file_d1_zs008),
                              "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     try:
@@ -413,13 +416,14 @@ def test_stalled_controller_makes_the_plant_safe_and_the_run_degraded(design_d1:
 
 
 @pytest.mark.multiprocess
-def test_stability_monitor_trips_across_processes(tmp_path: Path, paper_design: Path) -> None:
+def test_stability_monitor_trips_across_processes(tmp_path: Path,
+                                                  atr_design_file_paper: Path) -> None:
     """`blade loop --allow-unstable` with an unstable design (3 processes + recorder): the
     monitor trips, the recording holds the LQR's ERROR on /diagnostics, the command exits 5
     with a DEGRADED verdict and no clamp."""
     out = tmp_path / "unstable.mcap"
     res = subprocess.run([BLADE, "loop", "--duration", "3", "--seed", "1", "--design",
-                          str(paper_design), "--allow-unstable", "--record", str(out),
+                          str(atr_design_file_paper), "--allow-unstable", "--record", str(out),
                           "--json"], capture_output=True, text=True, timeout=600, check=False)
     assert res.returncode == 5, res.stderr
     summary = json.loads(res.stdout)

@@ -18,18 +18,19 @@ import pytest
 from blade_bringup import LoopConfig, run_processes
 from blade_node_base.auth import write_key
 
+from ..commands import BLADE
+
 REPO = Path(__file__).resolve().parents[2]
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
 
 
 @pytest.mark.slow
 @pytest.mark.multiprocess
-def test_parameters_are_read_only_and_only_the_operator_rearms(paper_design: Path,
+def test_parameters_are_read_only_and_only_the_operator_rearms(atr_design_file_paper: Path,
                                                                tmp_path: Path) -> None:
     key = write_key(tmp_path / "loop.key")
     # the paper's controller on the full plant at zeta_s = 0 grows: the monitor trips within
     # ~2 s of loop time, again after a re-arm
-    cfg = LoopConfig(str(paper_design), duration=20.0, seed=1, log_level="warn",
+    cfg = LoopConfig(str(atr_design_file_paper), duration=20.0, seed=1, log_level="warn",
                      key_file=str(key), sim={"allow_unstable": True})
     found: dict[str, object] = {}
 
@@ -80,7 +81,8 @@ def test_parameters_are_read_only_and_only_the_operator_rearms(paper_design: Pat
     assert any("re-armed by an operator" in r for r in reasons)
 
 
-def test_a_set_parameters_call_is_refused_and_counted(context: object, design0: Path) -> None:
+def test_a_set_parameters_call_is_refused_and_counted(context: object,
+                                                      atr_design_file_default: Path) -> None:
     """In one process (the fast twin of the test above): every parameter of a running node,
     and use_sim_time, refuse a set with a reason; each attempt is a hostile rejection."""
     from rclpy.parameter import Parameter
@@ -89,7 +91,7 @@ def test_a_set_parameters_call_is_refused_and_counted(context: object, design0: 
 
     node = LqrNode(context, parameter_overrides=[
         Parameter(k, value=v)  # type: ignore[no-untyped-call]
-        for k, v in {"design_file": str(design0), "authenticate": False}.items()])
+        for k, v in {"design_file": str(atr_design_file_default), "authenticate": False}.items()])
     try:
         names = [*node.values, "use_sim_time"]
         params = [Parameter(n, value=node.get_parameter(n).value)  # type: ignore[no-untyped-call]

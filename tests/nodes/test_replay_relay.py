@@ -20,8 +20,9 @@ import pytest
 from blade_bringup import LoopConfig, run_processes
 from blade_node_base.auth import write_key
 
+from ..commands import BLADE
+
 REPO = Path(__file__).resolve().parents[2]
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
 
 
 def _pins_are_the_loops_own(summary: Any) -> None:
@@ -37,14 +38,15 @@ def _pins_are_the_loops_own(summary: Any) -> None:
 @pytest.mark.slow
 @pytest.mark.multiprocess
 def test_a_recording_replayed_into_the_next_run_with_the_same_key(
-        design0: Path, tmp_path: Path) -> None:
+        atr_design_file_default: Path, tmp_path: Path) -> None:
     key = write_key(tmp_path / "loop.key")
     bag = tmp_path / "earlier"
-    earlier = run_processes(LoopConfig(str(design0), duration=2.0, seed=5, key_file=str(key),
-                                       record=str(bag), record_estimates=True,
-                                       log_level="warn"))
+    earlier = run_processes(LoopConfig(str(atr_design_file_default), duration=2.0, seed=5,
+                                       key_file=str(key), record=str(bag),
+                                       record_estimates=True, log_level="warn"))
     assert earlier.verdict()[0] == "OK"
-    cfg = LoopConfig(str(design0), duration=2.0, seed=6, key_file=str(key), log_level="warn")
+    cfg = LoopConfig(str(atr_design_file_default), duration=2.0, seed=6, key_file=str(key),
+                     log_level="warn")
     clean = run_processes(cfg)
     replay = [BLADE, "replay", str(bag), "--rate", "0.5",
               "--topics", "sensor_voltages", "modal_estimate", "actuator_command"]
@@ -115,19 +117,19 @@ def _by_hand(design: Path, tmp: Path, steps: int, seed: int) -> Any:
 @pytest.mark.slow
 @pytest.mark.multiprocess
 def test_a_keyless_relay_takes_no_pin_from_nodes_started_by_hand(
-        design0: Path, tmp_path: Path) -> None:
+        atr_design_file_default: Path, tmp_path: Path) -> None:
     """The reference is the same recipe without the relay (the same launch: numpy's sums
     are bit for bit only along one process history)."""
     steps, seed = 1000, 7
     (tmp_path / "clean").mkdir()
     (tmp_path / "relayed").mkdir()
-    clean = _by_hand(design0, tmp_path / "clean", steps, seed)
+    clean = _by_hand(atr_design_file_default, tmp_path / "clean", steps, seed)
     relay = subprocess.Popen([sys.executable, "-m", "tests.nodes.relay", "--seconds", "90"],
                              cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
     try:
         time.sleep(2.0)  # the relay is in the graph first
-        by_hand = _by_hand(design0, tmp_path / "relayed", steps, seed)
+        by_hand = _by_hand(atr_design_file_default, tmp_path / "relayed", steps, seed)
     finally:
         relay.terminate()
         out, _ = relay.communicate(timeout=30)

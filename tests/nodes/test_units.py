@@ -56,12 +56,12 @@ def test_flat_codec_round_trips_through_rclpy() -> None:
 
 
 def test_parameters_have_descriptions_and_params_file_and_remap_work(
-        context: Any, design0: Path, tmp_path: Path) -> None:
+        context: Any, atr_design_file_default: Path, tmp_path: Path) -> None:
     from lqr_node.node import LqrNode
 
     params = tmp_path / "p.yaml"
     params.write_text(f"/**:\n  ros__parameters:\n    watchdog_periods: 7\n"
-                      f"    design_file: {design0}\n")
+                      f"    design_file: {atr_design_file_default}\n")
     node = LqrNode(context, cli_args=["--ros-args", "--params-file", str(params), "-r",
                                       "__node:=lqr2", "-p", "rate_limit:=2.5e5"])
     try:
@@ -79,12 +79,13 @@ def test_parameters_have_descriptions_and_params_file_and_remap_work(
         node.destroy_node()  # type: ignore[no-untyped-call]
 
 
-def test_design_parameters_must_match_the_design_file(context: Any, design0: Path) -> None:
+def test_design_parameters_must_match_the_design_file(context: Any,
+                                                      atr_design_file_default: Path) -> None:
     from rclpy.parameter import Parameter
 
     from estimator_node.node import EstimatorNode
 
-    bad = [Parameter("design_file", value=str(design0)),  # type: ignore[no-untyped-call]
+    bad = [Parameter("design_file", value=str(atr_design_file_default)),  # type: ignore[no-untyped-call]
            Parameter("rate_hz", value=500.0)]  # type: ignore[no-untyped-call]
     with pytest.raises(NodeConfigError, match=r"rate_hz=500.0 contradicts the design file"):
         EstimatorNode(context, parameter_overrides=bad)
@@ -112,7 +113,7 @@ def test_a_parameter_of_the_wrong_type_is_one_line_and_exit_2(
     assert expected in lines[0]
 
 
-def test_node_summary_file_is_strict_json(design0: Path, tmp_path: Path) -> None:
+def test_node_summary_file_is_strict_json(atr_design_file_default: Path, tmp_path: Path) -> None:
     """A counter that is NaN or inf (a latency never measured) is null in the summary file,
     which a strict JSON reader accepts."""
     import json
@@ -128,7 +129,7 @@ def test_node_summary_file_is_strict_json(design0: Path, tmp_path: Path) -> None
     ctx = Context()
     rclpy.init(context=ctx)
     node = EstimatorNode(ctx, parameter_overrides=[
-        Parameter("design_file", value=str(design0)),  # type: ignore[no-untyped-call]
+        Parameter("design_file", value=str(atr_design_file_default)),  # type: ignore[no-untyped-call]
         Parameter("summary_file", value=str(out))])  # type: ignore[no-untyped-call]
     try:
         counters = node.counters()

@@ -6,9 +6,7 @@ not see each other's topics; discovery stays on localhost.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -36,11 +34,3 @@ def ros_context() -> Iterator[Any]:
     finally:
         if ctx.ok():
             rclpy.shutdown(context=ctx)
-
-
-@pytest.fixture
-def blade_exe() -> Path:
-    """The venv's `blade` command."""
-    path = Path(sys.prefix) / "bin" / "blade"
-    assert path.is_file(), f"{path} missing: pip install -e . into this venv"
-    return path

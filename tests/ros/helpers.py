@@ -5,15 +5,13 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from blade_ros import topics as topic_table
-
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
+from tests.commands import BLADE
 
 
 def sample(type_name: str, k: int) -> Any:

@@ -16,9 +16,9 @@ from typing import Any
 import pytest
 
 from blade_ros import topics
+from tests.commands import BLADE
 
 REPO = Path(__file__).resolve().parents[2]
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
 
 
 def _wait_until(ws: Any, ready: Callable[[], list[Any]], limit: float = 5.0) -> list[Any]:

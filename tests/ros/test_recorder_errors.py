@@ -14,7 +14,7 @@ from blade_ros import topics as topic_table
 from blade_ros.bag_reader import Recording
 from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError, RecorderError
-from tests.ros.helpers import BLADE
+from tests.commands import BLADE
 
 
 def _blade(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:

@@ -25,7 +25,8 @@ from blade_ros.bag_recover import recover
 from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError, RecorderError
 from blade_ros.recorder import DEFAULT_FLUSH_PERIOD, PARAMETERS
-from tests.ros.helpers import BLADE, Publishers, sample
+from tests.commands import BLADE
+from tests.ros.helpers import Publishers, sample
 
 pytestmark = pytest.mark.multiprocess
 

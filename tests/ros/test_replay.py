@@ -17,7 +17,8 @@ from blade_ros.bag_reader import Recording
 from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import ReplayError
 from blade_ros.replay import parse_remaps, replay
-from tests.ros.helpers import BLADE, sample, start_recorder, stop
+from tests.commands import BLADE
+from tests.ros.helpers import sample, start_recorder, stop
 
 pytestmark = pytest.mark.multiprocess
 

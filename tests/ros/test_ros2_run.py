@@ -12,6 +12,7 @@ import pytest
 
 from blade_ros.ament_layout import PACKAGES
 from blade_ros.bag_reader import Recording
+from tests.commands import BLADE
 
 
 def ros2_run_lookup(package: str, executable: str) -> Path:
@@ -80,7 +81,7 @@ def test_recorder_executable_takes_ros_args_and_params_file(tmp_path: Path) -> N
 
 
 def test_blade_help_lists_record_and_replay() -> None:
-    res = subprocess.run([str(Path(sys.prefix) / "bin" / "blade"), "--help"],
+    res = subprocess.run([BLADE, "--help"],
                          capture_output=True, text=True, timeout=30, check=False)
     assert res.returncode == 0
     assert "record" in res.stdout

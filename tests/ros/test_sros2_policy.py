@@ -218,19 +218,6 @@ def _recorder_calls(rec: Any, graph: list[tuple[str, str]],
     return names
 
 
-@pytest.fixture(scope="module")
-def design_file(request: pytest.FixtureRequest,
-                tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The default design (computed once, cached like tests/nodes' in pytest's cache)."""
-    from blade_model.control import DesignParameters
-    from blade_model.designfile import design_for
-
-    cache = getattr(request.config, "cache", None)
-    path = (Path(cache.mkdir("blade-designs")) if cache is not None
-            else tmp_path_factory.mktemp("blade-designs"))
-    return design_for("atr", DesignParameters(), path)
-
-
 def _destroy(node: Any) -> None:
     node.destroy_node()
 
@@ -257,7 +244,7 @@ def _processes(count: int) -> Iterator[list[Any]]:
 
 
 @pytest.fixture(scope="module")
-def observed(design_file: Path, tmp_path_factory: pytest.TempPathFactory
+def observed(atr_design_file_default: Path, tmp_path_factory: pytest.TempPathFactory
              ) -> dict[str, dict[tuple[str, str], Perms]]:
     """Topology -> (enclave, node) -> the endpoints the real nodes create: the plant with
     its composed recorder, the estimator, the LQR (topology:=three-node | fused; its
@@ -278,7 +265,7 @@ def observed(design_file: Path, tmp_path_factory: pytest.TempPathFactory
     mp = pytest.MonkeyPatch()
 
     def params(**extra: Any) -> list[Any]:
-        values = {"design_file": str(design_file), "authenticate": False, **extra}
+        values = {"design_file": str(atr_design_file_default), "authenticate": False, **extra}
         return [Parameter(k, value=v) for k, v in values.items()]  # type: ignore[no-untyped-call]
 
     graphs = {"three-node": [("blade_sim", "/"), ("estimator", "/"), ("lqr", "/")],
