@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from blade_model.control import Design
 from blade_model.designfile import (
     ARRAYS,
     FORMAT,
@@ -21,7 +22,10 @@ from blade_model.designfile import (
     DesignFileError,
     design_meta,
     load_design,
+    save_design,
 )
+from blade_model.plant import Plant
+from tests.commands import BLADE
 
 
 def _meta(**params: object) -> np.ndarray:  # type: ignore[type-arg]
@@ -82,7 +86,7 @@ def test_a_bad_design_file_is_one_error_naming_it(bad: dict[str, Path], name: st
 def test_blade_loop_and_a_node_refuse_it_in_one_line_exit_2(bad: dict[str, Path]) -> None:
     env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    runs = [[str(Path(sys.prefix) / "bin" / "blade"), "loop", "--design", str(bad["bomb"]),
+    runs = [[BLADE, "loop", "--design", str(bad["bomb"]),
              "--in-process", "--duration", "0.1"],
             [sys.executable, "-m", "blade_sim_node.main", "--ros-args", "-p",
              f"design_file:={bad['unknown']}", "-p", "authenticate:=false"]]
@@ -94,3 +98,21 @@ def test_blade_loop_and_a_node_refuse_it_in_one_line_exit_2(bad: dict[str, Path]
         assert "Traceback" not in res.stderr
         assert len(lines) == 1, res.stderr
         assert "not a design" in lines[0]
+
+
+def test_design_file_roundtrip(atr_design_paper: Design, atr_plant: Plant, tmp_path: Path) -> None:
+    des = atr_design_paper
+    path = save_design(des, atr_plant.blade, tmp_path / "atr.npz")
+    loaded = load_design(path)
+    assert loaded.digest == des.digest
+    assert loaded.blade.digest() == atr_plant.blade.digest() == des.blade_digest
+    assert loaded.params == des.params
+    np.testing.assert_array_equal(loaded.K, des.K)
+    np.testing.assert_array_equal(loaded.M, des.M)
+    assert loaded.classes == des.kept.classes
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, K=des.K)
+    with pytest.raises(DesignFileError, match="'meta' missing"):
+        load_design(bad)
+    with pytest.raises(DesignFileError, match="no such design file"):
+        load_design(tmp_path / "missing.npz")

@@ -1,4 +1,5 @@
-"""Analytic Jacobians of Eq. (15) against complex-step derivatives (exact to round-off)."""
+"""The FE equations (blade_model.fe, Eqs. 13-16): the analytic Jacobians of Eq. (15) against
+complex-step derivatives (exact to round-off)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,6 @@ from numpy.typing import NDArray
 
 from blade_model.blade import load_blade
 from blade_model.fe import Discretization, assemble_jacobians, assembled_residual, discretize
-from blade_model.kinematics import tip_rotation_and_sensitivity
-from blade_model.so3 import expm_so3, left_jacobian, tilde
 
 H = 1e-30
 N_EL, N_ACT = 5, 3
@@ -87,38 +86,3 @@ def test_jacobians_against_complex_step(disc: Discretization,
         err = np.abs(analytic - numeric).max() / scale
         assert err < 1e-13, f"d f/d {name}: relative error {err:.2e}"
         assert np.abs(numeric).max() > 0 or name == "tip_dot"
-
-
-def test_so3_helpers() -> None:
-    rng = np.random.default_rng(3)
-    phi = rng.normal(size=3)
-    a, b = rng.normal(size=3), rng.normal(size=3)
-    np.testing.assert_allclose(tilde(a) @ b, np.cross(a, b), rtol=1e-15)
-    rot = expm_so3(phi)
-    np.testing.assert_allclose(rot @ rot.T, np.eye(3), atol=1e-15)
-    import scipy.linalg as sla
-
-    np.testing.assert_allclose(rot, sla.expm(tilde(phi)), rtol=1e-13)
-    # exp((φ+δ)~) ≈ exp((J_l δ)~) exp(φ̃) — the left Jacobian, via complex step per column
-    num = np.stack([expm_so3(phi + 1j * H * np.eye(3)[i]).imag / H for i in range(3)], -1)
-    for i in range(3):
-        expected = tilde(left_jacobian(phi)[:, i]) @ rot
-        np.testing.assert_allclose(num[:, :, i], expected, rtol=1e-12, atol=1e-14)
-    # series branch near zero agrees with the closed form
-    small = np.array([1e-6, -2e-6, 3e-6])
-    np.testing.assert_allclose(expm_so3(small), sla.expm(tilde(small)), rtol=1e-15, atol=1e-18)
-
-
-def test_dead_load_tip_sensitivity_against_complex_step() -> None:
-    rng = np.random.default_rng(5)
-    n = 6
-    dl = np.full(n, 0.3)
-    kappa = rng.normal(size=(n, 3))
-    vecs = rng.normal(size=(2, 3))
-    _, dq = tip_rotation_and_sensitivity(dl, kappa, vecs)
-    for k in range(n):
-        for i in range(3):
-            kc = kappa.astype(complex)
-            kc[k, i] += 1j * H
-            qc, _ = tip_rotation_and_sensitivity(dl, kc, vecs)
-            np.testing.assert_allclose(dq[k][:, :, i], qc.imag / H, rtol=1e-12, atol=1e-14)

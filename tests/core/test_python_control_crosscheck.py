@@ -6,7 +6,7 @@ delay line, the sampled closed loop as ``feedback`` (d = 0) or ``interconnect`` 
 delay line, estimator and LQR gain (d = 1); ``dlqr``/``dlqe``/``dlyap`` give the gains and
 the residual-mode covariance. Without slycot python-control's Riccati and Lyapunov solvers
 are scipy's (ours), so the equations' residuals are checked too (solver-independent).
-Complements ``test_atr_control.py::test_riccati_solutions_match_python_control`` (dlqr/dlqe on
+Complements ``test_control.py::test_riccati_solutions_match_python_control`` (dlqr/dlqe on
 the paper's filter-free, delay-free design): here the blade's anti-aliasing filter is in the
 model, with and without a loop delay, on the ATR at 1 kHz, fixed weights (no tuning: fast).
 """

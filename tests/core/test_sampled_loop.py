@@ -1,10 +1,12 @@
-"""Safety of the loop on the real plant: the sampled closed loop's stability, the automatic
-controller model, the predicted RMS and the runtime stability monitor.
+"""Safety of the loop on the real plant (blade_model.sampled_loop): the sampled closed loop's
+stability, the automatic controller model, the predicted RMS. The runtime stability
+monitor is tested in test_feedback.py, the loop on the full plant against the open loop in
+tests/loop/test_direct.py.
 
 References from outside the code under test: the aliasing rule (a mode at f above the
 Nyquist frequency appears at |f − k fs|), the separation principle (an estimator on an exact
 model closes a loop whose poles are the regulator's and the estimator's), the covariance
-recursion P_{k+1} = A P_k Aᵀ + Q summed by brute force, and the open loop of the same seed.
+recursion P_{k+1} = A P_k Aᵀ + Q summed by brute force.
 """
 
 from __future__ import annotations
@@ -12,10 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from blade_loop.direct import run_direct
 from blade_model.control import Design
 from blade_model.discrete import zoh
-from blade_model.feedback import StabilityMonitor
 from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant
 from blade_model.sampled_loop import (
@@ -94,64 +94,3 @@ def test_weighted_sums_match_the_recursion() -> None:
             acc += p
             p = a @ p @ a.T + q
         np.testing.assert_allclose(_weighted_sums(a, q, n), acc / n, rtol=1e-10, atol=1e-12)
-
-
-def test_default_loop_is_no_worse_than_open_loop(atr_design_default: Design,
-                                                 atr_plant: Plant) -> None:
-    """60 s on the full plant at ζs = 0 with the default design (the loop the in-process and
-    multi-process nodes run, bit for bit): every node-6 RMS at or below the open loop's, no
-    clamp, no monitor trip."""
-    for seed in (0, 1):
-        mon = StabilityMonitor()
-        closed = run_direct(atr_plant, atr_design_default, 60_000, seed, noise=NOISE, monitor=mon)
-        opened = run_direct(atr_plant, atr_design_default, 60_000, seed, noise=NOISE,
-                            open_loop=True)
-        c, o = closed.rms_node(), opened.rms_node()
-        for k in c:
-            assert np.linalg.norm(c[k]) <= np.linalg.norm(o[k]), (seed, k)
-        assert closed.clamp_count == 0
-        assert mon.trips == 0
-        assert mon.max_ratio < 3.0
-
-
-def test_monitor_trips_before_saturation_and_before_3x_the_open_loop(
-        atr_design_paper: Design, atr_plant: Plant) -> None:
-    """The paper's controller on the full plant at ζs = 0 (an unstable loop): the monitor
-    trips to the safe state before ua reaches its limit and while the loads are still below
-    3x the open-loop RMS of the same seed; without the monitor the loop diverges."""
-    paper = atr_design_paper
-    steps = 8000
-    for seed in (0, 1):
-        mon = StabilityMonitor()
-        res = run_direct(atr_plant, paper, steps, seed, noise=NOISE, monitor=mon)
-        opened = run_direct(atr_plant, paper, steps, seed, noise=NOISE, open_loop=True)
-        k = mon.trip_step
-        assert k is not None
-        assert k < 4000
-        assert np.abs(res.ua[:k]).max() < 0.5 * 1500.0
-        x, xo = res.node_states[:k, 0], opened.node_states[:, 0]
-        for sl in (slice(0, 3), slice(3, 6)):  # |F|, |M| over the last 100 ms before the trip
-            window = np.sqrt(np.mean(np.sum(x[-100:, sl] ** 2, axis=1)))
-            ref = np.sqrt(np.mean(np.sum(xo[:, sl] ** 2, axis=1)))
-            assert window < 3.0 * ref
-        assert np.all(res.ua_dot[k + 1:k + 40] == 0.0)  # safe state: zero rate, then decay
-    off = run_direct(atr_plant, paper, steps, 0, noise=NOISE, monitor=StabilityMonitor(ratio=1e12))
-    assert off.clamp_count > 0  # what the monitor prevents: the actuators saturate
-
-
-def test_monitor_reset_relearns() -> None:
-    mon = StabilityMonitor(window=10, warmup=2, hold=1, ratio=4.0)
-    k = 0
-    for _ in range(40):
-        assert not mon.update(k, 1.0)
-        k += 1
-    while not mon.update(k, 10.0):
-        k += 1
-    assert mon.tripped
-    assert mon.trips == 1
-    assert mon.trip_step == k
-    assert mon.update(k + 1, 1.0)  # stays tripped
-    mon.reset()
-    for j in range(30):
-        assert not mon.update(k + 2 + j, 10.0)  # the new level is the new reference
-    assert mon.trips == 1

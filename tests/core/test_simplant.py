@@ -1,4 +1,6 @@
-"""The loop's numerics without transport: plant ZOH, limits, watchdog, estimator, delay."""
+"""The simulated plants (blade_model.simplant): the linear plant is the exact ZOH of the modal
+model (plant:=reduced: the design model), its voltage clamp and slew limit; the nonlinear
+plant behind plant:=nonlinear rests at the steady state and follows the linear one."""
 
 from __future__ import annotations
 
@@ -6,12 +8,11 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from blade_loop.direct import run_direct
-from blade_model.control import Design, spillover
-from blade_model.feedback import KalmanEstimator, LqrController, Watchdog
+from blade_model.actuators import PATTERN
+from blade_model.control import Design
 from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant
-from blade_model.simplant import SimulatedLinearPlant, simulated_plant
+from blade_model.simplant import SimulatedLinearPlant, SimulatedNonlinearPlant, simulated_plant
 
 QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
 
@@ -75,72 +76,24 @@ def test_plant_slew_limit_applies_whatever_the_sender(atr_plant: Plant) -> None:
     assert sim.slew_count == 48
 
 
-def test_controller_limits_and_watchdog() -> None:
-    k = np.eye(2)
-    ctl = LqrController(k, 1e-3, v_max=10.0, rate_max=5000.0)
-    out = ctl.command(np.array([-1e5, 1e5]))
-    np.testing.assert_allclose(out, [5000.0, -5000.0])
-    assert ctl.rate_limited == 2
-    for _ in range(5):
-        ctl.command(np.array([-1e5, 1e5]))
-    np.testing.assert_allclose(ctl.ua, [10.0, -10.0])  # voltage limit
-    assert ctl.voltage_limited > 0
-    wd = Watchdog(periods=3, hold_periods=2, decay_rate=1000.0)
-    ctl.watchdog = wd
-    assert not wd.check(10, 9)
-    assert not wd.check(12, 9)
-    assert wd.check(13, 9)  # more than 3 periods without an estimate
-    outs = [ctl.fallback() for _ in range(3)]  # hold ...
-    np.testing.assert_allclose(outs[0], 0.0)
-    ctl.watchdog.since_trip = 3
-    dec = ctl.fallback()  # ... then decay towards 0 V at 1000 V/s
-    np.testing.assert_allclose(dec, [-1000.0, 1000.0])
-    assert not wd.check(14, 14)  # recovers
-    assert wd.trips == 1
-
-
-def test_estimator_tracks_the_reduced_model(atr_design_zs008: Design) -> None:
-    """On the design model itself (no truncation), the modal estimate converges to the state.
-
-    ua starts at 0 V, as in every run: it is the integral of the commands, which the
-    estimator knows (its estimate is corrected by the sensors only slowly, by design).
-    """
-    des = atr_design_zs008
-    rng = np.random.default_rng(3)
-    x = rng.normal(size=des.n_x) * 1e-3
-    x[2 * des.kept.eigenvalues.shape[0]:] = 0.0
-    est = KalmanEstimator.from_design(des)
-    u = np.zeros(24)
-    err0 = None
-    for _ in range(400):
-        est.step(des.C @ x, u)
-        err = np.linalg.norm((est.x - x)[:26]) / np.linalg.norm(x[:26])
-        err0 = err if err0 is None else err0
-        x = des.Ad @ x + des.Bd @ u
-    assert err < 1e-2 * err0
-    assert np.isfinite(est.covariance_trace)
-    est.step(None, u)
-    assert est.predict_only == 1
-
-
-def test_direct_loop_is_deterministic_and_stable(atr_plant: Plant,
-                                                 atr_design_zs008: Design) -> None:
-    des = atr_design_zs008
-    nz = NoiseSpec(0.01, 50.0, None, (1, 2, 3), 10.0, 1e-3)
-    a = run_direct(atr_plant, des, 600, seed=7, noise=nz)
-    b = run_direct(atr_plant, des, 600, seed=7, noise=nz)
-    np.testing.assert_array_equal(a.us, b.us)
-    assert spillover(des, atr_plant).stable
-    late = np.abs(a.node_states[-200:]).max()
-    assert np.isfinite(late)
-    opened = run_direct(atr_plant, des, 600, seed=7, noise=nz, open_loop=True)
-    assert np.linalg.norm(opened.rms_node()["M"]) > 1.5 * np.linalg.norm(a.rms_node()["M"])
-
-
-def test_delay_aware_design_keeps_damping(atr_plant: Plant,
-                                          atr_design_d1_zs008: Design) -> None:
-    d1 = atr_design_d1_zs008
-    assert d1.K.shape == (24, d1.n_x + 24)
-    others = np.delete(d1.closed_loop_damping, d1.kept.classes.index("bf1"))
-    assert others.min() >= 0.04
-    assert spillover(d1, atr_plant).stable
+def test_nonlinear_plant_rests_at_the_steady_state_and_matches_a_slow_actuation(
+        atr_plant: Plant) -> None:
+    nl = SimulatedNonlinearPlant(atr_plant, 1e-3, 0.008, QUIET, seed=0)
+    lin = SimulatedLinearPlant(atr_plant, 1e-3, 0.008, QUIET, seed=0)
+    w = np.zeros((12, 6))
+    for _ in range(50):  # no input: the rotating blade stays at its steady state
+        nl.advance(np.zeros(24), w)
+    assert np.abs(nl.measure()).max() < 1e-9
+    assert np.abs(nl.node_states()).max() < 1e-6
+    # a slow twist ramp on station 3 (100 V/s for 0.2 s): quasi-static, so both plants agree
+    rate = np.zeros(24)
+    rate[8:12] = 100.0 * PATTERN[1]
+    lin_us, nl_us = [], []
+    for _ in range(200):
+        nl.advance(rate, w)
+        lin.advance(rate, w)
+        nl_us.append(nl.measure())
+        lin_us.append(lin.measure())
+    a, b = np.array(nl_us), np.array(lin_us)
+    np.testing.assert_allclose(nl.ua, lin.ua)
+    assert np.sqrt(np.mean((a - b) ** 2)) < 0.05 * np.sqrt(np.mean(b**2))

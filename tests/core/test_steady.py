@@ -1,4 +1,5 @@
-"""Geometrically exact large deflections of the Table 1 cantilever (40 el.)."""
+"""The steady state (blade_model.steady): geometrically exact large deflections of the
+Table 1 cantilever (40 el.) against the elastica (Bisshopp & Drucker) and a full circle."""
 
 from __future__ import annotations
 
@@ -53,22 +54,3 @@ def test_continuation_reaches_a_very_large_deflection() -> None:
     u_tip = ss.reference_line().displacement[-1] / L
     assert u_tip[2] == pytest.approx(0.81061, rel=5e-3)
     assert u_tip[0] == pytest.approx(-0.55496, rel=5e-3)
-
-
-def test_mode_shape_line_of_the_first_flap_mode() -> None:
-    """A small bf1 amplitude bends the blade in b3 with the cantilever's first-mode shape."""
-    from blade_model.linear import linearize
-    from blade_model.modal import compute_modes, mode_reference_line
-
-    blade = load_blade("table1")
-    ss = solve_steady(discretize(blade, 40), blade.motion)
-    modes = compute_modes(linearize(ss), 3)
-    line = mode_reference_line(ss, modes.vectors[:, modes.index_of("bf1")], 1e-3)
-    w = line.displacement[:, 2]
-    x = ss.disc.s / L
-    beta = 1.8751040687
-    sigma = (np.cosh(beta) + np.cos(beta)) / (np.sinh(beta) + np.sin(beta))
-    shape = (np.cosh(beta * x) - np.cos(beta * x) - sigma * (np.sinh(beta * x) - np.sin(beta * x)))
-    shape = shape / shape[-1] * w[-1]
-    np.testing.assert_allclose(w, shape, atol=5e-3 * abs(w[-1]))
-    assert abs(w[-1]) > 10 * np.abs(line.displacement[:, 1]).max()

@@ -1,4 +1,5 @@
-"""The paper's Table 2 and convergence to the exact values."""
+"""The paper's tables (blade_model.validation): Table 2 and its convergence to the exact
+values, both columns of Table 3."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 from scipy.optimize import brentq
 
 from blade_model.blade import load_blade
-from blade_model.validation import TABLE2_CASES, blade_modes, mode_label
+from blade_model.validation import TABLE2_CASES, blade_modes, mode_label, table3
 
 
 def _ours(elements: int) -> dict[tuple[str, str], float]:
@@ -69,3 +70,17 @@ def test_convergence_is_second_order() -> None:
     for cls, errs in errors.items():
         orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
         assert np.all(np.abs(orders - 2.0) < 0.1), (cls, orders)
+
+
+def test_table3_both_columns() -> None:
+    rows = table3()
+    zero = [r for r in rows if r.omega == 0.0]
+    rot = [r for r in rows if r.omega == 72.0]
+    assert len(zero) == len(rot) == 11
+    for r in zero[:8]:  # the fitted column: first 8 within 3 %
+        assert abs(r.diff_pct) < 3.0, r
+    for r in rot[:6]:  # the independent check: first 6 within 5 %, paper's class order
+        assert abs(r.diff_pct) < 5.0, r
+        assert r.ours_class_at_index == r.paper_class
+    assert [r.ours_class_at_index for r in rot[:6]] == ["bf1", "bc1", "bf2", "tors1", "bf3",
+                                                        "bc2"]

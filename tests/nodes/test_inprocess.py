@@ -107,7 +107,7 @@ def test_closed_loop_lowers_node6_rms(atr_design_file_default: Path,
     ``plant:=linear`` (full order) with the default design (every mode in the controller
     model, the blade's filter): node 6's |F| is dominated by modes above the design band, so
     over 1 s |F| stays at the open-loop level while |M| is halved (the 60 s run: see
-    test_default_loop_is_no_worse_than_open_loop in tests/core/test_safe_loop.py).
+    test_default_loop_is_no_worse_than_open_loop in tests/loop/test_direct.py).
     """
     from blade_model.designfile import load_design
 
