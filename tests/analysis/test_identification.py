@@ -488,6 +488,7 @@ def test_whitened_output_only_returns_the_shapes_in_the_sensor_channels() -> Non
         assert mac(m.shape, phi.astype(complex))[0, 0] > 0.99
 
 
+@pytest.mark.slow
 def test_output_only_on_a_closed_loop_atr_record_finds_the_weak_modes(
         atr_plant: Plant, atr_design_zs008: Design) -> None:
     """A 60 s ambient closed-loop ATR record (dev seed 16): the whitened SSI-COV finds at
