@@ -296,6 +296,7 @@ def test_predicted_aliases_of_modes_above_nyquist(atr_plant: Plant, atr_design_z
     assert near[1] == pytest.approx(z_a, rel=0.01)
 
 
+@pytest.mark.multiprocess
 @pytest.mark.slow
 def test_a_blade_loop_recording_is_analysed(tmp_path: Path,
                                             capsys: pytest.CaptureFixture[str]) -> None:

@@ -329,6 +329,7 @@ def _layout_rows() -> dict[str, str]:
     return rows
 
 
+@pytest.mark.multiprocess
 def test_readme_layout_table_matches_the_tree() -> None:
     rows = _layout_rows()
     folders = {p.name for p in REPO.iterdir() if p.is_dir() and not p.name.startswith(".")

@@ -61,6 +61,7 @@ def test_validate_has_tables_3_and_4(capsys: pytest.CaptureFixture[str]) -> None
     assert len(data["table4"]) == 13
 
 
+@pytest.mark.multiprocess
 def test_the_loop_parser_imports_neither_the_loop_numerics_nor_rclpy() -> None:
     """`blade loop --help` stays fast: its choices come from blade_model.names."""
     import subprocess

@@ -123,6 +123,7 @@ def test_analyze_progress_lines_end_with_the_error_line(recording: Path, tmp_pat
 
 # --- case 2: a file too short to be MCAP ----------------------------------------------------
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize(("content", "says"), [
     (b"abcdef", "it is not an MCAP file"),
     (b"\x89MCAP0", "it ends inside its MCAP header"),
@@ -155,6 +156,7 @@ def test_recover_keeps_what_precedes_the_damage(recording: Path, tmp_path: Path)
     assert "corrupt Chunk" in fixed.metadata()["blade_recover"]["truncation"]
 
 
+@pytest.mark.multiprocess
 def test_recover_an_unreadable_file_is_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "x.mcap"
     bad.write_bytes(b"\x89MCAP0\r\n" + bytes(random.Random(3).randrange(256) for _ in range(99)))
@@ -164,6 +166,7 @@ def test_recover_an_unreadable_file_is_one_line(tmp_path: Path) -> None:
 
 # --- case 4: an unwritable --record path ----------------------------------------------------
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize("where", ["--in-process", "processes"])
 def test_loop_refuses_an_unwritable_record_path_before_any_node_starts(
         tmp_path: Path, where: str) -> None:
@@ -207,6 +210,7 @@ def test_replay_a_damaged_recording(recording: Path, tmp_path: Path) -> None:
                 f"blade replay: {bad}: not a readable MCAP recording")
 
 
+@pytest.mark.multiprocess
 def test_replay_a_six_byte_file(tmp_path: Path) -> None:
     bad = tmp_path / "x.mcap"
     bad.write_bytes(b"abcdef")
@@ -214,6 +218,7 @@ def test_replay_a_six_byte_file(tmp_path: Path) -> None:
                 f"{bad}: not a readable MCAP recording (it is not an MCAP file")
 
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize("what", ["directory", "nonexistent"])
 def test_analyze_what_is_not_a_recording(tmp_path: Path, what: str) -> None:
     path = tmp_path if what == "directory" else tmp_path / "nope" / "x.mcap"

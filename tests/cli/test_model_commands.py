@@ -95,6 +95,7 @@ def test_bad_vector_argument(capsys: pytest.CaptureFixture[str]) -> None:
     assert "three" in capsys.readouterr().err
 
 
+@pytest.mark.multiprocess
 def test_closed_pipe_ends_quietly() -> None:
     """``blade modes table1 --json | true``: the reader is gone before the output (``true``
     exits at once, the command needs a second to start); the command stops without a

@@ -83,6 +83,7 @@ def test_a_bad_design_file_is_one_error_naming_it(bad: dict[str, Path], name: st
             design_meta(bad[name])
 
 
+@pytest.mark.multiprocess
 def test_blade_loop_and_a_node_refuse_it_in_one_line_exit_2(bad: dict[str, Path]) -> None:
     env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}

@@ -61,6 +61,7 @@ def bag(atr_design_file_default: Path, tmp_path_factory: pytest.TempPathFactory
     return out, _loop(atr_design_file_default, out)
 
 
+@pytest.mark.multiprocess
 def test_the_recording_is_a_bag_folder_rosbags_opens(bag: tuple[Path, dict[str, Any]]) -> None:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
@@ -93,6 +94,7 @@ def test_the_recording_is_a_bag_folder_rosbags_opens(bag: tuple[Path, dict[str, 
     assert decoded["/sensor_voltages"] == STEPS
 
 
+@pytest.mark.multiprocess
 def test_a_lockstep_recording_has_one_clock(bag: tuple[Path, dict[str, Any]]) -> None:
     """log_time range = sim-time range (the stamps: k dt from 0), never decreasing in the file
     (so no two chunks overlap), /diagnostics stamped in the same sim time."""
@@ -110,6 +112,7 @@ def test_a_lockstep_recording_has_one_clock(bag: tuple[Path, dict[str, Any]]) ->
         assert b.message_start_time >= a.message_end_time
 
 
+@pytest.mark.multiprocess
 def test_zstd_recording_is_smaller_and_compression_is_an_option(
         atr_design_file_default: Path, bag: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
     folder, _ = bag
@@ -125,6 +128,7 @@ def test_zstd_recording_is_smaller_and_compression_is_an_option(
     assert all(c.compressed_size == c.uncompressed_size for c in chunks)
 
 
+@pytest.mark.multiprocess
 def test_a_single_mcap_file_is_still_possible(atr_design_file_default: Path,
                                               tmp_path: Path) -> None:
     out = tmp_path / "one.mcap"
@@ -133,6 +137,7 @@ def test_a_single_mcap_file_is_still_possible(atr_design_file_default: Path,
     assert not (tmp_path / "metadata.yaml").exists()
 
 
+@pytest.mark.multiprocess
 def test_the_summary_reports_the_commands_true_wall_time(
         bag: tuple[Path, dict[str, Any]]) -> None:
     _, summary = bag
@@ -145,6 +150,7 @@ def test_the_summary_reports_the_commands_true_wall_time(
         summary["command_wall_s"], wall)
 
 
+@pytest.mark.multiprocess
 def test_progress_on_a_terminal(atr_design_file_default: Path) -> None:
     """On a terminal, `blade loop` redraws steps, rate and ETA; in a pipe it stays quiet."""
     import pty
@@ -173,6 +179,7 @@ def test_progress_on_a_terminal(atr_design_file_default: Path) -> None:
     assert "ETA" not in out.decode()
 
 
+@pytest.mark.multiprocess
 def test_readers_take_the_folder_and_recover_makes_a_bag(
         bag: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
     """`Recording` (analyze, replay) reads the folder as its file; a bag whose recorder was
@@ -206,6 +213,7 @@ def test_readers_take_the_folder_and_recover_makes_a_bag(
     shutil.rmtree(killed)
 
 
+@pytest.mark.multiprocess
 def test_a_realtime_recording_is_wall_time_without_overlapping_chunks(
         atr_design_file_default: Path, tmp_path: Path) -> None:
     out = tmp_path / "rt"

@@ -170,6 +170,7 @@ def test_dithered_three_node_recording_is_run_direct_with_the_dither(
     _check_dithered(out, summary, reference, "three-node")
 
 
+@pytest.mark.multiprocess
 def test_dithered_fused_in_process_recording_is_run_direct_with_the_dither(
         atr_design_file_default: Path, tmp_path: Path, reference: dict[str, Any]) -> None:
     """The fused controller, every node in one process: the same numbers."""
@@ -179,6 +180,7 @@ def test_dithered_fused_in_process_recording_is_run_direct_with_the_dither(
     _check_dithered(out, summary, reference, "fused")
 
 
+@pytest.mark.multiprocess
 def test_without_dither_there_is_no_dither_topic(atr_design_file_default: Path, tmp_path: Path,
                                                  reference: dict[str, Any]) -> None:
     """Off by default: no ``dither`` topic, the commands are the undithered run_direct's."""
@@ -201,6 +203,7 @@ def _blade(*args: str) -> subprocess.CompletedProcess[str]:
                           check=False)
 
 
+@pytest.mark.multiprocess
 def test_open_loop_refuses_the_dither() -> None:
     res = _blade("loop", "--open-loop", "--dither", "50")
     assert res.returncode == 2, res.stderr
@@ -210,6 +213,7 @@ def test_open_loop_refuses_the_dither() -> None:
     assert "--open-loop" in lines[0]
 
 
+@pytest.mark.multiprocess
 def test_a_malformed_dither_names_the_expected_form() -> None:
     res = _blade("loop", "--dither", "abc")
     assert res.returncode == 2, res.stderr

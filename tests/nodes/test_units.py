@@ -91,6 +91,7 @@ def test_design_parameters_must_match_the_design_file(context: Any,
         EstimatorNode(context, parameter_overrides=bad)
 
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize(("module", "param", "expected"), [
     ("lqr_node.main", "rate_limit:=fast", "expected a float"),
     ("blade_sim_node.main", "duration:=2", "decimal point"),

@@ -99,6 +99,7 @@ def test_full_disk_mid_recording_stops_with_a_clear_error(monkeypatch: pytest.Mo
         w.close()
 
 
+@pytest.mark.multiprocess
 def test_blade_record_reports_unwritable_path_and_exits_2(tmp_path: Path) -> None:
     res = _blade("record", "-o", str(tmp_path / "missing" / "x.mcap"), "--duration", "1")
     assert res.returncode == 2
@@ -107,12 +108,14 @@ def test_blade_record_reports_unwritable_path_and_exits_2(tmp_path: Path) -> Non
     assert not (tmp_path / "missing").exists()
 
 
+@pytest.mark.multiprocess
 def test_blade_record_reports_a_full_disk_and_exits_2() -> None:
     res = _blade("record", "-o", "/dev/full", "--force", "--duration", "1")
     assert res.returncode == 2
     assert "the disk is full" in res.stderr
 
 
+@pytest.mark.multiprocess
 def test_blade_record_rejects_unknown_topics_and_bad_metadata(tmp_path: Path) -> None:
     res = _blade("record", "-o", str(tmp_path / "a.mcap"), "--topics", "nope")
     assert res.returncode == 2
@@ -125,6 +128,7 @@ def test_blade_record_rejects_unknown_topics_and_bad_metadata(tmp_path: Path) ->
     assert "no output file" in res.stderr
 
 
+@pytest.mark.multiprocess
 def test_reader_errors_are_specific(tmp_path: Path) -> None:
     with pytest.raises(McapReadError, match="does not exist"):
         Recording(tmp_path / "none.mcap")

@@ -28,8 +28,6 @@ from blade_ros.recorder import DEFAULT_FLUSH_PERIOD, PARAMETERS
 from tests.commands import BLADE
 from tests.ros.helpers import Publishers, sample
 
-pytestmark = pytest.mark.multiprocess
-
 #: Publishing rate of the test stream (the loop's).
 RATE_HZ = 1000.0
 #: Delivery margin on top of the flush period: a message still on its way to the recorder
@@ -97,6 +95,7 @@ def _publish_then_kill(pubs: Publishers, proc: subprocess.Popen[str], out: Path,
     return sent, flushed_at, killed_at
 
 
+@pytest.mark.multiprocess
 def test_sigkill_loses_at_most_the_last_flush_period_and_recovers_for_rosbags(
         ros_context: Any, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     from rosbags.highlevel import AnyReader, AnyReaderError

@@ -16,8 +16,6 @@ from blade_ros import topics as topic_table
 from blade_ros.bag_reader import Recording, recover
 from tests.ros.helpers import Publishers, plain, sample, start_recorder, stop, wait_until
 
-pytestmark = pytest.mark.multiprocess
-
 N_PER_TOPIC = 20
 
 
@@ -68,6 +66,7 @@ def _ours(sent: dict[str, list[Any]], topic: str, got: list[Any]) -> list[Any]:
     return [g for g in got if g["status"] and g["status"][0]["name"] in names]
 
 
+@pytest.mark.multiprocess
 def test_rosbags_reads_every_field_with_types_from_the_file(recording: Any) -> None:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
@@ -83,6 +82,7 @@ def test_rosbags_reads_every_field_with_types_from_the_file(recording: Any) -> N
         assert qos[topic], f"{topic}: no offered QoS parsed"
 
 
+@pytest.mark.multiprocess
 def test_mcap_ros2_decoder_reads_every_field(recording: Any) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -97,6 +97,7 @@ def test_mcap_ros2_decoder_reads_every_field(recording: Any) -> None:
         assert _ours(sent, topic, got[topic]) == [plain(m) for m in msgs], topic
 
 
+@pytest.mark.multiprocess
 def test_file_has_the_rosbag2_layout(recording: Any) -> None:
     from mcap.reader import make_reader
 
@@ -137,6 +138,7 @@ def test_file_has_the_rosbag2_layout(recording: Any) -> None:
                                        "repeats": 0, "undecodable": 0}
 
 
+@pytest.mark.multiprocess
 def test_step_gaps_are_counted_in_the_file(ros_context: Any, tmp_path: Path) -> None:
     out = tmp_path / "gap.mcap"
     sent, (code, err) = _publish_all(ros_context, out, skip_k=5)
@@ -159,6 +161,7 @@ def _stream(pubs: Publishers, seconds: float, k0: int = 0, rate: float = 500.0) 
     return k
 
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_sigint_and_sigterm_leave_a_complete_file(ros_context: Any, tmp_path: Path,
                                                   sig: int) -> None:
@@ -178,6 +181,7 @@ def test_sigint_and_sigterm_leave_a_complete_file(ros_context: Any, tmp_path: Pa
     assert ks == list(range(n))
 
 
+@pytest.mark.multiprocess
 def test_sigkill_leaves_every_completed_chunk_readable(ros_context: Any, tmp_path: Path) -> None:
     out = tmp_path / "killed.mcap"
     proc = start_recorder(out, "--flush-period", "0.2", topics=["sensor_voltages"])
@@ -208,6 +212,7 @@ def test_sigkill_leaves_every_completed_chunk_readable(ros_context: Any, tmp_pat
     assert "blade_run" in rec2.metadata()
 
 
+@pytest.mark.multiprocess
 def test_run_metadata_attachments_node_parameters_and_incompatible_qos(
     ros_context: Any, tmp_path: Path
 ) -> None:

@@ -20,8 +20,6 @@ from blade_ros.replay import parse_remaps, replay
 from tests.commands import BLADE
 from tests.ros.helpers import sample, start_recorder, stop
 
-pytestmark = pytest.mark.multiprocess
-
 REPLAY_SPECS = [topic_table.SENSOR_VOLTAGES, topic_table.DISTURBANCE,
                 topic_table.ACTUATOR_COMMAND]
 
@@ -45,6 +43,7 @@ def _pad4(data: bytes) -> bytes:
     return data + bytes(-len(data) % 4)
 
 
+@pytest.mark.multiprocess
 def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     # The requirement is a timing error within 1 ms on a quiet machine; on a loaded one (other
     # jobs on the two cores) the bound is loosened and the test says so. bench/bench_replay.py
@@ -109,6 +108,7 @@ def test_replay_rate_scales_time(tmp_path: Path) -> None:
     assert 0.45 < stats.duration_s < 0.8, stats.duration_s
 
 
+@pytest.mark.multiprocess
 def test_replay_remap_and_clock_drive_a_subscriber(ros_context: Any, tmp_path: Path) -> None:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -147,6 +147,7 @@ def test_replay_remap_and_clock_drive_a_subscriber(ros_context: Any, tmp_path: P
     assert clocks[0].clock.sec == t0
 
 
+@pytest.mark.multiprocess
 def test_replay_errors_are_specific(tmp_path: Path) -> None:
     original = tmp_path / "orig.mcap"
     write_loop_recording(original, steps=2)

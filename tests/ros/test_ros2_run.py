@@ -80,6 +80,7 @@ def test_recorder_executable_takes_ros_args_and_params_file(tmp_path: Path) -> N
     assert run["recorder.use_sim_time"] == "true"
 
 
+@pytest.mark.multiprocess
 def test_blade_help_lists_record_and_replay() -> None:
     res = subprocess.run([BLADE, "--help"],
                          capture_output=True, text=True, timeout=30, check=False)
@@ -122,6 +123,7 @@ def test_recorder_module_is_a_plain_ros_process(tmp_path: Path) -> None:
         assert says in res.stderr
 
 
+@pytest.mark.multiprocess
 def test_activation_puts_the_venv_on_the_ament_prefix_path() -> None:
     """``source .venv/bin/activate`` alone (no AMENT_PREFIX_PATH exported) is enough for
     ament_index_python to find the node packages (tools/setup_ros.sh patches activate)."""

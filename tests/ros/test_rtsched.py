@@ -66,6 +66,7 @@ def test_bad_values_are_specific(monkeypatch: pytest.MonkeyPatch) -> None:
     assert priority_from_env() == 12
 
 
+@pytest.mark.multiprocess
 @pytest.mark.skipif(shutil.which("setpriv") is None, reason="needs util-linux setpriv")
 def test_refusal_names_the_remedies() -> None:
     # Without CAP_SYS_NICE and with RLIMIT_RTPRIO 0 the kernel refuses (EPERM).
@@ -81,6 +82,7 @@ def test_refusal_names_the_remedies() -> None:
     assert "ulimit -r" in r.stderr
 
 
+@pytest.mark.multiprocess
 def test_node_process_with_a_bad_priority_exits_2_with_the_reason() -> None:
     env = {**os.environ, RT_PRIORITY_ENV: "500"}
     r = subprocess.run([sys.executable, "-m", "blade_sim_node.main"], env=env,

@@ -9,12 +9,15 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 SCRIPT = Path(__file__).resolve().parents[2] / "tools" / "setup_ros.sh"
 # What the script needs besides the build tools it checks for.
 BASE_TOOLS = ("bash", "cat", "find", "sort", "xargs", "sha256sum", "cut", "dirname", "awk",
               "head", "tail", "nproc", "rm", "mkdir")
 
 
+@pytest.mark.multiprocess
 def test_second_run_is_quick_when_nothing_changed() -> None:
     res = subprocess.run(["bash", str(SCRIPT), sys.prefix], capture_output=True, text=True,
                          timeout=900, check=False)
@@ -27,6 +30,7 @@ def test_second_run_is_quick_when_nothing_changed() -> None:
     assert res.stderr == ""
 
 
+@pytest.mark.multiprocess
 def test_missing_build_tools_are_named(tmp_path: Path) -> None:
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
@@ -44,6 +48,7 @@ def test_missing_build_tools_are_named(tmp_path: Path) -> None:
     assert "a C++ compiler" in res.stderr
 
 
+@pytest.mark.multiprocess
 def test_bad_venv_argument_is_a_clear_error(tmp_path: Path) -> None:
     res = subprocess.run(["bash", str(SCRIPT), str(tmp_path / "nope")], capture_output=True,
                          text=True, timeout=60, check=False)

@@ -74,6 +74,7 @@ def _allowed(root: ET.Element) -> dict[tuple[str, str], Perms]:
 # -- the files are the script's ---------------------------------------------------------
 
 
+@pytest.mark.multiprocess
 def test_checked_in_files_are_what_the_script_writes(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path)], capture_output=True,
                          text=True, check=True, timeout=120)
