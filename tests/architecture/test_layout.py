@@ -353,3 +353,21 @@ def _tracked() -> list[str]:
     if out.returncode != 0:
         pytest.skip("not a git checkout")
     return out.stdout.splitlines()
+
+
+#: Files of tests/core that check the core as a whole against an outside reference (named by
+#: it, as the README's Tests section says) rather than one module.
+CORE_REFERENCE_TESTS = {"test_closed_forms.py", "test_python_control_crosscheck.py"}
+
+
+def test_core_tests_are_named_after_the_module_they_test() -> None:
+    """tests/core/test_<module>.py (or test_<module>_<topic>.py) for blade_model/<module>.py,
+    apart from the reference checks the README names."""
+    modules = {p.stem for p in (REPO / "blade_model").glob("*.py")} - {"__init__"}
+    stray = []
+    for path in sorted((REPO / "tests" / "core").glob("test_*.py")):
+        stem = path.stem.removeprefix("test_")
+        if path.name not in CORE_REFERENCE_TESTS and not any(
+                stem == m or stem.startswith(f"{m}_") for m in modules):
+            stray.append(path.name)
+    assert stray == [], f"tests/core files named after no blade_model module: {stray}"
