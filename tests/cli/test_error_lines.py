@@ -51,8 +51,12 @@ def _error_line(res: subprocess.CompletedProcess[str], *names: str, code: int = 
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A valid small recording of the loop, made by the CLI (0.3 s, in one process)."""
+def recording(tmp_path_factory: pytest.TempPathFactory, atr_design_file_default: Path) -> Path:
+    """A valid small recording of the loop, made by the CLI (0.3 s, in one process). The
+    command computes its default design itself; ``atr_design_file_default`` puts that design
+    in the session's design cache first (the command finds it there: `design_cache`), so a
+    session with an empty cache computes it once, not once here and once for the core."""
+    del atr_design_file_default  # wanted for its cache entry only
     out = tmp_path_factory.mktemp("rec") / "ok.mcap"
     res = _blade("loop", "--in-process", "--duration", "0.3", "--record", str(out),
                  timeout=600)
