@@ -247,6 +247,7 @@ def _env(**extra: str) -> dict[str, str]:
     return env
 
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize("command", [
     pytest.param([sys.executable, "-m", "lqr_node.main"], id="node-main"),
     pytest.param([sys.executable, "-m", "blade_ros.recorder", "--ros-args", "-p",
