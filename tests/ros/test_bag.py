@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from blade_ros import topics as topic_table
-from blade_ros.bag_reader import Recording, recover
+from blade_ros.bag_reader import Recording
+from blade_ros.bag_recover import recover
 from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError
 from tests.ros.helpers import plain, sample

@@ -13,7 +13,8 @@ import pytest
 import yaml
 
 from blade_ros import topics as topic_table
-from blade_ros.bag_reader import Recording, recover
+from blade_ros.bag_reader import Recording
+from blade_ros.bag_recover import recover
 from tests.ros.helpers import Publishers, plain, sample, start_recorder, stop, wait_until
 
 N_PER_TOPIC = 20
