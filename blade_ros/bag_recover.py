@@ -6,14 +6,13 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
+
+from mcap.records import Attachment, Metadata
+from mcap.records import Message as McapMessage
 
 from blade_ros.bag_reader import Recording
 from blade_ros.errors import RecorderError
-
-if TYPE_CHECKING:
-    from mcap.records import Attachment, Metadata
-    from mcap.records import Message as McapMessage
 
 __all__ = ["recover"]
 

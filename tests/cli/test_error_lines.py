@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
+from tests.commands import BLADE
 
 
 def _env() -> dict[str, str]:
@@ -51,8 +51,12 @@ def _error_line(res: subprocess.CompletedProcess[str], *names: str, code: int = 
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A valid small recording of the loop, made by the CLI (0.3 s, in one process)."""
+def recording(tmp_path_factory: pytest.TempPathFactory, atr_design_file_default: Path) -> Path:
+    """A valid small recording of the loop, made by the CLI (0.3 s, in one process). The
+    command computes its default design itself; ``atr_design_file_default`` puts that design
+    in the session's design cache first (the command finds it there: `design_cache`), so a
+    session with an empty cache computes it once, not once here and once for the core."""
+    del atr_design_file_default  # wanted for its cache entry only
     out = tmp_path_factory.mktemp("rec") / "ok.mcap"
     res = _blade("loop", "--in-process", "--duration", "0.3", "--record", str(out),
                  timeout=600)
@@ -123,6 +127,7 @@ def test_analyze_progress_lines_end_with_the_error_line(recording: Path, tmp_pat
 
 # --- case 2: a file too short to be MCAP ----------------------------------------------------
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize(("content", "says"), [
     (b"abcdef", "it is not an MCAP file"),
     (b"\x89MCAP0", "it ends inside its MCAP header"),
@@ -155,6 +160,7 @@ def test_recover_keeps_what_precedes_the_damage(recording: Path, tmp_path: Path)
     assert "corrupt Chunk" in fixed.metadata()["blade_recover"]["truncation"]
 
 
+@pytest.mark.multiprocess
 def test_recover_an_unreadable_file_is_one_line(tmp_path: Path) -> None:
     bad = tmp_path / "x.mcap"
     bad.write_bytes(b"\x89MCAP0\r\n" + bytes(random.Random(3).randrange(256) for _ in range(99)))
@@ -164,6 +170,7 @@ def test_recover_an_unreadable_file_is_one_line(tmp_path: Path) -> None:
 
 # --- case 4: an unwritable --record path ----------------------------------------------------
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize("where", ["--in-process", "processes"])
 def test_loop_refuses_an_unwritable_record_path_before_any_node_starts(
         tmp_path: Path, where: str) -> None:
@@ -207,6 +214,7 @@ def test_replay_a_damaged_recording(recording: Path, tmp_path: Path) -> None:
                 f"blade replay: {bad}: not a readable MCAP recording")
 
 
+@pytest.mark.multiprocess
 def test_replay_a_six_byte_file(tmp_path: Path) -> None:
     bad = tmp_path / "x.mcap"
     bad.write_bytes(b"abcdef")
@@ -214,6 +222,7 @@ def test_replay_a_six_byte_file(tmp_path: Path) -> None:
                 f"{bad}: not a readable MCAP recording (it is not an MCAP file")
 
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize("what", ["directory", "nonexistent"])
 def test_analyze_what_is_not_a_recording(tmp_path: Path, what: str) -> None:
     path = tmp_path if what == "directory" else tmp_path / "nope" / "x.mcap"

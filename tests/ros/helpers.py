@@ -5,15 +5,13 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 from blade_ros import topics as topic_table
-
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
+from tests.commands import BLADE
 
 
 def sample(type_name: str, k: int) -> Any:
@@ -58,6 +56,10 @@ def sample(type_name: str, k: int) -> Any:
             DiagnosticStatus(level=bytes([k % 3]), name=f"node{k}", message="ok",
                              hardware_id="hw", values=[KeyValue(key="k", value=str(k))])
         ]
+    elif name == "OperatorRequest":
+        m.request = "rearm" + "x" * (k % 3)
+        m.node = "lqr"
+        m.auth = "a" * (1 + k % 4)
     elif name == "Clock":
         m.clock.sec = k
         m.clock.nanosec = 1_000_000 * (k % 1000)

@@ -16,9 +16,9 @@ from typing import Any
 import pytest
 
 from blade_ros import topics
+from tests.commands import BLADE
 
 REPO = Path(__file__).resolve().parents[2]
-BLADE = str(Path(sys.prefix) / "bin" / "blade")
 
 
 def _wait_until(ws: Any, ready: Callable[[], list[Any]], limit: float = 5.0) -> list[Any]:
@@ -247,6 +247,7 @@ def _env(**extra: str) -> dict[str, str]:
     return env
 
 
+@pytest.mark.multiprocess
 @pytest.mark.parametrize("command", [
     pytest.param([sys.executable, "-m", "lqr_node.main"], id="node-main"),
     pytest.param([sys.executable, "-m", "blade_ros.recorder", "--ros-args", "-p",

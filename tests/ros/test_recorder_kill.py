@@ -25,9 +25,8 @@ from blade_ros.bag_recover import recover
 from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError, RecorderError
 from blade_ros.recorder import DEFAULT_FLUSH_PERIOD, PARAMETERS
-from tests.ros.helpers import BLADE, Publishers, sample
-
-pytestmark = pytest.mark.multiprocess
+from tests.commands import BLADE
+from tests.ros.helpers import Publishers, sample
 
 #: Publishing rate of the test stream (the loop's).
 RATE_HZ = 1000.0
@@ -96,6 +95,7 @@ def _publish_then_kill(pubs: Publishers, proc: subprocess.Popen[str], out: Path,
     return sent, flushed_at, killed_at
 
 
+@pytest.mark.multiprocess
 def test_sigkill_loses_at_most_the_last_flush_period_and_recovers_for_rosbags(
         ros_context: Any, tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
     from rosbags.highlevel import AnyReader, AnyReaderError

@@ -17,9 +17,8 @@ from blade_ros.bag_reader import Recording
 from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import ReplayError
 from blade_ros.replay import parse_remaps, replay
-from tests.ros.helpers import BLADE, sample, start_recorder, stop
-
-pytestmark = pytest.mark.multiprocess
+from tests.commands import BLADE
+from tests.ros.helpers import sample, start_recorder, stop
 
 REPLAY_SPECS = [topic_table.SENSOR_VOLTAGES, topic_table.DISTURBANCE,
                 topic_table.ACTUATOR_COMMAND]
@@ -44,6 +43,7 @@ def _pad4(data: bytes) -> bytes:
     return data + bytes(-len(data) % 4)
 
 
+@pytest.mark.multiprocess
 def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     # The requirement is a timing error within 1 ms on a quiet machine; on a loaded one (other
     # jobs on the two cores) the bound is loosened and the test says so. bench/bench_replay.py
@@ -97,7 +97,10 @@ def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
           f"{bound_ns / 1e6:.0f} ms{'' if quiet else ' (busy machine, strict 1 ms not applied)'}")
     assert statistics.median(send_err) < bound_ns
     assert statistics.median(recv_err) < bound_ns
-    assert int(rec_meta["log_time_max_raise_ns"]) < bound_ns  # topic by topic: up to 5 ms
+    # The requirement is on the medians. A single raise is one message's receive time, which a
+    # hypervisor stall of a millisecond moves (measured 1.04 ms on CI): bounded by the batch
+    # period (5 ms), beyond which the recorder's receive-order logging would be broken.
+    assert int(rec_meta["log_time_max_raise_ns"]) < max(bound_ns, 5_000_000)
 
 
 def test_replay_rate_scales_time(tmp_path: Path) -> None:
@@ -108,6 +111,7 @@ def test_replay_rate_scales_time(tmp_path: Path) -> None:
     assert 0.45 < stats.duration_s < 0.8, stats.duration_s
 
 
+@pytest.mark.multiprocess
 def test_replay_remap_and_clock_drive_a_subscriber(ros_context: Any, tmp_path: Path) -> None:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -146,6 +150,7 @@ def test_replay_remap_and_clock_drive_a_subscriber(ros_context: Any, tmp_path: P
     assert clocks[0].clock.sec == t0
 
 
+@pytest.mark.multiprocess
 def test_replay_errors_are_specific(tmp_path: Path) -> None:
     original = tmp_path / "orig.mcap"
     write_loop_recording(original, steps=2)
