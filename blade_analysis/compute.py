@@ -48,14 +48,42 @@ from .predict import predictions as make_predictions
 from .progress import Progress, quiet
 from .recording import LoopInfo, MeasuredRun, RunData, loop_info
 
-__all__ = ["PAIR_FREQUENCY_TOL", "PAIR_MAC_MIN", "SIMULATION_CHECK", "Analysis", "FigureData",
-           "PaperSetup", "analyze", "figure_data", "paper_setup"]
+__all__ = ["FAULT_MIN_SEGMENT_S", "FAULT_SETTLE_S", "PAIR_FREQUENCY_TOL", "PAIR_MAC_MIN",
+           "SIMULATION_CHECK", "Analysis", "FaultSegments", "FigureData", "PaperSetup",
+           "analyze", "figure_data", "paper_setup"]
 
 #: The identification method that reads the recorded disturbance w (simulation check only).
 SIMULATION_CHECK = IO
 #: Pairing of identified with predicted poles: relative frequency tolerance, MAC threshold.
 PAIR_FREQUENCY_TOL = 0.03
 PAIR_MAC_MIN = 0.5
+#: After the last fault's onset, the record is identified from this much later on (s): the
+#: response takes a few time constants of the slowest design mode (1/(ζω) ≈ 2 s for the
+#: ATR's bf1 at ζs = 0.008) to become the new loop's.
+FAULT_SETTLE_S = 2.0
+#: A segment before or after the faults shorter than this is not identified (s).
+FAULT_MIN_SEGMENT_S = 10.0
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultSegments:
+    """A run with faults identified before the first and after the last onset, apart.
+
+    Attributes:
+        faults: (spec, onset s) of each fault (`LoopInfo.faults`).
+        before, after: (start s, stop s) of the two segments (after: from the last onset
+            plus `FAULT_SETTLE_S`).
+        identified: "before" / "after" → identification key (as `Analysis.identified`'s)
+            → result, its modes labelled by pairing with the loop that ran (after a
+            ``controller:off``: the open loop).
+        notes: a segment not identified, and why.
+    """
+
+    faults: tuple[tuple[str, float], ...]
+    before: tuple[float, float]
+    after: tuple[float, float]
+    identified: dict[str, dict[str, Identification]]
+    notes: tuple[str, ...] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +104,8 @@ class Analysis:
         pairings: per identification key, its pairing with the loop that ran.
         dither_loads: per run with a dither, the dither's effect on the node loads
             (:func:`_dither_loads`).
+        faults: the closed run identified before and after the faults it ran with (None:
+            no fault).
     """
 
     closed: RunData
@@ -89,6 +119,7 @@ class Analysis:
     info: dict[str, LoopInfo] = dataclasses.field(default_factory=dict)
     pairings: dict[str, Pairing] = dataclasses.field(default_factory=dict)
     dither_loads: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    faults: FaultSegments | None = None
 
     def primary(self, which: str = "closed") -> Identification | None:
         """The result of ``which`` ("closed"/"open") from the measured signals (the dither
@@ -153,6 +184,27 @@ def _identify(run: RunData, which: str, settings: Settings, progress: Progress
     out = _identify_measured(run.measured(), which, settings, progress)
     out.update(_simulation_check(run, which, settings, progress))
     return out
+
+
+def _fault_segments(run: RunData, inf: LoopInfo, settings: Settings,
+                    loops: dict[str, LoopModel], open_loop: LoopModel | None,
+                    progress: Progress) -> FaultSegments:
+    """`FaultSegments` of a run with faults (the measured signals only, as `_identify`)."""
+    first, last = inf.faults[0][1], inf.faults[-1][1]
+    spans = {"before": (0.0, min(first, run.duration_s)),
+             "after": (min(last + FAULT_SETTLE_S, run.duration_s), run.duration_s)}
+    identified: dict[str, dict[str, Identification]] = {}
+    notes = []
+    for name, (a, b) in spans.items():
+        if b - a < FAULT_MIN_SEGMENT_S:
+            notes.append(f"{name} the faults: {b - a:.3g} s of the run, shorter than "
+                         f"{FAULT_MIN_SEGMENT_S:g} s: not identified")
+            continue
+        res = _identify_measured(run.segment(a, b).measured(), "closed", settings, progress)
+        off = name == "after" and any(f.startswith("controller:off") for f, _ in inf.faults)
+        lp = open_loop if off else loops.get("closed")
+        identified[name] = res if lp is None else {k: _label(r, lp)[0] for k, r in res.items()}
+    return FaultSegments(inf.faults, spans["before"], spans["after"], identified, tuple(notes))
 
 
 def _dither_loads(run: RunData, des: Design | DesignFile, plant: Plant, inf: LoopInfo
@@ -336,11 +388,20 @@ def analyze(run: RunData, baseline: RunData | None = None, *, plant: Plant | Non
         lp = loops.get("closed" if k.startswith("closed") or baseline is None else "open")
         if lp is not None:
             identified[k], pairings[k] = _label(identified[k], lp)
+    faults = None
+    if info["closed"].faults:
+        open_model = None
+        if plant is not None and des is not None:
+            ic = info["closed"]
+            open_model = loops.get("open") or loop_model(
+                plant, None, ic.plant_kind, ic.structural_damping or 0.0, run.dt,
+                des.params.modes, des.filter)
+        faults = _fault_segments(run, info["closed"], st, loops, open_model, progress)
     prov = _provenance(run, baseline, plant, des, info, loops.get("closed"), st)
     loads = {k: _dither_loads(r, des, plant, info[k]) for k, r in runs.items()
              if r.dither is not None and des is not None and plant is not None}
     return Analysis(run, baseline, plant, des, pred, identified, prov, loops, info, pairings,
-                    loads)
+                    loads, faults)
 
 
 # --- the data of the model figures ------------------------------------------------------

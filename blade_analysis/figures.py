@@ -53,11 +53,13 @@ def _rms_per_second(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def time_histories(open_run: RunData | None, closed_run: RunData, node: int = 6,
-                   seconds: float = 1.0, shown: str = "") -> Figure:
+                   seconds: float = 1.0, shown: str = "",
+                   faults: Sequence[tuple[str, float]] = ()) -> Figure:
     """Node perturbations F, M, V, Ω over the first ``seconds``, open vs closed (Fig. 10),
     and below the whole run: the RMS of every second of |F|, |M|, |V|, |Ω| relative to the
     open loop's RMS over the run (the envelope of the full record); ``shown`` says which
-    plant and run the figure shows."""
+    plant and run the figure shows; ``faults`` (spec, onset s) of the closed run are marked
+    on its panels."""
     runs = [(r, t) for r, t in ((open_run, "open loop"), (closed_run, "closed loop"))
             if r is not None and r.node_states is not None]
     fig = Figure(figsize=(12, 11), layout="constrained")
@@ -102,6 +104,13 @@ def time_histories(open_run: RunData | None, closed_run: RunData, node: int = 6,
         bx.grid(alpha=0.3, which="both")
         bx.legend(fontsize=7, ncol=4, loc="best")
         bx.set_title(f"{title}: RMS of every second, whole run", fontsize=9)
+        if run is closed_run:
+            for spec, at in faults:
+                for ax in (*(axes[r, col] for r in range(4) if at <= n * run.dt), bx):
+                    ax.axvline(at, color="k", ls="--", lw=1)
+                bx.annotate(f"fault {spec}", (at, 1.0), xycoords=("data", "axes fraction"),
+                            xytext=(3, -3), textcoords="offset points", va="top",
+                            fontsize=7, rotation=90)
     for row in range(5):  # same scale open/closed
         lims = [axes[row, c].get_ylim() for c in range(len(runs))]
         lo, hi = min(x[0] for x in lims), max(x[1] for x in lims)

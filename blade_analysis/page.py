@@ -20,7 +20,7 @@ import numpy as np
 
 from .compute import SIMULATION_CHECK, Analysis
 from .identify import DITHER, OUTPUT_ONLY
-from .tables import mode_rows, mode_table
+from .tables import fault_rows, mode_rows, mode_table
 
 __all__ = ["Markup", "element", "join", "report_page", "text", "void"]
 
@@ -191,6 +191,38 @@ def _section(an: Analysis, key: str, title: str, closed: bool) -> list[Markup]:
     return parts
 
 
+def _fault_section(an: Analysis) -> list[Markup]:
+    """Before and after the faults: the design modes identified in each segment."""
+    fs = an.faults
+    if fs is None:
+        return []
+    what = "; ".join(f"{f} (from {t:g} s)" for f, t in fs.faults)
+    parts = [element("h2", "Before and after the faults"),
+             element("p", f"The plant was injected with {what}. The measured signals are "
+                     f"identified apart from {fs.before[0]:g} to {fs.before[1]:g} s (before) "
+                     f"and from {fs.after[0]:g} to {fs.after[1]:g} s (after, once the "
+                     "response has settled to the new loop); ± 2σ from the segments.")]
+    parts += [element("p", n, class_="note") for n in fs.notes]
+    rows = fault_rows(an)
+
+    def cells(r: dict[str, Any], name: str) -> list[str]:
+        return [_num(r[f"{name}_frequency_hz"], ".3f"),
+                _pm(r[f"{name}_damping_ratio"], None if r[f"{name}_damping_ratio_std"] is None
+                    else 2 * r[f"{name}_damping_ratio_std"])]
+
+    if rows:
+        parts.append(_table(["mode", "f before [Hz]", "ζ before", "f after [Hz]", "ζ after",
+                             "ζ after / before"],
+                            [[r["class"], *cells(r, "before"), *cells(r, "after"),
+                              _ratio(r["after_damping_ratio"], r["before_damping_ratio"])]
+                             for r in rows]))
+    return parts
+
+
+def _ratio(a: Any, b: Any) -> str:
+    return "–" if a is None or b is None or b == 0 else f"{a / b:.2f}"
+
+
 def _loads_sentence(dl: dict[str, Any]) -> str:
     """The dither's effect on the loads in words (|F|, |M| at the node)."""
     def norm(v: list[float]) -> float:
@@ -254,6 +286,7 @@ def report_page(an: Analysis, figures: Sequence[tuple[str, str]],
         key = f"{which} {method}"
         if key in an.identified:
             parts += _section(an, key, title, which == "closed")
+    parts += _fault_section(an)
     parts += [element("figure", void("img", src=name, alt=PurePath(name).stem),
                       element("figcaption", caption))
               for name, caption in figures]

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from blade_loop.faults import FaultError, fault_onset
 from blade_model import provenance
 from blade_model.blade import Blade, blade_from_dict, parse_yaml
 from blade_model.designfile import DesignFile, DesignFileError, load_design
@@ -103,12 +104,18 @@ class RunData:
 
     def head(self, seconds: float) -> RunData:
         """The first ``seconds`` of the run."""
-        n = max(1, min(self.n_samples, round(seconds / self.dt)))
-        return dataclasses.replace(
-            self, us=self.us[:n], w=None if self.w is None else self.w[:n],
-            ua=None if self.ua is None else self.ua[:n],
-            node_states=None if self.node_states is None else self.node_states[:n],
-            dither=None if self.dither is None else self.dither[:n])
+        return self.segment(0.0, seconds)
+
+    def segment(self, start_s: float, stop_s: float) -> RunData:
+        """The samples from ``start_s`` to ``stop_s`` (s of the run; at least one)."""
+        a = max(0, min(self.n_samples - 1, round(start_s / self.dt)))
+        b = max(a + 1, min(self.n_samples, round(stop_s / self.dt)))
+
+        def cut(x: FloatArray | None) -> FloatArray | None:
+            return None if x is None else x[a:b]
+
+        return dataclasses.replace(self, us=self.us[a:b], w=cut(self.w), ua=cut(self.ua),
+                                   node_states=cut(self.node_states), dither=cut(self.dither))
 
     @classmethod
     def from_loop(cls, result: LoopResult, dt: float, *, source: str = "direct-call loop",
@@ -156,6 +163,8 @@ class LoopInfo:
         design_digest: the digest of the design the loop ran (None: unknown).
         seed, duration_s: of the run (seed None: not recorded).
         notes: the fallbacks taken (an old recording without these entries).
+        faults: the faults injected in the plant (``loop.faults``, `blade_loop.faults`):
+            (spec, onset s), by onset.
     """
 
     plant_kind: str
@@ -164,14 +173,16 @@ class LoopInfo:
     seed: str | None
     duration_s: float
     notes: tuple[str, ...] = ()
+    faults: tuple[tuple[str, float], ...] = ()
 
     def describe(self) -> str:
-        """One line for figure captions: plant, ζs, seed, duration, design."""
+        """One line for figure captions: plant, ζs, seed, duration, design, faults."""
         zs = "?" if self.structural_damping is None else f"{self.structural_damping:g}"
         dig = "?" if not self.design_digest else self.design_digest[:12]
         seed = "?" if self.seed is None else self.seed
+        faults = f", faults {'; '.join(f for f, _ in self.faults)}" if self.faults else ""
         return (f"{self.plant_kind} plant, zeta_s = {zs}, seed {seed}, "
-                f"{self.duration_s:g} s, design {dig}")
+                f"{self.duration_s:g} s, design {dig}{faults}")
 
 
 def loop_info(run: RunData, design_zs: float | None = None, design_digest: str | None = None
@@ -211,7 +222,14 @@ def loop_info(run: RunData, design_zs: float | None = None, design_digest: str |
         digest = design_digest
         notes.append("the run does not record its design digest (loop.design_digest): "
                      + ("assumed the attached/given design file" if digest else "unknown"))
-    return LoopInfo(kind, zs, digest, get("seed"), run.duration_s, tuple(notes))
+    faults = []
+    for spec in filter(None, (f.strip() for f in (get("faults") or "").split(";"))):
+        try:
+            faults.append((spec, fault_onset(spec)))
+        except FaultError as exc:
+            notes.append(f"loop.faults: {exc}: not marked")
+    return LoopInfo(kind, zs, digest, get("seed"), run.duration_s, tuple(notes),
+                    tuple(sorted(faults, key=lambda f: f[1])))
 
 
 def _match(topic: str, name: str) -> bool:

@@ -109,7 +109,8 @@ def _run_figures(an: Analysis, data: FigureData) -> list[ReportFigure]:
     nyq = 0.5 / an.closed.dt
     fields = {"shown": shown, "nyq": nyq, "loads": _LOADS}
     out = [ReportFigure("time_histories.png", CAPTIONS["time_histories"].format(**fields),
-                        lambda: figures.time_histories(an.baseline, an.closed, shown=shown))]
+                        lambda: figures.time_histories(an.baseline, an.closed, shown=shown,
+                                                       faults=ic.faults))]
     ps = data.paper_setup
     if ps is not None:
         out.append(ReportFigure(

@@ -19,7 +19,7 @@ from .identify import DITHER, OUTPUT_ONLY, Identification
 from .predict import LoopModel, Pairing
 from .stabilization import mac
 
-__all__ = ["damping_rows", "json_summary", "merge_rows", "mode_rows", "mode_table"]
+__all__ = ["damping_rows", "fault_rows", "json_summary", "merge_rows", "mode_rows", "mode_table"]
 
 
 def _f(x: float | None) -> float | None:
@@ -228,6 +228,51 @@ def damping_rows(an: Analysis) -> list[dict[str, Any]]:
     return merge_rows(table_c, table_o)
 
 
+def _segment_primary(found: dict[str, Identification]) -> Identification | None:
+    """The measured-signal result of a fault segment: the dither method's when one ran."""
+    return found.get(f"closed {DITHER}") or found.get(f"closed {OUTPUT_ONLY}")
+
+
+def fault_rows(an: Analysis) -> list[dict[str, Any]]:
+    """Before and after the faults (`Analysis.faults`), one row per design mode (and every
+    other labelled mode either segment identified): class, method, and per segment
+    (``before_``/``after_``) frequency_hz, damping_ratio, damping_ratio_std (None: not
+    identified there); empty without faults."""
+    if an.faults is None:
+        return []
+    per = {name: _segment_primary(found) for name, found in an.faults.identified.items()}
+    by: dict[str, dict[str, Any]] = {}
+    for name, res in per.items():
+        for m in res.modes if res is not None else ():
+            if m.label is not None and f"{name}_damping_ratio" not in by.get(m.label, {}):
+                by.setdefault(m.label, {}).update({
+                    f"{name}_frequency_hz": _f(m.frequency_hz),
+                    f"{name}_damping_ratio": _f(m.damping_ratio),
+                    f"{name}_damping_ratio_std": _f(m.damping_ratio_std)})
+    classes = _classes(an, "closed")
+    order = [c for c in classes if c in by or an.predictions is None
+             or c in an.predictions.closed_classes]
+    order += [c for c in by if c not in order]
+    rows = []
+    for c in order:
+        row: dict[str, Any] = {"class": c}
+        for name in ("before", "after"):
+            res = per.get(name)
+            row[f"{name}_method"] = res.method if res is not None else None
+            for k in ("frequency_hz", "damping_ratio", "damping_ratio_std"):
+                row[f"{name}_{k}"] = by.get(c, {}).get(f"{name}_{k}")
+        rows.append(row)
+    return rows
+
+
+def _fault_doc(an: Analysis) -> dict[str, Any]:
+    fs = an.faults
+    assert fs is not None
+    return {"faults": [{"spec": f, "onset_s": t} for f, t in fs.faults],
+            "before_s": list(fs.before), "after_s": list(fs.after), "notes": list(fs.notes),
+            "modes": fault_rows(an)}
+
+
 def _loop_doc(an: Analysis, which: str) -> dict[str, Any]:
     inf = an.info.get(which)
     lp = an.loops.get(which)
@@ -263,7 +308,8 @@ def json_summary(an: Analysis) -> dict[str, Any]:
     missing ones with the reason; ``estimator_poles`` / ``unlabelled_poles``: identified
     poles paired with an estimator pole / with an alias or nothing; ``loop``: what ran;
     ``simulation_check``: the same from the recorded disturbance w (IO; simulation only);
-    ``baseline``: the open-loop run's.
+    ``baseline``: the open-loop run's; ``faults``: the faults the run was injected with, the
+    segments before and after them and the modes identified in each (:func:`fault_rows`).
     """
     which = "closed" if an.primary("closed") is not None else "open"
     prim = an.primary(which)
@@ -298,5 +344,7 @@ def json_summary(an: Analysis) -> dict[str, Any]:
             doc["baseline"] = base
     if an.dither_loads:
         doc["dither_loads"] = an.dither_loads
+    if an.faults is not None:
+        doc["faults"] = _fault_doc(an)
     doc["provenance"] = an.provenance
     return doc

@@ -27,7 +27,7 @@ import numpy as np
 
 from .checks import FloatArray
 
-__all__ = ["FAULT_KINDS", "Fault", "FaultError", "parse_fault"]
+__all__ = ["FAULT_KINDS", "Fault", "FaultError", "fault_onset", "parse_fault"]
 
 #: The kinds of fault, as their specs start.
 FAULT_KINDS = ("actuator:dead", "actuator:stuck", "sensor:dead", "controller:off", "gain")
@@ -104,14 +104,13 @@ def _channels(text: str, count: int, what: str, spec: str) -> tuple[int, ...]:
     return tuple(dict.fromkeys(out))
 
 
-def parse_fault(spec: str, n_actuators: int, n_sensors: int) -> Fault:
-    """The fault of ``spec`` (see the module docstring) for a plant of ``n_actuators``
-    actuator and ``n_sensors`` sensor channels.
+def fault_onset(spec: str) -> float:
+    """The onset time (s) of a fault ``spec``: its ``@T``.
 
     Raises:
-        FaultError: not a fault spec (one line naming it and what is expected).
+        FaultError: no ``@T`` with a finite T >= 0 (one line naming the spec).
     """
-    body, at_sep, at = spec.strip().rpartition("@")
+    at_sep, at = spec.strip().rpartition("@")[1:]
     try:
         onset = float(at)
     except ValueError:
@@ -120,6 +119,18 @@ def parse_fault(spec: str, n_actuators: int, n_sensors: int) -> Fault:
         msg = (f"fault {spec!r}: expected KIND[:ARGS]@T with T >= 0 s (kinds: "
                f"{', '.join(FAULT_KINDS)}; e.g. actuator:dead:4-7@20, gain:0.5@10)")
         raise FaultError(msg)
+    return onset
+
+
+def parse_fault(spec: str, n_actuators: int, n_sensors: int) -> Fault:
+    """The fault of ``spec`` (see the module docstring) for a plant of ``n_actuators``
+    actuator and ``n_sensors`` sensor channels.
+
+    Raises:
+        FaultError: not a fault spec (one line naming it and what is expected).
+    """
+    body = spec.strip().rpartition("@")[0]
+    onset = fault_onset(spec)
     if body == "controller:off":
         return Fault("controller:off", (), onset)
     if body.startswith("gain:"):
