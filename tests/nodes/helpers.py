@@ -73,19 +73,21 @@ def f64(values: Any) -> array.array[float]:
 class Saboteur:
     """Publishes malformed messages (correct design digest) on the loop topics from its own
     writers: wrong length, NaN / Inf, and steps from the past, cycling through them on a
-    wall-clock timer. With ``key`` (the run's) they carry valid authentication tags — an
-    insider, or a replay from another participant; without, none."""
+    wall-clock timer. With ``key`` and ``run`` (the run's) they carry valid authentication
+    tags of its own writers — an insider of the run; without, none."""
 
     KINDS = ("wrong_length", "non_finite", "stale_step")
 
     def __init__(self, context: Any, digest: str, n_x: int, active: Callable[[], bool],
-                 period: float = 0.005, key: bytes | None = None) -> None:
+                 period: float = 0.005, key: bytes | None = None,
+                 run: bytes | None = None) -> None:
         from rclpy.clock import Clock
         from rclpy.clock_type import ClockType
         from rclpy.node import Node
 
         from blade_node_base.auth import Authenticator
-        from blade_node_base.wire import FlatCodec
+        from blade_node_base.wire import FlatCodec, RunIdentity
+        from blade_ros.rcl_compat import publisher_gid
 
         self.node = Node("saboteur", context=context)
         self.digest = digest
@@ -95,7 +97,10 @@ class Saboteur:
                                                        s.name, topics.qos_profile(s.qos))
                      for s in specs}
         self.codecs = {s.name: FlatCodec(s.type_name, None if key is None
-                                         else Authenticator(key, s.name)) for s in specs}
+                                         else Authenticator(key, s.name), RunIdentity(run))
+                       for s in specs}
+        for name, codec in self.codecs.items():  # its tags name its own writers
+            codec.writer = publisher_gid(self.pubs[name])
         self.sent: dict[tuple[str, str], int] = {}
         self.active = active
         self.i = 0

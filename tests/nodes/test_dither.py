@@ -281,7 +281,7 @@ def test_lqr_node_publishes_each_commands_dither_and_zeros_in_the_safe_state(
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
-    from blade_node_base.auth import Authenticator
+    from blade_node_base.auth import RUN_BYTES, Authenticator
     from blade_node_base.wire import FlatCodec
     from blade_ros import topics
     from lqr_node.node import LqrNode
@@ -296,6 +296,7 @@ def test_lqr_node_publishes_each_commands_dither_and_zeros_in_the_safe_state(
         node = LqrNode(ctx, parameter_overrides=[
             Parameter(k, value=v)  # type: ignore[no-untyped-call]
             for k, v in values.items()])
+        node.run.value = bytes(range(RUN_BYTES))  # the run (else the plant's first message's)
         sent: dict[str, list[bytes]] = {"cmd": [], "dither": []}
         node.pub.publish = sent["cmd"].append
         node.dither_pub.publish = sent["dither"].append
@@ -314,8 +315,10 @@ def test_lqr_node_publishes_each_commands_dither_and_zeros_in_the_safe_state(
         assert [int(m.k) for m in dither] == [int(m.k) for m in cmds] == [0, 1, 2, 3, 4]
         assert [(m.header.stamp.sec, m.header.stamp.nanosec) for m in dither] == [
             (m.header.stamp.sec, m.header.stamp.nanosec) for m in cmds]
-        assert all(codec.authentic(d, m) for d, m in zip(sent["dither"], dither, strict=True))
-        assert not any(other.authentic(d, m)
+        writer = bytes.fromhex(node.own_writers[topics.DITHER.name])
+        assert all(codec.verify(d, m, writer) == node.run.value
+                   for d, m in zip(sent["dither"], dither, strict=True))
+        assert not any(other.verify(d, m, writer)
                        for d, m in zip(sent["dither"], dither, strict=True))
         d = Dither(SPEC, node.step.ctl.K.shape[0], node.design.dt).voltages(4)
         np.testing.assert_array_equal([m.ua for m in dither[:4]], d)

@@ -146,8 +146,8 @@ def test_hostile_writer_is_rejected_and_the_loop_is_unaffected(
         tmp_path: Path, keyed: bool) -> None:
     """Another participant publishes on sensor_voltages, modal_estimate and actuator_command
     (the design's digest; wrong lengths, NaN/Inf, stale steps). Without the run key its
-    messages are rejected as unauthenticated and its writers banned; with the key (an
-    insider, a replay) as foreign writers (the legitimate ones are pinned). Nothing crashes,
+    messages are rejected as unauthenticated and its writers banned; with the key and the
+    run (an insider) as foreign writers (the legitimate ones are pinned). Nothing crashes,
     and the loop's result is exactly the undisturbed one."""
     from blade_model.designfile import load_design
     from blade_node_base.auth import read_key, write_key
@@ -155,6 +155,7 @@ def test_hostile_writer_is_rejected_and_the_loop_is_unaffected(
     steps = 600
     holder: dict[str, Any] = {}
     key_file = write_key(tmp_path / "loop.key")
+    run = "5a" * 16  # the run's identity, which the insider knows
 
     def probe(ctx: Any) -> Any:
         holder["probe"] = Probe(ctx)
@@ -168,13 +169,14 @@ def test_hostile_writer_is_rejected_and_the_loop_is_unaffected(
 
         digest = load_design(atr_design_file_default).digest
         holder["sab"] = Saboteur(ctx, digest, atr_design_file_default_loaded.Ad.shape[0], active,
-                                 key=read_key(key_file) if keyed else None)
+                                 key=read_key(key_file) if keyed else None,
+                                 run=bytes.fromhex(run) if keyed else None)
         assert isinstance(holder["sab"].node, rclpy.node.Node)
         return holder["sab"].node
 
     cfg = LoopConfig(str(atr_design_file_default), duration=steps / 1000, seed=5,
                      sim={"expected_subscribers": 2}, parameter_services=False,
-                     key_file=str(key_file))
+                     key_file=str(key_file), run_nonce=run)
     out = _run(cfg, probe, saboteur)
     sent = holder["sab"].sent
     assert sum(sent.values()) >= 27, sent
@@ -207,6 +209,7 @@ def test_malformed_input_from_the_pinned_writer_is_rejected(atr_design_file_defa
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
+    from blade_node_base.auth import RUN_BYTES
     from estimator_node.node import EstimatorNode
 
     ctx = Context()
@@ -215,8 +218,10 @@ def test_malformed_input_from_the_pinned_writer_is_rejected(atr_design_file_defa
         Parameter("design_file", value=str(atr_design_file_default)),  # type: ignore[no-untyped-call]
         Parameter("expected_subscribers", value=0)])  # type: ignore[no-untyped-call]
     try:
-        codec = node.in_codec
-        gid = {"publisher_gid": bytes(16)}
+        codec = node.in_codec  # shares the node's run identity: the run is this one
+        codec.run.value = bytes(range(RUN_BYTES))
+        codec.writer = bytes(range(16))  # the pinned writer, as its message info names it
+        gid = {"publisher_gid": codec.writer}
         digest = node.design.digest
 
         def send(k: int, us: list[float], stamp_ns: int | None = None,
