@@ -9,7 +9,7 @@ lqr:
   ros__parameters:
     topology: three-node          # three-node: the estimator node; fused: fused controller
     rate_limit: 1000000.0         # V/s, largest commanded voltage rate
-    estimate_timeout: 2.0         # lockstep: s to wait for an estimate (then DEGRADED)
+    estimate_timeout: 5.0         # lockstep: s to wait for an estimate (then DEGRADED; default 2)
     watchdog_periods: 5           # periods without an estimate that trip the watchdog
     watchdog_hold_periods: 50     # periods the watchdog holds ua before the decay
     watchdog_decay_rate: 500.0    # V/s, the watchdog's ramp of ua to 0 V

@@ -24,6 +24,7 @@ import pytest
 import yaml
 
 from blade_ros.ament_layout import PACKAGES as AMENT_PACKAGES
+from blade_ros.ament_layout import data_files as layout_data_files
 from blade_ros.params import ParamSpec
 
 REPO = Path(__file__).resolve().parents[2]
@@ -275,8 +276,12 @@ def test_setup_installs_the_modules_index_entry_manifest_and_executables(name: s
         assert data["share/blade_bringup/launch"] == ["launch/loop.launch.py"]
         assert data["share/blade_bringup/params"] == sorted(
             f"params/{p.name}" for p in (BRINGUP / "params").glob("*.yaml"))
-    # the executables: those of the venv's ament layout (`ros2 run` the same everywhere)
+    # the venv's ament layout installs the same files (share/ the same everywhere)
     layout = next(p for p in AMENT_PACKAGES if p.name == name)
+    assert REPO / layout.folder == folder
+    assert [(dest, list(sources)) for dest, sources in opts["data_files"]] == \
+        layout_data_files(layout)
+    # the executables: those of the venv's ament layout (`ros2 run` the same everywhere)
     scripts = _console_scripts(name)
     assert scripts == {exe.name: exe.target for exe in layout.executables}
     for target in scripts.values():
