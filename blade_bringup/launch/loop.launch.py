@@ -26,8 +26,14 @@ Arguments (``ros2 launch blade_bringup loop.launch.py --show-args``):
 - ``delay_steps``: the loop delay the design compensates, for the three loop nodes (default
   -1: the design file's, else 0). Realtime needs a delay-aware design: ``delay_steps:=2``;
 - ``auth_key_file``: the run's loop key (``blade keygen FILE``); empty: ``$BLADE_LOOP_KEY_FILE``;
+  neither: a new key for this run, in a private directory removed at the end (its path logged);
 - ``record`` (default true), ``output`` (default ``loop``: a bag folder; ``NAME.mcap`` for a
   single file), ``overwrite`` (default false): the recorder and its recording.
+
+Before any node starts, every file the launch hands a node must exist — the parameter files it
+takes from ``params_dir``, ``design_file``, the key — else it ends with an error naming each
+missing one (``blade_bringup.launch_checks``; launch_ros itself would only warn about a missing
+parameter file and start the node on its defaults).
 
 The launch sets what depends on these arguments: the subscriber counts the plant and the LQR
 wait for before their first message (one more with the recorder; the LQR's dither, off unless
@@ -39,17 +45,27 @@ runs the same nodes without ``launch`` (``blade_bringup.processes``).
 from __future__ import annotations
 
 import signal
+from typing import Any
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler, Shutdown
+from launch.actions import (
+    DeclareLaunchArgument,
+    EmitEvent,
+    LogInfo,
+    OpaqueFunction,
+    RegisterEventHandler,
+    Shutdown,
+)
 from launch.conditions import IfCondition, UnlessCondition
-from launch.event_handlers import OnProcessExit
+from launch.event_handlers import OnProcessExit, OnShutdown
 from launch.events import matches_action
 from launch.events.process import SignalProcess
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
+
+from blade_bringup.launch_checks import check_files, remove_run_key, run_key
 
 
 def _params_file(name: str) -> PathJoinSubstitution:
@@ -60,6 +76,22 @@ def _params_file(name: str) -> PathJoinSubstitution:
 def _text(argument: str) -> ParameterValue:
     """Launch argument ``argument`` as a string parameter (a path stays a string)."""
     return ParameterValue(LaunchConfiguration(argument), value_type=str)
+
+
+def _before_the_nodes(context: Any) -> list[Any]:
+    """Every file the arguments name exists (else the launch ends with an error naming it,
+    before any node starts: launch_ros would only warn about a parameter file and run the
+    node on its defaults); the run's key when none is given."""
+    config = context.launch_configurations
+    check_files(config)
+    key = run_key(config)
+    if key is None:
+        return []
+    config["auth_key_file"] = str(key)
+    return [LogInfo(msg=f"loop key of this run: {key} (removed at the end; "
+                        "auth_key_file:=KEY or $BLADE_LOOP_KEY_FILE to use your own)"),
+            RegisterEventHandler(OnShutdown(on_shutdown=[OpaqueFunction(
+                function=lambda _context: remove_run_key(key))]))]
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -98,7 +130,7 @@ def generate_launch_description() -> LaunchDescription:
                                           "the design file's, else 0; realtime: 2)"),
         DeclareLaunchArgument("auth_key_file", default_value="",
                               description="the run's loop key (`blade keygen FILE`); empty: "
-                                          "$BLADE_LOOP_KEY_FILE"),
+                                          "$BLADE_LOOP_KEY_FILE, else a new one"),
         DeclareLaunchArgument("record", default_value="true",
                               description="start the recorder"),
         DeclareLaunchArgument("output", default_value="loop",
@@ -161,4 +193,5 @@ def generate_launch_description() -> LaunchDescription:
             Shutdown(reason="the plant has finished its run")]),
             condition=UnlessCondition(record)),
     ]
-    return LaunchDescription([*arguments, *ending, recorder, plant, estimator, lqr])
+    checks = OpaqueFunction(function=_before_the_nodes)  # visited before the nodes
+    return LaunchDescription([*arguments, checks, *ending, recorder, plant, estimator, lqr])

@@ -480,8 +480,8 @@ def test_launch_arguments_mode_and_use_sim_time() -> None:
 def test_launch_file_imports_only_what_blade_bringup_declares() -> None:
     tops = {_top(t) for t in _imports(LAUNCH_FILE, "launch_file")} - {"__future__"}
     tops -= set(sys.stdlib_module_names)
-    assert tops <= set(_exec_depends("blade_bringup")), tops
-    assert {"launch", "launch_ros"} <= tops
+    assert tops <= {*_exec_depends("blade_bringup"), "blade_bringup"}, tops  # and its own code
+    assert {"launch", "launch_ros", "blade_bringup"} <= tops  # blade_bringup.launch_checks
 
 
 # -- (c) the example parameter files ------------------------------------------------------------
