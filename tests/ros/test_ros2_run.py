@@ -7,12 +7,15 @@ import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from blade_ros.ament_layout import PACKAGES
+from blade_ros.ament_layout import PACKAGES, data_files
 from blade_ros.bag_reader import Recording
 from tests.commands import BLADE
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def ros2_run_lookup(package: str, executable: str) -> Path:
@@ -138,3 +141,62 @@ def test_activation_puts_the_venv_on_the_ament_prefix_path() -> None:
     prefix, path = res.stdout.split()
     assert prefix == sys.prefix
     assert path.split(":")[0] == sys.prefix
+
+
+def ros2_launch_lookup(package: str, file_name: str) -> Path:
+    """What `ros2 launch PKG FILE` does (ros2launch.api.get_share_file_path_from_package): the
+    one file of that name anywhere below the package's share directory."""
+    from ament_index_python.packages import get_package_share_directory
+
+    share = Path(get_package_share_directory(package))
+    matches = [Path(root) / file_name for root, _, files in os.walk(share) if file_name in files]
+    assert len(matches) == 1, f"{package}/{file_name}: {matches}"
+    return matches[0]
+
+
+@pytest.mark.parametrize("pkg", PACKAGES, ids=lambda p: p.name)
+def test_share_directory_holds_what_setup_py_installs(pkg: Any) -> None:
+    """The venv's share/ and resource index hold each package's data files (those of its
+    setup.py, tests/ros/test_packaging.py), current: the repository's bytes."""
+    from ament_index_python.packages import get_package_share_directory
+
+    assert Path(get_package_share_directory(pkg.name)) == Path(sys.prefix) / "share" / pkg.name
+    for dest, sources in data_files(pkg):
+        for source in sources:
+            installed = Path(sys.prefix) / dest / Path(source).name
+            assert installed.is_file(), installed
+            assert installed.read_bytes() == (REPO / pkg.folder / source).read_bytes(), (
+                f"{installed} is stale: run tools/setup_ros.sh {sys.prefix}")
+
+
+def test_the_launch_file_and_every_params_file_are_where_ros2_looks() -> None:
+    """Acceptance: get_package_share_directory('blade_bringup') holds launch/loop.launch.py and
+    every params file, and nothing else there (a file removed from the repository goes)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    share = Path(get_package_share_directory("blade_bringup"))
+    assert ros2_launch_lookup("blade_bringup", "loop.launch.py") == \
+        share / "launch" / "loop.launch.py"
+    repo_params = sorted(p.name for p in (REPO / "blade_bringup" / "params").glob("*.yaml"))
+    assert repo_params == ["estimator.yaml", "lqr.yaml", "plant.yaml", "recorder.yaml"]
+    assert sorted(p.name for p in (share / "params").iterdir()) == repo_params
+    assert sorted(p.name for p in (share / "launch").iterdir()) == ["loop.launch.py"]
+    for name in repo_params:  # what the launch file's params_dir default resolves to
+        assert (share / "params" / name).read_bytes() == \
+            (REPO / "blade_bringup" / "params" / name).read_bytes()
+
+
+def test_layout_replaces_the_data_folders(tmp_path: Path) -> None:
+    """A second install over a prefix with a stale params file leaves only the current ones."""
+    from blade_ros.ament_layout import install_layout
+
+    bringup = next(p for p in PACKAGES if p.name == "blade_bringup")
+    stale = tmp_path / "share" / "blade_bringup" / "params" / "old.yaml"
+    stale.parent.mkdir(parents=True)
+    stale.write_text("old: {}\n")
+    written = install_layout(tmp_path, sys.executable, [bringup])
+    assert not stale.exists()
+    assert (tmp_path / "share" / "blade_bringup" / "launch" / "loop.launch.py") in written
+    marker = tmp_path / "share" / "ament_index" / "resource_index" / "packages" / "blade_bringup"
+    assert marker.is_file()
+    assert marker.read_text() == ""
