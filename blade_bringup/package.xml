@@ -20,9 +20,9 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ros2launch</exec_depend>
 
-  <!-- pip-only (no rosdep key): blade_ros (and through it blade_model), the libraries this
-       package imports, come with the active-blade-loop distribution of this repository
-       (`pip install` the repository), which also brings their Python requirements
+  <!-- pip-only (no rosdep key): blade_loop and blade_ros (and through them blade_model), the
+       libraries this package imports, come with the active-blade-loop distribution of this
+       repository (`pip install` the repository), which also brings their Python requirements
        (pyproject.toml). -->
 
   <export>
