@@ -19,17 +19,16 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from blade_ros.ament_layout import PACKAGES, RosPackage, data_files
+from tests.commands import BLADE
 
 from .test_ros2_run import ros2_launch_lookup, ros2_run_lookup
 
@@ -85,19 +84,7 @@ def _sourced(ws: Path) -> dict[str, str]:
 
 
 @pytest.fixture(scope="module")
-def design(pytestconfig: pytest.Config, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The default design as a file (cached by digest, with tests/nodes' designs)."""
-    from blade_model.control import DesignParameters
-    from blade_model.designfile import design_for
-
-    cache = getattr(pytestconfig, "cache", None)
-    path = (Path(cache.mkdir("blade-designs")) if cache is not None
-            else tmp_path_factory.mktemp("blade-designs"))
-    return design_for("atr", DesignParameters(), path)
-
-
-@pytest.fixture(scope="module")
-def workspace(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, dict[str, str]]]:
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, str]]:
     """The six ament_python packages built with ``colcon build``; (workspace, sourced env)."""
     ws = tmp_path_factory.mktemp("colcon_ws")
     _copy_packages(ws / "src")
@@ -105,7 +92,7 @@ def workspace(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, 
     out = _colcon_build(ws)
     print(f"\ncolcon build of the six ament_python packages: {time.monotonic() - t0:.1f} s")
     assert "Summary: 6 packages finished" in out or out.count("Finished <<<") == 6, out[-3000:]
-    yield ws, _sourced(ws)
+    return ws, _sourced(ws)
 
 
 # -- what ros2 run / ros2 launch find -------------------------------------------------------
@@ -157,20 +144,21 @@ def _loop_from_install(ws: Path, env: dict[str, str], design: Path, tmp: Path,
                        monkeypatch: pytest.MonkeyPatch) -> Any:
     """The plant, the estimator and the LQR started as ``ros2 run`` starts them from the
     workspace's install (its executables, its params files), 1 s in lockstep, with a key of
-    ``blade keygen``; the run's summary from their summary files. The estimator and the LQR
-    do not end by themselves yet: SIGINT after the plant has finished."""
+    ``blade keygen``; each must exit 0 by itself (the estimator and the LQR once the plant has
+    left the graph); the run's summary from their summary files."""
     from ament_index_python.packages import get_package_share_directory
 
     from blade_bringup.summary import LoopSummary
 
     monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
     key = tmp / "loop.key"
-    res = subprocess.run([str(VENV_BIN / "blade"), "keygen", str(key)], capture_output=True,
-                         text=True, timeout=60, check=False)
+    res = subprocess.run([BLADE, "keygen", str(key)], capture_output=True, text=True,
+                         timeout=60, check=False)
     assert res.returncode == 0, res.stderr
     params = Path(get_package_share_directory("blade_bringup")) / "params"
     assert params.is_relative_to(ws / "install")
-    procs: dict[str, subprocess.Popen[str]] = {}
+    run_env = {k: v for k, v in env.items() if k != "BLADE_LOOP_KEY_FILE"}
+    procs: dict[str, subprocess.Popen[bytes]] = {}
     t0 = time.monotonic()
     try:
         for name, (package, executable, file) in LOOP.items():
@@ -179,29 +167,27 @@ def _loop_from_install(ws: Path, env: dict[str, str], design: Path, tmp: Path,
                     "-p", f"auth_key_file:={key}", "-p", f"summary_file:={tmp / name}.json"]
             if name == "blade_sim":
                 args += ["-p", "duration:=1.0"]  # plant.yaml's 10 s: the run of the launch
-            procs[name] = subprocess.Popen(args, cwd=tmp, env=env, stdout=subprocess.DEVNULL,
-                                           stderr=open(tmp / f"{name}.log", "w"), text=True)
-        plant = procs["blade_sim"].wait(timeout=600)
-        assert plant == 0, (tmp / "blade_sim.log").read_text()[-3000:]
+            with (tmp / f"{name}.log").open("wb") as log:
+                procs[name] = subprocess.Popen(args, cwd=tmp, env=run_env,
+                                               stdout=log, stderr=subprocess.STDOUT)
+        codes = {name: p.wait(timeout=300) for name, p in procs.items()}
         wall = time.monotonic() - t0
-        for name in ("estimator", "lqr"):
-            procs[name].send_signal(signal.SIGINT)
-        for name in ("estimator", "lqr"):
-            assert procs[name].wait(timeout=60) == 0, (tmp / f"{name}.log").read_text()[-3000:]
     finally:
         for p in procs.values():
             if p.poll() is None:
                 p.kill()
                 p.wait(timeout=30)
+    logs = {name: (tmp / f"{name}.log").read_text()[-3000:] for name in LOOP}
+    assert codes == dict.fromkeys(LOOP, 0), (codes, logs)
     counters = {n: json.loads((tmp / f"{n}.json").read_text()) for n in LOOP}
     return LoopSummary(counters["blade_sim"], counters["estimator"], counters["lqr"], wall)
 
 
 def test_a_lockstep_loop_from_the_colcon_install_is_ok(
-        workspace: tuple[Path, dict[str, str]], design: Path, tmp_path: Path,
+        workspace: tuple[Path, dict[str, str]], atr_design_file_default: Path, tmp_path: Path,
         monkeypatch: pytest.MonkeyPatch) -> None:
     ws, env = workspace
-    summary = _loop_from_install(ws, env, design, tmp_path, monkeypatch)
+    summary = _loop_from_install(ws, env, atr_design_file_default, tmp_path, monkeypatch)
     print(f"\nloop from the colcon install: {summary.sim['steps']} steps in "
           f"{summary.wall_time_s:.1f} s (plant start to end)")
     assert summary.sim["steps"] == 1000
@@ -212,7 +198,8 @@ def test_a_lockstep_loop_from_the_colcon_install_is_ok(
 # -- slow: the whole repository, and --symlink-install ---------------------------------------
 @pytest.mark.slow
 def test_the_cloned_repository_builds_whole_and_runs_the_loop(
-        tmp_path: Path, design: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+        tmp_path: Path, atr_design_file_default: Path,
+        monkeypatch: pytest.MonkeyPatch) -> None:
     """The README's route: the repository in ``src/``, ``colcon build`` of all seven packages
     (msgs_schema with CMake, on the venv's rosidl wheels), every lookup, the interfaces
     imported from the workspace, and the loop on them."""
@@ -230,7 +217,7 @@ def test_the_cloned_repository_builds_whole_and_runs_the_loop(
     assert Path(res.stdout.strip()).is_relative_to(ws / "install" / "msgs_schema")
     run = tmp_path / "run"
     run.mkdir()
-    summary = _loop_from_install(ws, env, design, run, monkeypatch)
+    summary = _loop_from_install(ws, env, atr_design_file_default, run, monkeypatch)
     assert summary.sim["steps"] == 1000
     assert summary.verdict() == ("OK", [])
 
