@@ -68,7 +68,10 @@ def _colcon_build(ws: Path, *args: str) -> str:
     env = dict(os.environ, AMENT_PREFIX_PATH=sys.prefix, CMAKE_PREFIX_PATH=sys.prefix,
                PATH=f"{VENV_BIN}{os.pathsep}{os.environ.get('PATH', '')}")
     env.pop("PYTHONPATH", None)
-    res = subprocess.run([str(VENV_BIN / "colcon"), "build", *args], cwd=ws, env=env,
+    colcon = VENV_BIN / "colcon"
+    assert colcon.is_file(), f"no {colcon}: colcon-core and colcon-ros are dev dependencies " \
+        "(pip install -e '.[dev]')"
+    res = subprocess.run([str(colcon), "build", *args], cwd=ws, env=env,
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                          timeout=1500, check=False)
     assert res.returncode == 0, res.stdout[-6000:]
@@ -149,6 +152,7 @@ def _loop_from_install(ws: Path, env: dict[str, str], design: Path, tmp: Path,
     from ament_index_python.packages import get_package_share_directory
 
     from blade_bringup.summary import LoopSummary
+    from blade_ros.session import loop_environment
 
     monkeypatch.setenv("AMENT_PREFIX_PATH", env["AMENT_PREFIX_PATH"])
     key = tmp / "loop.key"
@@ -157,7 +161,9 @@ def _loop_from_install(ws: Path, env: dict[str, str], design: Path, tmp: Path,
     assert res.returncode == 0, res.stderr
     params = Path(get_package_share_directory("blade_bringup")) / "params"
     assert params.is_relative_to(ws / "install")
-    run_env = {k: v for k, v in env.items() if k != "BLADE_LOOP_KEY_FILE"}
+    # a private domain of this run (other runs on this host stay out), the key named here
+    run_env = loop_environment({k: v for k, v in env.items()
+                                if k not in ("BLADE_LOOP_KEY_FILE", "ROS_DOMAIN_ID")})
     procs: dict[str, subprocess.Popen[bytes]] = {}
     t0 = time.monotonic()
     try:
