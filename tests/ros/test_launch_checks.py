@@ -1,11 +1,16 @@
 """blade_bringup.launch_checks: what loop.launch.py checks before a node starts (every file an
-argument names exists, the run's key), tested without `launch` (not installed here; the launch
-file itself was run by hand with the stock tools, README)."""
+argument names exists, the run's key); and the launch file, loaded with stand-ins of `launch`
+and `launch_ros` (not installable here; the file was run by hand with the stock tools, README),
+runs them before its nodes."""
 
 from __future__ import annotations
 
+import importlib.util
 import stat
+import sys
+import types
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -20,6 +25,7 @@ from blade_bringup.launch_checks import (
 from blade_node_base.auth import KEY_ENV, read_key, write_key
 
 PARAMS = Path(__file__).resolve().parents[2] / "blade_bringup" / "params"
+LAUNCH_FILE = PARAMS.parent / "launch" / "loop.launch.py"
 
 
 def _config(**over: str) -> dict[str, str]:
@@ -84,3 +90,76 @@ def test_a_new_key_only_when_none_is_given(tmp_path: Path) -> None:
     assert not key.parent.exists()
     remove_run_key(given)  # not a directory of run_key's: left alone
     assert given.is_file()
+
+
+# -- the launch file calls them before its nodes (launch itself stood in for) ----------------
+class _Entity:
+    """A stand-in of every `launch` / `launch_ros` class: its constructor's arguments."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.args, self.kwargs = args, kwargs
+
+
+def _stand_in(name: str) -> types.ModuleType:
+    module = types.ModuleType(name)
+    classes: dict[str, type] = {}
+
+    def attribute(attr: str) -> type:
+        if attr.startswith("__"):
+            raise AttributeError(attr)
+        return classes.setdefault(attr, type(attr, (_Entity,), {}))
+
+    module.__getattr__ = attribute  # type: ignore[method-assign]
+    return module
+
+
+@pytest.fixture
+def launch_file(monkeypatch: pytest.MonkeyPatch) -> Any:
+    """``launch/loop.launch.py`` loaded with stand-ins of `launch` and `launch_ros`."""
+    for name in ("launch", "launch.actions", "launch.conditions", "launch.event_handlers",
+                 "launch.events", "launch.events.process", "launch.substitutions",
+                 "launch_ros", "launch_ros.actions", "launch_ros.parameter_descriptions",
+                 "launch_ros.substitutions"):
+        monkeypatch.setitem(sys.modules, name, _stand_in(name))
+    spec = importlib.util.spec_from_file_location("loop_launch", LAUNCH_FILE)
+    assert spec is not None
+    assert spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _checks(launch_file: Any) -> Any:
+    """The launch description's check function; it comes before every node."""
+    entities = launch_file.generate_launch_description().args[0]
+    kinds = [type(e).__name__ for e in entities]
+    checks = [i for i, e in enumerate(entities) if type(e).__name__ == "OpaqueFunction"]
+    nodes = [i for i, kind in enumerate(kinds) if kind == "Node"]
+    assert len(nodes) == 4
+    assert len(checks) == 1
+    assert checks[0] < min(nodes)
+    return entities[checks[0]].kwargs["function"]
+
+
+def test_the_launch_file_refuses_a_missing_file_before_any_node(launch_file: Any,
+                                                               tmp_path: Path) -> None:
+    context = types.SimpleNamespace(launch_configurations=_config(
+        params_dir=str(tmp_path), design_file=str(tmp_path / "no.npz")))
+    with pytest.raises(LaunchFileError, match=r"plant\.yaml does not exist.*no\.npz: no such"):
+        _checks(launch_file)(context)
+
+
+def test_the_launch_file_makes_the_runs_key_and_removes_it_at_shutdown(
+        launch_file: Any, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.delenv(KEY_ENV, raising=False)
+    config = _config()
+    actions = _checks(launch_file)(types.SimpleNamespace(launch_configurations=config))
+    key = Path(config["auth_key_file"])  # what every node's auth_key_file substitutes
+    assert len(read_key(key)) == 32
+    assert [type(a).__name__ for a in actions] == ["LogInfo", "RegisterEventHandler"]
+    assert str(key) in actions[0].kwargs["msg"]
+    (on_shutdown,) = actions[1].args[0].kwargs["on_shutdown"]
+    on_shutdown.kwargs["function"](None)
+    assert not key.parent.exists()
+    given = _config(auth_key_file=str(write_key(tmp_path / "loop.key")))  # none made then
+    assert _checks(launch_file)(types.SimpleNamespace(launch_configurations=given)) == []
