@@ -12,6 +12,15 @@ wrapper).
 The file is created exclusively (an existing file is an error unless ``overwrite``); every
 I/O failure — missing directory, permission, full disk — raises `RecorderError` naming the path
 and the cause, and a failed writer refuses further writes instead of continuing silently.
+
+**A full disk leaves a complete file.** The writer keeps the space its end needs (summary,
+indexes, its ``rosbag2`` record, the bag folder's ``metadata.yaml``, plus ``reserve_extra``
+for the caller's closing records) reserved beyond the bytes written
+(`blade_ros.bag_stream.ReservedStream`). A write the disk cannot hold with that reserve after
+it is refused before any byte of it is written; the writer then drops what was not written
+(the open chunk: at most one flush period of messages), stops (`BagWriter.failure` says why;
+every later write raises), and `BagWriter.close` finalizes the file in the reserve: it holds
+every message written before the error and opens in every reader.
 """
 
 from __future__ import annotations
@@ -23,7 +32,7 @@ import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, cast
 
 import yaml
 from mcap.writer import CompressionType, Writer
@@ -35,6 +44,7 @@ from blade_ros.bag_folder import (
     qos_yaml,
     rosbag2_metadata_yaml,
 )
+from blade_ros.bag_stream import DISK_FULL, ReservedStream, WriterMarks
 from blade_ros.errors import RecorderError
 from blade_ros.msgdefs import full_definition, type_hash
 
@@ -76,9 +86,13 @@ class BagWriter:
             and disk writes leave the caller's thread; the mcap writer itself is not
             thread-safe, so every other method first waits until the queue is written). A
             write error shows at the next call.
+        reserve_extra: Bytes the caller's closing records will need (its metadata records
+            written just before `close`), kept reserved with the writer's own (see the
+            module docstring).
 
     Raises:
-        RecorderError: The file cannot be created or its header cannot be written.
+        RecorderError: The file cannot be created, its header (or the reserve after it)
+            cannot be written.
         ValueError: Unknown compression or non-positive chunk size.
     """
 
@@ -91,6 +105,7 @@ class BagWriter:
         overwrite: bool = False,
         library: str = "blade_ros",
         background: bool = False,
+        reserve_extra: int = 0,
     ) -> None:
         if compression not in COMPRESSIONS:
             msg = f"compression {compression!r} is not one of {', '.join(COMPRESSIONS)}"
@@ -101,21 +116,46 @@ class BagWriter:
         #: The bag folder (None: a single MCAP file) and the MCAP file written.
         self.bag_dir, self.path = bag_layout(Path(path))
         self.compression = compression
+        self.reserve_extra = int(reserve_extra)
         self._messages = 0
         self._failed: str | None = None
+        #: Why the writer stopped (``"No space left on device (PATH)"``), None while it runs.
+        self.failure: str | None = None
+        #: Messages taken but not written when it stopped (the chunk the disk refused).
+        self.dropped = 0
+        self._consistent = True  # the summary state matches the file (it can be finalized)
         self._closed = False
+        self._finishing = False
         self._state = _State()
+        self._summary_bytes = 0  # what the summary repeats of schemas, channels, indexes
+        self._chunks = 0
         if self.bag_dir is not None:
             self._make_bag_dir(self.bag_dir, overwrite)
-        self._file = self._open(self.path, overwrite)
+        self._file = self._open(self.path, overwrite, self._reserve_bytes)
         self._writer = Writer(
-            self._file,
+            cast("IO[bytes]", self._file),  # written unbuffered, record by record
             chunk_size=chunk_size,
             compression=COMPRESSIONS[compression],
             enable_crcs=True,
         )
-        self._io(self._writer.start, profile="ros2", library=library)
-        self._io(self._file.flush)
+        self._marks = WriterMarks(self._writer)
+        self._committed: dict[int, tuple[int, int, int]] = {}
+        self._committed_messages = 0
+        self._mark_pos = 0
+        try:
+            self._file.ensure(self._reserve_bytes())
+        except OSError as exc:
+            self._file.close()
+            msg = (f"cannot create {self.path}: {exc.strerror or exc} (a recording needs "
+                   f"{self._reserve_bytes()} bytes free for its end)")
+            raise RecorderError(msg) from None
+        try:
+            self._writer.start(profile="ros2", library=library)
+        except OSError as exc:
+            self._file.close()
+            msg = f"cannot create {self.path}: {exc.strerror or exc}"
+            raise RecorderError(msg) from None
+        self._commit()
         self._queue: queue.SimpleQueue[tuple[Any, ...] | None] | None = None
         self._thread: threading.Thread | None = None
         self._idle = threading.Event()
@@ -182,7 +222,7 @@ class BagWriter:
             e.unlink()
 
     @staticmethod
-    def _open(path: Path, overwrite: bool) -> IO[bytes]:
+    def _open(path: Path, overwrite: bool, reserve: Any) -> ReservedStream:
         parent = path.parent if str(path.parent) else Path()
         if not parent.is_dir():
             msg = f"cannot create {path}: directory {parent} does not exist"
@@ -190,14 +230,37 @@ class BagWriter:
         if path.is_dir():
             msg = f"cannot create {path}: it is a directory"
             raise RecorderError(msg)
+        flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_CLOEXEC", 0)
+        flags |= os.O_TRUNC if overwrite else os.O_EXCL
         try:
-            return open(path, "wb" if overwrite else "xb")  # closed in close()
+            fd = os.open(path, flags, 0o666)  # closed in close()
         except FileExistsError:
             msg = f"output {path} already exists (choose another name or overwrite it)"
             raise RecorderError(msg) from None
         except OSError as exc:
             msg = f"cannot create {path}: {exc.strerror or exc}"
             raise RecorderError(msg) from None
+        return ReservedStream(fd, str(path), reserve)
+
+    def _reserve_bytes(self) -> int:
+        """What the end of the file needs (see the module docstring), kept free after every
+        write until `close` writes it."""
+        if self._finishing:
+            return 0
+        n = max(len(self._state.channels), 1)
+        summary = (self._summary_bytes + self._chunks * (80 + 10 * n)
+                   + 400 + 10 * n)  # statistics, summary offsets, data end, footer, magic
+        bag_yaml = 1536 + 1024 * n  # the rosbag2 record; as much again for metadata.yaml
+        return summary + 2 * bag_yaml + 4 * 4096 + 16384 + self.reserve_extra
+
+    def _commit(self) -> None:
+        """Everything the writer was given is in the file now (no open chunk): mark it."""
+        self._mark_pos = self._file.pos
+        self._marks.messages()
+        self._marks.records()
+        self._committed = {cid: (c.count, c.first_log_time, c.last_log_time)
+                           for cid, c in self._state.by_id.items()}
+        self._committed_messages = self._messages
 
     def _io(self, func: Any, *args: Any, **kwargs: Any) -> Any:
         if self._failed is not None:
@@ -208,13 +271,36 @@ class BagWriter:
         try:
             return func(*args, **kwargs)
         except OSError as exc:
-            what = "the disk is full" if exc.errno == errno.ENOSPC else (exc.strerror or str(exc))
+            self._fail(exc)
+            assert self._failed is not None
+            raise RecorderError(self._failed) from None
+
+    def _fail(self, exc: OSError) -> None:
+        """Stop after the write error ``exc``: cut the file back to the last complete write,
+        roll the summary state back to it (the messages not written are dropped)."""
+        cause = exc.strerror or str(exc)
+        self.failure = f"{cause} ({self.path})"
+        self._file.truncate(self._mark_pos)
+        self._consistent = self._marks.restore()
+        self.dropped = self._messages - self._committed_messages
+        self._messages = self._committed_messages
+        for cid, (count, first, last) in self._committed.items():
+            c = self._state.by_id[cid]
+            c.count, c.first_log_time, c.last_log_time = count, first, last
+        for cid in set(self._state.by_id) - set(self._committed):
+            self._state.by_id[cid].count = 0
+        full = exc.errno in DISK_FULL
+        if self._consistent and not self._finishing:
+            self._failed = (f"writing {self.path} stopped after {self._messages} messages: "
+                            f"{cause}; the file keeps them (complete once closed)")
+        else:
             self._failed = (
-                f"writing {self.path} failed after {self._messages} messages: {what}. "
+                f"{'finalizing' if self._finishing else 'writing'} {self.path} failed after "
+                f"{self._messages} messages: "
+                f"{'the disk is full' if full and exc.errno == errno.ENOSPC else cause}. "
                 "The file is incomplete (no summary); `blade record --recover "
                 f"{self.path}` salvages its completed chunks"
             )
-            raise RecorderError(self._failed) from None
 
     @property
     def channels(self) -> list[ChannelStats]:
@@ -254,27 +340,35 @@ class BagWriter:
             raise RecorderError(msg)
         schema_id = self._state.schemas.get(type_name)
         if schema_id is None:
-            text = full_definition(type_name) if definition is None else definition
-            schema_id = self._io(
-                self._writer.register_schema, name=type_name, encoding="ros2msg",
-                data=text.encode(),
-            )
+            text = (full_definition(type_name) if definition is None else definition).encode()
+            schema_id = self._chunked(
+                self._writer.register_schema, name=type_name, encoding="ros2msg", data=text)
             self._state.schemas[type_name] = schema_id
+            self._summary_bytes += 40 + len(type_name) + len(text)
         th = type_hash(type_name) if topic_type_hash is None else topic_type_hash
-        channel_id = self._io(
+        metadata = {"offered_qos_profiles": qos_yaml(qos_profiles), "topic_type_hash": th}
+        channel_id = self._chunked(
             self._writer.register_channel,
             topic=topic,
             message_encoding="cdr",
             schema_id=schema_id,
-            metadata={"offered_qos_profiles": qos_yaml(qos_profiles), "topic_type_hash": th},
+            metadata=metadata,
         )
+        self._summary_bytes += 40 + len(topic) + sum(8 + len(k) + len(v)
+                                                      for k, v in metadata.items())
         stats = ChannelStats(topic, type_name, th, qos_profiles, channel_id)
         self._state.channels[topic] = stats
         self._state.by_id[channel_id] = stats
         return stats
 
     def write(self, stats: ChannelStats, data: bytes, log_time: int, publish_time: int) -> None:
-        """Append one serialized message to its channel (background mode: queue it)."""
+        """Append one serialized message to its channel (background mode: queue it).
+
+        Raises:
+            RecorderError: writing failed, now or before (`stopped`), or `finishing` began.
+        """
+        if self._finishing:
+            raise RecorderError(self._stop_message())
         if self._queue is None:
             self._write(stats, data, log_time, publish_time)
             return
@@ -289,8 +383,19 @@ class BagWriter:
             self._idle.clear()
         self._queue.put(item)
 
+    def _chunked(self, func: Any, **kwargs: Any) -> Any:
+        """Call ``func`` of the mcap writer that adds to the open chunk (a message, schema or
+        channel), which writes the chunk when it is full: then everything is in the file."""
+        pos = self._file.pos
+        out = self._io(func, **kwargs)
+        if self._file.pos != pos:
+            self._chunks += 1
+            self._commit()
+        return out
+
     def _write(self, stats: ChannelStats, data: bytes, log_time: int, publish_time: int
                ) -> None:
+        pos = self._file.pos
         self._io(
             self._writer.add_message,
             channel_id=stats.channel_id,
@@ -304,12 +409,21 @@ class BagWriter:
             stats.first_log_time = log_time
         stats.last_log_time = max(log_time, stats.last_log_time)
         stats.count += 1
+        if self._file.pos != pos:  # the chunk (this message its last) is written
+            self._chunks += 1
+            self._commit()
+
+    def _record_written(self) -> None:
+        """A metadata or attachment record is in the file (the open chunk may not be)."""
+        self._mark_pos = self._file.pos
+        self._marks.records()
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Write a metadata record (outside chunks, so it survives a crash once written)."""
         self.sync()
         self._io(self._writer.add_metadata, name=name, data=data)
-        self._io(self._file.flush)
+        self._summary_bytes += 40 + len(name)
+        self._record_written()
 
     def add_attachment(self, name: str, data: bytes, media_type: str, log_time: int) -> None:
         """Write an attachment record (e.g. the blade file)."""
@@ -318,7 +432,8 @@ class BagWriter:
             self._writer.add_attachment,
             create_time=log_time, log_time=log_time, name=name, media_type=media_type, data=data,
         )
-        self._io(self._file.flush)
+        self._summary_bytes += 80 + len(name) + len(media_type)
+        self._record_written()
 
     def flush(self) -> None:
         """Close the chunk in progress, write it with its message indexes, and flush the Python
@@ -333,24 +448,53 @@ class BagWriter:
         Raises:
             RecorderError: Writing failed (or had failed before).
         """
+        if self._finishing:
+            raise RecorderError(self._stop_message())
         if self._queue is not None:
             self._enqueue(())
             return
         self._flush_now()
 
+    def _stop_message(self) -> str:
+        if self.failure is not None:
+            return (f"writing {self.path} stopped after {self._messages} messages: "
+                    f"{self.failure}; the file keeps them")
+        return f"{self.path} is being finalized: no more messages"
+
     def _flush_now(self) -> None:
+        pos = self._file.pos
         self._io(self._writer.flush)  # mcap: ends the chunk, writes it, flushes the stream
-        self._io(self._file.flush)  # explicit, whatever the mcap version does
+        if self._file.pos != pos:
+            self._chunks += 1
+        self._commit()
+
+    @property
+    def stopped(self) -> bool:
+        """The writer stopped on a write error (`failure`); `close` finalizes what it wrote."""
+        return self._failed is not None
+
+    def finishing(self) -> None:
+        """The caller writes its closing records now (`add_metadata`, then `close`): the
+        space reserved for the end of the file may be used from here on, also after a write
+        error stopped the writer (no message is taken any more)."""
+        self.sync()
+        self._finishing = True
+        if self._failed is not None and self._consistent:
+            self._failed = None  # `failure` keeps why it stopped: `write` refuses
 
     def close(self, custom_data: dict[str, str] | None = None) -> None:
         """Write the ``rosbag2`` metadata record and the summary, then close the file.
+
+        After a write error that stopped the writer (`stopped`), the file is finalized with
+        what was written before it (`failure` says why it stopped): that is no error.
 
         Args:
             custom_data: rosbag2 ``custom_data`` entries.
 
         Raises:
-            RecorderError: Finalizing failed (the file is then incomplete) or the writer
-                had failed before.
+            RecorderError: Finalizing failed (the file is then incomplete: the message names
+                it and ``blade record --recover``), or the writer had failed before in a way
+                that leaves no complete file.
         """
         if self._closed:
             return
@@ -360,27 +504,34 @@ class BagWriter:
             assert self._thread is not None
             self._thread.join()
             self._queue = None
+        self.finishing()
+        error = self._failed  # set only when the file cannot be finalized
         try:
-            if self._failed is None:
+            if error is None:
                 meta = rosbag2_metadata_yaml(
                     self.channels, self.path.name, self.compression, custom_data or {}
                 )
                 self._io(self._writer.add_metadata, name="rosbag2",
                          data={"serialized_metadata": meta})
                 self._io(self._writer.finish)
-                self._io(self._file.flush)
                 self._io(os.fsync, self._file.fileno())
-                if self.bag_dir is not None:
-                    self._io(self._write_bag_metadata, meta)
+        except RecorderError as exc:
+            error = str(exc)
         finally:
             self._closed = True
             try:
                 self._file.close()
             except OSError as exc:
-                if self._failed is None:
-                    self._failed = f"closing {self.path} failed: {exc.strerror or exc}"
-        if self._failed is not None:
-            raise RecorderError(self._failed)
+                error = error or f"closing {self.path} failed: {exc.strerror or exc}"
+        if error is None and self.bag_dir is not None:
+            try:  # after the MCAP file gave back its unused reserve
+                self._write_bag_metadata(meta)
+            except OSError as exc:
+                error = (f"writing {self.bag_dir / BAG_METADATA} failed: {exc.strerror or exc}"
+                         f" ({self.path} is complete: readers open the file itself)")
+        if error is not None:
+            self._failed = error
+            raise RecorderError(error)
 
 
     def _write_bag_metadata(self, serialized: str) -> None:
@@ -390,11 +541,15 @@ class BagWriter:
         assert self.bag_dir is not None
         info = {"rosbag2_bagfile_information": yaml.safe_load(serialized)}
         tmp = self.bag_dir / (BAG_METADATA + ".tmp")
-        with open(tmp, "w") as f:
-            yaml.safe_dump(info, f, sort_keys=False)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.bag_dir / BAG_METADATA)
+        try:
+            with open(tmp, "w") as f:
+                yaml.safe_dump(info, f, sort_keys=False)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.bag_dir / BAG_METADATA)
+        except OSError:
+            tmp.unlink(missing_ok=True)
+            raise
 
 
 #: The loop topics `write_loop_series` writes: (topic, type), in channel order.

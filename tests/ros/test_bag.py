@@ -159,7 +159,7 @@ def test_flat_codec_matches_rclpy_serialization(spec: topic_table.TopicSpec) -> 
 
     definition = full_definition(spec.type_name)
     dec, enc = flat_decoder(definition), flat_encoder(definition)
-    if not spec.has_step_index:
+    if not spec.type_name.startswith("msgs_schema/msg/"):  # operator_request is, unstepped
         assert dec is None
         assert enc is None  # not the flat layout: mcap_ros2 / rclpy handle it
         return

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import errno
+import contextlib
 import io
 import subprocess
 from pathlib import Path
@@ -15,6 +15,7 @@ from blade_ros.bag_reader import Recording
 from blade_ros.bag_writer import BagWriter
 from blade_ros.errors import McapReadError, RecorderError
 from tests.commands import BLADE
+from tests.tmpfs import small_disk
 
 
 def _blade(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
@@ -44,59 +45,124 @@ def test_existing_output_is_refused_unless_overwrite(tmp_path: Path) -> None:
 
 
 def test_full_disk_at_start_is_a_clear_error() -> None:
-    with pytest.raises(RecorderError, match="the disk is full"):
+    with pytest.raises(RecorderError, match="cannot create /dev/full: No space left on device"):
         BagWriter(Path("/dev/full"), overwrite=True)
 
 
-class _FillingDisk(io.RawIOBase):
-    """A file that accepts ``capacity`` bytes, then fails with ENOSPC."""
-
-    def __init__(self, capacity: int) -> None:
-        self.capacity = capacity
-        self.written = bytearray()
-
-    def writable(self) -> bool:
-        return True
-
-    def seekable(self) -> bool:
-        return True
-
-    def tell(self) -> int:
-        return len(self.written)
-
-    def write(self, b: Any) -> int:
-        data = bytes(b)
-        if len(self.written) + len(data) > self.capacity:
-            raise OSError(errno.ENOSPC, "No space left on device")
-        self.written += data
-        return len(data)
+@pytest.mark.multiprocess
+def test_a_disk_too_small_for_the_reserve_is_refused_at_start(tmp_path: Path) -> None:
+    with small_disk(tmp_path, "64k") as disk:
+        (disk / "filler").write_bytes(b"x" * 40_000)
+        with pytest.raises(RecorderError, match=r"cannot create .*BAG_0\.mcap: No space left "
+                                                r"on device \(a recording needs \d+ bytes free"):
+            BagWriter(disk / "BAG")
 
 
-def test_full_disk_mid_recording_stops_with_a_clear_error(monkeypatch: pytest.MonkeyPatch,
-                                                         tmp_path: Path) -> None:
+def test_the_installed_mcap_writer_can_be_rolled_back() -> None:
+    """bag_stream.WriterMarks reads mcap's private summary state: this mcap has it."""
+    from mcap.writer import Writer
+
+    from blade_ros.bag_stream import WriterMarks
+
+    assert WriterMarks(Writer(io.BytesIO())).supported
+
+
+def _fill(w: BagWriter, stats: Any, data: list[bytes]) -> int:
+    """Write until the writer stops; the number of messages taken."""
+    taken = [0]
+
+    def fill() -> None:
+        for i in range(10**6):
+            w.write(stats, data[i % len(data)], i, i)
+            taken[0] += 1
+            if i % 300 == 299:
+                w.flush()
+
+    with pytest.raises(RecorderError, match=r"stopped after \d+ messages: No space left on "
+                                            r"device"):
+        fill()
+    return taken[0]
+
+
+@pytest.mark.multiprocess
+@pytest.mark.parametrize(("name", "compression"), [("BAG", "zstd"), ("one.mcap", "none")])
+def test_full_disk_mid_recording_keeps_a_complete_file(tmp_path: Path, name: str,
+                                                      compression: str) -> None:
+    """On a 2 MB tmpfs nearly filled by an attachment (as the design file fills it in a loop
+    run): the writer stops at a record boundary, refuses further messages, and its file
+    holds every message written before the error, complete — its own reader and rosbags
+    open it without --recover."""
+    import os
+
     from rclpy.serialization import serialize_message
+    from rosbags.highlevel import AnyReader
 
     from tests.ros.helpers import sample
 
-    disk = _FillingDisk(20_000)
-    monkeypatch.setattr(BagWriter, "_open", staticmethod(
-        lambda _path, _overwrite: io.BufferedWriter(disk)))
-    w = BagWriter(tmp_path / "x.mcap", chunk_size=4096)
-    st = w.add_topic("/sensor_voltages", topic_table.SENSOR_VOLTAGES.type_name,
-                     [topic_table.qos_settings(topic_table.QosKind.LOOP)])
-    data = serialize_message(sample(topic_table.SENSOR_VOLTAGES.type_name, 1))
-
-    def fill() -> None:
-        for i in range(10_000):
-            w.write(st, data, i, i)
-
-    with pytest.raises(RecorderError, match=r"failed after \d+ messages: the disk is full.*"
-                                            r"--recover"):
-        fill()
-    with pytest.raises(RecorderError, match="the disk is full"):  # no silent continuation
-        w.write(st, data, 0, 0)
-    with pytest.raises(RecorderError, match="the disk is full"):
+    data = [serialize_message(sample(topic_table.SENSOR_VOLTAGES.type_name, k))
+            for k in range(64)]
+    with small_disk(tmp_path) as disk:
+        out = disk / name
+        w = BagWriter(out, compression=compression, chunk_size=50_000)
+        w.add_attachment("design.npz", os.urandom(1_500_000), "application/octet-stream", 0)
+        st = w.add_topic("/sensor_voltages", topic_table.SENSOR_VOLTAGES.type_name,
+                         [topic_table.qos_settings(topic_table.QosKind.LOOP)])
+        taken = _fill(w, st, data)
+        kept = w.message_count
+        assert w.stopped
+        assert w.failure == f"No space left on device ({w.path})"
+        assert 0 < kept < taken
+        assert w.dropped == taken - kept  # the chunk the disk refused
+        with pytest.raises(RecorderError, match="stopped after"):  # no silent continuation
+            w.write(st, data[0], 0, 0)
+        w.finishing()
+        w.add_metadata("blade_recorder", {"counters": "{}"})  # the closing records fit
         w.close()
+        rec = Recording(out)
+        assert rec.complete
+        assert rec.recover_hint is None
+        assert [m.data for m in rec.messages()] == [data[i % len(data)] for i in range(kept)]
+        assert "blade_recorder" in rec.metadata()
+        assert "design.npz" in rec.attachments()
+        with AnyReader([out]) as reader:
+            assert reader.message_count == kept
+        if name == "BAG":
+            assert (out / "metadata.yaml").is_file()
+            assert not (out / "metadata.yaml.tmp").exists()
+        assert os.stat(w.path).st_blocks * 512 < os.stat(w.path).st_size + 8192  # no reserve
+
+
+@pytest.mark.multiprocess
+def test_without_preallocation_a_full_disk_says_recover(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A filesystem that cannot reserve space (fallocate unsupported): the writer says so;
+    a write the disk refuses is cut back to the last chunk, and when nothing is left for the
+    summary the file stays incomplete, the error naming the way out."""
+    import errno
+
+    from rclpy.serialization import serialize_message
+
+    from blade_ros import bag_stream
+    from tests.ros.helpers import sample
+
+    monkeypatch.setattr(bag_stream, "_fallocate", lambda *_: errno.EOPNOTSUPP)
+    data = [serialize_message(sample(topic_table.SENSOR_VOLTAGES.type_name, 1))]
+    with small_disk(tmp_path, "256k") as disk:
+        w = BagWriter(disk / "x.mcap", chunk_size=8192)
+        assert "cannot reserve space" in caplog.text
+        st = w.add_topic("/sensor_voltages", topic_table.SENSOR_VOLTAGES.type_name,
+                         [topic_table.qos_settings(topic_table.QosKind.LOOP)])
+        _fill(w, st, data)
+        with contextlib.suppress(OSError), (disk / "filler").open("wb", buffering=0) as f:
+            while True:  # someone else takes what the cut gave back
+                f.write(b"x" * 512)
+        with pytest.raises(RecorderError, match=r"finalizing .*x\.mcap failed after \d+ "
+                                                r"messages: the disk is full\..*--recover"):
+            w.close()
+        rec = Recording(disk / "x.mcap", quiet=True)
+        assert not rec.complete
+        assert sum(1 for _ in rec.messages()) == w.message_count  # cut at a chunk boundary
 
 
 @pytest.mark.multiprocess
@@ -112,7 +178,7 @@ def test_blade_record_reports_unwritable_path_and_exits_2(tmp_path: Path) -> Non
 def test_blade_record_reports_a_full_disk_and_exits_2() -> None:
     res = _blade("record", "-o", "/dev/full", "--force", "--duration", "1")
     assert res.returncode == 2
-    assert "the disk is full" in res.stderr
+    assert "cannot create /dev/full: No space left on device" in res.stderr
 
 
 @pytest.mark.multiprocess
