@@ -214,8 +214,14 @@ class LoopConfig:
         names = [s.name for s in topics.TOPICS
                  if (self.record_estimates or s is not topics.MODAL_ESTIMATE)
                  and (self.dither.on or s is not topics.DITHER)]
+        # the run's key and identity: the recorder records only the run's authentic writers
+        auth: dict[str, Any] = ({"auth_key_file": self.key_file} if self.key_file else {})
+        if not self.authenticate:
+            auth = {"authenticate": False}
+        elif self.run_nonce:
+            auth["run_nonce"] = self.run_nonce
         return {"output": str(self.record), "overwrite": self.overwrite, "mode": self.mode,
-                "topics": names,
+                "topics": names, **auth,
                 "node_parameters": self.parameter_services,
                 "metadata": [f"{k}={v}" for k, v in meta.items()],
                 "attachments": [self.design_file], **self.recorder}

@@ -114,6 +114,7 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
                 others = rejections_text({n.get_name(): n.counters() for n in nodes[1:]})
                 raise LoopError(f"{sim.fatal}" + (f"; {others}" if others else ""))
             sim.finish_companions(executor)
+            recorded = None if rec is None else rec.summary()
             rec = None  # destroyed by finish_companions
             if sim.fatal is not None:
                 raise LoopError(str(sim.fatal))
@@ -123,7 +124,7 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
             executor.shutdown()
             return LoopSummary(counters["blade_sim"], counters.get("estimator"),
                                counters.get("lqr"), time.monotonic() - t0,
-                               cfg.record, bool(stop["signal"]))
+                               cfg.record, bool(stop["signal"]), recorder=recorded)
     finally:
         for n in nodes:
             n.destroy_node()
@@ -145,8 +146,9 @@ def _settle(executor: Any, quiet: float = 0.1, limit: float = 2.0) -> None:
 
 def _in_process_recorder(ctx: Any, cfg: LoopConfig) -> Any:
     """The recorder composed into the plant node (`blade_ros.recorder.create_recorder`)."""
+    from blade_node_base.recording import admission
     from blade_ros.recorder import create_recorder
     from blade_sim_node.node import LOCAL_TOPICS
 
     return create_recorder(ctx, {**cfg.recorder_parameters(), "node_parameters": False,
-                                 "local_topics": list(LOCAL_TOPICS)})
+                                 "local_topics": list(LOCAL_TOPICS)}, admission=admission)

@@ -241,7 +241,8 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     if cfg.record:  # the recorder (process or composed) reads its own section of the file
         from blade_ros.recorder import NODE_NAME
 
-        sections[NODE_NAME] = {"ros__parameters": cfg.recorder_parameters()}
+        sections[NODE_NAME] = {"ros__parameters": {**cfg.recorder_parameters(),
+                                                   "summary_file": str(wd / "recorder.json")}}
     param_file.write_text(yaml.safe_dump(sections))
     py = sys.executable
     nodes: list[_Child] = []
@@ -252,7 +253,7 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
     with stop_on_signals() as stop:
         try:
             if cfg.recorder_process():
-                cmd = [py, "-m", "blade_ros.recorder", "--ros-args", "--params-file",
+                cmd = [py, "-m", "blade_node_base.recording", "--ros-args", "--params-file",
                        str(param_file)]
                 recorder = _start("recorder", cmd, wd, cfg)
             for name in params:
@@ -280,6 +281,9 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
                     cpu1 = {c.name: _cpu_seconds(c.proc.pid) for c in everyone}
                     break
                 dead = [c for c in others if c.proc.poll() is not None]
+                if recorder in dead and cpu0:  # a recording fault never stops the loop
+                    others.remove(recorder)
+                    dead.remove(recorder)
                 if dead:
                     c = dead[0]
                     failure = f"{c.name} exited with code {c.proc.returncode}:\n{c.tail()}"
@@ -303,8 +307,7 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
             _stop(nodes, grace=15.0)
             if recorder is not None and not complete:
                 _stop([recorder], grace=60.0)
-    if recorder is not None and recorder.proc.returncode != 0 and not failure:
-        failure = f"recorder exited with code {recorder.proc.returncode}:\n{recorder.tail()}"
+    recorded = _recorder_summary(wd, recorder)
     summaries: dict[str, dict[str, Any]] = {}
     for c in nodes:
         path = wd / f"{c.name}.json"
@@ -326,4 +329,20 @@ def run_processes(cfg: LoopConfig, workdir: str | None = None) -> LoopSummary:
            if a is not None and (b := cpu1.get(name)) is not None}
     return LoopSummary(summaries["blade_sim"], summaries.get("estimator"),
                        summaries.get("lqr"), time.monotonic() - t0, cfg.record, interrupted,
-                       cpu)
+                       cpu, recorder=recorded)
+
+
+def _recorder_summary(wd: Path, recorder: _Child | None) -> dict[str, Any] | None:
+    """The recorder's summary (its ``summary_file``, composed or a process); a recorder
+    process that ended without one failed: that is a recording fault of the run."""
+    path = wd / "recorder.json"
+    if path.is_file():
+        with contextlib.suppress(OSError, ValueError):
+            out: dict[str, Any] = json.loads(path.read_text())
+            return out
+    if recorder is None or recorder.proc.returncode == 0:
+        return None
+    last = (recorder.tail(1).strip() or "no output")
+    return {"node": "blade_recorder", "stopped": True, "stopped_at_step": None,
+            "error": f"the recorder process exited with code {recorder.proc.returncode} "
+                     f"({last})"}

@@ -33,6 +33,8 @@ class LoopSummary:
     interrupted: bool = False
     cpu_ms_per_step: dict[str, float] = dataclasses.field(default_factory=dict)
     command_time_s: float | None = None
+    #: the recorder's summary (`blade_ros.recorder.Recorder.summary`; None: no recording)
+    recorder: dict[str, Any] | None = None
 
     def predicted(self) -> dict[str, list[float]] | None:
         """The linear prediction of this run's node RMS (closed loop, or open loop for an
@@ -59,8 +61,9 @@ class LoopSummary:
 
     def verdict(self) -> tuple[str, list[str]]:
         """("OK" | "DEGRADED", reasons): `blade_loop.verdict.run_verdict` of the nodes'
-        counters."""
-        return run_verdict(self.sim, self.estimator, self.lqr, interrupted=self.interrupted)
+        counters and the recorder's summary."""
+        return run_verdict(self.sim, self.estimator, self.lqr, interrupted=self.interrupted,
+                           recorder=self.recorder)
 
     def as_json(self) -> dict[str, Any]:
         """The ``blade loop --json`` object: ``steps`` (and ``requested_steps``),
@@ -92,7 +95,8 @@ class LoopSummary:
                 "latency_us": s["latency_us"], "rms_node6": s["rms"],
                 "predicted_rms_node6": self.predicted(),
                 "predicted_rms_node6_dither": self.predicted_dither(), "counters": counters,
-                "verdict": verdict, "reasons": reasons, "dither": self.dither()}
+                "verdict": verdict, "reasons": reasons, "dither": self.dither(),
+                "recorder": self.recorder}
 
     def dither(self) -> dict[str, Any] | None:
         """The LQR node's dither (None when off or when no LQR node ran)."""
@@ -180,7 +184,11 @@ class LoopSummary:
                          f"innovation-energy ratio {self.lqr.get('monitor_max_ratio', 0.0):.2f}")
         verdict, reasons = self.verdict()
         if self.record:
-            lines.append(f"recorded to {self.record}")
+            r = self.recorder or {}
+            lines.append(f"recorded to {self.record}" + (
+                f" ({r['messages_written']} messages, {r.get('authentication')}"
+                + (f", rejected {r['rejected']}" if r.get("rejected") else "") + ")"
+                if "messages_written" in r else ""))
         lines.append(f"verdict: {verdict}" + (f" — {'; '.join(reasons)}" if reasons else ""))
         return "\n".join(lines)
 

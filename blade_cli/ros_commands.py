@@ -18,6 +18,13 @@ from blade_ros.cli import (
 __all__ = ["register"]
 
 
+def _record(args: argparse.Namespace) -> int:
+    """``blade record``: the recorder with the nodes' checks (`blade_node_base.recording`)."""
+    from blade_node_base.recording import admission
+
+    return record_command(args, admission)
+
+
 def register(subparsers: Any) -> None:
     """Add the ``record`` and ``replay`` subcommands to the `blade` parser."""
     rec: argparse.ArgumentParser = subparsers.add_parser(
@@ -29,7 +36,7 @@ def register(subparsers: Any) -> None:
         ),
     )
     add_record_arguments(rec)
-    rec.set_defaults(func=record_command)
+    rec.set_defaults(func=_record)
     rep: argparse.ArgumentParser = subparsers.add_parser(
         "replay",
         help="publish a recording back with its original timing",

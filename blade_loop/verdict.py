@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["HOSTILE_REASONS", "ON_TIME_MIN", "REALTIME_FACTOR_MIN", "node_summary", "run_verdict"]
+__all__ = ["HOSTILE_REASONS", "ON_TIME_MIN", "REALTIME_FACTOR_MIN", "node_summary",
+           "recording_fault", "run_verdict"]
 
 #: Rejection reasons that mean another participant feeds the loop (or a node runs another
 #: design, or a peer tries to change a running node): ERROR on the node's diagnostics, and
@@ -20,11 +21,13 @@ REALTIME_FACTOR_MIN = 0.9
 
 
 def run_verdict(sim: dict[str, Any] | None, estimator: dict[str, Any] | None = None,
-                lqr: dict[str, Any] | None = None, *, interrupted: bool = False
-                ) -> tuple[str, list[str]]:
+                lqr: dict[str, Any] | None = None, *, interrupted: bool = False,
+                recorder: dict[str, Any] | None = None) -> tuple[str, list[str]]:
     """("OK" | "DEGRADED", reasons) of a run from the counters of the plant, the estimator
     and the LQR node that ran (None: not there, or not known to the caller — a node started
-    by hand sums up its own part with its counters alone)."""
+    by hand sums up its own part with its counters alone), and the recorder's summary
+    (None: no recording): messages it rejected as another participant's, and a recording
+    that stopped early (`recording_fault`)."""
     nodes = {name: c for name, c in (("blade_sim", sim), ("estimator", estimator),
                                      ("lqr", lqr)) if c is not None}
     mode = next(iter(nodes.values()))["mode"]
@@ -37,8 +40,10 @@ def run_verdict(sim: dict[str, Any] | None, estimator: dict[str, Any] | None = N
                       if r in HOSTILE_REASONS and r != "parameter_set"}
                for name, c in nodes.items()}
     hostile = {name: h for name, h in hostile.items() if h}
+    if recorder is not None and recorder.get("hostile"):
+        hostile["blade_recorder"] = dict(recorder["hostile"])
     if hostile:
-        banned = sorted({g for c in nodes.values()
+        banned = sorted({g for c in [*nodes.values(), recorder or {}]
                          for g in c.get("banned_writers") or []})
         reasons.append(f"rejected messages from another participant or design: {hostile} "
                        "(someone else publishes on the loop topics, or a node runs "
@@ -94,9 +99,31 @@ def run_verdict(sim: dict[str, Any] | None, estimator: dict[str, Any] | None = N
                        f"{lqr['voltage_limited']} times (saturated actuators)")
     if s.get("faults"):
         reasons.append(f"faults injected: {'; '.join(s['faults'])}")
+    recording = recording_fault(recorder)
+    if recording:
+        reasons.append(recording)
     if interrupted:
         reasons.append("interrupted before the end of the run")
     return ("DEGRADED" if reasons else "OK"), reasons
+
+
+def recording_fault(recorder: dict[str, Any] | None) -> str:
+    """What went wrong with a run's recording, from the recorder's summary (empty: nothing,
+    or no recording): it stopped early (a full disk: the step, the error; the loop ran on),
+    or its file could not be finalized."""
+    r = recorder or {}
+    if not r.get("stopped") and not r.get("final_error"):
+        return ""
+    if not r.get("stopped"):
+        return f"the recording could not be finalized: {r['final_error']}"
+    step = r.get("stopped_at_step")
+    text = (f"recording stopped at step {step if step is not None else '?'}: "
+            f"{r.get('error')}; the loop ran on")
+    if r.get("final_error"):
+        return f"{text}; {r['final_error']}"
+    if "messages_written" in r:
+        text += f" (the recording keeps the {r['messages_written']} messages before it)"
+    return text
 
 
 def _norm(v: list[float]) -> float:

@@ -24,8 +24,11 @@ def create_local_recorder(context: Any, output: str, local_topics: Sequence[str]
     from blade_ros.errors import RecorderError
     from blade_ros.recorder import create_recorder
 
-    try:
-        return create_recorder(context, {"output": output, "local_topics": list(local_topics)})
+    from .recording import admission
+
+    try:  # the topics it subscribes to pass the nodes' checks (blade_node_base.recording)
+        return create_recorder(context, {"output": output, "local_topics": list(local_topics)},
+                               admission=admission)
     except (RecorderError, ValueError, ImportError, FileNotFoundError) as exc:
         raise NodeConfigError(f"parameter record_output={output!r}: {exc}") from None
 

@@ -90,7 +90,7 @@ PACKAGES: tuple[RosPackage, ...] = (
         "blade_recorder",
         "blade_ros/packaging/blade_recorder/package.xml",
         (
-            Executable("record", "blade_ros.cli:record_main"),
+            Executable("record", "blade_node_base.recording:record_main"),
             Executable("replay", "blade_ros.cli:replay_main"),
         ),
     ),

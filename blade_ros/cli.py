@@ -51,6 +51,17 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--force", action="store_true", help="overwrite the output file")
     parser.add_argument("--no-node-parameters", action="store_true",
                         help="do not store the other nodes' parameters at the end")
+    parser.add_argument("--key", type=Path, default=None, metavar="KEY_FILE",
+                        help="the run's key file (blade keygen; blade loop --key): record "
+                             "only loop messages with a valid tag from the pinned writer of "
+                             "their topic, count the others per reason (without a key every "
+                             "message is recorded, unauthenticated)")
+    parser.add_argument("--run", default=None, metavar="RUN",
+                        help="with --key: the run's identity (hex, the nodes' run_nonce; "
+                             "default: the first authentic message's)")
+    parser.add_argument("--rejected-output", type=Path, default=None, metavar="BAG",
+                        help="with --key: keep the rejected messages in this bag folder or "
+                             ".mcap file")
     parser.add_argument("--recover", type=Path, default=None, metavar="BAG",
                         help="rewrite a recording whose recorder was killed (or that is "
                              "damaged) as a complete one, keeping what it can read (default "
@@ -59,8 +70,9 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ROS arguments (-p name:=value, -r from:=to, --params-file F)")
 
 
-def record_command(args: argparse.Namespace) -> int:
-    """Run ``blade record`` from parsed options; returns the exit code."""
+def record_command(args: argparse.Namespace, admission: Any = None) -> int:
+    """Run ``blade record`` from parsed options; returns the exit code (`admission`: the
+    checks of the recorded messages, `blade_ros.recorder.Recorder`)."""
     if args.recover is not None:
         return _recover(args)
     overrides: dict[str, Any] = {}
@@ -73,6 +85,10 @@ def record_command(args: argparse.Namespace) -> int:
         ("clock", args.clock),
         ("metadata", args.meta),
         ("attachments", None if args.attach is None else [str(p) for p in args.attach]),
+        ("auth_key_file", None if args.key is None else str(args.key)),
+        ("run_nonce", args.run),
+        ("rejected_output", None if args.rejected_output is None else
+         str(args.rejected_output)),
     ):
         if value is not None:
             overrides[key] = value
@@ -83,7 +99,7 @@ def record_command(args: argparse.Namespace) -> int:
     from blade_ros.recorder import run_recorder
 
     argv = ["blade_record"] + (["--ros-args", *args.ros_args] if args.ros_args else [])
-    return run_recorder(argv, overrides, duration=args.duration)
+    return run_recorder(argv, overrides, duration=args.duration, admission=admission)
 
 
 def _recover(args: argparse.Namespace) -> int:
@@ -154,12 +170,14 @@ def replay_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def record_main(argv: Sequence[str] | None = None) -> int:
+def record_main(argv: Sequence[str] | None = None, admission: Any = None) -> int:
     """``ros2 run blade_recorder record [options] [--ros-args ...]`` (options as ``blade
-    record``; ``argv`` default: ``sys.argv[1:]``)."""
+    record``; ``argv`` default: ``sys.argv[1:]``; the executable calls it through
+    `blade_node_base.recording.record_main`, with its checks)."""
     parser = argparse.ArgumentParser(prog="record", description="Record the loop topics.")
     add_record_arguments(parser)
-    return record_command(parser.parse_args(sys.argv[1:] if argv is None else list(argv)))
+    return record_command(parser.parse_args(sys.argv[1:] if argv is None else list(argv)),
+                          admission)
 
 
 def replay_main(argv: Sequence[str] | None = None) -> int:

@@ -50,29 +50,60 @@ slower (the GIL hand-over per message costs more than the write itself), so it i
   reads it (and names the fix), indexed readers (rosbags, mcap_ros2, ``mcap info``) refuse it
   ("File end magic is invalid") until ``blade record --recover FILE`` rewrites it as a
   complete file.
+- **A write error (a full disk) stops the recording, never its host.** The writer keeps the
+  space its end needs reserved (`blade_ros.bag_writer`); on a write the disk refuses, the
+  recorder stops recording (`Recorder.stop`: the error and the plant's step are kept, ERROR
+  on ``diagnostics``, one line in the log), finalizes the file with everything written before
+  the error (complete: readable without ``--recover``) and writes its summary
+  (``summary_file``). Nothing is raised into the executor it shares: a composed recorder's
+  plant steps on. The process exits `EXIT_STOPPED` (3).
+- **Whose messages are recorded.** With the run's key (``auth_key_file``) and an `Admission`
+  (`blade_node_base.recording`: ``blade record``, ``python -m blade_node_base.recording``,
+  the recorder ``blade loop`` starts), every message received on a loop topic is checked as
+  the nodes check it — its tag for the writer it came from, the run, the pinned writer of the
+  topic — and only those that pass are recorded; the rejected ones are counted per reason
+  (``summary_file``, ``diagnostics``, the ``blade_recorder`` record) and, with
+  ``rejected_output``, kept in a bag of their own. Without a key every message is recorded,
+  a forger's too: the recorder warns and the ``blade_run`` record says
+  ``recorder.authentication: unauthenticated``.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import platform
 import sys
 import time
 from collections.abc import Mapping, Sequence
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from blade_model import provenance
 from blade_ros import topics as topic_table
-from blade_ros.bag_folder import INFINITE_DURATION
-from blade_ros.bag_writer import DEFAULT_CHUNK_SIZE, BagWriter
+from blade_ros.bag_folder import ChannelStats
+from blade_ros.bag_writer import BagWriter
 from blade_ros.counters import TopicCounter
 from blade_ros.errors import RclCompatError, RecorderError
-from blade_ros.params import ParamSpec, declare
+from blade_ros.params import declare
 from blade_ros.record_clock import SimClock, WallClock
-from blade_ros.record_sinks import LocalSink, TopicSink
+from blade_ros.record_meta import (
+    media_type,
+    offered_qos,
+    snapshot_node_parameters,
+    software_info,
+)
+from blade_ros.record_params import (
+    DEFAULT_FLUSH_PERIOD,
+    NODE_NAME,
+    PARAMETERS,
+    check_parameters,
+)
+from blade_ros.record_sinks import (
+    Admission,
+    AdmissionFactory,
+    LocalSink,
+    RejectedBag,
+    TopicSink,
+)
 
 if TYPE_CHECKING:
     from rclpy.context import Context
@@ -81,6 +112,7 @@ if TYPE_CHECKING:
 __all__ = [
     "DEFAULT_FLUSH_PERIOD",
     "EXIT_ERROR",
+    "EXIT_STOPPED",
     "EXIT_USAGE",
     "NODE_NAME",
     "PARAMETERS",
@@ -93,105 +125,36 @@ __all__ = [
 
 EXIT_ERROR = 1
 EXIT_USAGE = 2
-#: The recorder's node name (the section of a parameters file it reads).
-NODE_NAME = "blade_recorder"
-#: Default ``flush_period`` (s): what a SIGKILL may lose, against the memory every chunk
-#: keeps until the file closes (see the module docstring).
-DEFAULT_FLUSH_PERIOD = 0.25
-
-#: The recorder's ROS parameters.
-PARAMETERS: dict[str, ParamSpec] = {
-    "output": ParamSpec("", "output (required): a rosbag2 bag folder NAME (NAME/metadata.yaml "
-                        "+ NAME/NAME_0.mcap) or a single file FILE.mcap"),
-    "topics": ParamSpec([""], "topics to record, table names (default: every topic of the "
-                        "table)"),
-    "compression": ParamSpec("zstd", "MCAP chunk compression: zstd | lz4 | none (the rosbag2 "
-                             "compression fields stay empty: chunks are the storage's own)"),
-    "chunk_size": ParamSpec(DEFAULT_CHUNK_SIZE, "uncompressed bytes that close a chunk"),
-    "flush_period": ParamSpec(DEFAULT_FLUSH_PERIOD, "seconds after which the open chunk is "
-                              "closed and flushed to the OS: a SIGKILL loses at most the last "
-                              "flush_period of messages (plus those not yet delivered to the "
-                              "recorder)"),
-    "diagnostics_period": ParamSpec(1.0, "seconds between diagnostics messages"),
-    "depth": ParamSpec(10000, "history depth of the recorder's subscriptions"),
-    "batch_period": ParamSpec(0.005, "seconds the recorder sleeps after a wake-up that took "
-                              "messages, so it takes them in batches from its subscriptions' "
-                              "history (one wake-up per batch, not per message; 0: wake up "
-                              "for every message)"),
-    "overwrite": ParamSpec(False, "replace an existing output file"),
-    "mode": ParamSpec("lockstep", "the loop's mode: lockstep (reliable loop topics) or "
-                      "realtime (best-effort loop topics: blade_ros.topics.loop_qos); the "
-                      "recorder's subscriptions follow it"),
-    "clock": ParamSpec("auto", "log times: sim (the plant's sim time, blade_ros.recorder."
-                       "SimClock) | wall (receive times) | auto (sim in lockstep, wall in "
-                       "realtime): one clock per recording"),
-    "local_topics": ParamSpec([""], "topics written by the process hosting the recorder "
-                              "(Recorder.local_sink) instead of a subscription: the plant "
-                              "node's composed recorder"),
-    "background_writer": ParamSpec(False, "write the file from a thread instead of in the "
-                                   "callbacks (off by default: under the GIL the hand-over "
-                                   "costs more than the writes; bench/bench_topology.py "
-                                   "prints both)"),
-    "metadata": ParamSpec([""], "run metadata entries KEY=VALUE stored in the blade_run "
-                          "record"),
-    "attachments": ParamSpec([""], "files attached to the recording (blade file, design "
-                             "file)"),
-    "node_parameters": ParamSpec(True, "store the parameters of the other nodes at the end"),
-}
-
-
-def software_info() -> dict[str, str]:
-    """Versions of this software and of its ROS stack, and the git commit if available
-    (`blade_model.provenance`)."""
-    info = {"python": platform.python_version(), "host": platform.node(),
-            f"version.{provenance.DISTRIBUTION}": provenance.version()}
-    for dist in ("ros-jazzy-rclpy", "mcap"):
-        try:
-            info[f"version.{dist}"] = importlib_metadata.version(dist)
-        except importlib_metadata.PackageNotFoundError:
-            info[f"version.{dist}"] = "not installed"
-    git = provenance.git_commit()
-    if git is None:
-        info["git.commit"] = "unknown"
-    else:
-        info["git.commit"] = git[0]
-        info["git.dirty"] = "true" if git[1] else "false"
-    return info
-
-
-def _media_type(path: Path) -> str:
-    return {
-        ".yaml": "application/yaml", ".yml": "application/yaml", ".json": "application/json",
-        ".txt": "text/plain", ".csv": "text/csv",
-    }.get(path.suffix.lower(), "application/octet-stream")
-
-
-def _clean_list(values: Sequence[str]) -> list[str]:
-    return [v for v in values if v]
-
-
+#: The recording stopped on a write error (a full disk); its file is complete up to there.
+EXIT_STOPPED = 3
 class Recorder:
     """The recorder around its rclpy node: subscriptions, output file, timers, counters.
 
     Args:
         node: The node to record with; the recorder declares `PARAMETERS` on it (their
             values: the node's parameter overrides and ROS arguments).
+        admission: Makes the recorder's `blade_ros.record_sinks.Admission` from its
+            parameters (``auth_key_file``, ``run_nonce``): the checks of the messages it
+            subscribes to (None: every message is recorded; a key is then refused).
 
     Attributes:
         node: The rclpy node (add it to an executor and spin that).
         params: The parameter values in use.
         writer: The output file.
+        admission: The checks of subscribed messages (None: unauthenticated).
+        error: Why the recording stopped early (`stop`), None while it records.
 
     Raises:
         RecorderError: A bad configuration (no output, unknown topic, bad metadata entry,
-            missing attachment) or an output file that cannot be created.
+            missing attachment, a key without an admission) or an output file that cannot be
+            created.
         ValueError: A bad compression or chunk size.
         ImportError: A topic's message package is not installed.
         blade_ros.errors.RclCompatError: `blade_ros.rcl_compat`'s version gate refused
             (before the output file is created).
     """
 
-    def __init__(self, node: Node) -> None:
+    def __init__(self, node: Node, admission: AdmissionFactory | None = None) -> None:
         from diagnostic_msgs.msg import DiagnosticArray  # type: ignore[import-untyped]
 
         from blade_ros.rcl_compat import take_messages
@@ -199,54 +162,29 @@ class Recorder:
         self.node = node
         self.take_messages = take_messages
         self.params = declare(node, PARAMETERS)
-        output = str(self.params["output"])
-        if not output:
-            msg = "no output file: pass -o FILE.mcap (or --ros-args -p output:=FILE.mcap)"
-            raise RecorderError(msg)
-        names = _clean_list(self.params["topics"]) or [s.name for s in topic_table.TOPICS]
-        self.specs = []
-        for name in names:
-            try:
-                self.specs.append(topic_table.by_name(name))
-            except KeyError as exc:
-                raise RecorderError(str(exc.args[0])) from None
-        meta_entries = _clean_list(self.params["metadata"])
-        self.user_meta: dict[str, str] = {}
-        for entry in meta_entries:
-            key, sep, value = entry.partition("=")
-            if not sep or not key:
-                msg = f"metadata entry {entry!r} is not KEY=VALUE"
-                raise RecorderError(msg)
-            self.user_meta[key] = value
-        self.attachments = [Path(p) for p in _clean_list(self.params["attachments"])]
-        for path in self.attachments:
-            if not path.is_file():
-                msg = f"attachment {path} is not a readable file"
-                raise RecorderError(msg)
-        self.mode = str(self.params["mode"])
-        if self.mode not in ("lockstep", "realtime"):
-            msg = f"parameter mode={self.mode!r}: expected lockstep or realtime"
-            raise RecorderError(msg)
+        cfg = check_parameters(self.params)
+        output, self.specs, local = cfg.output, cfg.specs, cfg.local
+        self.user_meta, self.attachments, self.mode = cfg.user_meta, cfg.attachments, cfg.mode
+        flush_period = cfg.flush_period
         #: One clock per recording: sim time (`SimClock`; ``clock`` auto in lockstep), else
         #: None (wall time: the middleware's receive timestamps).
-        clock = str(self.params["clock"])
-        if clock not in ("auto", "sim", "wall"):
-            msg = f"parameter clock={clock!r}: expected auto, sim or wall"
-            raise RecorderError(msg)
-        sim = clock == "sim" or (clock == "auto" and self.mode == "lockstep")
-        self.sim_clock = SimClock([s.name for s in self.specs]) if sim else None
+        self.sim_clock = SimClock([s.name for s in self.specs]) if cfg.sim_time else None
         self.wall_clock = WallClock()
-        local = set(_clean_list(self.params["local_topics"]))
-        unknown = local - {s.name for s in topic_table.TOPICS}
-        if unknown:
-            msg = (f"parameter local_topics: unknown topics {sorted(unknown)}; the loop's "
-                   f"topics are: {', '.join(s.name for s in topic_table.TOPICS)}")
+        subscribed = [s for s in self.specs if s.name not in local]
+        self.admission: Admission | None = None
+        if admission is not None:
+            self.admission = admission(node, self.params, subscribed)
+        elif str(self.params["auth_key_file"]) and bool(self.params["authenticate"]):
+            msg = ("parameter auth_key_file: this entry point does not check tags; record "
+                   "with `blade record --key KEY` or python -m blade_node_base.recording")
             raise RecorderError(msg)
-        flush_period = float(self.params["flush_period"])
-        if not flush_period > 0:
-            msg = (f"parameter flush_period={flush_period}: expected a positive number of "
-                   "seconds (what a SIGKILL may lose)")
-            raise RecorderError(msg)
+        if self.admission is None and subscribed:
+            node.get_logger().warning(  # type: ignore[no-untyped-call]
+                "no loop key (auth_key_file): every message on the loop topics is recorded "
+                "unauthenticated, a forger's too (blade record --key KEY records only the "
+                "run's authentic writers)")
+        #: where rejected messages are kept (``rejected_output``; None: counted only)
+        self.rejected: RejectedBag | None = None
         self.writer = BagWriter(
             Path(output),
             compression=str(self.params["compression"]),
@@ -254,11 +192,28 @@ class Recorder:
             overwrite=bool(self.params["overwrite"]),
             library="blade_ros.recorder",
             background=bool(self.params["background_writer"]),
+            reserve_extra=4096 + 512 * len(self.specs),  # the blade_recorder record
         )
+        if rejected := str(self.params["rejected_output"]):
+            try:
+                self.rejected = RejectedBag(node, BagWriter(
+                    Path(rejected), compression=str(self.params["compression"]),
+                    overwrite=bool(self.params["overwrite"]), library="blade_ros.recorder"))
+            except RecorderError:
+                self.writer.close()
+                raise
         self.counters: dict[str, TopicCounter] = {}
         self.incompatible: dict[str, int] = {}
         self.executor: Any = None  # the executor spinning self.node (set by drain())
         self.error: RecorderError | None = None
+        #: the plant's step when the recording stopped (None: it did not stop early)
+        self.stopped_at_step: int | None = None
+        #: messages not recorded because the recording had stopped
+        self.unrecorded = 0
+        #: why the file could not be finalized (None: it is complete)
+        self.final_error: str | None = None
+        self._finalized = False
+        self._stop_timer: Any = None
         self._write_run_metadata()
         depth = int(self.params["depth"])
         self.subscriptions = []
@@ -266,6 +221,7 @@ class Recorder:
 
         self.local: dict[str, LocalSink] = {}
         self.sinks: list[TopicSink] = []
+        self.sink_of: dict[str, TopicSink] = {}
         for spec in self.specs:
             if spec.name in local:
                 topic = topic_table.resolve(spec.name, node.get_namespace())
@@ -281,7 +237,12 @@ class Recorder:
                     incompatible_qos=self._incompatible(sink)),
             )
             sink.sub = sub
+            if self.admission is not None:  # its checks need the writer's GID
+                from blade_ros.executor import mark_subscription
+
+                mark_subscription(sub, with_source=True)
             self.sinks.append(sink)
+            self.sink_of[spec.name] = sink
             self.subscriptions.append(sub)
             self.counters[sub.topic_name] = TopicCounter()
         self.diag_pub = node.create_publisher(
@@ -292,6 +253,7 @@ class Recorder:
         from rclpy.clock_type import ClockType
 
         steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._steady = steady
         node.create_timer(flush_period, self._flush, clock=steady)
         node.create_timer(
             float(self.params["diagnostics_period"]), self.publish_diagnostics, clock=steady
@@ -303,15 +265,84 @@ class Recorder:
         return self.local.get(name)
 
     def finish(self, executor: Any) -> None:
-        """End of the run: `drain` on ``executor``, then `finalize`.
-
-        Raises:
-            RecorderError: The file could not be written or finalized.
-        """
-        self.drain(executor)
+        """End of the run: `drain` on ``executor``, then `finalize`. Raises nothing: a write
+        error is the recorder's (`error`, `final_error`, its summary), not its host's."""
+        if not self.stopped:
+            self.drain(executor)
         self.finalize()
+
+    # -- writing and its faults ------------------------------------------------------------
+    @property
+    def stopped(self) -> bool:
+        """The recording stopped early (`stop`)."""
+        return self.error is not None
+
+    def write(self, stats: ChannelStats, data: bytes, log_time: int, publish_time: int
+              ) -> bool:
+        """Write one message; a write error stops the recording (`stop`). Whether it was
+        written."""
+        try:
+            self.writer.write(stats, data, log_time, publish_time)
+        except RecorderError as exc:
+            self.stop(exc)
+            return False
+        return True
+
+    def add_topic(self, topic: str, type_name: str, qos: list[dict[str, Any]]
+                  ) -> ChannelStats | None:
+        """Register a topic in the file; None when that failed (the recording stopped)."""
+        try:
+            return self.writer.add_topic(topic, type_name, qos)
+        except (RecorderError, FileNotFoundError) as exc:
+            self.stop(exc if isinstance(exc, RecorderError) else RecorderError(
+                f"{topic}: {exc}"))
+            return None
+
+    def step(self) -> int | None:
+        """The loop's step now: the newest step index of the plant's sensor messages (of any
+        topic when those are not recorded); None before any."""
+        sensor = topic_table.resolve(topic_table.SENSOR_VOLTAGES.name, self.node.get_namespace())
+        c = self.counters.get(sensor)
+        ks = [c.last_k] if c is not None and c.last_k >= 0 else [
+            x.last_k for x in self.counters.values() if x.last_k >= 0]
+        return max(ks) if ks else None
+
+    def cause(self) -> str:
+        """Why the recording stopped: the OS's words and the file (empty while it records)."""
+        if self.error is None:
+            return ""
+        return self.writer.failure or str(self.error)
+
+    def stop(self, exc: RecorderError) -> None:
+        """Stop recording after the write error ``exc``: keep the error and the step, say it
+        once (ERROR in the log and on ``diagnostics``), and finalize the file with what was
+        written before it at the next turn of the executor (not inside the caller's step).
+        Later messages are counted as `unrecorded`; the host runs on."""
         if self.error is not None:
-            raise self.error
+            return
+        self.error = exc
+        self.stopped_at_step = self.step()
+        self.node.get_logger().error(  # type: ignore[no-untyped-call]
+            f"recording stopped at step {self.stopped_at_step}: {self.cause()}; what was "
+            f"written before ({self.writer.message_count} messages) is kept, complete; the "
+            "loop runs on unrecorded")
+        self.publish_diagnostics()
+        self._stop_timer = self.node.create_timer(0.0, self._finalize_now, clock=self._steady)
+
+    def _finalize_now(self) -> None:
+        if self._stop_timer is not None:
+            self._stop_timer.cancel()
+            self.node.destroy_timer(self._stop_timer)
+            self._stop_timer = None
+        self.finalize()
+
+    def reject(self, spec: topic_table.TopicSpec, data: bytes, info: Mapping[str, Any],
+               reason: str) -> None:
+        """A message the admission rejected (its reason counted there): kept in
+        ``rejected_output`` if given."""
+        del reason
+        if self.rejected is not None and not self._finalized:
+            self.rejected.write(spec, data, info)
 
     # -- set-up ----------------------------------------------------------------------------
     def _write_run_metadata(self) -> None:
@@ -327,7 +358,9 @@ class Recorder:
         for path in self.attachments:
             data = path.read_bytes()
             run[f"attachment.{path.name}.sha256"] = hashlib.sha256(data).hexdigest()
-            self.writer.add_attachment(path.name, data, _media_type(path), now)
+            self.writer.add_attachment(path.name, data, media_type(path), now)
+        run["recorder.authentication"] = ("unauthenticated" if self.admission is None
+                                          else "authenticated")
         run.update({f"user.{k}": v for k, v in self.user_meta.items()})
         self.writer.add_metadata("blade_run", run)
 
@@ -342,33 +375,16 @@ class Recorder:
         return report
 
     def _offered_qos(self, topic: str, spec: topic_table.TopicSpec) -> list[dict[str, Any]]:
-        from rclpy.duration import Infinite
-
-        def duration(d: Any) -> dict[str, int]:
-            ns = int(d.nanoseconds)
-            if ns >= Infinite.nanoseconds:
-                return dict(INFINITE_DURATION)
-            return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-        profiles = []
-        for info in self.node.get_publishers_info_by_topic(topic):
-            q = info.qos_profile
-            profiles.append({
-                "history": q.history.name.lower(), "depth": q.depth,
-                "reliability": q.reliability.name.lower(),
-                "durability": q.durability.name.lower(),
-                "deadline": duration(q.deadline), "lifespan": duration(q.lifespan),
-                "liveliness": q.liveliness.name.lower(),
-                "liveliness_lease_duration": duration(q.liveliness_lease_duration),
-                "avoid_ros_namespace_conventions": q.avoid_ros_namespace_conventions,
-            })
-        return profiles or [topic_table.qos_settings(spec.qos)]
+        return offered_qos(self.node, topic, spec)
 
     def _flush(self) -> None:
         """Flush timer (every ``flush_period``): close the open chunk and hand it to the OS,
         so that a SIGKILL loses at most the messages since (see the module docstring)."""
         if self.error is None and self.writer.message_count:
-            self.writer.flush()
+            try:
+                self.writer.flush()
+            except RecorderError as exc:
+                self.stop(exc)
 
     # -- diagnostics and end ---------------------------------------------------------------
     def counter_summary(self) -> dict[str, dict[str, int]]:
@@ -383,9 +399,13 @@ class Recorder:
         status.name = f"blade_recorder: {self.node.get_fully_qualified_name()}"
         status.hardware_id = str(self.params["output"])
         lost = sum(c.gaps + c.out_of_order + c.undecodable for c in self.counters.values())
+        hostile = {} if self.admission is None else self.admission.hostile()
         if self.error is not None:
             status.level = DiagnosticStatus.ERROR
-            status.message = str(self.error)
+            status.message = f"recording stopped at step {self.stopped_at_step}: {self.cause()}"
+        elif hostile:
+            status.level = DiagnosticStatus.ERROR
+            status.message = "rejected " + ", ".join(f"{n} {r}" for r, n in hostile.items())
         elif self.incompatible:
             status.level = DiagnosticStatus.ERROR
             status.message = f"publishers with incompatible QoS not recorded: {self.incompatible}"
@@ -396,6 +416,9 @@ class Recorder:
             status.level = DiagnosticStatus.OK
             status.message = f"recording, {self.writer.message_count} messages"
         values = [KeyValue(key="messages_written", value=str(self.writer.message_count))]
+        if self.admission is not None:
+            values.append(KeyValue(key="rejected", value=json.dumps(
+                self.admission.counters().get("rejected", {}))))
         for topic, c in self.counters.items():
             values += [KeyValue(key=f"{topic} {k}", value=str(v)) for k, v in c.as_dict().items()]
         status.values = values
@@ -411,104 +434,129 @@ class Recorder:
         self.diag_pub.publish(arr)
 
     def snapshot_node_parameters(self, timeout: float) -> dict[str, dict[str, str]]:
-        """Parameters of the other nodes in the graph (name -> value as YAML), best effort."""
-        from rcl_interfaces.srv import (  # type: ignore[import-untyped]
-            GetParameters,
-            ListParameters,
-        )
-        from rclpy.parameter import parameter_value_to_python
-
-        own = self.node.get_fully_qualified_name()
-        deadline = time.monotonic() + timeout
-        result: dict[str, dict[str, str]] = {}
-        for name, ns in self.node.get_node_names_and_namespaces():
-            fqn = (ns.rstrip("/") + "/" + name) if ns != "/" else "/" + name
-            if fqn == own or name.startswith("_"):
-                continue
-            values: dict[str, str] = {}
-            list_cli = self.node.create_client(ListParameters, f"{fqn}/list_parameters")
-            get_cli = self.node.create_client(GetParameters, f"{fqn}/get_parameters")
-            try:
-                if not list_cli.wait_for_service(timeout_sec=max(0.0, deadline - time.monotonic())):
-                    result[fqn] = {"_error": "parameter services not available"}
-                    continue
-                names = self._call(list_cli, ListParameters.Request(), deadline)
-                if names is None:
-                    result[fqn] = {"_error": "list_parameters timed out"}
-                    continue
-                req = GetParameters.Request(names=list(names.result.names))
-                got = self._call(get_cli, req, deadline)
-                if got is None:
-                    result[fqn] = {"_error": "get_parameters timed out"}
-                    continue
-                for pname, pvalue in zip(req.names, got.values, strict=True):
-                    values[pname] = json.dumps(parameter_value_to_python(pvalue), default=str)
-                result[fqn] = values
-            finally:
-                self.node.destroy_client(list_cli)
-                self.node.destroy_client(get_cli)
-        return result
-
-    def _call(self, client: Any, request: Any, deadline: float) -> Any:
-        future = client.call_async(request)
-        while not future.done() and time.monotonic() < deadline:
-            self.executor.spin_once(timeout_sec=0.02)
-        return future.result() if future.done() else None
+        """Parameters of the other nodes in the graph (name -> value as YAML), best effort
+        (`blade_ros.record_meta.snapshot_node_parameters` on the executor of `drain`)."""
+        return snapshot_node_parameters(self.node, self.executor, timeout)
 
     def drain(self, executor: Any, quiet: float = 0.2, limit: float = 5.0) -> None:
         """After a stop request, spin ``executor`` (which has `node`) and write what is still
         queued, until ``quiet`` seconds pass without a message or ``limit`` seconds in all.
 
-        A write error ends the drain; `finalize` then reports it.
+        A write error (`stop`) ends the drain.
         """
         if self.executor is None:
             self.executor = executor
         end = time.monotonic() + limit
         last_count = self.writer.message_count
         last_change = time.monotonic()
-        while time.monotonic() < end and time.monotonic() - last_change < quiet:
-            try:
-                executor.spin_once(timeout_sec=0.02)
-            except RecorderError as exc:
-                self.error = exc
-                return
+        while (time.monotonic() < end and time.monotonic() - last_change < quiet
+               and not self.stopped):
+            executor.spin_once(timeout_sec=0.02)
             if self.writer.message_count != last_count:
                 last_count = self.writer.message_count
                 last_change = time.monotonic()
 
     def finalize(self) -> None:
-        """Store counters and node parameters, then write the summary and close the file.
+        """Store counters and node parameters, then write the summary and close the file;
+        then the summary file (``summary_file``). Once only; raises nothing.
 
         The node parameters (parameter ``node_parameters``) are queried by spinning the
-        executor given to `drain` (none given: not queried).
-
-        Raises:
-            RecorderError: The file could not be finalized.
+        executor given to `drain` (none given, or the recording stopped: not queried). A file
+        that cannot be finalized is `final_error` (the message names ``--recover``).
         """
+        if self._finalized:
+            return
+        self._finalized = True
         if (self.error is None and bool(self.params["node_parameters"])
                 and self.executor is not None):
             for fqn, values in self.snapshot_node_parameters(timeout=2.0).items():
-                self.writer.add_metadata(f"node_parameters:{fqn}", values)
+                try:
+                    self.writer.add_metadata(f"node_parameters:{fqn}", values)
+                except RecorderError as exc:
+                    self.stop(exc)
+                    break
+        self.writer.finishing()  # the end may use the reserve now
+        if self.admission is not None:
+            for name, d, i, reason in self.admission.close():
+                sink = self.sink_of.get(name)
+                if sink is not None and reason:
+                    self.reject(sink.spec, d, i, reason)
+        summary = self.summary()
         counters = {"counters": json.dumps(self.counter_summary()),
                     "incompatible_qos_publishers": json.dumps(self.incompatible),
                     "stop_time_ns": str(time.time_ns()),
                     "messages_written": str(self.writer.message_count),
+                    "messages_dropped": str(summary["messages_dropped"]),
                     "clock": "sim" if self.sim_clock is not None else "wall",
                     "log_time_raised": str(self.wall_clock.raised),
-                    "log_time_max_raise_ns": str(self.wall_clock.max_raise_ns)}
-        if self.error is None:
+                    "log_time_max_raise_ns": str(self.wall_clock.max_raise_ns),
+                    "authentication": summary["authentication"],
+                    "rejected": json.dumps(summary["rejected"]),
+                    "stopped": str(self.stopped).lower(),
+                    "error": self.cause(),
+                    "stopped_at_step": ("" if self.stopped_at_step is None
+                                        else str(self.stopped_at_step))}
+        try:
             self.writer.add_metadata("blade_recorder", counters)
-        self.writer.close(custom_data={"blade.recorder_counters": counters["counters"]})
+        except RecorderError as exc:  # the end's records come from the reserve: not expected
+            self.node.get_logger().error(f"{exc}")  # type: ignore[no-untyped-call]
+        try:
+            self.writer.close(custom_data={"blade.recorder_counters": counters["counters"]})
+        except RecorderError as exc:
+            self.final_error = str(exc)
+            self.node.get_logger().error(self.final_error)  # type: ignore[no-untyped-call]
+        if self.rejected is not None:
+            self.rejected.close({} if self.admission is None else self.admission.counters())
+        self.write_summary()
+
+    def summary(self) -> dict[str, Any]:
+        """What the recorder reports (its ``summary_file``): messages written and dropped,
+        whether and why the recording stopped early and at which step, the state of the
+        file, the authentication, the rejections per reason, the per-topic counters."""
+        adm = {} if self.admission is None else self.admission.counters()
+        return {
+            "node": NODE_NAME, "output": str(self.writer.path),
+            "messages_written": self.writer.message_count,
+            "messages_dropped": self.writer.dropped + self.unrecorded,
+            "stopped": self.stopped, "error": self.cause() or None,
+            "stopped_at_step": self.stopped_at_step, "final_error": self.final_error,
+            "authentication": "unauthenticated" if self.admission is None else "authenticated",
+            "rejected": adm.get("rejected", {}),
+            "hostile": {} if self.admission is None else self.admission.hostile(),
+            "pinned_writers": adm.get("pinned_writers", {}),
+            "banned_writers": adm.get("banned_writers", []), "run": adm.get("run", ""),
+            "rejected_output": str(self.params["rejected_output"]) or None,
+            "rejected_written": 0 if self.rejected is None else self.rejected.written,
+            "rejected_error": None if self.rejected is None else self.rejected.error,
+            "counters": self.counter_summary(), "incompatible_qos_publishers": self.incompatible,
+        }
+
+    def write_summary(self) -> None:
+        """Write `summary` to ``summary_file`` (atomically) if one is set; a failure is
+        logged (the disk may be the full one)."""
+        path = str(self.params["summary_file"])
+        if not path:
+            return
+        out = Path(path)
+        tmp = out.with_name(out.name + ".tmp")
+        try:
+            tmp.write_text(json.dumps(self.summary(), indent=1, default=str))
+            tmp.replace(out)
+        except OSError as exc:
+            self.node.get_logger().error(  # type: ignore[no-untyped-call]
+                f"summary_file {out}: {exc.strerror or exc}")
 
 
 def create_recorder(context: Context, parameters: Mapping[str, Any], *,
-                    name: str = NODE_NAME) -> Recorder:
+                    name: str = NODE_NAME, admission: AdmissionFactory | None = None
+                    ) -> Recorder:
     """A `Recorder` on a new node ``name`` of ``context`` (for a process's own executor).
 
     Args:
         context: The rclpy context.
         parameters: Parameter values (`PARAMETERS` names); they win over the ROS arguments.
         name: The node name.
+        admission: The checks of the subscribed messages (see `Recorder`).
 
     Raises:
         The errors of `Recorder` (the node is destroyed then).
@@ -520,7 +568,7 @@ def create_recorder(context: Context, parameters: Mapping[str, Any], *,
                  for k, v in parameters.items()]
     node = Node(name, context=context, parameter_overrides=overrides)
     try:
-        return Recorder(node)
+        return Recorder(node, admission)
     except BaseException:
         node.destroy_node()  # type: ignore[no-untyped-call]
         raise
@@ -531,16 +579,22 @@ def run_recorder(
     overrides: dict[str, Any] | None = None,
     *,
     duration: float | None = None,
+    admission: AdmissionFactory | None = None,
+    prog: str = "blade record",
 ) -> int:
-    """Run the recorder until SIGINT/SIGTERM (or ``duration`` seconds).
+    """Run the recorder until SIGINT/SIGTERM (or ``duration`` seconds, or a write error).
 
     Args:
         argv: Command line including ROS arguments (``--ros-args ...``); default sys.argv.
         overrides: Parameter values that win over the command line (from `blade record`).
         duration: Stop after this many seconds (None: until a signal).
+        admission: The checks of the recorded messages (see `Recorder`).
+        prog: The name its messages start with.
 
     Returns:
-        Exit code: 0 on a finalized file, `EXIT_ERROR` when recording or finalizing failed,
+        Exit code: 0 on a finalized file, `EXIT_STOPPED` when a write error (a full disk)
+        stopped the recording early and the file holds what was written before it,
+        `EXIT_ERROR` when the file could not be finalized (incomplete: ``--recover``),
         `EXIT_USAGE` for a bad configuration or an rclpy / rmw that `blade_ros.rcl_compat`
         refuses (one line on stderr).
     """
@@ -550,24 +604,24 @@ def run_recorder(
     try:
         from blade_ros import rcl_compat  # noqa: F401 - its version gate, before rclpy starts
     except RclCompatError as exc:
-        print(f"blade record: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return EXIT_USAGE
     args = list(sys.argv if argv is None else argv)
     code = 0
     with ros_session(args) as (context, stop):
         try:
-            rec = create_recorder(context, overrides or {})
+            rec = create_recorder(context, overrides or {}, admission=admission)
         except (RecorderError, ValueError, ImportError, FileNotFoundError) as exc:
-            print(f"blade record: {exc}", file=sys.stderr)
+            print(f"{prog}: {exc}", file=sys.stderr)
             return EXIT_USAGE
         node = rec.node
         executor = make_executor(context)
         executor.add_node(node)
         rec.executor = executor
-        print(
-            f"blade record: recording {', '.join(s.topic_name for s in rec.subscriptions)} "
-            f"to {rec.writer.path}", file=sys.stderr, flush=True,
-        )
+        print(f"{prog}: recording {', '.join(s.topic_name for s in rec.subscriptions)} "
+              f"to {rec.writer.path}" + ("" if rec.admission is not None else
+                                         " (unauthenticated: no loop key)"),
+              file=sys.stderr, flush=True)
         end = None if duration is None else time.monotonic() + duration
         # Batching: a wake-up of this process costs ~0.15-0.2 ms of CPU (the loop's 6 topics
         # woke it 6 times per step, the 2 cores the loop runs on paid ~1 ms per step); after
@@ -575,41 +629,41 @@ def run_recorder(
         # bench/bench_loop.py (lockstep, 3 processes + recorder): see the commit message.
         batch = float(rec.params["batch_period"])
         with profiled("recorder"):
-            while not stop["signal"] and (end is None or time.monotonic() < end):
-                try:
-                    if executor.spin_once(timeout_sec=0.05) and batch > 0:
-                        time.sleep(batch)
-                except RecorderError as exc:
-                    rec.error = exc
-                    print(f"blade record: {exc}", file=sys.stderr)
-                    code = EXIT_ERROR
-                    break
-        if code == 0:
-            rec.drain(executor)
-        try:
-            rec.finalize()
-        except RecorderError as exc:
-            if rec.error is None:
-                print(f"blade record: {exc}", file=sys.stderr)
+            while (not stop["signal"] and not rec.stopped
+                   and (end is None or time.monotonic() < end)):
+                if executor.spin_once(timeout_sec=0.05) and batch > 0:
+                    time.sleep(batch)
+        rec.finish(executor)
+        where = rec.writer.bag_dir or rec.writer.path
+        if rec.final_error is not None:
+            print(f"{prog}: {rec.final_error}", file=sys.stderr)
             code = EXIT_ERROR
+        elif rec.stopped:
+            print(f"{prog}: recording stopped at step {rec.stopped_at_step}: {rec.cause()}; "
+                  f"{where} keeps the {rec.writer.message_count} messages written before, "
+                  "complete", file=sys.stderr)
+            code = EXIT_STOPPED
         else:
-            total = rec.writer.message_count
             lost = {t: c for t, c in rec.counter_summary().items()
                     if c["gaps"] or c["out_of_order"] or c["undecodable"]}
-            print(f"blade record: wrote {total} messages to {rec.writer.path}"
-                  + (f"; step gaps: {lost}" if lost else ""), file=sys.stderr)
+            rejected = rec.summary()["rejected"]
+            print(f"{prog}: wrote {rec.writer.message_count} messages to {rec.writer.path}"
+                  + (f"; step gaps: {lost}" if lost else "")
+                  + (f"; rejected {rejected}" if rejected else ""), file=sys.stderr)
         executor.shutdown()
         node.destroy_node()  # type: ignore[no-untyped-call]
     return code
 
 
-
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None, admission: AdmissionFactory | None = None,
+         prog: str = "blade_ros.recorder") -> int:
     """Process entry point: ``python -m blade_ros.recorder --ros-args ...`` (plain ROS
-    arguments only: ``-p name:=value``, ``--params-file FILE``, remaps; node `NODE_NAME`).
+    arguments only: ``-p name:=value``, ``--params-file FILE``, remaps; node `NODE_NAME`;
+    ``python -m blade_node_base.recording`` is the same with the checks of ``admission``).
 
     Records until SIGINT/SIGTERM. Returns the exit code of `run_recorder` (0,
-    `EXIT_ERROR`, `EXIT_USAGE`); `EXIT_USAGE` also for arguments outside ``--ros-args``.
+    `EXIT_ERROR`, `EXIT_USAGE`, `EXIT_STOPPED`); `EXIT_USAGE` also for arguments outside
+    ``--ros-args``.
     """
     from rclpy.utilities import remove_ros_args
 
@@ -617,14 +671,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         stray = remove_ros_args(args)[1:]
     except RuntimeError as exc:  # rclpy's RCLInvalidROSArgsError
-        print(f"blade_ros.recorder: {exc}", file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return EXIT_USAGE
     if stray:
-        print(f"blade_ros.recorder: unexpected arguments {stray} (usage: python -m "
-              "blade_ros.recorder --ros-args -p output:=FILE.mcap [--params-file FILE]; "
+        print(f"{prog}: unexpected arguments {stray} (usage: python -m "
+              f"{prog} --ros-args -p output:=FILE.mcap [--params-file FILE]; "
               "the options of `blade record` are for `blade record`)", file=sys.stderr)
         return EXIT_USAGE
-    return run_recorder(args)
+    return run_recorder(args, admission=admission, prog=prog)
 
 
 if __name__ == "__main__":

@@ -115,7 +115,7 @@ def generate_launch_description() -> LaunchDescription:
         package="blade_recorder", executable="record", name="blade_recorder", output="screen",
         parameters=[_params_file("recorder.yaml"),
                     {"mode": _text("mode"), "use_sim_time": use_sim_time,
-                     "output": _text("output"),
+                     "output": _text("output"), "auth_key_file": _text("auth_key_file"),
                      "overwrite": ParameterValue(LaunchConfiguration("overwrite"),
                                                  value_type=bool)}],
         condition=IfCondition(record),

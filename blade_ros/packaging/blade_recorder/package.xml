@@ -14,6 +14,8 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>msgs_schema</exec_depend>
+  <!-- `record` checks what it records as the loop nodes check their inputs -->
+  <exec_depend>blade_node_base</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- rosdep key (pip): mcap-ros2-support, which brings the mcap library too -->

@@ -1,7 +1,8 @@
 """ament_python build of the ROS 2 package ``blade_recorder`` (stock workspace: ``colcon build``).
 
 Its code is the ``blade_ros`` library two folders up (``blade_ros/recorder.py``,
-``blade_ros/cli.py`` and what they use). That library comes with the ``active-blade-loop``
+``blade_ros/cli.py`` and what they use; ``record`` checks the messages it records with
+``blade_node_base.recording``, the loop nodes' checks). That library comes with the ``active-blade-loop``
 distribution (``pip install`` this repository; see package.xml), as ``blade_model`` does, so
 this package installs no module of its own: its ament index entry, package.xml and the
 executables ``ros2 run blade_recorder record`` and ``ros2 run blade_recorder replay`` (the names
@@ -36,7 +37,7 @@ setup(
     zip_safe=True,
     entry_points={
         "console_scripts": [
-            "record = blade_ros.cli:record_main",
+            "record = blade_node_base.recording:record_main",
             "replay = blade_ros.cli:replay_main",
         ],
     },
