@@ -69,7 +69,8 @@ class RunData:
             dither ran).
         incomplete: for a recording without a usable summary (its writer was killed), its
             `blade_ros.bag_reader.Recording.recover_hint`: what is missing, where reading
-            stopped and the ``blade record --recover`` command; None for a complete one.
+            stopped and the ``blade record --recover`` command; for one whose recorder stopped
+            on a write error (a full disk), at which step and why; None otherwise.
     """
 
     source: str
@@ -302,10 +303,16 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
         msg = f"{p}: topic {SENSOR!r} has only {len(us_rows)} messages"
         raise failed(msg)
     n = len(us_rows)
-    if rec.recover_hint is not None or "blade_recover" in metadata:
-        # a file cut short (or recovered from one) ends each topic at its own last message:
-        # keep the steps every recorded series has
+    stopped = metadata.get("blade_recorder", {}).get("stopped") == "true"
+    if rec.recover_hint is not None or "blade_recover" in metadata or stopped:
+        # a file cut short (or recovered from one, or whose recorder stopped on a write
+        # error) ends each topic at its own last message: keep the steps every series has
         n = min([n, *(len(rows[b]) for b in (DISTURBANCE, COMMAND, DITHER) if rows.get(b))])
+    incomplete = rec.recover_hint
+    if stopped and incomplete is None:
+        why = metadata["blade_recorder"]
+        incomplete = (f"{p}: the recording stopped at step {why.get('stopped_at_step') or '?'} "
+                      f"({why.get('error') or 'a write error'}); analysed its first {n} steps")
     us = np.vstack(us_rows[:n])
 
     def series(base: str) -> FloatArray | None:
@@ -335,7 +342,7 @@ def read_recording(path: str | Path, *, topics_required: Iterable[str] = (SENSOR
     if blade is None and design is not None:
         blade = design.blade
     return RunData(str(p), dt, us, w, ua, node_states, nodes, metadata, blade, design,
-                   open_loop, rec.recover_hint, dither)
+                   open_loop, incomplete, dither)
 
 
 def _sampling_period(run_meta: dict[str, str], stamps: list[tuple[int, int]],
