@@ -2,8 +2,9 @@
 
 Its code is the ``blade_ros`` library two folders up (``blade_ros/recorder.py``,
 ``blade_ros/cli.py`` and what they use; ``record`` checks the messages it records with
-``blade_node_base.recording``, the loop nodes' checks). That library comes with the ``active-blade-loop``
-distribution (``pip install`` this repository; see package.xml), as ``blade_model`` does, so
+``blade_node_base.recording``, the loop nodes' checks). That library comes with the
+``active-blade-loop`` distribution (``pip install`` this repository; see package.xml), as
+``blade_model`` does, so
 this package installs no module of its own: its ament index entry, package.xml and the
 executables ``ros2 run blade_recorder record`` and ``ros2 run blade_recorder replay`` (the names
 `blade_ros.ament_layout` gives them in the project's venv). Name, version, description,
