@@ -156,7 +156,9 @@ def register(sub: Subcommands) -> None:
         "2 bad arguments; 3 the design is unstable on this plant; 5 DEGRADED (fewer steps "
         "than asked, messages from another participant or design, inputs resynchronised "
         "after a gap, the plant's safe state, the stability monitor or the watchdog tripped, "
-        "clamps or slew limits, deadlines missed, behind the wall clock); 130 interrupted. "
+        "clamps or slew limits, deadlines missed, behind the wall clock, the recording "
+        "stopped on a write error such as a full disk: the loop runs on, the summary names "
+        "the step and the error, the file keeps what was written before it); 130 interrupted. "
         "The nodes' manual: docs/nodes.md.")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="lockstep: deterministic, as fast as possible, sim time on /clock; "

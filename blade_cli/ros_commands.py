@@ -34,6 +34,11 @@ def register(subparsers: Any) -> None:
             "Record the loop topics (raw CDR) to a rosbag2 bag folder (or FILE.mcap) until "
             "SIGINT or SIGTERM; --recover repairs a recording whose recorder was killed."
         ),
+        epilog="Exit codes: 0 the file is finalized; 1 it could not be finalized (incomplete: "
+        "--recover reads it); 2 bad arguments, or the output cannot be created (no space for "
+        "it at the start); 3 a write error (a full disk) stopped the recording early: the "
+        "recorder stops by itself, the file is complete with everything written before the "
+        "error, and stderr names the step and the error.",
     )
     add_record_arguments(rec)
     rec.set_defaults(func=_record)

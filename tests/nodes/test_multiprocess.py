@@ -92,7 +92,7 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
                                 "bringup_wall_s", "command_wall_s", "latency_us",
                                 "rms_node6", "predicted_rms_node6",
                                 "predicted_rms_node6_dither", "counters", "verdict",
-                                "reasons", "dither"}
+                                "reasons", "dither", "recorder"}
         assert summary["dither"] is None  # off by default
         assert summary["predicted_rms_node6_dither"] is None
         assert summary["requested_steps"] == steps

@@ -122,7 +122,10 @@ def start_recorder(output: Path, *extra: str, topics: Sequence[str] | None = Non
                    node_parameters: bool = False, ros_args: Sequence[str] = ()
                    ) -> subprocess.Popen[str]:
     """Start ``blade record -o output`` as a child process (``ros_args`` last, after
-    ``--ros-args``)."""
+    ``--ros-args``), without the session's loop key in its environment: it records the
+    plain messages these tests publish, unauthenticated (``--key`` in ``extra`` checks them)."""
+    from blade_node_base.auth import KEY_ENV
+
     cmd = [BLADE, "record", "-o", str(output), *extra]
     if not node_parameters:
         cmd.append("--no-node-parameters")
@@ -130,8 +133,9 @@ def start_recorder(output: Path, *extra: str, topics: Sequence[str] | None = Non
         cmd += ["--topics", *topics]
     if ros_args:
         cmd += ["--ros-args", *ros_args]
+    env = {k: v for k, v in os.environ.items() if k != KEY_ENV}
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ))
+                            env=env)
 
 
 def stop(proc: subprocess.Popen[str], sig: int = signal.SIGINT, timeout: float = 20.0
