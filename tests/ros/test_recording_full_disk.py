@@ -1,7 +1,8 @@
 """A recording fault never stops control (issue 27, item 4 and acceptance 4): recording into
 a 2 MB tmpfs, `blade loop` runs every step it was asked for and ends DEGRADED (exit 5) naming
 the step and the error, with no traceback, and the partial bag opens in rosbags; the
-standalone `blade record` stops by itself, keeps a complete file and exits 3."""
+standalone `blade record` stops by itself, keeps a complete file and exits 3; with the run's
+key it records only authenticated writers, the others counted and kept apart."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ import pytest
 from blade_ros import topics as topic_table
 from blade_ros.bag_reader import Recording
 from tests.commands import BLADE
-from tests.ros.helpers import Publishers, sample, start_recorder, wait_until
+from tests.ros.helpers import Publishers, sample, start_recorder, stop, wait_until
 from tests.tmpfs import small_disk
 
 #: `blade loop`'s exit code for a DEGRADED run (blade_cli.common.EXIT_DEGRADED).
@@ -73,6 +74,8 @@ def test_blade_loop_recording_into_a_full_disk_runs_every_step(
         assert r["stopped_at_step"] == at
         assert r["final_error"] is None
         assert r["messages_written"] == kept > 0
+        assert r["authentication"] == "authenticated"  # the run's key: only the loop's writers
+        assert r["rejected"] == {}
         assert (out / "metadata.yaml").is_file()
         rec = Recording(out)
         assert rec.complete  # readable without --recover
@@ -134,3 +137,40 @@ def test_blade_record_into_a_full_disk_stops_cleanly(ros_context: Any, tmp_path:
         assert _any_reader_count(out) == kept
         meta = rec.metadata()["blade_recorder"]
         assert (meta["stopped"], meta["stopped_at_step"]) == ("true", str(at))
+
+
+@pytest.mark.multiprocess
+def test_blade_record_with_the_key_keeps_an_unauthenticated_writer_apart(
+        ros_context: Any, tmp_path: Path) -> None:
+    """`blade record --key`: a writer without a valid tag is not recorded — its first message
+    is ``unauthenticated``, the rest ``banned_writer`` — counted, and with
+    ``--rejected-output`` kept in a bag of their own."""
+    from blade_node_base.auth import write_key
+
+    key = write_key(str(tmp_path / "loop.key"))
+    out, apart = tmp_path / "rec", tmp_path / "apart"
+    proc = start_recorder(out, "--key", str(key), "--rejected-output", str(apart),
+                          topics=["sensor_voltages"])
+    pubs = Publishers(ros_context, [topic_table.SENSOR_VOLTAGES])
+    try:
+        pubs.wait_for_subscribers()
+        for k in range(20):
+            pubs.publish("sensor_voltages", sample(topic_table.SENSOR_VOLTAGES.type_name, k))
+            time.sleep(0.002)
+        pubs.wait_acked()
+        code, err = stop(proc)
+    finally:
+        pubs.close()
+    assert code == 0, err
+    assert "Traceback" not in err, err
+    assert "wrote 0 messages" in err
+    assert "rejected {'unauthenticated': 1, 'banned_writer': 19}" in err
+    rec = Recording(out)
+    assert rec.complete
+    assert sum(1 for _ in rec.messages()) == 0
+    assert rec.metadata()["blade_run"]["recorder.authentication"] == "authenticated"
+    kept = Recording(apart)
+    assert kept.complete
+    assert [m.k for _, m in kept.decoded(["/sensor_voltages"])] == list(range(20))
+    counters = json.loads(kept.metadata()["blade_rejected"]["counters"])
+    assert counters["rejected"] == {"unauthenticated": 1, "banned_writer": 19}
