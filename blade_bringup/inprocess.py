@@ -74,6 +74,9 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
     own = context is None
     ctx = Context() if context is None else context
     if own:
+        from blade_ros.dds_memory import apply_to_this_process
+
+        apply_to_this_process()
         rclpy.init(args=["blade_loop", "--ros-args", "--log-level", cfg.log_level], context=ctx,
                    signal_handler_options=SignalHandlerOptions.NO)
     kinds = {"blade_sim": BladeSimNode, "estimator": EstimatorNode, "lqr": LqrNode}

@@ -73,8 +73,9 @@ class _Child:
 
 
 def child_environment(executor: str = "loop") -> dict[str, str]:
-    """The node processes' environment: this one with single-threaded BLAS (unless set) and
-    ``$BLADE_EXECUTOR`` = ``executor``.
+    """The node processes' environment: this one with single-threaded BLAS (unless set),
+    ``$BLADE_EXECUTOR`` = ``executor`` and the Fast DDS profiles that free every reader's
+    payloads once taken (`blade_ros.dds_memory`, unless the user configured Fast DDS).
 
     OpenBLAS results depend on its thread count (the split of each product), and idle BLAS
     threads spin on the cores the other loop processes need; one thread per node process
@@ -90,12 +91,14 @@ def child_environment(executor: str = "loop") -> dict[str, str]:
     reader costs ~50-130 us whatever the transport, reliability (best effort: the same) or
     history depth (10: the same): the cost is the cross-process wake-up, not the protocol.
     """
+    from blade_ros.dds_memory import dds_memory_environment
     from blade_ros.executor import EXECUTOR_ENV
 
     env = dict(os.environ)
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS"):
         env.setdefault(var, "1")
     env[EXECUTOR_ENV] = executor
+    dds_memory_environment(env)  # readers free what a peer's oversized messages took
     return env
 
 

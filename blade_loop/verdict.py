@@ -12,7 +12,7 @@ __all__ = ["HOSTILE_REASONS", "ON_TIME_MIN", "REALTIME_FACTOR_MIN", "node_summar
 #: design, or a peer tries to change a running node): ERROR on the node's diagnostics, and
 #: a DEGRADED run.
 HOSTILE_REASONS = ("unauthenticated", "banned_writer", "foreign_writer", "foreign_run",
-                   "foreign_design", "parameter_set", "stale_request")
+                   "foreign_design", "parameter_set", "stale_request", "oversized")
 #: A realtime closed loop with fewer commands on time than this is DEGRADED.
 ON_TIME_MIN = 0.99
 #: A realtime run whose plant kept less than this fraction of wall-clock speed is DEGRADED.

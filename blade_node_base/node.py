@@ -204,7 +204,9 @@ class LoopNode(Node):
         """A raw subscription of loop topic ``spec`` whose ``callback(data, info)`` gets the
         publisher's GID (`blade_ros.rcl_compat`); its writer is pinned by `admit` and
         `accepted` (``pinned`` false: any authentic writer, e.g. an operator's requests).
-        ``poll_only``: not waited on by the executor (the node takes its messages itself)."""
+        ``poll_only``: not waited on by the executor (the node takes its messages itself).
+        A message larger than any of this design (`blade_ros.topics.max_message_bytes`) is
+        dropped before it is copied into Python (`_oversized`): ``callback`` never sees it."""
         from blade_ros import topics
         from blade_ros.executor import mark_subscription
         from blade_ros.rcl_compat import gid_take_unavailable_reason
@@ -216,13 +218,35 @@ class LoopNode(Node):
             self.log.warning(f"publisher GIDs unavailable ({why}): inputs cannot be pinned to "
                              "their writer (counted as unpinned); authentication still holds")
 
+        des = self.design
+        limit = topics.max_message_bytes(spec, {
+            "n_sensors": des.array("C").shape[0], "n_actuators": des.array("Bd").shape[1],
+            "n_x": des.array("Ad").shape[0]})
+
+        def take(data: bytes, info: dict[str, Any]) -> None:
+            if "oversized" in info:
+                self._oversized(spec.name, limit, info)
+            else:
+                callback(data, info)
+
         sub = self.create_subscription(
-            topics.message_class(spec.type_name), spec.name, callback,
+            topics.message_class(spec.type_name), spec.name, take,
             topics.loop_qos(spec, self.mode), raw=True, **sub_options())
-        mark_subscription(sub, with_source=True, poll_only=poll_only)
+        mark_subscription(sub, with_source=True, poll_only=poll_only, max_bytes=limit)
         if pinned:
             self.pins[spec.name] = WriterPin(lambda: self._writers(spec.name))
         return sub
+
+    def _oversized(self, topic: str, limit: int, info: Mapping[str, Any]) -> None:
+        """A message above the largest of this design (``limit`` bytes) was dropped before it
+        was copied into Python: rejected (``oversized``, hostile) and its writer banned."""
+        gid = info.get("publisher_gid")
+        self.rejections.reject("oversized", (
+            f"{topic}: a message of {info['oversized']} bytes from writer "
+            f"{(gid or b'').hex() or '(unknown)'}, more than the {limit} bytes any message of "
+            "this design has; dropped unread, its writer banned"))
+        if topic in self.pins:
+            self.pins[topic].ban(gid)
 
     def sequence(self, topic: str) -> StepSequence:
         """The order check of input ``topic`` (rejections counted in `rejections`)."""
@@ -324,13 +348,15 @@ class LoopNode(Node):
         raise NotImplementedError
 
     def runtime_counters(self) -> dict[str, Any]:
-        """Whether the node follows /clock, its clock's time now (ns), and the SCHED_FIFO
-        priority of the thread spinning it (0: the default scheduler)."""
+        """Whether the node follows /clock, its clock's time now (ns), the SCHED_FIFO
+        priority of the thread spinning it (0: the default scheduler) and the process's
+        resident memory now and at its peak (`blade_ros.memory.resident_mb`)."""
+        from blade_ros.memory import resident_mb
         from blade_ros.rtsched import current_priority
 
         return {"use_sim_time": bool(self.get_parameter("use_sim_time").value),
                 "node_time_ns": int(self.get_clock().now().nanoseconds),
-                "rt_priority": current_priority()}
+                "rt_priority": current_priority(), **resident_mb()}
 
     def decode(self, codec: Any, topic: str, data: bytes) -> Any:
         """The message in ``data`` (:class:`blade_node_base.wire.FlatCodec`), or None when the

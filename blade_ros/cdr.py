@@ -23,8 +23,8 @@ import numpy as np
 
 from blade_ros.errors import BladeRosError
 
-__all__ = ["CdrError", "flat_decoder", "flat_encoder", "flat_fields", "leading_stamp",
-           "stamp_and_step"]
+__all__ = ["CdrError", "flat_decoder", "flat_encoder", "flat_fields", "flat_max_size",
+           "leading_stamp", "stamp_and_step"]
 
 _LE = struct.Struct("<iII")
 _BE = struct.Struct(">iII")
@@ -243,4 +243,34 @@ def flat_encoder(definition: str) -> Callable[[Mapping[str, Any]], bytes] | None
         return bytes(buf)
 
     return encode
+
+
+def flat_max_size(definition: str, lengths: Mapping[str, int], string_bytes: int) -> int | None:
+    """An upper bound of the plain-CDR size (bytes, encapsulation included) of a flat-layout
+    message (see `flat_fields`) whose array fields have at most ``lengths[name]`` elements
+    and whose strings (``header.frame_id`` included) at most ``string_bytes`` bytes with
+    their NUL; None for another layout.
+
+    Every alignment is counted at its worst (padding of the field's size - 1), so the bound
+    holds whatever the strings' lengths; it exceeds the largest such message by at most a few
+    bytes per field.
+
+    Raises:
+        KeyError: an array field of the message has no entry in ``lengths``.
+    """
+    rest = flat_fields(definition)
+    if rest is None:
+        return None
+    size = 4 + 8 + 4 + string_bytes  # encapsulation, stamp, frame_id (length + bytes)
+    size += 7 + 8  # k, aligned to 8
+    for typ, name in rest:
+        if typ in _SCALAR:
+            n = _SCALAR[typ][1]
+            size += n - 1 + n
+        elif typ == "string":
+            size += 3 + 4 + string_bytes
+        else:
+            n = _ARRAY[typ][1]
+            size += 3 + 4 + n - 1 + n * int(lengths[name])
+    return size
 

@@ -34,6 +34,7 @@ callbacks that await (``async def`` callbacks that finish without suspending do 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 from collections.abc import Coroutine, Iterator
 from typing import TYPE_CHECKING, Any
@@ -60,9 +61,11 @@ DRAIN_LIMIT = 100
 #: `take_queued`).
 _POLL_ONLY = "blade_poll_only"
 _WITH_SOURCE = "blade_with_source"
+_MAX_BYTES = "blade_max_bytes"
 
 
-def mark_subscription(sub: Any, *, with_source: bool = False, poll_only: bool = False) -> None:
+def mark_subscription(sub: Any, *, with_source: bool = False, poll_only: bool = False,
+                      max_bytes: int | None = None) -> None:
     """How `LoopExecutor` and `take_queued` treat rclpy subscription ``sub``.
 
     Args:
@@ -74,9 +77,14 @@ def mark_subscription(sub: Any, *, with_source: bool = False, poll_only: bool = 
         poll_only: Do not wait on it: its node takes the queued messages itself
             (`take_queued`) when it needs them. The realtime plant reads its commands at each
             tick, so a command's arrival costs no wake-up of its own.
+        max_bytes: With ``with_source``: a message of more serialized bytes is not copied
+            into Python; its callback gets ``b""`` and ``info["oversized"]`` (its size), to
+            drop and count it (`blade_ros.topics.max_message_bytes` gives a loop topic's
+            bound). Under rclpy's own executors there is no such check.
     """
     setattr(sub, _WITH_SOURCE, with_source)
     setattr(sub, _POLL_ONLY, poll_only)
+    setattr(sub, _MAX_BYTES, max_bytes)
 
 
 def _run_to_end(result: Any) -> None:
@@ -240,7 +248,8 @@ class LoopExecutor:
 def take_queued(sub: Any, limit: int = DRAIN_LIMIT) -> int:
     """Run ``sub``'s callback on each message already queued on it (at most ``limit``);
     returns how many (what the executor does for a ready subscription). A raw subscription
-    marked ``with_source`` (`mark_subscription`) gets the publisher's GID in its info.
+    marked ``with_source`` (`mark_subscription`) gets the publisher's GID in its info, and
+    no message above its ``max_bytes`` (``info["oversized"]``, the data empty).
 
     Raises:
         blade_ros.errors.RclCompatError: `blade_ros.rcl_compat`'s version gate refused.
@@ -248,9 +257,11 @@ def take_queued(sub: Any, limit: int = DRAIN_LIMIT) -> int:
     from . import rcl_compat
 
     info = rcl_compat.wants_message_info(sub)
+    take: Any
     if (info and getattr(sub, _WITH_SOURCE, False)
             and not rcl_compat.gid_take_unavailable_reason()):
-        take = rcl_compat.take_with_source
+        take = functools.partial(rcl_compat.take_with_source,
+                                 max_bytes=getattr(sub, _MAX_BYTES, None))
     else:
         take = rcl_compat.take_message
     ran = 0

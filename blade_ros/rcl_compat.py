@@ -13,8 +13,10 @@ ctypes (``tests/architecture/test_layout.py`` checks it):
 - `advance_timer`: advance a timer the wait set reported (its callback is then the caller's);
 - `wants_message_info`, `take_message`, `take_messages`: rclpy's take of one / the queued
   messages of a subscription (raw bytes or message objects, with rclpy's info dict);
-- `take_with_source`: a raw take whose info also has the ``publisher_gid`` (below);
-  `gid_take_unavailable_reason` says why it cannot work in this process (empty: it can);
+- `take_with_source`: a raw take whose info also has the ``publisher_gid`` (below), which
+  copies no message above a given size into Python and keeps no take buffer at the size of
+  the largest message seen (`take_buffer_capacity`); `gid_take_unavailable_reason` says why
+  it cannot work in this process (empty: it can);
 - `take_response`, `take_request`: a client's response, a service's request.
 
 Every take returns None when nothing is queued *or* the entity was destroyed (by an earlier
@@ -80,6 +82,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "EXPECTED_GID_FIELDS",
+    "KEEP_CAPACITY",
     "EXPECTED_MESSAGE_INFO_FIELDS",
     "EXPECT_RCLPY_ENV",
     "GID_STORAGE_SIZE",
@@ -96,6 +99,7 @@ __all__ = [
     "take_message",
     "take_messages",
     "take_request",
+    "take_buffer_capacity",
     "take_response",
     "take_with_source",
     "wants_message_info",
@@ -451,6 +455,9 @@ def take_messages(sub: Any, limit: int) -> list[tuple[Any, dict[str, Any]]]:
 _RET_OK = 0
 _RET_SUBSCRIPTION_TAKE_FAILED = 401  # rcl/types.h: nothing to take
 _BUFFER_CAPACITY = 4096  # initial; rmw grows it for larger messages
+#: A take buffer that rmw grew beyond this many bytes is shrunk back to `_BUFFER_CAPACITY`
+#: right after the take (`take_with_source`): no buffer keeps the largest message ever seen.
+KEEP_CAPACITY = 64 * 1024
 _SEQUENCE_UNSUPPORTED = 2**64 - 1  # RMW_MESSAGE_INFO_SEQUENCE_NUMBER_UNSUPPORTED: rclpy's None
 _GUARD = b"\xa5" * 32  # after the message info: a take must leave it as it is
 
@@ -489,6 +496,9 @@ class _Rcl:
         self.rcutils.rcutils_uint8_array_init.argtypes = [
             ctypes.POINTER(_Uint8Array), ctypes.c_size_t, ctypes.POINTER(_Allocator)]
         self.rcutils.rcutils_uint8_array_fini.argtypes = [ctypes.POINTER(_Uint8Array)]
+        self.rcutils.rcutils_uint8_array_resize.argtypes = [ctypes.POINTER(_Uint8Array),
+                                                            ctypes.c_size_t]
+        self.rcutils.rcutils_uint8_array_resize.restype = ctypes.c_int
         self.take = self.rcl.rcl_take_serialized_message
         self.take.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Uint8Array),
                               ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
@@ -589,14 +599,22 @@ class _TakeState:
         weakref.finalize(self, lib.rcutils.rcutils_uint8_array_fini, ctypes.byref(self.arr))
 
 
-def take_with_source(sub: Any) -> tuple[bytes, dict[str, Any]] | None:
+def take_with_source(sub: Any, max_bytes: int | None = None
+                     ) -> tuple[bytes, dict[str, Any]] | None:
     """One message queued on raw subscription ``sub`` and its info: rclpy's keys and
     ``publisher_gid`` (`GID_STORAGE_SIZE` bytes); None when nothing is queued or ``sub`` was
     destroyed.
 
+    A message of more than ``max_bytes`` serialized bytes (None: no limit) is not copied
+    into Python: the data is ``b""`` and the info has ``oversized``, its size in bytes (the
+    caller drops and counts it). rmw copies every message it hands over into the
+    subscription's take buffer, growing the buffer as needed; a buffer grown beyond
+    `KEEP_CAPACITY` is shrunk back right after the take, so a large message costs its
+    memory only while it is taken.
+
     Raises:
-        OSError: rcl failed (not "nothing to take"), or the binding is unavailable
-            (`gid_take_unavailable_reason`).
+        OSError: rcl failed (not "nothing to take"), the take buffer could not be shrunk, or
+            the binding is unavailable (`gid_take_unavailable_reason`).
         RclCompatError: rcl wrote past the message info (a layout this module does not know).
     """
     lib = _lib()
@@ -624,14 +642,29 @@ def take_with_source(sub: Any) -> tuple[bytes, dict[str, Any]] | None:
             return None
         msg = f"rcl_take_serialized_message failed ({rc}) on {sub.topic_name}"
         raise OSError(msg)
-    info = state.info
-    data = ctypes.string_at(state.arr.buffer, state.arr.buffer_length)
+    info, arr = state.info, state.arr
+    length = int(arr.buffer_length)
+    oversized = max_bytes is not None and length > max_bytes
+    data = b"" if oversized else ctypes.string_at(arr.buffer, length)
+    if arr.buffer_capacity > KEEP_CAPACITY:
+        rc = lib.rcutils.rcutils_uint8_array_resize(ctypes.byref(arr), _BUFFER_CAPACITY)
+        if rc != _RET_OK:
+            msg = f"rcutils_uint8_array_resize failed ({rc}) on {sub.topic_name}"
+            raise OSError(msg)
     pub_seq = info.publication_sequence_number
     rec_seq = info.reception_sequence_number
-    return data, {"source_timestamp": info.source_timestamp,
-                  "received_timestamp": info.received_timestamp,
-                  "publication_sequence_number":
-                      None if pub_seq == _SEQUENCE_UNSUPPORTED else pub_seq,
-                  "reception_sequence_number":
-                      None if rec_seq == _SEQUENCE_UNSUPPORTED else rec_seq,
-                  "publisher_gid": bytes(info.publisher_gid.data)}
+    out = {"source_timestamp": info.source_timestamp,
+           "received_timestamp": info.received_timestamp,
+           "publication_sequence_number": None if pub_seq == _SEQUENCE_UNSUPPORTED else pub_seq,
+           "reception_sequence_number": None if rec_seq == _SEQUENCE_UNSUPPORTED else rec_seq,
+           "publisher_gid": bytes(info.publisher_gid.data)}
+    if oversized:
+        out["oversized"] = length
+    return data, out
+
+
+def take_buffer_capacity(sub: Any) -> int:
+    """The capacity (bytes) of the take buffer `take_with_source` keeps for ``sub`` (0 before
+    its first take)."""
+    state: _TakeState | None = getattr(sub, "_blade_take_state", None)
+    return 0 if state is None else int(state.arr.buffer_capacity)

@@ -44,11 +44,18 @@ def ros_session(args: Sequence[str]) -> Iterator[tuple[Any, dict[str, int]]]:
 
     Initialises rclpy on a new Context with ``args`` (ROS arguments included);
     ``stop["signal"]`` becomes the signal number on SIGINT/SIGTERM; rclpy is shut down (if
-    still running) and handlers restored on exit.
+    still running) and handlers restored on exit. Before that, the process's environment gets
+    the Fast DDS profiles that free every reader's payloads once taken
+    (`blade_ros.dds_memory.apply_to_this_process`: unless the user configured Fast DDS, or
+    the process has a DDS participant already).
     """
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
+
+    from .dds_memory import apply_to_this_process
+
+    apply_to_this_process()
 
     context = Context()
     rclpy.init(args=list(args), context=context, signal_handler_options=SignalHandlerOptions.NO)

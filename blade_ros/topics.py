@@ -28,6 +28,7 @@ __all__ = [
     "ACTUATOR_COMMAND",
     "CLOCK",
     "DIAGNOSTICS",
+    "DIMENSIONS",
     "DISTURBANCE",
     "DITHER",
     "LOOP_TOPICS",
@@ -35,6 +36,7 @@ __all__ = [
     "OPERATOR_REQUEST",
     "PLANT_STATE",
     "SENSOR_VOLTAGES",
+    "STRING_BYTES",
     "TOPICS",
     "QosKind",
     "TopicSpec",
@@ -43,6 +45,7 @@ __all__ = [
     "loop_qos",
     "loop_qos_kind",
     "markdown_table",
+    "max_message_bytes",
     "message_class",
     "qos_profile",
     "qos_settings",
@@ -77,6 +80,9 @@ class TopicSpec:
         units: Unit of each numeric field (field name -> unit).
         layout: Shape of each array field (field name -> shape in words, row-major).
         steps: Its ``k`` is the control step (one message per step: gaps are losses).
+        bounds: Length of each array field in the design's dimensions (field name ->
+            ``"n"`` or ``"c*n"``, ``n`` one of `DIMENSIONS`): what `max_message_bytes`
+            bounds a message by.
     """
 
     name: str
@@ -87,6 +93,7 @@ class TopicSpec:
     units: dict[str, str] = field(default_factory=dict)
     layout: dict[str, str] = field(default_factory=dict)
     steps: bool = True
+    bounds: dict[str, str] = field(default_factory=dict)
 
     @property
     def has_step_index(self) -> bool:
@@ -105,6 +112,7 @@ SENSOR_VOLTAGES = TopicSpec(
     layout={"us": "(n_sensors,): one entry per sensor channel",
             "applied_ua_dot": "(n_actuators,) the rate applied over [k-1, k) for command "
             "applied_k (zeros when applied_k = -1)"},
+    bounds={"us": "n_sensors", "applied_ua_dot": "n_actuators"},
 )
 DISTURBANCE = TopicSpec(
     name="disturbance",
@@ -117,6 +125,7 @@ DISTURBANCE = TopicSpec(
         "w": "(n_elements, 6): row n = [f1 f2 f3 m1 m2 m3] of element n+1, resultant force "
         "and moment applied uniformly along the element, b frame"
     },
+    bounds={"w": "6*n_elements"},
 )
 ACTUATOR_COMMAND = TopicSpec(
     name="actuator_command",
@@ -129,6 +138,7 @@ ACTUATOR_COMMAND = TopicSpec(
         "ua_dot": "(n_actuators,): blade_model's actuator order (ATR: 24 = 6 stations x 4 AFCs)",
         "ua": "(n_actuators,): same layout as ua_dot",
     },
+    bounds={"ua_dot": "n_actuators", "ua": "n_actuators"},
 )
 DITHER = TopicSpec(
     name="dither",
@@ -143,6 +153,7 @@ DITHER = TopicSpec(
         "ua": "(n_actuators,): the dither voltage d_k added to the actuators (the "
         "identification input)",
     },
+    bounds={"ua_dot": "n_actuators", "ua": "n_actuators"},
 )
 MODAL_ESTIMATE = TopicSpec(
     name="modal_estimate",
@@ -156,6 +167,7 @@ MODAL_ESTIMATE = TopicSpec(
         "covariance_trace": "(units of x_hat)^2",
     },
     layout={"x_hat": "(n_x,): design-model state order"},
+    bounds={"x_hat": "n_x"},
 )
 PLANT_STATE = TopicSpec(
     name="plant_state",
@@ -171,6 +183,8 @@ PLANT_STATE = TopicSpec(
         "v": "(n_sel, 3), B frame",
         "omega": "(n_sel, 3), B frame",
     },
+    bounds={"nodes": "n_state_nodes", "f": "3*n_state_nodes", "m": "3*n_state_nodes",
+            "v": "3*n_state_nodes", "omega": "3*n_state_nodes"},
 )
 OPERATOR_REQUEST = TopicSpec(
     name="operator_request",
@@ -324,6 +338,46 @@ def loop_qos_kind(spec: TopicSpec, mode: str) -> QosKind:
     if mode == "realtime" and spec.qos is QosKind.LOOP:
         return QosKind.LOOP_REALTIME
     return spec.qos
+
+
+#: The design dimensions `TopicSpec.bounds` are written in.
+DIMENSIONS = ("n_sensors", "n_actuators", "n_x", "n_elements", "n_state_nodes")
+#: Most bytes (NUL included) of any string of a loop message: ``header.frame_id`` (empty),
+#: ``design`` (64 hex digits), ``auth`` (the run, ``.``, the tag: 97 characters),
+#: OperatorRequest's ``request`` and ``node``.
+STRING_BYTES = 256
+
+
+def max_message_bytes(spec: TopicSpec, dims: dict[str, int]) -> int:
+    """The most serialized bytes a message of loop topic ``spec`` can have for a design of
+    dimensions ``dims`` (`DIMENSIONS` -> value; only those the topic's `TopicSpec.bounds`
+    use are needed): its arrays at their lengths, every string at `STRING_BYTES`, every
+    alignment at its worst (`blade_ros.cdr.flat_max_size`). A message above it is no
+    message of this design: the nodes drop it before it is copied into Python
+    (`blade_ros.rcl_compat.take_with_source`). Within it, a message can still have arrays of
+    the wrong length (a few elements more fit in the strings' margin): the loop layer
+    rejects those (``wrong_length``).
+
+    Raises:
+        KeyError: a dimension the topic needs is not in ``dims``.
+        ValueError: not a flat-layout msgs_schema topic, or a bound that is not ``n`` or
+            ``c*n``.
+    """
+    from .cdr import flat_max_size
+    from .msgdefs import full_definition
+
+    lengths = {}
+    for name, expr in spec.bounds.items():
+        factor, _, dim = expr.rpartition("*")
+        if dim not in DIMENSIONS or not (factor == "" or factor.isdigit()):
+            msg = f"{spec.name}: bound {name}={expr!r}: expected 'n' or 'c*n', n in {DIMENSIONS}"
+            raise ValueError(msg)
+        lengths[name] = int(factor or 1) * int(dims[dim])
+    size = flat_max_size(full_definition(spec.type_name), lengths, STRING_BYTES)
+    if size is None:
+        msg = f"{spec.name}: {spec.type_name} is not a flat-layout message"
+        raise ValueError(msg)
+    return size
 
 
 def message_class(type_name: str) -> Any:
