@@ -16,7 +16,7 @@ import os
 import secrets
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from rclpy.node import Node
 
@@ -230,7 +230,7 @@ class LoopNode(Node):
                 callback(data, info)
 
         sub = self.create_subscription(
-            topics.message_class(spec.type_name), spec.name, take,
+            topics.message_class(spec.type_name), spec.name, cast(Any, take),
             topics.loop_qos(spec, self.mode), raw=True, **sub_options())
         mark_subscription(sub, with_source=True, poll_only=poll_only, max_bytes=limit)
         if pinned:
