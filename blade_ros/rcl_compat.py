@@ -82,10 +82,10 @@ if TYPE_CHECKING:
 
 __all__ = [
     "EXPECTED_GID_FIELDS",
-    "KEEP_CAPACITY",
     "EXPECTED_MESSAGE_INFO_FIELDS",
     "EXPECT_RCLPY_ENV",
     "GID_STORAGE_SIZE",
+    "KEEP_CAPACITY",
     "RCLPY_SERIES",
     "RCLPY_TESTED",
     "RmwLayout",
@@ -96,10 +96,10 @@ __all__ = [
     "installed_rclpy_version",
     "installed_rmw_layout",
     "publisher_gid",
+    "take_buffer_capacity",
     "take_message",
     "take_messages",
     "take_request",
-    "take_buffer_capacity",
     "take_response",
     "take_with_source",
     "wants_message_info",
@@ -456,7 +456,8 @@ _RET_OK = 0
 _RET_SUBSCRIPTION_TAKE_FAILED = 401  # rcl/types.h: nothing to take
 _BUFFER_CAPACITY = 4096  # initial; rmw grows it for larger messages
 #: A take buffer that rmw grew beyond this many bytes is shrunk back to `_BUFFER_CAPACITY`
-#: right after the take (`take_with_source`): no buffer keeps the largest message ever seen.
+#: once the subscription is drained (`take_with_source`): no buffer keeps the largest
+#: message ever seen.
 KEEP_CAPACITY = 64 * 1024
 _SEQUENCE_UNSUPPORTED = 2**64 - 1  # RMW_MESSAGE_INFO_SEQUENCE_NUMBER_UNSUPPORTED: rclpy's None
 _GUARD = b"\xa5" * 32  # after the message info: a take must leave it as it is
@@ -503,6 +504,12 @@ class _Rcl:
         self.take.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Uint8Array),
                               ctypes.POINTER(_MessageInfo), ctypes.c_void_p]
         self.take.restype = ctypes.c_int
+        try:  # glibc's; None elsewhere (musl frees to the kernel itself)
+            self.malloc_trim: Any = ctypes.CDLL(None).malloc_trim
+            self.malloc_trim.argtypes = [ctypes.c_size_t]
+            self.malloc_trim.restype = ctypes.c_int
+        except AttributeError:
+            self.malloc_trim = None
         self.rmw_handle = self.rcl.rcl_publisher_get_rmw_handle
         self.rmw_handle.argtypes = [ctypes.c_void_p]
         self.rmw_handle.restype = ctypes.c_void_p
@@ -583,6 +590,18 @@ def publisher_gid(pub: Any) -> bytes:
     return bytes(gid.data)
 
 
+def _shrink(lib: _Rcl, state: _TakeState, topic: str) -> None:
+    """Shrink ``state``'s take buffer back to `_BUFFER_CAPACITY`, and hand what the C heap
+    keeps of the large blocks freed to the kernel (``malloc_trim``: glibc keeps freed blocks
+    below its mmap threshold, which a few large frees raise, for reuse)."""
+    rc = lib.rcutils.rcutils_uint8_array_resize(ctypes.byref(state.arr), _BUFFER_CAPACITY)
+    if rc != _RET_OK:
+        msg = f"rcutils_uint8_array_resize failed ({rc}) on {topic}"
+        raise OSError(msg)
+    if lib.malloc_trim is not None:
+        lib.malloc_trim(0)
+
+
 class _TakeState:
     """Per subscription: its serialized-message buffer and its message info, followed by
     `_GUARD` (one take at a time: a subscription is spun by one executor)."""
@@ -609,8 +628,9 @@ def take_with_source(sub: Any, max_bytes: int | None = None
     into Python: the data is ``b""`` and the info has ``oversized``, its size in bytes (the
     caller drops and counts it). rmw copies every message it hands over into the
     subscription's take buffer, growing the buffer as needed; a buffer grown beyond
-    `KEEP_CAPACITY` is shrunk back right after the take, so a large message costs its
-    memory only while it is taken.
+    `KEEP_CAPACITY` is shrunk back by the take that finds the subscription drained (the
+    executor's drain of every wake-up ends with one), so a burst of large messages grows it
+    once, and no buffer keeps the largest message's size past the burst.
 
     Raises:
         OSError: rcl failed (not "nothing to take"), the take buffer could not be shrunk, or
@@ -639,6 +659,8 @@ def take_with_source(sub: Any, max_bytes: int | None = None
         raise RclCompatError(msg)
     if rc != _RET_OK:
         if rc == _RET_SUBSCRIPTION_TAKE_FAILED:
+            if state.arr.buffer_capacity > KEEP_CAPACITY:  # drained: give the memory back
+                _shrink(lib, state, sub.topic_name)
             return None
         msg = f"rcl_take_serialized_message failed ({rc}) on {sub.topic_name}"
         raise OSError(msg)
@@ -646,11 +668,6 @@ def take_with_source(sub: Any, max_bytes: int | None = None
     length = int(arr.buffer_length)
     oversized = max_bytes is not None and length > max_bytes
     data = b"" if oversized else ctypes.string_at(arr.buffer, length)
-    if arr.buffer_capacity > KEEP_CAPACITY:
-        rc = lib.rcutils.rcutils_uint8_array_resize(ctypes.byref(arr), _BUFFER_CAPACITY)
-        if rc != _RET_OK:
-            msg = f"rcutils_uint8_array_resize failed ({rc}) on {sub.topic_name}"
-            raise OSError(msg)
     pub_seq = info.publication_sequence_number
     rec_seq = info.reception_sequence_number
     out = {"source_timestamp": info.source_timestamp,

@@ -128,6 +128,51 @@ def test_every_public_function_against_real_entities(ros_context: Any) -> None:
     assert rc.publisher_gid(pub) == with_gid[1]["publisher_gid"]
     uses("take_message", "take_messages", "take_with_source", "publisher_gid")
 
+    # the size limit and the take buffer: a message above max_bytes is not copied into
+    # Python (its size is in the info), and a buffer rmw grew for a large message is shrunk
+    # back after the take, with a limit or without
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    def k_of(data: bytes) -> int:
+        return int(deserialize_message(data, cls).k)
+
+    while rc.take_with_source(gid) is not None:
+        pass
+    rc.take_messages(typed, 100)
+    rc.take_messages(raw, 100)
+    initial = rc.take_buffer_capacity(gid)
+    assert 0 < initial <= rc.KEEP_CAPACITY
+    sent: list[bytes] = []
+    for k, n in ((10, 3), (11, 40_000), (12, 40_000), (13, 3)):  # 40k doubles: 320 kB
+        m = cls()
+        m.k = k
+        m.us = array.array("d", [0.5] * n)
+        pub.publish(m)
+        sent.append(serialize_message(m))
+    time.sleep(0.3)
+    limit = len(sent[0]) + 64  # (rclpy's serialization pads to 4 bytes, rmw's payload not)
+    small = rc.take_with_source(gid, max_bytes=limit)
+    assert small is not None
+    assert k_of(small[0]) == 10
+    assert "oversized" not in small[1]
+    big = rc.take_with_source(gid, max_bytes=limit)
+    assert big is not None
+    assert big[0] == b""
+    assert big[1]["oversized"] > 320_000
+    assert big[1]["publisher_gid"] == with_gid[1]["publisher_gid"]
+    assert rc.take_buffer_capacity(gid) >= big[1]["oversized"]  # rmw grew it: kept for now
+    whole = rc.take_with_source(gid)  # no limit: all of it
+    assert whole is not None
+    assert (len(whole[0]), k_of(whole[0])) == (big[1]["oversized"], 12)  # the same size
+    assert "oversized" not in whole[1]
+    last = rc.take_with_source(gid, max_bytes=limit)
+    assert last is not None
+    assert (len(last[0]), k_of(last[0])) == (len(small[0]), 13)
+    assert rc.take_buffer_capacity(gid) > rc.KEEP_CAPACITY
+    assert rc.take_with_source(gid) is None  # drained: the buffer is shrunk back
+    assert rc.take_buffer_capacity(gid) == initial
+    uses("take_buffer_capacity")
+
     # a take that finds the guard bytes after the message info changed refuses
     state = gid._blade_take_state
     ctypes.memset(state.guard_at, 0, 1)
