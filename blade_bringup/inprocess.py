@@ -43,9 +43,12 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
         disk).
     """
     from blade_node_base.auth import RUN_BYTES, write_key
+    from blade_ros.dds_memory import apply_to_this_process
     from blade_ros.errors import RecorderError
     from blade_ros.rtsched import SchedulingError, realtime_priority
 
+    if context is None:  # readers that free what a peer's oversized messages took
+        apply_to_this_process(fresh_only=True)
     check_record_output(cfg.record, cfg.overwrite)
     try:
         with tempfile.TemporaryDirectory(prefix="blade-key-") as tmp, \
@@ -74,9 +77,6 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
     own = context is None
     ctx = Context() if context is None else context
     if own:
-        from blade_ros.dds_memory import apply_to_this_process
-
-        apply_to_this_process()
         rclpy.init(args=["blade_loop", "--ros-args", "--log-level", cfg.log_level], context=ctx,
                    signal_handler_options=SignalHandlerOptions.NO)
     kinds = {"blade_sim": BladeSimNode, "estimator": EstimatorNode, "lqr": LqrNode}

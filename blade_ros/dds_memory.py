@@ -17,7 +17,8 @@ honoured, and then the readers' memory is theirs to bound.
 `blade_bringup.processes.child_environment` applies it to the node processes' environment,
 `apply_to_this_process` to this process's before rclpy starts DDS in it
 (`blade_ros.session.ros_session`: the nodes however started, ``ros2 run`` included, the
-recorder, replay; the in-process loop).
+recorder, replay; `blade_bringup.run_in_process` in a process that has not imported rclpy
+yet, as ``blade loop --in-process``).
 
 Fast DDS reads the profiles file once per process, when the process's first participant is
 created; rmw_fastrtps reads the switch at every participant. The switch without the profiles
@@ -29,6 +30,7 @@ has a DDS participant (`has_participant`).
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import MutableMapping
 from pathlib import Path
 
@@ -94,11 +96,15 @@ def has_participant() -> bool:
     return False
 
 
-def apply_to_this_process() -> bool:
+def apply_to_this_process(*, fresh_only: bool = False) -> bool:
     """`dds_memory_environment` on ``os.environ``, unless this process has a DDS participant
-    already (`has_participant`: then the profiles could not be loaded any more); whether it
-    set them. Call it before rclpy creates the process's first node."""
-    if has_participant():
+    already (`has_participant`: then the profiles could not be loaded any more) or, with
+    ``fresh_only``, has imported rclpy at all (a participant may have come and gone: its
+    profiles were read then); whether it set them. Call it before rclpy creates the
+    process's first node: at the entry point of a process (`blade_ros.session.ros_session`),
+    or ``fresh_only`` where the process may have run other ROS code before (the in-process
+    loop)."""
+    if (fresh_only and "rclpy" in sys.modules) or has_participant():
         return False
     return dds_memory_environment(os.environ)
 
