@@ -23,7 +23,10 @@
    ran, and ``rss_mb`` of its summary where it reports one) against the clean run's, its
    peak (``VmHWM``) and its rejections; then whether the node-6 RMS is the clean run's bit
    for bit, the watchdog trips and the verdict. ``--pythonpath DIR`` runs the nodes from
-   another checkout (e.g. ``git worktree add /tmp/main main``: the code before the fix).
+   another checkout (e.g. ``git archive main | tar -x -C /tmp/main``: the code before the
+   fix; this process then runs from a temporary directory, so that the nodes' ``-m`` does
+   not find this checkout first), ``--rmw-default`` with rmw_fastrtps's own reader policy
+   (``RMW_FASTRTPS_USE_QOS_FROM_XML=0``).
 
 3. **Throughput** (``--throughput``): lockstep three-node runs of ``--steps`` steps with the
    readers' DYNAMIC policy and with rmw_fastrtps's own (``RMW_FASTRTPS_USE_QOS_FROM_XML=0``),
@@ -31,6 +34,7 @@
 
     python bench/bench_oversized.py [--where] [--loop] [--throughput] [--count 10]
         [--doubles 1000000,10000000] [--steps 6000] [--loops 3] [--pythonpath DIR]
+        [--rmw-default]
 
 Without a part named, all three run. MB = 10**6 bytes.
 """
@@ -111,15 +115,18 @@ def _reader(args: argparse.Namespace) -> int:
         time.sleep(0.5)
         queued = _rss()["VmRSS"]
         taken = oversized = 0
+        t0 = time.perf_counter()
         while (got := rcl_compat.take_with_source(sub, limit)) is not None:
             taken += 1
             oversized += "oversized" in got[1]
             del got
+        take_s = time.perf_counter() - t0
         capacity = rcl_compat.take_buffer_capacity(sub)
         time.sleep(0.5)
         after = _rss()
         print(json.dumps({"before": before, "queued": queued, "after": after["VmRSS"],
                           "peak": after["VmHWM"], "taken": taken, "oversized": oversized,
+                          "take_ms": 1e3 * take_s / max(taken, 1),
                           "capacity": capacity, "policy_env": os.environ.get(
                               "RMW_FASTRTPS_USE_QOS_FROM_XML", "")}), flush=True)
         node.destroy_node()
@@ -202,12 +209,14 @@ def print_where(count: int, doubles: int, rows: list[dict[str, Any]]) -> None:
     print(f"\n{count} messages of {doubles:.0e} doubles ({8 * doubles / _MB:.0f} MB each) "
           "queued on one reader, then taken:")
     print(f"  {'variant':<34} {'queued':>8} {'after':>8} {'peak':>8} {'buffer':>8} "
-          f"{'taken':>6} {'dropped':>7}")
-    print(f"  {'':<34} {'+MB':>8} {'+MB':>8} {'MB':>8} {'MB':>8}")
+          f"{'taken':>6} {'dropped':>7} {'take':>7}")
+    print(f"  {'':<34} {'+MB':>8} {'+MB':>8} {'MB':>8} {'MB':>8} {'':>6} {'':>7} "
+          f"{'ms each':>7}")
     for r in rows:
         print(f"  {r['name']:<34} {(r['queued'] - r['before']) / _MB:>+8.1f} "
               f"{(r['after'] - r['before']) / _MB:>+8.1f} {r['peak'] / _MB:>8.1f} "
-              f"{r['capacity'] / _MB:>8.2f} {r['taken']:>6} {r['oversized']:>7}")
+              f"{r['capacity'] / _MB:>8.2f} {r['taken']:>6} {r['oversized']:>7} "
+              f"{r['take_ms']:>7.1f}")
     by = {r["name"]: r["after"] - r["before"] for r in rows}
     names = [v[0] for v in VARIANTS]
     if all(n in by for n in names):
@@ -356,6 +365,7 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=6000)
     ap.add_argument("--loops", type=int, default=3)
     ap.add_argument("--pythonpath", default=None)
+    ap.add_argument("--rmw-default", action="store_true")
     ap.add_argument("--timeout", type=float, default=300.0)
     # the children of part 1
     ap.add_argument("--role", choices=("reader", "writer"), help=argparse.SUPPRESS)
@@ -387,11 +397,16 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         key = write_key(Path(tmp, "loop.key"))
         if args.loop or everything:
+            env = {"RMW_FASTRTPS_USE_QOS_FROM_XML": "0"} if args.rmw_default else {}
+            if args.pythonpath:
+                os.chdir(tmp)
             print(f"\n== 2. lockstep three-node runs of {args.steps} steps, seed 3"
-                  + (f", nodes from {args.pythonpath}" if args.pythonpath else ""))
-            clean = loop_run(design, args.steps, key, None, args.pythonpath)
+                  + (f", nodes from {args.pythonpath}" if args.pythonpath else "")
+                  + (", rmw_fastrtps's reader policy" if args.rmw_default else ""))
+            clean = loop_run(design, args.steps, key, None, args.pythonpath, env)
             runs = [(f"{args.count} x {d:.0e} doubles", loop_run(
-                design, args.steps, key, (args.count, d), args.pythonpath)) for d in sizes]
+                design, args.steps, key, (args.count, d), args.pythonpath, env))
+                for d in sizes]
             print_loop(clean, runs)
         if args.throughput or everything:
             print(f"\n== 3. lockstep throughput, {args.steps} steps, {args.loops} alternating "

@@ -1,5 +1,6 @@
-"""A keyless peer that sends oversized loop messages, in its own process (for
-``tests/nodes/test_oversized.py`` and ``bench/bench_oversized.py``):
+"""A keyless peer that sends oversized loop messages, in its own process.
+
+For ``tests/nodes/test_oversized.py`` and ``bench/bench_oversized.py``::
 
     python -m tests.nodes.oversized --count N --doubles M [--topics a,b] [--start K]
 
@@ -107,6 +108,7 @@ def main() -> int:
         sent["acked"][n] = bool(pubs[n].wait_for_all_acked(Duration(
             seconds=max(end - time.monotonic(), 0.0))))
     sent["seconds"] = round(time.monotonic() - t0, 3)
+    sent["finished_at"] = time.time()
     print(json.dumps(sent), flush=True)
     node.destroy_node()
     rclpy.shutdown()
