@@ -339,6 +339,8 @@ def print_loop(clean: dict[str, Any], runs: list[tuple[str, dict[str, Any]]]) ->
         if sent:
             print(f"{'':<28} peer: {sent.get('count')} x {sent.get('bytes')} bytes, acked "
                   f"{sent.get('acked')} in {sent.get('seconds')} s")
+        for reason in reasons:
+            print(f"{'':<28} - {reason[:300]}")
 
 
 # -- part 3: throughput ---------------------------------------------------------------------
