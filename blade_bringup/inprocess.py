@@ -43,9 +43,12 @@ def run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...] = (),
         disk).
     """
     from blade_node_base.auth import RUN_BYTES, write_key
+    from blade_ros.dds_memory import apply_to_this_process
     from blade_ros.errors import RecorderError
     from blade_ros.rtsched import SchedulingError, realtime_priority
 
+    if context is None:  # readers that free what a peer's oversized messages took
+        apply_to_this_process(fresh_only=True)
     check_record_output(cfg.record, cfg.overwrite)
     try:
         with tempfile.TemporaryDirectory(prefix="blade-key-") as tmp, \
