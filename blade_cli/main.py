@@ -20,6 +20,7 @@ _COMMAND_MODULES = (
     "blade_cli.ros_commands",
     "blade_cli.loop_commands",
     "blade_cli.analyze_commands",
+    "blade_cli.study_commands",
     "blade_cli.main_job",
 )
 

@@ -14,6 +14,7 @@ whose task fails anyway (its worker died too often, a design that cannot be made
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import sys
 import time
@@ -86,7 +87,7 @@ class Progress:
 
 
 def _span(s: float) -> str:
-    if s != s:  # NaN
+    if math.isnan(s):
         return "?"
     if s < 120:
         return f"{s:.0f} s"

@@ -283,14 +283,15 @@ class Spec:
 
 
 def presets() -> dict[str, str]:
-    """The packaged presets: name → first line of the description."""
+    """The packaged presets: name → the first clause of the description."""
     out = {}
     for entry in sorted(resources.files("blade_study").joinpath("presets").iterdir(),
                         key=lambda e: e.name):
         if entry.name.endswith(".yaml"):
             data = yaml.safe_load(entry.read_text())
-            desc = str(data.get("description", "")).strip().splitlines()
-            out[entry.name.removesuffix(".yaml")] = desc[0] if desc else ""
+            desc = " ".join(str(data.get("description", "")).split())
+            first = re.split(r"(?<=[.:;])\s", desc, maxsplit=1)[0]
+            out[entry.name.removesuffix(".yaml")] = first.rstrip(":;")
     return out
 
 
