@@ -20,7 +20,8 @@ Case parameters (:data:`PARAMETERS`; an axis or a fixed value, each at most once
 ``seed``, ``duration`` (s of the direct-call loop), ``speed_ratio`` (the plant's rotor speed
 over the design's) or ``rotor_speed`` (rad/s), ``zeta_s`` (the plant's structural damping;
 the design's too unless ``design.structural_damping`` is given), ``plant`` (linear, reduced,
-nonlinear), ``dither`` (``none`` or ``AMP@LO-HI/TILT``; its phases seeded by the case's seed),
+nonlinear), ``loop`` (closed, or open: no feedback), ``dither`` (``none`` or
+``AMP@LO-HI/TILT``; its phases seeded by the case's seed),
 ``extra_delay`` (loop delay in steps beyond the design's ``delay_steps``: late commands the
 design does not know of) and ``design.FIELD`` for any field of
 :class:`blade_model.control.DesignParameters` (``design.modes``, ``design.modal_weights``,
@@ -185,6 +186,8 @@ PARAMETERS: dict[str, Parameter] = {
                              "the plant's rotor speed (rad/s; instead of speed_ratio)"),
     "zeta_s": Parameter(0.0, _number(0.0, 1.0), "the plant's structural damping"),
     "plant": Parameter("linear", _choice(PLANT_KINDS), "the simulated plant"),
+    "loop": Parameter("closed", _choice(("closed", "open")),
+                      "closed loop, or open (zero command; a dither alone)"),
     "dither": Parameter("none", _dither, "the dither added to the commands"),
     "extra_delay": Parameter(0, _integer(0),
                              "loop delay (steps) beyond the design's delay_steps"),

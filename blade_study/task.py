@@ -238,7 +238,8 @@ def case_results(spec: Spec, case: Case, des: DesignFile) -> dict[str, Any]:
     lin = "linear" if kind == "nonlinear" else kind
     out: dict[str, Any] = {"loop_delay": ctl.params.delay_steps,
                            "controller_modes": ctl.controller_modes}
-    if "stability" in spec.compute:
+    closed = p["loop"] == "closed"
+    if "stability" in spec.compute and closed:
         st = loop_stability(ctl, plant, lin, zs, ctl.filter)
         out.update({"stable": st.stable, "growth_rate": st.growth_rate,
                     "worst_mode": st.mode, "worst_frequency_hz": st.frequency_hz,
@@ -247,7 +248,7 @@ def case_results(spec: Spec, case: Case, des: DesignFile) -> dict[str, Any]:
                     "worst_damping_ratio": st.worst_damping_ratio})
     loop = None
     if "poles" in spec.compute:
-        loop = _loop_model(plant, ctl, kind, zs)
+        loop = _loop_model(plant, ctl, kind, zs, closed)
         out.update(_pole_columns(loop, des.classes))
     steps = max(1, round(float(p["duration"]) / dt))
     noise = case_noise(spec, ctl, plant.sensors.noise_std)
@@ -255,13 +256,14 @@ def case_results(spec: Spec, case: Case, des: DesignFile) -> dict[str, Any]:
     if p["dither"] != "none":
         dither = dataclasses.replace(parse_dither(str(p["dither"])), seed=int(p["seed"]))
     if "predicted_rms" in spec.compute:
-        out.update(_predicted(plant, ctl, lin, zs, noise, steps, dither, spec.node))
+        out.update(_predicted(plant, ctl, lin, zs, noise, steps, dither, spec.node, closed))
     if "run" in spec.compute:
         from blade_loop.direct import run_direct
         from blade_model.control import Design
 
         res = run_direct(plant, cast("Design", ctl), steps, int(p["seed"]), noise=noise,
-                         observe_nodes=(spec.node,), plant_kind=kind, dither=dither)
+                         observe_nodes=(spec.node,), plant_kind=kind, dither=dither,
+                         open_loop=not closed)
         rms = res.rms_node()
         vals = np.concatenate([rms["F"], rms["M"]])
         out.update({f"rms.{q}": float(v) for q, v in zip(QUANTITIES, vals, strict=True)})
@@ -273,10 +275,13 @@ def case_results(spec: Spec, case: Case, des: DesignFile) -> dict[str, Any]:
     return out
 
 
-def _loop_model(plant: Plant, ctl: LoopController, kind: str, zs: float) -> LoopModel:
+def _loop_model(plant: Plant, ctl: LoopController, kind: str, zs: float, closed: bool
+                ) -> LoopModel:
+    """The loop that runs (``closed`` False: the open loop), its poles labelled."""
     from blade_analysis.predict import loop_model
 
-    return loop_model(plant, ctl, kind, zs, ctl.params.dt, ctl.params.modes, ctl.filter)
+    return loop_model(plant, ctl if closed else None, kind, zs, ctl.params.dt,
+                      ctl.params.modes, ctl.filter)
 
 
 def _pole_columns(loop: LoopModel, classes: tuple[str, ...]) -> dict[str, Any]:
@@ -295,17 +300,18 @@ def _pole_columns(loop: LoopModel, classes: tuple[str, ...]) -> dict[str, Any]:
 
 
 def _predicted(plant: Plant, ctl: LoopController, kind: str, zs: float, noise: NoiseSpec,
-               steps: int, dither: Any, node: int) -> dict[str, Any]:
+               steps: int, dither: Any, node: int, closed: bool) -> dict[str, Any]:
     """The node RMS predicted from the sampled loop over the run (noise, plus the dither's
-    part from rest when one runs)."""
+    part from rest when one runs; ``closed`` False: the open loop)."""
     from blade_model.dither import Dither
     from blade_model.sampled_loop import combined_rms, dither_rms, predicted_rms
 
     dt, modes = ctl.params.dt, ctl.params.modes
-    parts = [predicted_rms(ctl, plant, kind, zs, ctl.filter, noise, steps, dt, modes, node)]
+    des = ctl if closed else None
+    parts = [predicted_rms(des, plant, kind, zs, ctl.filter, noise, steps, dt, modes, node)]
     if dither is not None:
         d = Dither(dither, plant.layout.n_actuators, dt)
-        parts.append(dither_rms(ctl, plant, kind, zs, ctl.filter, d, dt, modes, node, steps))
+        parts.append(dither_rms(des, plant, kind, zs, ctl.filter, d, dt, modes, node, steps))
     rms = combined_rms(*parts)
     vals = np.concatenate([rms["F"], rms["M"]])
     return {f"pred_rms.{q}": float(v) for q, v in zip(QUANTITIES, vals, strict=True)}
