@@ -49,6 +49,7 @@ class Outcome:
             status is ``error``.
         interrupted: stopped by SIGINT before every case ran.
         where: the cluster (or ``serial``).
+        wall_s: how long the run took; startup_s: of which until the cluster was up.
     """
 
     path: Path
@@ -58,6 +59,8 @@ class Outcome:
     failed: int
     interrupted: bool
     where: str
+    wall_s: float = math.nan
+    startup_s: float = 0.0
 
 
 class Progress:
@@ -125,6 +128,7 @@ def run_study(spec: Spec, out_dir: str | Path, *, scheduler: str | None = None,
     Raises:
         StudyError: the folder holds another study; the scheduler cannot be reached.
     """
+    t0 = time.monotonic()
     cases = spec.cases()
     store = ResultStore(out_dir, spec.name, _spec_record(spec))
     known = store.rows()
@@ -135,18 +139,20 @@ def run_study(spec: Spec, out_dir: str | Path, *, scheduler: str | None = None,
     writer = _Writer(store)
     where = "serial"
     interrupted = False
+    ready = [time.monotonic()]
     try:
         if todo and serial:
             _serial(spec, todo, writer, progress)
         elif todo:
-            where = _distributed(spec, todo, writer, progress, scheduler, workers, log)
+            where = _distributed(spec, todo, writer, progress, scheduler, workers, log, ready)
     except KeyboardInterrupt:
         interrupted = True
     finally:
         path = store.consolidate()
     rows = store.rows()
     failed = sum(1 for c in cases if rows.get(c.case_id, {}).get("status") == "error")
-    return Outcome(path, len(cases), done_before, progress.done, failed, interrupted, where)
+    return Outcome(path, len(cases), done_before, progress.done, failed, interrupted, where,
+                   time.monotonic() - t0, ready[-1] - t0)
 
 
 def _spec_record(spec: Spec) -> dict[str, Any]:
@@ -204,10 +210,12 @@ def _has_dashboard() -> bool:
 
 
 def _distributed(spec: Spec, todo: list[Case], writer: _Writer, progress: Progress,
-                 scheduler: str | None, workers: int | None, log: Log) -> str:
+                 scheduler: str | None, workers: int | None, log: Log,
+                 ready: list[float]) -> str:
     from distributed import as_completed
 
-    client, cluster, where = _cluster(scheduler, workers)
+    client, cluster, where = _cluster(scheduler, workers)  # a LocalCluster's workers are up
+    ready.append(time.monotonic())
     log(f"  on {where}")
     try:
         designs: dict[str, Any] = {}
