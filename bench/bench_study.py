@@ -67,9 +67,13 @@ def study(spec: Spec, workers: int) -> Outcome:
     return res
 
 
+def _load() -> str:
+    return ", ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
 def compare(name: str, spec: Spec, speedup: bool) -> None:
     n = len(spec.cases())
-    print(f"\n{name}: {n} cases", flush=True)
+    print(f"\n{name}: {n} cases (load average before: {_load()})", flush=True)
     times = direct(spec)
     one = study(spec, 1)
     two = study(spec, 2) if speedup else None
@@ -81,6 +85,8 @@ def compare(name: str, spec: Spec, speedup: bool) -> None:
           f"cluster's start; {busy:.1f} s for the cases")
     print(f"  machinery overhead per case: {over:+.3f} s = {100 * over / med:+.1f} % of the "
           f"median direct case ({100 * (busy / total - 1):+.1f} % of the direct sum)")
+    print(f"  load average after: {_load()} (1, 5, 15 min; this machine has "
+          f"{os.cpu_count()} cores, shared)")
     if two is not None:
         b2 = two.wall_s - two.startup_s
         print(f"  study, 2 workers: {two.wall_s:.1f} s wall, {two.startup_s:.1f} s start; "

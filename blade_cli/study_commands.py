@@ -120,13 +120,15 @@ def _options_problem(args: argparse.Namespace) -> str | None:
 
 def _report(folder: str) -> int:
     from blade_study.errors import StudyError
-    from blade_study.report import write_report
+    from blade_study.report import summary_lines, write_report
 
     try:
         page = write_report(folder)
+        lines = summary_lines(folder)
     except StudyError as exc:
         return error(str(exc))
     except OSError as exc:
         return error(f"{exc.filename or folder}: cannot write the report ({exc.strerror or exc})")
+    print("\n".join(lines))
     print(f"report: {page}")
     return 0

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 
     from .summary import IdentificationStats, StableRange
 
-__all__ = ["sweep_axes", "write_report"]
+__all__ = ["summary_lines", "sweep_axes", "write_report"]
 
 Row = dict[str, Any]
 #: Sweep axes in order of preference (the rotor speed as the ratio to the design's).
@@ -53,6 +53,43 @@ def sweep_axes(axes: dict[str, list[Any]]) -> tuple[str | None, list[str]]:
     if not ranked:
         return None, multi
     return ranked[0], [a for a in multi if a != ranked[0]]
+
+
+def summary_lines(folder: str | Path) -> list[str]:
+    """What the report says in text (``blade study report`` prints it): the stable range
+    along the sweep and, per case, the worst pole and the smallest design-mode damping, as
+    a Markdown table.
+
+    Raises:
+        StudyError: no study table in ``folder``.
+    """
+    src = Path(folder)
+    if not (src / RESULTS).is_file():
+        msg = f"{src}: no {RESULTS} (run `blade study SPEC -o {src}` first)"
+        raise StudyError(msg)
+    rows = read_rows(src / RESULTS)
+    axes = {k: list(v) for k, v in _meta(src).get("axes", {}).items()}
+    x, groups = sweep_axes(axes)
+    good = [r for r in ok_rows(rows) if r.get("growth_rate") is not None]
+    if x is None or not good:
+        return [f"{len(rows)} cases, {len(ok_rows(rows))} ok"]
+    nominal = 1.0 if x == "speed_ratio" else float(axes[x][len(axes[x]) // 2])
+    lines = [r.describe() for r in stable_ranges(rows, x, groups, nominal)]
+    cols = [*groups, x, *(["rotor_speed"] if x == "speed_ratio" else [])]
+    lines += ["", "| " + " | ".join([*cols, "stable", "growth rate (1/s)", "worst pole",
+                                     "min design-mode ζ"]) + " |",
+              "|" + " --- |" * (len(cols) + 4)]
+    for r in sorted(good, key=lambda r: tuple(_sort_key(r.get(c)) for c in cols)):
+        cells = [_fmt(r.get(c)) for c in cols]
+        worst = f"{r.get('worst_mode')} at {_fmt(r.get('worst_frequency_hz'))} Hz"
+        lines.append("| " + " | ".join([*cells, "yes" if r["stable"] else "**no**",
+                                        f"{r['growth_rate']:+.3g}", worst,
+                                        _fmt(r.get("cl.min_zeta"))]) + " |")
+    return lines
+
+
+def _sort_key(v: Any) -> tuple[int, Any]:
+    return (0, v) if isinstance(v, int | float) else (1, str(v))
 
 
 def _render(fig: Figure, path: Path) -> str:

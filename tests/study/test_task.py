@@ -1,0 +1,121 @@
+"""The case task: the nominal design's controller on the case's plant. Checked against the
+design's own stability record, the loop layer called directly with the design, and the
+sampled loop's covariance prediction."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+
+from blade_loop.direct import run_direct
+from blade_model.blade import load_blade
+from blade_model.control import Design, DesignParameters, design
+from blade_model.designfile import save_design
+from blade_model.noise import NoiseSpec
+from blade_model.plant import Plant, build_plant
+from blade_model.sampled_loop import loop_stability
+from blade_study.spec import Spec, parse_spec
+from blade_study.task import LoopController, compute_design, design_request, run_case
+
+NOISE = NoiseSpec(0.01, None, None, (1, 2, 3), 10.0, 1e-3)
+NOISE_YAML = "{disturbance_std: 0.01, directions: [1, 2, 3], command_std: 10.0, " \
+    "sensor_std: 0.001}"
+STEPS = 2000
+
+
+@pytest.fixture(scope="module")
+def nominal(study_env: dict[str, str]) -> Iterator[tuple[Plant, Design]]:
+    """The ATR's plant at its own speed and the ζs = 0.008 design, stored in the session's
+    design cache (the case task finds it there by digest)."""
+    old = os.environ.get("BLADE_DESIGN_CACHE")
+    os.environ["BLADE_DESIGN_CACHE"] = study_env["BLADE_DESIGN_CACHE"]
+    plant = build_plant(load_blade("atr"))
+    des = design(plant, DesignParameters(structural_damping=0.008))
+    path = Path(study_env["BLADE_DESIGN_CACHE"]) / f"{des.digest}.npz"
+    if not path.is_file():
+        save_design(des, plant.blade, path)
+    yield plant, des
+    if old is None:
+        del os.environ["BLADE_DESIGN_CACHE"]
+    else:
+        os.environ["BLADE_DESIGN_CACHE"] = old
+
+
+def _spec(axes: str, compute: str = "[stability, poles, predicted_rms, run]",
+          node: int = 6) -> Spec:
+    text = (f"study: t\ncompute: {compute}\naxes: {axes}\nnode: {node}\n"
+            f"fixed: {{duration: {STEPS / 1000}, seed: 5, zeta_s: 0.008}}\n"
+            f"noise: {NOISE_YAML}\n")
+    return parse_spec(yaml.safe_load(text), "test spec")
+
+
+def _rows(spec: Spec) -> list[dict[str, Any]]:
+    cases = spec.cases()
+    data = compute_design(design_request(spec, cases[0]))
+    return [run_case(spec, c, data) for c in cases]
+
+
+def test_the_nominal_case_is_the_design_on_its_own_plant(
+        nominal: tuple[Plant, Design]) -> None:
+    plant, des = nominal
+    spec = _spec("{speed_ratio: [1.0]}")
+    assert design_request(spec, spec.cases()[0]).digest == des.digest
+    (row,) = _rows(spec)
+    assert row["status"] == "ok", row["error"]
+    assert row["design_digest"] == des.digest
+    assert row["growth_rate"] == pytest.approx(des.stability["linear"].growth_rate, rel=1e-9)
+    assert row["stable"] is True
+    ref = run_direct(plant, des, STEPS, 5, noise=NOISE).rms_node()
+    got = [row[f"rms.{q}{i}"] for q in "FM" for i in (1, 2, 3)]
+    assert got == list(np.concatenate([ref["F"], ref["M"]]))  # bit for bit
+
+
+def test_an_off_speed_case_runs_the_nominal_controller_on_the_other_plant(
+        nominal: tuple[Plant, Design]) -> None:
+    plant, des = nominal
+    slow = build_plant(load_blade("atr"), 0.9 * plant.omega)
+    assert slow.modes.frequency_hz[0] != pytest.approx(plant.modes.frequency_hz[0], rel=1e-3)
+    (row,) = _rows(_spec("{speed_ratio: [0.9]}"))
+    assert row["status"] == "ok", row["error"]
+    assert row["rotor_speed"] == pytest.approx(0.9 * float(np.linalg.norm(plant.omega)))
+    ref_st = loop_stability(des, slow, "linear", 0.008, des.filter)
+    assert row["growth_rate"] == pytest.approx(ref_st.growth_rate, rel=1e-9)
+    assert row["worst_mode"] == ref_st.mode
+    ref = run_direct(slow, des, STEPS, 5, noise=NOISE).rms_node()
+    assert [row[f"rms.F{i}"] for i in (1, 2, 3)] == list(ref["F"])
+    nominal_row = _rows(_spec("{speed_ratio: [1.0]}", "[run]"))[0]
+    assert nominal_row["rms.F3"] != row["rms.F3"]
+
+
+def test_late_commands_the_design_does_not_know_of(nominal: tuple[Plant, Design]) -> None:
+    _, des = nominal
+    from blade_model.designfile import load_design
+
+    spec = _spec("{extra_delay: [0, 2]}")
+    data = compute_design(design_request(spec, spec.cases()[0]))
+    tmp = Path(os.environ["BLADE_DESIGN_CACHE"]) / f"{des.digest}.npz"
+    assert tmp.read_bytes() == data
+    late = LoopController.of(load_design(tmp), 0.008, 2)
+    n_act = des.K.shape[0]
+    assert late.K.shape == (n_act, des.K.shape[1] + 2 * n_act)
+    assert np.array_equal(late.K[:, : des.K.shape[1]], des.K)
+    assert not late.K[:, des.K.shape[1]:].any()
+    on_time, two_late = (run_case(spec, c, data) for c in spec.cases())
+    assert (on_time["loop_delay"], two_late["loop_delay"]) == (0, 2)
+    assert two_late["growth_rate"] != on_time["growth_rate"]
+    # the run and the sampled loop's covariance see the same (delayed) loop
+    for q in ("F2", "F3", "M1"):
+        assert two_late[f"rms.{q}"] == pytest.approx(two_late[f"pred_rms.{q}"], rel=0.15)
+
+
+def test_a_failing_case_is_a_row_with_its_error(nominal: tuple[Plant, Design]) -> None:
+    (row,) = _rows(_spec("{speed_ratio: [1.0]}", "[run]", node=99))
+    assert row["status"] == "error"
+    assert row["error"] == "ValueError: observed node 99 outside 1..13"
+    assert "rms.F1" not in row
