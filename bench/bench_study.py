@@ -1,24 +1,28 @@
 """Bench of the study machinery (:mod:`blade_study`): what it costs per case, and what a
 second worker gives on this machine.
 
-One run, three ways over the same cases, side by side:
+One run, three ways over the same cases, side by side, ``--repeat`` times in turn:
 
 1. **direct**: each case's computation called here, one after the other
    (:func:`blade_study.task.case_results`, the design loaded once; what a hand-written
    loop over the cases does);
 2. **study, 1 worker**: ``blade study`` on a LocalCluster of one worker process (tasks,
    the design task, transfers, the Parquet parts and table);
-3. **study, 2 workers**: the same on two.
+3. **study, 2 workers** (the identification cases): the same on two.
 
-Cases: the first ``--seeds`` seeds of the ``identification-mc`` preset (seeds 1000 + k,
-ambient and dithered: 2 cases per seed, 60 s loops and their identification; ``--duration``
-shortens them), and ``--short`` cases of a 2 s loop alone (``compute: [run]``), where the
-machinery's share is largest. Printed: the median direct time of a case, the study's wall
-time without the cluster's start, the machinery's overhead per case (study wall − its start
-− the direct sum, over the cases, relative to the median direct case), the cluster's start,
-and the 2-worker speedup (1-worker wall / 2-worker wall, with and without the start).
+Cases: ``--short`` cases of a 2 s loop alone (``compute: [run]``), where the machinery's
+share is largest, and the first ``--seeds`` seeds of the ``identification-mc`` preset
+(seeds 1000 + k, ambient and dithered: 2 cases per seed, 60 s loops and their
+identification; ``--duration`` shortens them).
 
-    python bench/bench_study.py [--seeds 3] [--duration 60] [--short 20]
+Printed per repeat and as medians over the repeats: the **overhead per case** — the time
+the 1-worker study spends outside its case tasks (its wall time less the cluster's start
+and the tasks' own time, per case) over the median case task of the same run; and against
+the direct calls (the study's wall time less its start, less the direct sum, per case,
+over the median direct case; on a shared machine this compares two time windows) — and
+the **2-worker speedup**: 1-worker wall / 2-worker wall (and without the cluster starts).
+
+    python bench/bench_study.py [--seeds 2] [--duration 60] [--short 20] [--repeat 2]
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from typing import Any
 
 from blade_study.runner import Outcome, run_study
 from blade_study.spec import Spec, parse_spec, preset_data
+from blade_study.store import read_rows
 from blade_study.task import case_results, compute_design, design_request
 
 
@@ -58,57 +63,72 @@ def direct(spec: Spec) -> list[float]:
     return times
 
 
-def study(spec: Spec, workers: int) -> Outcome:
+def study(spec: Spec, workers: int) -> tuple[Outcome, list[float]]:
+    """A study of ``spec`` on a LocalCluster of ``workers``; its outcome and the time each
+    case's task took in its worker."""
     out = tempfile.mkdtemp(prefix=f"bench-study-{workers}w-")
     res = run_study(spec, out, workers=workers, log=lambda _: None)
     if res.failed or res.computed != res.total:
         msg = f"the study did not run every case: {res}"
         raise RuntimeError(msg)
-    return res
+    return res, [float(r["elapsed_s"]) for r in read_rows(res.path)]
 
 
 def _load() -> str:
     return ", ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def compare(name: str, spec: Spec, speedup: bool) -> None:
+def compare(name: str, spec: Spec, speedup: bool, repeat: int) -> None:
+    """Direct, 1 worker (and 2 workers) ``repeat`` times in turn; per repeat and median."""
     n = len(spec.cases())
-    print(f"\n{name}: {n} cases (load average before: {_load()})", flush=True)
-    times = direct(spec)
-    one = study(spec, 1)
-    two = study(spec, 2) if speedup else None
-    total, med = sum(times), statistics.median(times)
-    busy = one.wall_s - one.startup_s
-    over = (busy - total) / n
-    print(f"  direct: median {med:.2f} s per case, {total:.1f} s in all")
-    print(f"  study, 1 worker: {one.wall_s:.1f} s wall, {one.startup_s:.1f} s of it the "
-          f"cluster's start; {busy:.1f} s for the cases")
-    print(f"  machinery overhead per case: {over:+.3f} s = {100 * over / med:+.1f} % of the "
-          f"median direct case ({100 * (busy / total - 1):+.1f} % of the direct sum)")
-    print(f"  load average after: {_load()} (1, 5, 15 min; this machine has "
-          f"{os.cpu_count()} cores, shared)")
-    if two is not None:
-        b2 = two.wall_s - two.startup_s
-        print(f"  study, 2 workers: {two.wall_s:.1f} s wall, {two.startup_s:.1f} s start; "
-              f"speedup over 1 worker {one.wall_s / two.wall_s:.2f}x ({busy / b2:.2f}x "
-              "without the starts)")
+    print(f"\n{name}: {n} cases, {repeat} repeats of direct, 1 worker"
+          + (", 2 workers" if speedup else ""), flush=True)
+    over_direct, over_inside, ratios, ratios_busy = [], [], [], []
+    for r in range(repeat):
+        print(f"  repeat {r + 1} (load average {_load()}):", flush=True)
+        times = direct(spec)
+        one, inside = study(spec, 1)
+        total, med = sum(times), statistics.median(times)
+        busy = one.wall_s - one.startup_s
+        outside = (busy - sum(inside)) / n  # the worker was not running a case
+        over_direct.append(100 * (busy - total) / n / med)
+        over_inside.append(100 * outside / statistics.median(inside))
+        print(f"    direct: median {med:.2f} s per case, {total:.1f} s in all")
+        print(f"    study, 1 worker: {one.wall_s:.1f} s wall, {one.startup_s:.1f} s of it the "
+              f"cluster's start; the case tasks {sum(inside):.1f} s (median "
+              f"{statistics.median(inside):.2f} s), outside them {outside:.3f} s per case")
+        print(f"    overhead per case: {over_inside[-1]:+.1f} % of the median case task (same "
+              f"run); {over_direct[-1]:+.1f} % against the direct calls (median)")
+        if speedup:
+            two, _ = study(spec, 2)
+            ratios.append(one.wall_s / two.wall_s)
+            ratios_busy.append(busy / (two.wall_s - two.startup_s))
+            print(f"    study, 2 workers: {two.wall_s:.1f} s wall, {two.startup_s:.1f} s start; "
+                  f"speedup {ratios[-1]:.2f}x ({ratios_busy[-1]:.2f}x without the starts)")
+    print(f"  medians over the repeats: overhead per case {statistics.median(over_inside):+.1f} "
+          f"% (same run), {statistics.median(over_direct):+.1f} % (against direct calls)"
+          + (f"; 2-worker speedup {statistics.median(ratios):.2f}x "
+             f"({statistics.median(ratios_busy):.2f}x without the starts)" if speedup else "")
+          + f"; load average now {_load()} ({os.cpu_count()} cores, shared)")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, default=3, help="identification-mc seeds (default 3)")
+    ap.add_argument("--seeds", type=int, default=2, help="identification-mc seeds (default 2)")
     ap.add_argument("--duration", type=float, default=60.0, help="their loop length (s)")
     ap.add_argument("--short", type=int, default=20, help="2 s run-only cases (default 20)")
+    ap.add_argument("--repeat", type=int, default=2, help="repeats of each way (default 2)")
     args = ap.parse_args()
     mc = preset_data("identification-mc")
     mc["axes"]["seed"] = mc["axes"]["seed"][: args.seeds]
     mc["fixed"]["duration"] = args.duration
-    compare(f"identification-mc, the first {args.seeds} seeds x (ambient, dithered), "
-            f"{args.duration:g} s", parse_spec(mc, "identification-mc subset"), True)
     short = {"study": "short", "compute": ["run"], "axes": {"seed": list(range(args.short))},
              "fixed": {"duration": 2.0, "zeta_s": 0.008}, "noise": mc["noise"]}
-    compare("2 s run-only cases", parse_spec(short, "short cases"), False)
+    compare("2 s run-only cases", parse_spec(short, "short cases"), False, args.repeat)
+    compare(f"identification-mc, the first {args.seeds} seeds x (ambient, dithered), "
+            f"{args.duration:g} s", parse_spec(mc, "identification-mc subset"), True,
+            args.repeat)
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ rotor speeds and four seeds), a private design cache, and runs of `blade study` 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import subprocess
@@ -105,7 +106,5 @@ def reaper() -> Iterator[list[subprocess.Popen[str]]]:
                 os.killpg(p.pid, signal.SIGKILL)
             except (ProcessLookupError, PermissionError):
                 p.kill()
-        try:
+        with contextlib.suppress(subprocess.TimeoutExpired, ValueError):
             p.communicate(timeout=10)
-        except (subprocess.TimeoutExpired, ValueError):
-            pass

@@ -10,7 +10,6 @@ from typing import Any
 import pytest
 
 from blade_study.errors import StudyError
-from blade_study.report import write_report
 from blade_study.store import ResultStore, read_rows
 from blade_study.summary import identification_stats, stable_ranges
 
@@ -75,8 +74,8 @@ def test_identification_bias_sigma_and_coverage() -> None:
     # σ 0.002 (covered); one record where the mode was not found
     for i, (z, sz) in enumerate([(0.055, 0.001), (0.049, 0.002), (math.nan, math.nan)]):
         rows.append({"case": i, "case_id": f"i{i}", "status": "ok", "cl.bf2.f_hz": 20.0,
-                     "cl.bf2.zeta": 0.05, "id.dither.found": 0 if z != z else 1,
-                     "id.dither.bf2.f_hz": 20.2 if z == z else math.nan,
+                     "cl.bf2.zeta": 0.05, "id.dither.found": 0 if math.isnan(z) else 1,
+                     "id.dither.bf2.f_hz": math.nan if math.isnan(z) else 20.2,
                      "id.dither.bf2.zeta": z, "id.dither.bf2.f_std_hz": 0.1,
                      "id.dither.bf2.zeta_std": sz})
     (st,) = identification_stats(rows, "dither")

@@ -114,7 +114,8 @@ def test_late_commands_the_design_does_not_know_of(nominal: tuple[Plant, Design]
         assert two_late[f"rms.{q}"] == pytest.approx(two_late[f"pred_rms.{q}"], rel=0.15)
 
 
-def test_a_failing_case_is_a_row_with_its_error(nominal: tuple[Plant, Design]) -> None:
+@pytest.mark.usefixtures("nominal")  # the design in the session's cache
+def test_a_failing_case_is_a_row_with_its_error() -> None:
     (row,) = _rows(_spec("{speed_ratio: [1.0]}", "[run]", node=99))
     assert row["status"] == "error"
     assert row["error"] == "ValueError: observed node 99 outside 1..13"
