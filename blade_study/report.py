@@ -80,7 +80,7 @@ def summary_lines(folder: str | Path) -> list[str]:
                                      "min design-mode ζ"]) + " |",
               "|" + " --- |" * (len(cols) + 4)]
     for r in sorted(good, key=lambda r: tuple(_sort_key(r.get(c)) for c in cols)):
-        cells = [_fmt(r.get(c)) for c in cols]
+        cells = [_fmt(r.get(c), 6) for c in cols]
         worst = f"{r.get('worst_mode')} at {_fmt(r.get('worst_frequency_hz'))} Hz"
         lines.append("| " + " | ".join([*cells, "yes" if r["stable"] else "**no**",
                                         f"{r['growth_rate']:+.3g}", worst,
@@ -194,9 +194,9 @@ def _counts(rows: Sequence[Row], meta: dict[str, Any]) -> str:
             f"{meta.get('fixed', {})}.")
 
 
-def _fmt(v: Any) -> str:
+def _fmt(v: Any, digits: int = 4) -> str:
     if isinstance(v, float):
-        return "–" if not math.isfinite(v) else f"{v:.4g}"
+        return "–" if not math.isfinite(v) else f"{v:.{digits}g}"
     return "–" if v is None else str(v)
 
 
