@@ -1,5 +1,5 @@
-"""Fixtures of the study tests: a tiny study (1 s loops of the ATR's ζs = 0.008 design at two
-rotor speeds and four seeds), a private design cache, and runs of `blade study` as processes."""
+"""Fixtures of the study tests: a tiny study (2 s loops of the ATR's ζs = 0.008 design at two
+rotor speeds and six seeds), a private design cache, and runs of `blade study` as processes."""
 
 from __future__ import annotations
 
@@ -20,11 +20,11 @@ blade: atr
 compute: [stability, poles, run]
 axes:
   speed_ratio: [0.9, 1.0]
-  seed: [1, 2, 3, 4]
-fixed: {duration: 1.0, zeta_s: 0.008}
+  seed: [1, 2, 3, 4, 5, 6]
+fixed: {duration: 2.0, zeta_s: 0.008}
 noise: {disturbance_std: 0.01, directions: [1, 2, 3], command_std: 10.0, sensor_std: 0.001}
 """
-TINY_CASES = 8
+TINY_CASES = 12
 #: Columns that are not results: how long a case took.
 TIMING = ("elapsed_s",)
 

@@ -32,14 +32,16 @@ STEPS = 2000
 @pytest.fixture(scope="module")
 def nominal(study_env: dict[str, str]) -> Iterator[tuple[Plant, Design]]:
     """The ATR's plant at its own speed and the ζs = 0.008 design, stored in the session's
-    design cache (the case task finds it there by digest)."""
+    design cache (the case task finds it there by digest). Stored even when a design of
+    that digest is there: one computed in another process (another BLAS threading) may
+    differ in the last bits, and the tests compare with this one."""
     old = os.environ.get("BLADE_DESIGN_CACHE")
     os.environ["BLADE_DESIGN_CACHE"] = study_env["BLADE_DESIGN_CACHE"]
     plant = build_plant(load_blade("atr"))
     des = design(plant, DesignParameters(structural_damping=0.008))
     path = Path(study_env["BLADE_DESIGN_CACHE"]) / f"{des.digest}.npz"
-    if not path.is_file():
-        save_design(des, plant.blade, path)
+    save_design(des, plant.blade, path.with_suffix(".tmp"))
+    path.with_suffix(".tmp").replace(path)
     yield plant, des
     if old is None:
         del os.environ["BLADE_DESIGN_CACHE"]
@@ -94,10 +96,15 @@ def test_an_off_speed_case_runs_the_nominal_controller_on_the_other_plant(
 
 
 def test_late_commands_the_design_does_not_know_of(nominal: tuple[Plant, Design]) -> None:
+    """One step of delay the ζs = 0.008 design does not know of makes its loop unstable;
+    the direct-call run and the sampled loop's covariance agree on that loop until the
+    controller's limits cut in."""
     _, des = nominal
     from blade_model.designfile import load_design
 
-    spec = _spec("{extra_delay: [0, 2]}")
+    spec = parse_spec(yaml.safe_load(
+        "study: t\ncompute: [stability, predicted_rms, run]\naxes: {extra_delay: [0, 1]}\n"
+        f"fixed: {{duration: 0.3, seed: 5, zeta_s: 0.008}}\nnoise: {NOISE_YAML}\n"), "late")
     data = compute_design(design_request(spec, spec.cases()[0]))
     tmp = Path(os.environ["BLADE_DESIGN_CACHE"]) / f"{des.digest}.npz"
     assert tmp.read_bytes() == data
@@ -106,12 +113,15 @@ def test_late_commands_the_design_does_not_know_of(nominal: tuple[Plant, Design]
     assert late.K.shape == (n_act, des.K.shape[1] + 2 * n_act)
     assert np.array_equal(late.K[:, : des.K.shape[1]], des.K)
     assert not late.K[:, des.K.shape[1]:].any()
-    on_time, two_late = (run_case(spec, c, data) for c in spec.cases())
-    assert (on_time["loop_delay"], two_late["loop_delay"]) == (0, 2)
-    assert two_late["growth_rate"] != on_time["growth_rate"]
-    # the run and the sampled loop's covariance see the same (delayed) loop
-    for q in ("F2", "F3", "M1"):
-        assert two_late[f"rms.{q}"] == pytest.approx(two_late[f"pred_rms.{q}"], rel=0.15)
+    on_time, one_late = (run_case(spec, c, data) for c in spec.cases())
+    assert (on_time["loop_delay"], one_late["loop_delay"]) == (0, 1)
+    assert on_time["stable"] is True
+    assert one_late["stable"] is False
+    assert one_late["growth_rate"] > 1.0
+    assert one_late["command_limited"] == 0  # still linear after 0.3 s
+    for row in (on_time, one_late):
+        for q in ("F2", "F3", "M1"):
+            assert row[f"rms.{q}"] == pytest.approx(row[f"pred_rms.{q}"], rel=0.15)
 
 
 @pytest.mark.usefixtures("nominal")  # the design in the session's cache
