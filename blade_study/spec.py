@@ -21,7 +21,10 @@ Case parameters (:data:`PARAMETERS`; an axis or a fixed value, each at most once
 over the design's) or ``rotor_speed`` (rad/s), ``zeta_s`` (the plant's structural damping;
 the design's too unless ``design.structural_damping`` is given), ``plant`` (linear, reduced,
 nonlinear), ``loop`` (closed, or open: no feedback), ``dither`` (``none`` or
-``AMP@LO-HI/TILT``; its phases seeded by the case's seed),
+``AMP@LO-HI/TILT``; its phases seeded by the case's seed), ``faults`` (``none`` or fault
+specs of :mod:`blade_loop.faults` joined by ``+``, e.g. ``actuator:dead:4-7@20`` or
+``gain:0.5@10+sensor:dead:0@10``: they act in the run's plant; the stability, the poles and
+the prediction are the unfaulted loop's),
 ``extra_delay`` (loop delay in steps beyond the design's ``delay_steps``: late commands the
 design does not know of) and ``design.FIELD`` for any field of
 :class:`blade_model.control.DesignParameters` (``design.modes``, ``design.modal_weights``,
@@ -54,8 +57,8 @@ from blade_model.names import PLANT_KINDS
 
 from .errors import SpecError
 
-__all__ = ["COMPUTE", "METHODS", "PARAMETERS", "Case", "Spec", "load_spec", "parse_spec",
-           "preset_data", "presets"]
+__all__ = ["COMPUTE", "METHODS", "PARAMETERS", "Case", "Spec", "fault_specs", "load_spec",
+           "parse_spec", "preset_data", "presets"]
 
 #: What a case can compute: the sampled loop's worst pole (``stability``), the loop's pole of
 #: each design mode (``poles``: frequency and damping), the node RMS predicted from the loop's
@@ -138,6 +141,28 @@ def _dither(v: Any) -> str:
     return v
 
 
+def _faults(v: Any) -> str:
+    """``none`` or fault specs joined by ``+`` (their channels are checked against the
+    blade in :func:`parse_spec`)."""
+    from blade_loop.faults import FaultError, parse_fault
+
+    if not isinstance(v, str):
+        msg = f"expected 'none' or fault specs joined by '+', got {v!r} ({type(v).__name__})"
+        raise TypeError(msg)
+    if v != "none":
+        try:
+            for part in fault_specs(v):
+                parse_fault(part, 1 << 30, 1 << 30)
+        except FaultError as exc:
+            raise ValueError(str(exc)) from None
+    return v
+
+
+def fault_specs(value: str) -> list[str]:
+    """The fault specs of a ``faults`` value (none for ``none``)."""
+    return [] if value == "none" else [p.strip() for p in value.split("+")]
+
+
 def _optional(check: Callable[[Any], Any]) -> Callable[[Any], Any]:
     return lambda v: None if v is None else check(v)
 
@@ -191,6 +216,7 @@ PARAMETERS: dict[str, Parameter] = {
     "dither": Parameter("none", _dither, "the dither added to the commands"),
     "extra_delay": Parameter(0, _integer(0),
                              "loop delay (steps) beyond the design's delay_steps"),
+    "faults": Parameter("none", _faults, "faults in the run's plant (blade_loop.faults)"),
 }
 
 
@@ -354,10 +380,12 @@ def parse_spec(data: Any, source: str) -> Spec:
     description = data.get("description", "")
     if not isinstance(description, str):
         raise SpecError(source, "description", "expected a string")
-    blade_name, blade_data, blade_digest, omega = _blade(source, data.get("blade", "atr"))
+    blade_name, blade_data, blade_digest, omega, channels = _blade(source,
+                                                                   data.get("blade", "atr"))
     compute = _compute(source, data.get("compute"))
     axes = _axes(source, data.get("axes", {}))
     fixed = _fixed(source, data.get("fixed", {}), axes)
+    _check_faults(source, axes, fixed, channels)
     if {"speed_ratio", "rotor_speed"} <= set(axes) | set(fixed):
         raise SpecError(source, "axes.rotor_speed" if "rotor_speed" in axes else
                         "fixed.rotor_speed", "give either speed_ratio or rotor_speed")
@@ -369,7 +397,7 @@ def parse_spec(data: Any, source: str) -> Spec:
 
 
 def _blade(source: str, value: Any) -> tuple[str, dict[str, Any], str,
-                                              tuple[float, float, float]]:
+                                              tuple[float, float, float], tuple[int, int]]:
     from blade_model.blade import load_blade
     from blade_model.errors import BladeError
 
@@ -384,7 +412,24 @@ def _blade(source: str, value: Any) -> tuple[str, dict[str, Any], str,
                         "sensors (e.g. atr)")
     data = json.loads(json.dumps(dict(blade.data), default=float))
     w = blade.motion.angular_velocity
-    return value, data, blade.digest(), (float(w[0]), float(w[1]), float(w[2]))
+    n_act = blade.actuators.n_actuators  # the sensors are co-located: one per actuator
+    return value, data, blade.digest(), (float(w[0]), float(w[1]), float(w[2])), (n_act, n_act)
+
+
+def _check_faults(source: str, axes: Mapping[str, tuple[Any, ...]], fixed: Mapping[str, Any],
+                  channels: tuple[int, int]) -> None:
+    """Every fault's channels exist on the blade (the key of the first that does not)."""
+    from blade_loop.faults import FaultError, parse_fault
+
+    given = [(f"axes.faults[{i}]", v) for i, v in enumerate(axes.get("faults", ()))]
+    if "faults" in fixed:
+        given.append(("fixed.faults", fixed["faults"]))
+    for key, value in given:
+        try:
+            for part in fault_specs(value):
+                parse_fault(part, *channels)
+        except FaultError as exc:
+            raise SpecError(source, key, str(exc)) from None
 
 
 def _compute(source: str, value: Any) -> tuple[str, ...]:

@@ -38,6 +38,7 @@ from blade_model.control import digest as design_digest
 
 if TYPE_CHECKING:
     from blade_analysis.predict import LoopModel
+    from blade_loop.faults import Fault
     from blade_model.designfile import DesignFile
     from blade_model.noise import NoiseSpec
     from blade_model.plant import Plant
@@ -261,17 +262,42 @@ def case_results(spec: Spec, case: Case, des: DesignFile) -> dict[str, Any]:
         from blade_loop.direct import run_direct
         from blade_model.control import Design
 
+        faults = _faults(plant, str(p["faults"]))
         res = run_direct(plant, cast("Design", ctl), steps, int(p["seed"]), noise=noise,
                          observe_nodes=(spec.node,), plant_kind=kind, dither=dither,
-                         open_loop=not closed)
+                         open_loop=not closed, faults=faults)
         rms = res.rms_node()
         vals = np.concatenate([rms["F"], rms["M"]])
         out.update({f"rms.{q}": float(v) for q, v in zip(QUANTITIES, vals, strict=True)})
+        if "faults" in spec.axes or "faults" in spec.fixed:
+            out.update(_fault_rms(res.node_states[:, 0, :6], faults, dt))
         out.update({"clamp_count": res.clamp_count, "command_limited": res.command_limited,
                     "monitor_trip_step": res.monitor_trip_step})
         if "identification" in spec.compute:
             assert loop is not None
             out.update(_identified(spec, res.us, res.w, res.dither, dt, loop, des.classes))
+    return out
+
+
+def _faults(plant: Plant, value: str) -> tuple[Fault, ...]:
+    """The faults of a case's ``faults`` value on ``plant``."""
+    from blade_loop.faults import parse_fault
+
+    from .spec import fault_specs
+
+    n_act, n_s = plant.layout.n_actuators, plant.linear.SM.shape[0]
+    return tuple(parse_fault(f, n_act, n_s) for f in fault_specs(value))
+
+
+def _fault_rms(loads: FloatArray, faults: tuple[Fault, ...], dt: float) -> dict[str, Any]:
+    """The first fault's onset and the node RMS from it to the run's end (NaN without a
+    fault, or with one that sets in after the run)."""
+    onset = min((f.onset(dt) for f in faults), default=None)
+    out: dict[str, Any] = {"fault_onset_s": math.nan if onset is None else onset * dt}
+    vals = np.full(len(QUANTITIES), math.nan)
+    if onset is not None and onset < len(loads):
+        vals = np.sqrt(np.mean(loads[onset:] ** 2, axis=0))
+    out.update({f"fault_rms.{q}": float(v) for q, v in zip(QUANTITIES, vals, strict=True)})
     return out
 
 

@@ -8,7 +8,7 @@ One session-scoped fixture per object, named by what defines it:
   once per session (never from a cache: these are the designs the core's tests check);
   ``default`` (``DesignParameters()``: ζs = 0, d = 0), ``paper``
   (``DesignParameters.paper()``), ``zs008`` (ζs = 0.008), ``d1_zs008`` (d = 1, ζs = 0.008);
-- ``atr_design_file_<what>``: the same parameters as a design file (the `Path` that
+- ``atr_design_file_<what>``: the same parameters as a design file (``zs008`` too) (the `Path` that
   ``blade loop --design`` and the nodes take), from
   :func:`blade_model.designfile.design_for` and its cache in pytest's cache directory
   (``design_cache``: later sessions load it instead of computing it; a session that finds
@@ -173,6 +173,15 @@ def atr_design_file_paper(request: pytest.FixtureRequest, design_cache: Path) ->
     from blade_model.control import DesignParameters
 
     return _design_file(request, design_cache, DesignParameters.paper(), "atr_design_paper")
+
+
+@pytest.fixture(scope="session")
+def atr_design_file_zs008(request: pytest.FixtureRequest, design_cache: Path) -> Path:
+    """`atr_design_zs008` as a design file (the studies' design: tests/study)."""
+    from blade_model.control import DesignParameters
+
+    return _design_file(request, design_cache, DesignParameters(structural_damping=0.008),
+                        "atr_design_zs008")
 
 
 @pytest.fixture(scope="session")

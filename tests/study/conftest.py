@@ -1,5 +1,6 @@
 """Fixtures of the study tests: a tiny study (2 s loops of the ATR's ζs = 0.008 design at two
-rotor speeds and six seeds), a private design cache, and runs of `blade study` as processes."""
+rotor speeds and six seeds), the environment of the processes (the session's design cache,
+holding that design), and runs of `blade study` as processes."""
 
 from __future__ import annotations
 
@@ -30,12 +31,13 @@ TIMING = ("elapsed_s",)
 
 
 @pytest.fixture(scope="session")
-def study_env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
-    """The environment of the processes a test starts: a design cache of the session's own
-    (the design is computed once per session), one BLAS thread (as Dask's workers have)."""
-    cache = tmp_path_factory.mktemp("designs")
-    return {**os.environ, "BLADE_DESIGN_CACHE": str(cache), "OPENBLAS_NUM_THREADS": "1",
-            "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+def study_env(design_cache: Path, atr_design_file_zs008: Path) -> dict[str, str]:
+    """The environment of the processes a test starts: the session's design cache, which
+    holds the ζs = 0.008 design every study test uses (no process computes it), one BLAS
+    thread (as Dask's workers have)."""
+    assert atr_design_file_zs008.parent == design_cache
+    return {**os.environ, "BLADE_DESIGN_CACHE": str(design_cache),
+            "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 @pytest.fixture(scope="session")

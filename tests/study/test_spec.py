@@ -34,6 +34,10 @@ BAD = [
     ("noise: {disturbance: 1.0}", "noise.disturbance", "unknown key"),
     ("identification: {methods: [magic]}", "identification.methods[0]", "expected one of"),
     ("colour: red", "colour", "unknown key"),
+    ("axes: {faults: [none, 'actuator:dead:4-30@10']}", "axes.faults[1]",
+     "actuator channels 4-30 outside 0..23"),
+    ("fixed: {faults: 'gain:0.5@ten'}", "fixed.faults", "expected KIND[:ARGS]@T"),
+    ("axes: {faults: ['sensor:dead:0@1+warp:9@2']}", "axes.faults[0]", "unknown kind"),
 ]
 
 
@@ -48,6 +52,7 @@ def test_a_bad_spec_is_one_line_naming_file_and_key(tmp_path: Path, extra: str, 
     assert problem in str(info.value)
 
 
+@pytest.mark.multiprocess
 def test_the_cli_refuses_a_bad_spec_before_any_task(tmp_path: Path,
                                                     study_env: dict[str, str]) -> None:
     path = tmp_path / "bad.yaml"
@@ -60,6 +65,7 @@ def test_the_cli_refuses_a_bad_spec_before_any_task(tmp_path: Path,
     assert not out.exists()  # nothing started, not even the folder
 
 
+@pytest.mark.multiprocess
 def test_a_missing_spec_or_preset_is_named(study_env: dict[str, str]) -> None:
     done = blade("study", "no-such-preset", "-o", "x", env=study_env, timeout=60)
     assert done.returncode == 2
@@ -97,9 +103,11 @@ def test_the_rotor_speed_is_the_ratio_times_the_blades() -> None:
     assert by_speed.cases()[0].params["speed_ratio"] == pytest.approx(65.0 / nominal)
 
 
+@pytest.mark.multiprocess
 def test_the_presets_are_valid_and_listed(study_env: dict[str, str]) -> None:
     names = set(presets())
-    assert {"identification-mc", "rotor-speed-robustness", "delay-tolerance"} <= names
+    assert {"identification-mc", "rotor-speed-robustness", "delay-tolerance",
+            "faults"} <= names
     for name in names:
         assert load_spec(name).cases()
     assert len(load_spec("identification-mc").cases()) == 40  # 20 seeds x ambient, dithered
@@ -108,6 +116,7 @@ def test_the_presets_are_valid_and_listed(study_env: dict[str, str]) -> None:
     assert {line.split()[0] for line in done.stdout.splitlines()} == names
 
 
+@pytest.mark.multiprocess
 def test_blade_help_names_study_and_the_forms(study_env: dict[str, str]) -> None:
     assert "study" in blade("--help", env=study_env, timeout=60).stdout
     text = blade("study", "--help", env=study_env, timeout=60).stdout

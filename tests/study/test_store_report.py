@@ -88,6 +88,7 @@ def test_identification_bias_sigma_and_coverage() -> None:
     assert st.bias_f == pytest.approx(0.01)
 
 
+@pytest.mark.multiprocess
 def test_the_report_page(tmp_path: Path, study_env: dict[str, str]) -> None:
     store = ResultStore(tmp_path, "synthetic", _spec_record())
     store.append(_rows())

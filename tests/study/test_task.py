@@ -5,7 +5,6 @@ sampled loop's covariance prediction."""
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -15,8 +14,7 @@ import yaml
 
 from blade_loop.direct import run_direct
 from blade_model.blade import load_blade
-from blade_model.control import Design, DesignParameters, design
-from blade_model.designfile import save_design
+from blade_model.designfile import DesignFile, load_design
 from blade_model.noise import NoiseSpec
 from blade_model.plant import Plant, build_plant
 from blade_model.sampled_loop import loop_stability
@@ -30,23 +28,10 @@ STEPS = 2000
 
 
 @pytest.fixture(scope="module")
-def nominal(study_env: dict[str, str]) -> Iterator[tuple[Plant, Design]]:
-    """The ATR's plant at its own speed and the ζs = 0.008 design, stored in the session's
-    design cache (the case task finds it there by digest). Stored even when a design of
-    that digest is there: one computed in another process (another BLAS threading) may
-    differ in the last bits, and the tests compare with this one."""
-    old = os.environ.get("BLADE_DESIGN_CACHE")
-    os.environ["BLADE_DESIGN_CACHE"] = study_env["BLADE_DESIGN_CACHE"]
-    plant = build_plant(load_blade("atr"))
-    des = design(plant, DesignParameters(structural_damping=0.008))
-    path = Path(study_env["BLADE_DESIGN_CACHE"]) / f"{des.digest}.npz"
-    save_design(des, plant.blade, path.with_suffix(".tmp"))
-    path.with_suffix(".tmp").replace(path)
-    yield plant, des
-    if old is None:
-        del os.environ["BLADE_DESIGN_CACHE"]
-    else:
-        os.environ["BLADE_DESIGN_CACHE"] = old
+def nominal(atr_plant: Plant, atr_design_file_zs008: Path) -> tuple[Plant, DesignFile]:
+    """The ATR's plant at its own speed and the ζs = 0.008 design as the session's design
+    cache holds it (where the case task finds it by digest: the same arrays)."""
+    return atr_plant, load_design(atr_design_file_zs008)
 
 
 def _spec(axes: str, compute: str = "[stability, poles, predicted_rms, run]",
@@ -64,7 +49,7 @@ def _rows(spec: Spec) -> list[dict[str, Any]]:
 
 
 def test_the_nominal_case_is_the_design_on_its_own_plant(
-        nominal: tuple[Plant, Design]) -> None:
+        nominal: tuple[Plant, DesignFile]) -> None:
     plant, des = nominal
     spec = _spec("{speed_ratio: [1.0]}")
     assert design_request(spec, spec.cases()[0]).digest == des.digest
@@ -79,7 +64,7 @@ def test_the_nominal_case_is_the_design_on_its_own_plant(
 
 
 def test_an_off_speed_case_runs_the_nominal_controller_on_the_other_plant(
-        nominal: tuple[Plant, Design]) -> None:
+        nominal: tuple[Plant, DesignFile]) -> None:
     plant, des = nominal
     slow = build_plant(load_blade("atr"), 0.9 * plant.omega)
     assert slow.modes.frequency_hz[0] != pytest.approx(plant.modes.frequency_hz[0], rel=1e-3)
@@ -95,13 +80,11 @@ def test_an_off_speed_case_runs_the_nominal_controller_on_the_other_plant(
     assert nominal_row["rms.F3"] != row["rms.F3"]
 
 
-def test_late_commands_the_design_does_not_know_of(nominal: tuple[Plant, Design]) -> None:
+def test_late_commands_the_design_does_not_know_of(nominal: tuple[Plant, DesignFile]) -> None:
     """One step of delay the ζs = 0.008 design does not know of makes its loop unstable;
     the direct-call run and the sampled loop's covariance agree on that loop until the
     controller's limits cut in."""
     _, des = nominal
-    from blade_model.designfile import load_design
-
     spec = parse_spec(yaml.safe_load(
         "study: t\ncompute: [stability, predicted_rms, run]\naxes: {extra_delay: [0, 1]}\n"
         f"fixed: {{duration: 0.3, seed: 5, zeta_s: 0.008}}\nnoise: {NOISE_YAML}\n"), "late")
@@ -130,3 +113,27 @@ def test_a_failing_case_is_a_row_with_its_error() -> None:
     assert row["status"] == "error"
     assert row["error"] == "ValueError: observed node 99 outside 1..13"
     assert "rms.F1" not in row
+
+
+def test_a_faulted_case_is_the_loop_with_that_fault(nominal: tuple[Plant, DesignFile]) -> None:
+    """``faults`` act in the run's plant as `run_direct(faults=)` applies them; the RMS from
+    the onset on is the run's over those steps; an unfaulted case of the same study has the
+    columns, NaN."""
+    from blade_loop.faults import parse_fault
+
+    plant, des = nominal
+    spec = _spec('{faults: [none, "actuator:dead:4-7@1+gain:0.5@1.5"]}', "[run]")
+    clean, faulted = _rows(spec)
+    assert clean["status"] == faulted["status"] == "ok", faulted["error"]
+    n = plant.layout.n_actuators
+    faults = (parse_fault("actuator:dead:4-7@1", n, n), parse_fault("gain:0.5@1.5", n, n))
+    res = run_direct(plant, des, STEPS, 5, noise=NOISE, faults=faults)
+    ref = res.rms_node()
+    assert [faulted[f"rms.{q}"] for q in ("F1", "F2", "F3")] == list(ref["F"])
+    loads = res.node_states[1000:, 0, :6]
+    assert faulted["fault_onset_s"] == pytest.approx(1.0)
+    assert [faulted[f"fault_rms.{q}"] for q in ("F1", "F2", "F3", "M1", "M2", "M3")] == list(
+        np.sqrt(np.mean(loads**2, axis=0)))
+    assert clean["rms.F3"] != faulted["rms.F3"]
+    assert np.isnan(clean["fault_onset_s"])
+    assert np.isnan(clean["fault_rms.F1"])
