@@ -21,6 +21,7 @@ from .errors import StudyError
 from .store import RESULTS, read_rows
 from .summary import (
     design_modes,
+    fault_effects,
     identification_stats,
     methods_in,
     ok_rows,
@@ -41,7 +42,8 @@ Row = dict[str, Any]
 #: Sweep axes in order of preference (the rotor speed as the ratio to the design's).
 PREFERRED = ("speed_ratio", "rotor_speed", "zeta_s", "design.delay_steps", "extra_delay")
 SHOWN = ("status", "stable", "growth_rate", "worst_mode", "worst_frequency_hz", "cl.min_zeta",
-         "rms.F3", "pred_rms.F3", "clamp_count", "monitor_trip_step", "elapsed_s", "error")
+         "rms.F3", "pred_rms.F3", "fault_rms.F3", "clamp_count", "monitor_trip_step",
+         "elapsed_s", "error")
 
 
 def sweep_axes(axes: dict[str, list[Any]]) -> tuple[str | None, list[str]]:
@@ -71,8 +73,9 @@ def summary_lines(folder: str | Path) -> list[str]:
     axes = {k: list(v) for k, v in _meta(src).get("axes", {}).items()}
     x, groups = sweep_axes(axes)
     good = [r for r in ok_rows(rows) if r.get("growth_rate") is not None]
+    faults = _fault_lines(rows)
     if x is None or not good:
-        return [f"{len(rows)} cases, {len(ok_rows(rows))} ok"]
+        return [f"{len(rows)} cases, {len(ok_rows(rows))} ok", *faults]
     nominal = 1.0 if x == "speed_ratio" else float(axes[x][len(axes[x]) // 2])
     lines = [r.describe() for r in stable_ranges(rows, x, groups, nominal)]
     cols = [*groups, x, *(["rotor_speed"] if x == "speed_ratio" else [])]
@@ -85,6 +88,27 @@ def summary_lines(folder: str | Path) -> list[str]:
         lines.append("| " + " | ".join([*cells, "yes" if r["stable"] else "**no**",
                                         f"{r['growth_rate']:+.3g}", worst,
                                         _fmt(r.get("cl.min_zeta"))]) + " |")
+    return lines + faults
+
+
+FAULT_HEAD = ("faults", "onset (s)", "seeds", "RMS F3", "RMS F3 from the onset",
+              "predicted F3 (unfaulted)", "from the onset / unfaulted", "monitor trips",
+              "clamps (median)")
+
+
+def _fault_rows(rows: Sequence[Row]) -> list[list[Any]]:
+    return [[e.faults, e.onset_s, e.seeds, e.rms, e.after, e.predicted, e.ratio,
+             f"{e.trips}/{e.seeds}", e.clamps] for e in fault_effects(rows)]
+
+
+def _fault_lines(rows: Sequence[Row]) -> list[str]:
+    """The faults' effects (median over seeds) as a Markdown table; none without faults."""
+    if not any("fault_onset_s" in r for r in rows):
+        return []
+    lines = ["", "| " + " | ".join(FAULT_HEAD) + " |", "|" + " --- |" * len(FAULT_HEAD)]
+    for cells in _fault_rows(rows):
+        lines.append("| " + " | ".join(f"`{c}`" if i == 0 else _fmt(c)
+                                       for i, c in enumerate(cells)) + " |")
     return lines
 
 
@@ -160,6 +184,9 @@ def write_report(folder: str | Path) -> Path:
     for name, caption in figs:
         body.append(element("figure", void("img", src=name, alt=caption),
                             element("figcaption", caption)))
+    if any("fault_onset_s" in r for r in rows):
+        body += [element("h2", "Faults (node RMS, median over seeds)"),
+                 _table(FAULT_HEAD, _fault_rows(rows))]
     body += [element("h2", "Cases"), _cases_table(rows, list(axes))]
     page = element("html", element("head", element("meta", charset="utf-8"),
                                    element("title", f"Study {meta.get('study', '')}"),

@@ -137,21 +137,21 @@ def run_study(spec: Spec, out_dir: str | Path, *, scheduler: str | None = None,
     log(f"study {spec.name}: {len(cases)} cases, {done_before} done, {len(todo)} to compute")
     progress = Progress(len(todo), log)
     writer = _Writer(store)
-    where = "serial"
+    where = ["serial"]  # the cluster's description once it is up (also when interrupted)
     interrupted = False
     ready = [time.monotonic()]
     try:
         if todo and serial:
             _serial(spec, todo, writer, progress)
         elif todo:
-            where = _distributed(spec, todo, writer, progress, scheduler, workers, log, ready)
+            _distributed(spec, todo, writer, progress, scheduler, workers, log, ready, where)
     except KeyboardInterrupt:
         interrupted = True
     finally:
         path = store.consolidate()
     rows = store.rows()
     failed = sum(1 for c in cases if rows.get(c.case_id, {}).get("status") == "error")
-    return Outcome(path, len(cases), done_before, progress.done, failed, interrupted, where,
+    return Outcome(path, len(cases), done_before, progress.done, failed, interrupted, where[-1],
                    time.monotonic() - t0, ready[-1] - t0)
 
 
@@ -211,11 +211,12 @@ def _has_dashboard() -> bool:
 
 def _distributed(spec: Spec, todo: list[Case], writer: _Writer, progress: Progress,
                  scheduler: str | None, workers: int | None, log: Log,
-                 ready: list[float]) -> str:
+                 ready: list[float], where_out: list[str]) -> None:
     from distributed import as_completed
 
     client, cluster, where = _cluster(scheduler, workers)  # a LocalCluster's workers are up
     ready.append(time.monotonic())
+    where_out.append(where)
     log(f"  on {where}")
     try:
         designs: dict[str, Any] = {}
@@ -239,5 +240,4 @@ def _distributed(spec: Spec, todo: list[Case], writer: _Writer, progress: Progre
         client.close()
         if cluster is not None:
             cluster.close()
-    return where
 

@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["IdentificationStats", "StableRange", "Sweep", "design_modes", "identification_stats",
-           "methods_in", "ok_rows", "stable_ranges", "sweep"]
+__all__ = ["FaultEffect", "IdentificationStats", "StableRange", "Sweep", "design_modes",
+           "fault_effects", "identification_stats", "methods_in", "ok_rows", "stable_ranges",
+           "sweep"]
 
 Row = dict[str, Any]
 
@@ -223,3 +224,55 @@ def sweep(rows: Sequence[Row], axis: str, group_axes: Sequence[str],
 
 def _fmt(v: Any) -> str:
     return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultEffect:
+    """What one ``faults`` value did, over the seeds that ran it (medians).
+
+    Attributes:
+        faults: the case parameter (``none``: the unfaulted loop); onset_s: its first onset.
+        seeds: cases with this value (``ok``).
+        rms, after, predicted: node RMS of ``quantity`` over the run, from the onset on, and
+            the unfaulted loop's prediction over the run.
+        ratio: ``after`` over the RMS of the unfaulted case of the same seed over its run
+            (a stationary loop: any stretch of it; NaN without ``none`` cases).
+        trips: cases whose stability monitor tripped; clamps: median clamp count.
+    """
+
+    faults: str
+    onset_s: float
+    seeds: int
+    rms: float
+    after: float
+    predicted: float
+    ratio: float
+    trips: int
+    clamps: float
+
+
+def _median(values: Sequence[float]) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return float(np.median(finite)) if finite else math.nan
+
+
+def fault_effects(rows: Sequence[Row], quantity: str = "F3") -> list[FaultEffect]:
+    """Per ``faults`` value (in the table's order) the medians of :class:`FaultEffect` over
+    its seeds."""
+    good = [r for r in ok_rows(rows) if "faults" in r and f"rms.{quantity}" in r]
+    values = list(dict.fromkeys(str(r["faults"]) for r in good))
+    clean = {r.get("seed"): r for r in good if r["faults"] == "none"}
+    out = []
+    for v in values:
+        sel = [r for r in good if r["faults"] == v]
+        onset = _median([_num(r.get("fault_onset_s")) for r in sel])
+        after = [_num(r.get(f"fault_rms.{quantity}")) for r in sel]
+        ref = [_num((clean.get(r.get("seed")) or {}).get(f"rms.{quantity}")) for r in sel]
+        ratios = [a / b for a, b in zip(after, ref, strict=True) if b > 0]
+        out.append(FaultEffect(
+            v, onset, len(sel), _median([_num(r[f"rms.{quantity}"]) for r in sel]),
+            _median(after), _median([_num(r.get(f"pred_rms.{quantity}")) for r in sel]),
+            _median(ratios), sum(r.get("monitor_trip_step") is not None for r in sel),
+            _median([_num(r.get("clamp_count")) for r in sel])))
+    return out
+

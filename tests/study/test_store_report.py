@@ -11,7 +11,8 @@ import pytest
 
 from blade_study.errors import StudyError
 from blade_study.store import ResultStore, read_rows
-from blade_study.summary import identification_stats, stable_ranges
+from blade_study.report import summary_lines
+from blade_study.summary import fault_effects, identification_stats, stable_ranges
 
 from .conftest import blade
 
@@ -86,6 +87,29 @@ def test_identification_bias_sigma_and_coverage() -> None:
     assert st.coverage_zeta == 0.5
     assert st.coverage_f == 1.0  # 0.2 Hz off with σ 0.1 Hz: at the edge of 2σ
     assert st.bias_f == pytest.approx(0.01)
+
+
+def test_the_faults_effects_over_seeds(tmp_path: Path) -> None:
+    rows = []
+    for i, (f, seed, rms, after, trip) in enumerate([
+            ("none", 1, 1.0, math.nan, None), ("none", 2, 2.0, math.nan, None),
+            ("gain:0.5@5", 1, 1.5, 3.0, None), ("gain:0.5@5", 2, 2.5, 5.0, 1200)]):
+        rows.append({"case": i, "case_id": f"f{i}", "status": "ok", "faults": f, "seed": seed,
+                     "rms.F3": rms, "pred_rms.F3": 1.2, "clamp_count": 0,
+                     "monitor_trip_step": trip, "fault_rms.F3": after,
+                     "fault_onset_s": math.nan if f == "none" else 5.0})
+    clean, half = fault_effects(rows)
+    assert (clean.faults, clean.seeds, clean.rms, clean.trips) == ("none", 2, 1.5, 0)
+    assert math.isnan(clean.after)
+    assert (half.onset_s, half.rms, half.after, half.ratio) == (5.0, 2.0, 4.0, 2.75)
+    assert half.trips == 1
+    store = ResultStore(tmp_path, "f", {"study": "f", "axes": {"faults": ["none", "gain:0.5@5"],
+                                                             "seed": [1, 2]}})
+    store.append(rows)
+    store.consolidate()
+    lines = summary_lines(tmp_path)
+    assert lines[0] == "4 cases, 4 ok"
+    assert lines[-1] == "| `gain:0.5@5` | 5 | 2 | 2 | 4 | 1.2 | 2.75 | 1/2 | 0 |"
 
 
 @pytest.mark.multiprocess
