@@ -1,6 +1,6 @@
 """A study on a real Dask cluster (a `dask scheduler` and two `dask worker` processes on
 localhost) survives a worker killed mid-study, and an interrupted study resumes: both give
-the table of the same study run serially."""
+the table of the same study run serially (`-m slow`)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ import pytest
 
 from .conftest import TINY_CASES, blade, same_table, start_blade
 
-pytestmark = pytest.mark.multiprocess
+#: A minute or two each (a cluster's start, 12 cases of 2 s, a serial reference): slow.
+pytestmark = [pytest.mark.multiprocess, pytest.mark.slow]
 
 
 def _dask(args: list[str], env: dict[str, str], log: Path) -> subprocess.Popen[str]:
