@@ -10,8 +10,8 @@ from typing import Any
 import pytest
 
 from blade_study.errors import StudyError
-from blade_study.store import ResultStore, read_rows
 from blade_study.report import summary_lines
+from blade_study.store import ResultStore, read_rows
 from blade_study.summary import fault_effects, identification_stats, stable_ranges
 
 from .conftest import blade
