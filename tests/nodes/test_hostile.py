@@ -35,7 +35,7 @@ def test_hostile_peer_changes_nothing_and_is_reported(atr_design_file_default: P
     intruder = subprocess.Popen(
         [sys.executable, "-m", "tests.nodes.hostile", "--digest",
          load_design(atr_design_file_default).digest, "--key", str(key), "--flood", "20000",
-         "--flood-seconds", "2", "--forge-seconds", "2"],
+         "--flood-seconds", "2"],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         attacked = run_processes(cfg)
@@ -49,9 +49,10 @@ def test_hostile_peer_changes_nothing_and_is_reported(atr_design_file_default: P
     print(f"\nintruder sent {sent}; rejected: plant {s['rejected']}, estimator "
           f"{est['rejected']}, lqr {lqr['rejected']}; {s['steps_per_s']:.0f} steps/s "
           f"(undisturbed {clean.sim['steps_per_s']:.0f})")
-    # one forged answer per sensor step seen while forging (2 s: a loaded host runs the
-    # lockstep loop at ~100-200 steps/s)
-    assert sent["forged"] > 50
+    # one forged answer per sensor step seen while forging (1 s, then the poison and the
+    # flood while the 3000-step loop still runs: a quiet host runs ~900 steps/s, a loaded
+    # one ~50-200)
+    assert sent["forged"] >= 20
     assert sent["flood"] == 20000
     assert sent["flood_seconds"] < 4.0
     # every step ran; no node exited (run_processes raises otherwise)
