@@ -61,9 +61,9 @@ def _stalled_run(cfg: LoopConfig, at_step: int, stall: float) -> object:
 @pytest.mark.slow
 @pytest.mark.multiprocess
 @pytest.mark.parametrize(("stall", "timeout"), [(0.8, 2.0), (0.8, 0.3)])
-def test_an_estimator_stall_waits_or_is_named(design0: Path, stall: float, timeout: float
-                                              ) -> None:
-    cfg = LoopConfig(str(design0), duration=3.0, seed=9, log_level="warn",
+def test_an_estimator_stall_waits_or_is_named(atr_design_file_default: Path, stall: float,
+                                              timeout: float) -> None:
+    cfg = LoopConfig(str(atr_design_file_default), duration=3.0, seed=9, log_level="warn",
                      lqr={"estimate_timeout": timeout})
     clean = run_processes(cfg)
     stalled: object = _stalled_run(cfg, at_step=1000, stall=stall)
