@@ -189,7 +189,8 @@ def _identify(run: RunData, which: str, settings: Settings, progress: Progress
 def _fault_segments(run: RunData, inf: LoopInfo, settings: Settings,
                     loops: dict[str, LoopModel], open_loop: LoopModel | None,
                     progress: Progress) -> FaultSegments:
-    """`FaultSegments` of a run with faults (the measured signals only, as `_identify`)."""
+    """`FaultSegments` of a run with faults (the measured signals only, as `_identify`);
+    the modes after the faults labelled by ``open_loop`` when given (a controller:off)."""
     first, last = inf.faults[0][1], inf.faults[-1][1]
     spans = {"before": (0.0, min(first, run.duration_s)),
              "after": (min(last + FAULT_SETTLE_S, run.duration_s), run.duration_s)}
@@ -201,8 +202,7 @@ def _fault_segments(run: RunData, inf: LoopInfo, settings: Settings,
                          f"{FAULT_MIN_SEGMENT_S:g} s: not identified")
             continue
         res = _identify_measured(run.segment(a, b).measured(), "closed", settings, progress)
-        off = name == "after" and any(f.startswith("controller:off") for f, _ in inf.faults)
-        lp = open_loop if off else loops.get("closed")
+        lp = open_loop if name == "after" and open_loop is not None else loops.get("closed")
         identified[name] = res if lp is None else {k: _label(r, lp)[0] for k, r in res.items()}
     return FaultSegments(inf.faults, spans["before"], spans["after"], identified, tuple(notes))
 
@@ -389,14 +389,15 @@ def analyze(run: RunData, baseline: RunData | None = None, *, plant: Plant | Non
         if lp is not None:
             identified[k], pairings[k] = _label(identified[k], lp)
     faults = None
-    if info["closed"].faults:
-        open_model = None
-        if plant is not None and des is not None:
-            ic = info["closed"]
+    ic = info["closed"]
+    if ic.faults:
+        open_model = None  # after a controller:off the loop that ran is the open one
+        if (plant is not None and des is not None
+                and any(f.startswith("controller:off") for f, _ in ic.faults)):
             open_model = loops.get("open") or loop_model(
                 plant, None, ic.plant_kind, ic.structural_damping or 0.0, run.dt,
                 des.params.modes, des.filter)
-        faults = _fault_segments(run, info["closed"], st, loops, open_model, progress)
+        faults = _fault_segments(run, ic, st, loops, open_model, progress)
     prov = _provenance(run, baseline, plant, des, info, loops.get("closed"), st)
     loads = {k: _dither_loads(r, des, plant, info[k]) for k, r in runs.items()
              if r.dither is not None and des is not None and plant is not None}
