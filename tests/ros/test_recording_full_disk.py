@@ -86,7 +86,10 @@ def test_blade_loop_recording_into_a_full_disk_runs_every_step(
         assert "No space left on device" in meta["error"]
         assert _any_reader_count(out) == kept
         ks = [m.k for _, m in rec.decoded(["/sensor_voltages"])]
-        assert ks == list(range(len(ks)))  # from the start, no gaps, up to the error
+        # from the start, in order, no gaps, up to the error (a recorder in its own process
+        # also records the plant's lockstep resends of a step: the same k again)
+        assert ks == sorted(ks)
+        assert sorted(set(ks)) == list(range(ks[-1] + 1))
         assert 0 < len(ks) <= at + 1
 
 
