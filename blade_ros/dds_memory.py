@@ -34,8 +34,9 @@ import sys
 from collections.abc import MutableMapping
 from pathlib import Path
 
-__all__ = ["PROFILES_ENV", "PROFILES_FILE", "QOS_FROM_XML_ENV", "USER_SETTINGS",
-           "apply_to_this_process", "dds_memory_environment", "has_participant"]
+__all__ = ["DDS_PORT_BASE", "PROFILES_ENV", "PROFILES_FILE", "QOS_FROM_XML_ENV", "USER_SETTINGS",
+           "apply_to_this_process", "bound_udp_ports", "dds_memory_environment",
+           "has_participant"]
 
 #: Fast DDS's variable naming an XML profiles file.
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
@@ -60,7 +61,7 @@ def dds_memory_environment(env: MutableMapping[str, str]) -> bool:
 
 
 #: The first UDP port of the DDS port mapping (domain 0's discovery multicast port).
-_DDS_PORT_BASE = 7400
+DDS_PORT_BASE = 7400
 
 
 def has_participant() -> bool:
@@ -83,6 +84,13 @@ def has_participant() -> bool:
         return True
     if not sockets:
         return False
+    return any(port >= DDS_PORT_BASE and inode in sockets for port, inode in bound_udp_ports())
+
+
+def bound_udp_ports() -> list[tuple[int, str]]:
+    """(local port, socket inode) of every UDP socket on this host (``/proc/net/udp`` and
+    ``udp6``; empty where they cannot be read)."""
+    out = []
     for table in ("/proc/net/udp", "/proc/net/udp6"):
         try:
             rows = Path(table).read_text().splitlines()[1:]
@@ -90,10 +98,9 @@ def has_participant() -> bool:
             continue
         for row in rows:
             fields = row.split()
-            if (len(fields) > 9 and fields[9] in sockets
-                    and int(fields[1].rsplit(":", 1)[1], 16) >= _DDS_PORT_BASE):
-                return True
-    return False
+            if len(fields) > 9 and ":" in fields[1]:
+                out.append((int(fields[1].rsplit(":", 1)[1], 16), fields[9]))
+    return out
 
 
 def apply_to_this_process(*, fresh_only: bool = False) -> bool:

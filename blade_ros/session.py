@@ -13,7 +13,6 @@ import contextlib
 import secrets
 import signal
 from collections.abc import Iterator, Sequence
-from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -75,27 +74,18 @@ DISCOVERY_RANGES = {"subnet": "SUBNET", "localhost": "LOCALHOST", "peers": "LOCA
 #: The private domains a run picks from when ``ROS_DOMAIN_ID`` is not set (never 0, the
 #: domain every stock ROS 2 process joins; 232 is the last Fast DDS's port mapping allows).
 PRIVATE_DOMAINS = range(1, 233)
-_PORT_BASE, _DOMAIN_GAIN = 7400, 250  # the DDS port mapping: domain d uses 7400 + 250 d + ...
+_DOMAIN_GAIN = 250  # the DDS port mapping: domain d uses DDS_PORT_BASE + 250 d + ...
 
 
 def domains_in_use() -> set[int]:
     """The ROS domains with a DDS participant on this host: those whose UDP ports (the DDS
     port mapping, 250 per domain from 7400) a process has bound (``/proc/net/udp*``; empty
     where that cannot be read)."""
-    used: set[int] = set()
-    for table in ("/proc/net/udp", "/proc/net/udp6"):
-        try:
-            rows = Path(table).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for row in rows:
-            fields = row.split()
-            if len(fields) < 2 or ":" not in fields[1]:
-                continue
-            port = int(fields[1].rsplit(":", 1)[1], 16)
-            if _PORT_BASE <= port < _PORT_BASE + _DOMAIN_GAIN * (PRIVATE_DOMAINS.stop):
-                used.add((port - _PORT_BASE) // _DOMAIN_GAIN)
-    return used
+    from .dds_memory import DDS_PORT_BASE, bound_udp_ports
+
+    top = DDS_PORT_BASE + _DOMAIN_GAIN * PRIVATE_DOMAINS.stop
+    return {(port - DDS_PORT_BASE) // _DOMAIN_GAIN for port, _ in bound_udp_ports()
+            if DDS_PORT_BASE <= port < top}
 
 
 def private_domain() -> int:
