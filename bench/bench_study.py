@@ -8,7 +8,10 @@ One run, three ways over the same cases, side by side, ``--repeat`` times in tur
    loop over the cases does);
 2. **study, 1 worker**: ``blade study`` on a LocalCluster of one worker process (tasks,
    the design task, transfers, the Parquet parts and table);
-3. **study, 2 workers** (the identification cases): the same on two.
+3. **study, 2 workers** (the identification cases): the same on two;
+
+and, for the identification cases, the direct calls once more in a child process with the
+``MALLOC_TRIM_THRESHOLD_`` that Dask gives its workers and the study's cluster takes away.
 
 Cases: ``--short`` cases of a 2 s loop alone (``compute: [run]``), where the machinery's
 share is largest, and the first ``--seeds`` seeds of the ``identification-mc`` preset
@@ -32,7 +35,10 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import json
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from typing import Any
@@ -63,6 +69,17 @@ def direct(spec: Spec) -> list[float]:
     return times
 
 
+def direct_with_trim(seeds: int, duration: float) -> list[float]:
+    """:func:`direct` of the identification cases in a child process that has Dask's
+    worker setting ``MALLOC_TRIM_THRESHOLD_=65536`` (glibc reads it at start-up), which the
+    study's LocalCluster takes away (:func:`blade_study.runner._worker_settings`)."""
+    env = dict(os.environ, MALLOC_TRIM_THRESHOLD_="65536")
+    res = subprocess.run([sys.executable, __file__, "--direct-only", "--seeds", str(seeds),
+                          "--duration", str(duration)], env=env, capture_output=True,
+                         text=True, check=True)
+    return [float(t) for t in json.loads(res.stdout.splitlines()[-1])]
+
+
 def study(spec: Spec, workers: int) -> tuple[Outcome, list[float]]:
     """A study of ``spec`` on a LocalCluster of ``workers``; its outcome and the time each
     case's task took in its worker."""
@@ -78,7 +95,8 @@ def _load() -> str:
     return ", ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def compare(name: str, spec: Spec, speedup: bool, repeat: int) -> None:
+def compare(name: str, spec: Spec, speedup: bool, repeat: int,
+            trim: tuple[int, float] | None = None) -> None:
     """Direct, 1 worker (and 2 workers) ``repeat`` times in turn; per repeat and median."""
     n = len(spec.cases())
     print(f"\n{name}: {n} cases, {repeat} repeats of direct, 1 worker"
@@ -94,6 +112,11 @@ def compare(name: str, spec: Spec, speedup: bool, repeat: int) -> None:
         over_direct.append(100 * (busy - total) / n / med)
         over_inside.append(100 * outside / statistics.median(inside))
         print(f"    direct: median {med:.2f} s per case, {total:.1f} s in all")
+        if trim is not None:
+            with_trim = direct_with_trim(*trim)
+            print(f"    direct, with Dask's MALLOC_TRIM_THRESHOLD_=65536: median "
+                  f"{statistics.median(with_trim):.2f} s per case, {sum(with_trim):.1f} s in "
+                  f"all ({100 * (sum(with_trim) / total - 1):+.1f} %)")
         print(f"    study, 1 worker: {one.wall_s:.1f} s wall, {one.startup_s:.1f} s of it the "
               f"cluster's start; the case tasks {sum(inside):.1f} s (median "
               f"{statistics.median(inside):.2f} s), outside them {outside:.3f} s per case")
@@ -119,16 +142,20 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0, help="their loop length (s)")
     ap.add_argument("--short", type=int, default=20, help="2 s run-only cases (default 20)")
     ap.add_argument("--repeat", type=int, default=2, help="repeats of each way (default 2)")
+    ap.add_argument("--direct-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     mc = preset_data("identification-mc")
     mc["axes"]["seed"] = mc["axes"]["seed"][: args.seeds]
     mc["fixed"]["duration"] = args.duration
+    if args.direct_only:  # the child of direct_with_trim
+        print(json.dumps(direct(parse_spec(mc, "identification-mc subset"))))
+        return
     short = {"study": "short", "compute": ["run"], "axes": {"seed": list(range(args.short))},
              "fixed": {"duration": 2.0, "zeta_s": 0.008}, "noise": mc["noise"]}
     compare("2 s run-only cases", parse_spec(short, "short cases"), False, args.repeat)
     compare(f"identification-mc, the first {args.seeds} seeds x (ambient, dithered), "
             f"{args.duration:g} s", parse_spec(mc, "identification-mc subset"), True,
-            args.repeat)
+            args.repeat, trim=(args.seeds, args.duration))
 
 
 if __name__ == "__main__":

@@ -138,12 +138,21 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
 
 
 def _settle(executor: Any, quiet: float = 0.1, limit: float = 2.0) -> None:
-    """Spin until ``quiet`` seconds pass without a callback (the last step's messages)."""
+    """Spin until ``quiet`` seconds pass without a message (the last step's messages
+    delivered), at most ``limit`` seconds. The nodes' own timers run every 10–50 ms, so
+    with an executor that does not count its messages (rclpy's) only the limit ends it."""
     end = time.monotonic() + limit
+    counted = hasattr(executor, "messages_taken")
+    last, seen = time.monotonic(), -1
     while time.monotonic() < end:
         t = time.monotonic()
         executor.spin_once(timeout_sec=quiet)
-        if time.monotonic() - t >= 0.9 * quiet:
+        if counted:
+            if executor.messages_taken != seen:
+                seen, last = executor.messages_taken, time.monotonic()
+            elif time.monotonic() - last >= quiet:
+                return
+        elif time.monotonic() - t >= 0.9 * quiet:
             return
 
 

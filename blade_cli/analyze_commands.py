@@ -73,7 +73,6 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     from blade_analysis.identify import Settings
     from blade_analysis.progress import Progress, StderrProgress, quiet
     from blade_analysis.recording import read_recording
-    from blade_analysis.report import write_report
     from blade_analysis.tables import json_summary
     from blade_model.blade import load_blade
     from blade_model.designfile import DesignFileError, load_design
@@ -98,6 +97,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         return error(_about(str(exc), runs))
     page = None
     if args.output:
+        from blade_analysis.report import write_report  # matplotlib: only for a report
+
         try:
             page = write_report(an, args.output, campbell_speeds=args.campbell_speeds,
                                 progress=progress)

@@ -27,7 +27,6 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from numpy.typing import NDArray
 
 from .discrete import zoh
@@ -572,6 +571,8 @@ def from_rest_rms(a: FloatArray, g: FloatArray, h: FloatArray,
     first-order recurrence ``q_{k+1} = λ q_k + (vg r_k)`` per eigenvalue
     (:func:`scipy.signal.lfilter`), ``y_k = Re(hv q_k)``; O(n (n_in + 12)) per step.
     """
+    import scipy.signal  # here, not at the top: it costs a node process 0.8 s to import
+
     form = _EigenForm.of(a, g, h)
     lam = form.lam
     q = np.zeros(lam.size, dtype=complex)  # q_k before the block's first step

@@ -53,16 +53,28 @@ class AntiAliasFilter:
         return f"{self.order}{suffix}-order Butterworth at {self.corner_hz:g} Hz"
 
     def single_channel(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(Af, Bf, Cf) of one channel: (order, order), (order, 1), (1, order)."""
-        import scipy.signal as ss  # here: importing scipy.signal takes ~0.4 s (scipy.stats)
+        """(Af, Bf, Cf) of one channel: (order, order), (order, 1), (1, order).
 
-        z, p, k = ss.butter(self.order, 2 * np.pi * self.corner_hz, analog=True, output="zpk")
-        a, b, c, d = ss.zpk2ss(z, p, k)
-        if np.any(d):  # a Butterworth low-pass is strictly proper
-            msg = "unexpected feed-through of the anti-aliasing filter"
-            raise AssertionError(msg)
-        return (np.asarray(a, dtype=float), np.asarray(b, dtype=float),
-                np.asarray(c, dtype=float))
+        The analog Butterworth low-pass in controllable canonical form: poles
+        ``ωc · (−e^{iπm/2n})``, m = −n+1, −n+3, …, n−1, no zeros, gain ωc^n, so the
+        transfer function is ``ωc^n / a(s)`` with ``a = Π (s − p)``; ``Af``'s first row is
+        ``−a[1:]``, ``Bf = e1``, ``Cf = [0 … 0 ωc^n]``. This is what
+        ``scipy.signal.zpk2ss(*scipy.signal.butter(n, ωc, analog=True, output="zpk"))``
+        returns, bit for bit (``tests/core/test_sensorchain.py``); it is written here
+        because importing ``scipy.signal`` costs every node process 0.8 s at start-up
+        (``python -X importtime``: scipy.stats comes with it).
+        """
+        n = self.order
+        wc = 2 * np.pi * self.corner_hz
+        poles = wc * -np.exp(1j * np.pi * np.arange(-n + 1, n, 2) / (2 * n))
+        a = np.zeros((n, n))
+        a[0] = -np.real(np.poly(poles))[1:]
+        a[1:, :-1] = np.eye(n - 1)
+        b = np.zeros((n, 1))
+        b[0, 0] = 1.0
+        c = np.zeros((1, n))
+        c[0, -1] = wc ** n
+        return a, b, c
 
     def state_space(self, n_channels: int) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(Af, Bf, Cf) of ``n_channels`` identical, independent filters (block diagonal;

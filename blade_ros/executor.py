@@ -103,7 +103,7 @@ def _run_to_end(result: Any) -> None:
 class LoopExecutor:
     """A SingleThreadedExecutor replacement that runs all ready callbacks per wait (see the
     module docstring). API: `add_node`, `remove_node`, `get_nodes`, `spin_once`, `spin`,
-    `wake`, `shutdown`.
+    `wake`, `shutdown`; `messages_taken` counts the subscription messages it has taken.
 
     Raises:
         blade_ros.errors.RclCompatError: the installed rclpy / rmw is not the one
@@ -119,6 +119,7 @@ class LoopExecutor:
         self._wait_set: Any = None
         self._dirty = True  # the wait set must be built again (see `wake`)
         self._is_shutdown = False
+        self.messages_taken = 0  # subscription messages taken, since the start
 
     # -- nodes -----------------------------------------------------------------------------
     def add_node(self, node: Node) -> bool:
@@ -213,7 +214,9 @@ class LoopExecutor:
                 _run_to_end(t.callback())
                 ran += 1
         for s in subs:
-            ran += take_queued(s)
+            taken = take_queued(s)
+            self.messages_taken += taken
+            ran += taken
         for g in guards:
             g.callback()
             ran += 1

@@ -194,12 +194,32 @@ def _cluster(scheduler: str | None, workers: int | None) -> tuple[Any, Any, str]
             raise StudyError(msg) from None
         n = len(client.scheduler_info(n_workers=-1).get("workers", {}))
         return client, None, f"the scheduler {scheduler} ({n} workers now)"
+    import dask
+
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0")  # a free port, not a fixed one
+    with dask.config.set(_worker_settings()):  # the nannies keep them for their restarts
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0")  # a free port, not a fixed one
     client = Client(cluster)
     link = f", dashboard {client.dashboard_link}" if _has_dashboard() else ""
     return client, cluster, f"a LocalCluster of {n} worker processes{link}"
+
+
+def _worker_settings() -> dict[str, Any]:
+    """Dask's settings for the LocalCluster's workers, less two that slow a case down.
+
+    - ``MALLOC_TRIM_THRESHOLD_`` (Dask sets 64 KiB in every worker it spawns, to return
+      freed memory to the OS): setting it at all turns off glibc's adaptive mmap threshold,
+      so each of a case's large numpy temporaries is mmap'ed, zero-filled and unmapped
+      again. ``bench/bench_study.py`` prints the direct calls' time with and without it.
+    - the statistical profiler, which samples every thread's stack each 10 ms under the GIL.
+    """
+    import dask
+
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {})
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return {"distributed.nanny.pre-spawn-environ": environ,
+            "distributed.worker.profile.enabled": False}
 
 
 def _has_dashboard() -> bool:

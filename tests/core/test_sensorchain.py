@@ -20,6 +20,20 @@ from blade_model.simplant import SimulatedLinearPlant, SimulatedNonlinearPlant
 QUIET = NoiseSpec(0.0, None, None, (0, 1, 2, 3, 4, 5), 0.0, 0.0)
 
 
+@pytest.mark.parametrize("order", range(1, 9))
+def test_realization_is_scipys_bit_for_bit(order: int) -> None:
+    """The filter's own state space equals scipy.signal's Butterworth zpk → ss exactly, so a
+    node that no longer imports scipy.signal simulates the same numbers as before."""
+    for corner in (1.0, 37.5, 300.0, 1e3 / 3, 450.0):
+        a, b, c = AntiAliasFilter(order, corner).single_channel()
+        z, p, k = ss.butter(order, 2 * np.pi * corner, analog=True, output="zpk")
+        ra, rb, rc, rd = ss.zpk2ss(z, p, k)
+        assert np.array_equal(a, ra)
+        assert np.array_equal(b, rb)
+        assert np.array_equal(c, rc)
+        assert not np.any(rd)
+
+
 def test_spelling() -> None:
     assert parse_filter("none") is None
     assert parse_filter("Butterworth:2:200") == AntiAliasFilter(2, 200.0)
