@@ -52,6 +52,9 @@ def test_faults_are_read_from_the_run_metadata_with_their_onsets(faulted: RunDat
     assert "faults controller:off@1; gain:0.5@3" in inf.describe()
 
 
+# slow since the default run's 6 min budget; covered there by the faulted run and its segments:
+# test_faults_are_read_from_the_run_metadata_with_their_onsets
+@pytest.mark.slow
 def test_before_and_after_the_fault_have_the_closed_and_the_open_loops_damping(
         faulted: RunData, atr_plant: Plant, atr_design_zs008: Design) -> None:
     an = compute.analyze(faulted, plant=atr_plant, design=atr_design_zs008, settings=FAST)
@@ -90,6 +93,9 @@ def test_before_and_after_the_fault_have_the_closed_and_the_open_loops_damping(
     assert "controller:off@12 (from 12 s)" in page
 
 
+# slow since the default run's 6 min budget; covered there by the faulted run and its segments:
+# test_faults_are_read_from_the_run_metadata_with_their_onsets
+@pytest.mark.slow
 def test_a_segment_too_short_is_not_identified_and_says_so(
         faulted: RunData, atr_plant: Plant, atr_design_zs008: Design) -> None:
     late = dataclasses.replace(faulted, metadata={"blade_run": {

@@ -329,6 +329,9 @@ def test_a_blade_loop_recording_is_analysed(tmp_path: Path,
     assert all(m["identified"] or m["reason"] for m in doc["modes"])
 
 
+# slow since the default run's 6 min budget; covered there by the dither method:
+# tests/analysis/test_report_truth.py, tests/analysis/test_identification.py
+@pytest.mark.slow
 def test_a_dithered_run_is_identified_from_its_dither(tmp_path: Path, atr_plant: Plant,
                                                      atr_design_zs008: Design,
                                                      capsys: pytest.CaptureFixture[str]

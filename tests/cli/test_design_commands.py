@@ -34,6 +34,10 @@ def test_design_json_contract_and_file(capsys: pytest.CaptureFixture[str],
     assert loaded.digest == data["digest"]
 
 
+# slow since the default run's 6 min budget; covered there by spillover:
+# tests/core/test_control.py::test_spillover_on_the_full_plant; the command:
+# test_design_json_contract_and_file
+@pytest.mark.slow
 def test_design_structural_damping_makes_spillover_stable(
         capsys: pytest.CaptureFixture[str]) -> None:
     data = _json(capsys, "design", "--structural-damping", "0.008")
@@ -55,6 +59,9 @@ def test_design_rejects_a_blade_without_actuators(capsys: pytest.CaptureFixture[
     assert "actuators" in err
 
 
+# slow since the default run's 6 min budget; covered there by Tables 3 and 4:
+# tests/core/test_validation.py, tests/core/test_control.py
+@pytest.mark.slow
 def test_validate_has_tables_3_and_4(capsys: pytest.CaptureFixture[str]) -> None:
     data = _json(capsys, "validate", "--converged-elements", "20")
     assert len(data["table3"]) == 22

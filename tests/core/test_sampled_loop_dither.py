@@ -170,6 +170,9 @@ def test_dither_rms_is_the_periodic_steady_state(atr_plant: Plant, atr_design_zs
     _check_periodic(atr_design_zs008, atr_plant, short, closed)
 
 
+# slow since the default run's 6 min budget; covered there by
+# test_the_sampled_loops_dither_input_is_how_run_direct_commands_it
+@pytest.mark.slow
 def test_atr_run_from_rest_is_near_the_periodic_prediction(atr_plant: Plant,
                                                            atr_design_zs008: Design) -> None:
     """300 V RMS, 8-320 Hz, default period: the 20 000-step run's node-6 RMS is within 5 % of

@@ -38,6 +38,9 @@ def _env() -> dict[str, str]:
     return env
 
 
+# slow since the default run's 6 min budget; covered there by the node executables:
+# test_multiprocess.py::test_ros2_run_executables_take_ros_args_and_report_bad_parameters
+@pytest.mark.slow
 @pytest.mark.multiprocess
 def test_the_manuals_by_hand_recipe_runs_as_written(tmp_path: Path) -> None:
     from blade_bringup.summary import LoopSummary

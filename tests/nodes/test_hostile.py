@@ -23,6 +23,9 @@ def _norm(v: list[float]) -> float:
     return float(sum(x * x for x in v) ** 0.5)
 
 
+# slow since the default run's 6 min budget; covered there by
+# tests/nodes/test_inprocess.py::test_hostile_writer_is_rejected_and_the_loop_is_unaffected
+@pytest.mark.slow
 @pytest.mark.multiprocess
 def test_hostile_peer_changes_nothing_and_is_reported(atr_design_file_default: Path,
                                                       tmp_path: Path) -> None:

@@ -93,7 +93,8 @@ def _ratios(closed: dict[str, list[float]], opened: dict[str, list[float]]) -> d
     return {k: float(np.linalg.norm(opened[k]) / np.linalg.norm(closed[k])) for k in closed}
 
 
-@pytest.mark.parametrize("plant_kind", ["reduced", "linear"])
+# [reduced] slow since the default run's 6 min budget ([linear] runs the same nodes)
+@pytest.mark.parametrize("plant_kind", [pytest.param("reduced", marks=pytest.mark.slow), "linear"])
 def test_closed_loop_lowers_node6_rms(atr_design_file_default: Path,
                                       atr_design_file_paper: Path, atr_plant: Any,
                                       plant_kind: str) -> None:

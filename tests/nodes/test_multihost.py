@@ -226,6 +226,9 @@ def _cut_figures(summary: LoopSummary, wd: Path, cut: LinkCutter) -> dict[str, A
     }
 
 
+# slow since the default run's 6 min budget; covered there by
+# test_lockstep_across_hosts_is_run_direct (its peers find each other the same way)
+@pytest.mark.slow
 def test_static_peers_find_each_other_across_the_link(hosts: netns.HostPair) -> None:
     """Jazzy's rmw_fastrtps, a talker on host a and a listener on b (each pair in its own
     domain, all at once; the listeners start once the talkers publish and listen for
@@ -274,6 +277,9 @@ def test_static_peers_find_each_other_across_the_link(hosts: netns.HostPair) -> 
             assert results[name]["received"] == 0, (name, results)
 
 
+# slow since the default run's 6 min budget; covered there by across the link:
+# test_lockstep_across_hosts_is_run_direct; the watchdog: tests/loop
+@pytest.mark.slow
 def test_link_cut_trips_the_watchdog_and_the_loop_resumes(
         hosts: netns.HostPair, atr_design_file_d2_zs008: Path, tmp_path: Path) -> None:
     """Realtime, three-node, the plant on host a, estimator and LQR on b; the link cut

@@ -69,6 +69,10 @@ def _read(path: Path) -> dict[str, list[Any]]:
     return out
 
 
+# slow since the default run's 6 min budget; covered there by three processes equal run_direct:
+# tests/nodes/test_multihost.py::test_lockstep_across_hosts_is_run_direct; recorded:
+# tests/ros/test_recording_full_disk.py [process]
+@pytest.mark.slow
 @pytest.mark.multiprocess
 def test_recorded_runs_have_every_step_and_are_bit_identical(
         tmp_path: Path, atr_design_file_default: Path) -> None:
@@ -134,6 +138,9 @@ def test_recorded_runs_have_every_step_and_are_bit_identical(
     assert meta["blade_run"]["user.loop.seed"] == str(seed)
 
 
+# slow since the default run's 6 min budget; covered there by a recorder process from step 0:
+# tests/ros/test_recording_full_disk.py [process]
+@pytest.mark.slow
 @pytest.mark.multiprocess
 def test_recorder_process_has_every_topic_from_step_0(atr_design_file_default: Path,
                                                       tmp_path: Path) -> None:
@@ -174,6 +181,10 @@ def _stop(proc: subprocess.Popen[bytes], timeout: float = 20.0) -> int:
         raise
 
 
+# slow since the default run's 6 min budget; covered there by the watchdog's trip and recovery:
+# tests/loop (ControllerStep), test_stalled_controller_makes_the_plant_safe_and_the_run_degraded
+# (across processes)
+@pytest.mark.slow
 @pytest.mark.multiprocess
 def test_killed_estimator_trips_the_watchdog_and_restart_resumes(
         tmp_path: Path, atr_design_file_default: Path, probe: SpinThread) -> None:
@@ -415,6 +426,9 @@ def test_stalled_controller_makes_the_plant_safe_and_the_run_degraded(
     assert "on time" in text
 
 
+# slow since the default run's 6 min budget; covered there by the monitor's trip:
+# tests/nodes/test_inprocess.py::test_stability_monitor_trips_in_process
+@pytest.mark.slow
 @pytest.mark.multiprocess
 def test_stability_monitor_trips_across_processes(tmp_path: Path,
                                                   atr_design_file_paper: Path) -> None:

@@ -68,7 +68,7 @@ def test_a_bound_needs_its_dimensions() -> None:
 
 
 def test_an_oversized_message_is_dropped_unread_counted_and_its_writer_banned(
-        context: Any, atr_design_file_default: Path) -> None:
+        context: Any, atr_design_file_default: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A real publisher in this process: the estimator takes a message of 2 MB (its bound
     is about 1.2 kB) through rcl with the executor's take (`take_queued`), and its callback
     never sees it; the next message, of the right size, reaches the loop layer."""
@@ -100,15 +100,21 @@ def test_an_oversized_message_is_dropped_unread_counted_and_its_writer_banned(
         big = codec.encode({"header": header, "k": 0, "us": np.ones(250_000), "applied_k": -1,
                             "applied_ua_dot": [], "design": digest})
         assert len(big) > 2_000_000
+        # what reaches the loop layer: the estimator's start gate holds it, or releases it
+        # when a subscriber of its estimates has matched (one of a node an earlier test
+        # SIGKILLed stays in discovery until its DDS lease runs out)
+        submitted: list[Any] = []
+        submit = node.gate.submit
+        monkeypatch.setattr(node.gate, "submit",
+                            lambda item: (submitted.append(item), submit(item))[1])
         hostile.publish(big)
         time.sleep(0.3)
         other.publish(good)
         time.sleep(0.3)
         assert take_queued(sub) == 2
         assert node.rejections.counts == {"oversized": 1}
-        # the right-sized message of another writer went on to the loop layer (held at the
-        # estimator's start gate: nobody subscribes to its estimates here)
-        assert len(node.gate.held) == 1
+        # the right-sized message of another writer went on to the loop layer
+        assert len(submitted) == 1
         assert rcl_compat.take_buffer_capacity(sub) <= rcl_compat.KEEP_CAPACITY
         # the oversized message's writer is banned: its next message, however good, too
         hostile.publish(good)

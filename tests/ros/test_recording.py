@@ -163,7 +163,10 @@ def _stream(pubs: Publishers, seconds: float, k0: int = 0, rate: float = 500.0) 
 
 
 @pytest.mark.multiprocess
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+# SIGTERM slow since the default run's 6 min budget (the same shutdown path as SIGINT)
+@pytest.mark.parametrize("sig", [signal.SIGINT,
+                                 pytest.param(signal.SIGTERM, marks=pytest.mark.slow)],
+                         ids=["SIGINT", "SIGTERM"])
 def test_sigint_and_sigterm_leave_a_complete_file(ros_context: Any, tmp_path: Path,
                                                   sig: int) -> None:
     out = tmp_path / "sig.mcap"
@@ -182,6 +185,9 @@ def test_sigint_and_sigterm_leave_a_complete_file(ros_context: Any, tmp_path: Pa
     assert ks == list(range(n))
 
 
+# slow since the default run's 6 min budget; covered there by
+# test_recorder_kill.py::test_sigkill_loses_at_most_the_last_flush_period_and_recovers_for_rosbags
+@pytest.mark.slow
 @pytest.mark.multiprocess
 def test_sigkill_leaves_every_completed_chunk_readable(ros_context: Any, tmp_path: Path) -> None:
     out = tmp_path / "killed.mcap"

@@ -44,7 +44,8 @@ def _any_reader_count(path: Path) -> int:
 
 
 @pytest.mark.multiprocess
-@pytest.mark.parametrize("place", ["plant", "process"])
+# [plant] slow since the default run's 6 min budget ([process] checks the same recording)
+@pytest.mark.parametrize("place", [pytest.param("plant", marks=pytest.mark.slow), "process"])
 def test_blade_loop_recording_into_a_full_disk_runs_every_step(
         tmp_path: Path, atr_design_file_default: Path, place: str) -> None:
     """Acceptance 4: `blade loop` (lockstep, three nodes) recording into a 2 MB tmpfs — the

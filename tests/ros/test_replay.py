@@ -43,6 +43,9 @@ def _pad4(data: bytes) -> bytes:
     return data + bytes(-len(data) % 4)
 
 
+# slow since the default run's 6 min budget; covered there by
+# test_replay_remap_and_clock_drive_a_subscriber
+@pytest.mark.slow
 @pytest.mark.multiprocess
 def test_replay_reproduces_count_order_and_timing(tmp_path: Path) -> None:
     # The requirement is a timing error within 1 ms on a quiet machine; on a loaded one (other
