@@ -10,8 +10,9 @@ One run, three ways over the same cases, side by side, ``--repeat`` times in tur
    the design task, transfers, the Parquet parts and table);
 3. **study, 2 workers** (the identification cases): the same on two;
 
-and, for the identification cases, the direct calls once more in a child process with the
-``MALLOC_TRIM_THRESHOLD_`` that Dask gives its workers and the study's cluster takes away.
+and, for the identification cases, the direct calls twice more: in a child process with the
+``MALLOC_TRIM_THRESHOLD_`` that Dask gives its workers and the study's cluster takes away, and
+here while a LocalCluster of one (idle) worker is up.
 
 Cases: ``--short`` cases of a 2 s loop alone (``compute: [run]``), where the machinery's
 share is largest, and the first ``--seeds`` seeds of the ``identification-mc`` preset
@@ -80,6 +81,20 @@ def direct_with_trim(seeds: int, duration: float) -> list[float]:
     return [float(t) for t in json.loads(res.stdout.splitlines()[-1])]
 
 
+def direct_beside_cluster(spec: Spec) -> list[float]:
+    """:func:`direct` again, here, while the study's LocalCluster of one worker is up (idle):
+    what the cluster's presence alone costs a computation on this machine."""
+    from blade_study.runner import _cluster
+
+    client, cluster, _ = _cluster(None, 1)
+    try:
+        return direct(spec)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def study(spec: Spec, workers: int) -> tuple[Outcome, list[float]]:
     """A study of ``spec`` on a LocalCluster of ``workers``; its outcome and the time each
     case's task took in its worker."""
@@ -122,6 +137,12 @@ def compare(name: str, spec: Spec, speedup: bool, repeat: int,
               f"{statistics.median(inside):.2f} s), outside them {outside:.3f} s per case")
         print(f"    overhead per case: {over_inside[-1]:+.1f} % of the median case task (same "
               f"run); {over_direct[-1]:+.1f} % against the direct calls (median)")
+        if trim is not None:
+            beside = direct_beside_cluster(spec)
+            med_b = statistics.median(beside)
+            print(f"    direct, while a 1-worker cluster is up: median {med_b:.2f} s per case, "
+                  f"{sum(beside):.1f} s in all; the study's overhead per case against these "
+                  f"{100 * (busy - sum(beside)) / n / med_b:+.1f} %")
         if speedup:
             two, _ = study(spec, 2)
             ratios.append(one.wall_s / two.wall_s)

@@ -136,9 +136,6 @@ def _check_lookups(ws: Path, env: dict[str, str], packages: tuple[RosPackage, ..
         assert Path(file) == install / module / PY_SITE / module / "__init__.py", module
 
 
-# slow since the default run's 6 min budget; covered there by the ament layout:
-# tests/ros/test_ros2_run.py, tests/ros/test_packaging.py
-@pytest.mark.slow
 def test_colcon_build_installs_what_ros2_run_and_ros2_launch_look_up(
         workspace: tuple[Path, dict[str, str]], monkeypatch: pytest.MonkeyPatch) -> None:
     ws, env = workspace
@@ -192,9 +189,6 @@ def _loop_from_install(ws: Path, env: dict[str, str], design: Path, tmp: Path,
     return LoopSummary(counters["blade_sim"], counters["estimator"], counters["lqr"], wall)
 
 
-# slow since the default run's 6 min budget; covered there by the ament layout:
-# tests/ros/test_ros2_run.py, tests/ros/test_packaging.py
-@pytest.mark.slow
 def test_a_lockstep_loop_from_the_colcon_install_is_ok(
         workspace: tuple[Path, dict[str, str]], atr_design_file_default: Path, tmp_path: Path,
         monkeypatch: pytest.MonkeyPatch) -> None:
