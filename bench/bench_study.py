@@ -27,6 +27,10 @@ over the median direct case; on a shared machine this compares two time windows)
 the **2-worker speedup**: 1-worker wall / 2-worker wall (and without the cluster starts).
 
     python bench/bench_study.py [--seeds 2] [--duration 60] [--short 20] [--repeat 2]
+    python bench/bench_study.py --paired [--seeds 2] [--duration 60] [--repeat 2]
+
+``--paired`` compares each identification case with itself: a direct call, then the same
+case as a task on a fresh one-worker cluster (see :func:`paired`).
 """
 
 from __future__ import annotations
@@ -93,6 +97,60 @@ def direct_beside_cluster(spec: Spec) -> list[float]:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _warm(spec: Spec, case: Any, data: bytes) -> None:
+    """What a study's worker has after its first case: the design and the plant loaded."""
+    from blade_study.task import _design_file, _plant, case_omega
+
+    _design_file(design_request(spec, case).digest, data)
+    _plant(spec, case_omega(spec, case))
+
+
+def paired(spec: Spec, repeat: int) -> None:
+    """Each case twice in a row, ``repeat`` times over the cases: called directly here (no
+    cluster up), then as a study task on a fresh LocalCluster of one worker whose design
+    and plant are already loaded (as after a study's first case), timed from submit to
+    result. The two of a pair are seconds apart, so the host's drift over minutes cancels
+    in their ratio."""
+    from blade_model.designfile import load_design
+    from blade_study.runner import _cluster
+    from blade_study.task import run_case
+
+    print(f"\npaired, {len(spec.cases())} cases x {repeat}: direct, then the same case as a "
+          f"task (submit to result)", flush=True)
+    ratios = []
+    for r in range(repeat):
+        for case in spec.cases():
+            req = design_request(spec, case)
+            data = compute_design(req)
+            with tempfile.TemporaryDirectory() as tmp:
+                path = os.path.join(tmp, "d.npz")
+                with open(path, "wb") as fh:
+                    fh.write(data)
+                des = load_design(path)
+            _warm(spec, case, data)
+            t0 = time.perf_counter()
+            case_results(spec, case, des)
+            direct_s = time.perf_counter() - t0
+            client, cluster, _ = _cluster(None, 1)
+            try:
+                design = client.submit(compute_design, req, pure=False)
+                client.submit(_warm, spec, case, design, pure=False).result()
+                t0 = time.perf_counter()
+                row = client.submit(run_case, spec, case, design, pure=False).result()
+                task_s = time.perf_counter() - t0
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+            ratios.append(task_s / direct_s)
+            print(f"  repeat {r + 1}, case {case.index}: direct {direct_s:.2f} s, task "
+                  f"{task_s:.2f} s (inside the worker {float(row['elapsed_s']):.2f} s): "
+                  f"{100 * (ratios[-1] - 1):+.1f} %", flush=True)
+    print(f"  paired overhead per case: median {100 * (statistics.median(ratios) - 1):+.1f} % "
+          f"over {len(ratios)} pairs (from {100 * (min(ratios) - 1):+.1f} to "
+          f"{100 * (max(ratios) - 1):+.1f} %); load average now {_load()}")
 
 
 def study(spec: Spec, workers: int) -> tuple[Outcome, list[float]]:
@@ -163,6 +221,8 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=60.0, help="their loop length (s)")
     ap.add_argument("--short", type=int, default=20, help="2 s run-only cases (default 20)")
     ap.add_argument("--repeat", type=int, default=2, help="repeats of each way (default 2)")
+    ap.add_argument("--paired", action="store_true",
+                    help="only the paired per-case comparison of the identification cases")
     ap.add_argument("--direct-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     mc = preset_data("identification-mc")
@@ -170,6 +230,9 @@ def main() -> None:
     mc["fixed"]["duration"] = args.duration
     if args.direct_only:  # the child of direct_with_trim
         print(json.dumps(direct(parse_spec(mc, "identification-mc subset"))))
+        return
+    if args.paired:
+        paired(parse_spec(mc, "identification-mc subset"), args.repeat)
         return
     short = {"study": "short", "compute": ["run"], "axes": {"seed": list(range(args.short))},
              "fixed": {"duration": 2.0, "zeta_s": 0.008}, "noise": mc["noise"]}

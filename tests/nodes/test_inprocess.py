@@ -252,10 +252,30 @@ def test_malformed_input_from_the_pinned_writer_is_rejected(atr_design_file_defa
         rclpy.shutdown(context=ctx)
 
 
-def test_design_mismatch_never_closes_the_loop(atr_design_file_default: Path) -> None:
+def test_design_mismatch_never_closes_the_loop(atr_design_file_default: Path,
+                                               atr_design_file_zs008: Path) -> None:
+    """A plant on another design (for ζs = 0.008) than the estimator and the LQR (the
+    default design): its messages are rejected (no node stops on what a peer sends), the
+    loop never closes, and the run's error says why. A plant's own design of another rate,
+    computed from the blade, takes the same digest check (the slow
+    ``test_design_mismatch_of_the_rate_never_closes_the_loop``)."""
+    cfg = LoopConfig(str(atr_design_file_default), duration=0.05, parameter_services=False)
+    cfg.sim = {"design_file": str(atr_design_file_zs008), "step_timeout": 2.0}
+    with pytest.raises(LoopError) as info:
+        _run(cfg)
+    text = str(info.value)
+    print(f"\n{text}")
+    assert "no actuator command for step 0" in text
+    assert "foreign_design" in text
+
+
+# slow since the default run's 6 min budget (a 500 Hz design computed for the plant, 14 s
+# on a cold cache); covered there by test_design_mismatch_never_closes_the_loop
+@pytest.mark.slow
+def test_design_mismatch_of_the_rate_never_closes_the_loop(atr_design_file_default: Path
+                                                           ) -> None:
     """A plant computed for 500 Hz with estimator/lqr on the 1 kHz design: its messages are
-    rejected (no node stops on what a peer sends), the loop never closes, and the run's
-    error says why."""
+    rejected, the loop never closes, and the run's error says why."""
     cfg = LoopConfig(str(atr_design_file_default), duration=0.05, parameter_services=False)
     cfg.sim = {"design_file": "", "blade": "atr", "rate_hz": 500.0, "step_timeout": 2.0}
     with pytest.raises(LoopError) as info:
