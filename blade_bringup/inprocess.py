@@ -139,8 +139,9 @@ def _run_in_process(cfg: LoopConfig, extra_nodes: tuple[Any, ...], context: Any
 
 def _settle(executor: Any, quiet: float = 0.1, limit: float = 2.0) -> None:
     """Spin until ``quiet`` seconds pass without a message (the last step's messages
-    delivered), at most ``limit`` seconds. The nodes' own timers run every 10–50 ms, so
-    with an executor that does not count its messages (rclpy's) only the limit ends it."""
+    delivered), at most ``limit`` seconds. An executor that does not count its messages
+    (rclpy's) waits for ``quiet`` seconds without any callback instead, which the nodes'
+    10–50 ms timers never leave: the limit ends it."""
     end = time.monotonic() + limit
     counted = hasattr(executor, "messages_taken")
     last, seen = time.monotonic(), -1
