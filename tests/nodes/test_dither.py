@@ -160,9 +160,8 @@ def _check_dithered(path: Path, summary: dict[str, Any], ref: dict[str, Any],
                                                                   str(SEED)]
 
 
-# slow since the default run's 6 min budget; covered there by
-# test_dithered_fused_in_process_recording_is_run_direct_with_the_dither (same plant and controller
-# steps)
+# slow since the default run's 6 min budget; covered there (the same plant and controller
+# steps) by test_dithered_fused_in_process_recording_is_run_direct_with_the_dither
 @pytest.mark.slow
 @pytest.mark.multiprocess
 def test_dithered_three_node_recording_is_run_direct_with_the_dither(

@@ -277,8 +277,8 @@ def test_static_peers_find_each_other_across_the_link(hosts: netns.HostPair) -> 
             assert results[name]["received"] == 0, (name, results)
 
 
-# slow since the default run's 6 min budget; covered there by across the link:
-# test_lockstep_across_hosts_is_run_direct; the watchdog: tests/loop
+# slow since the default run's 6 min budget; covered there by the link itself:
+# test_lockstep_across_hosts_is_run_direct; the watchdog's trip: tests/loop
 @pytest.mark.slow
 def test_link_cut_trips_the_watchdog_and_the_loop_resumes(
         hosts: netns.HostPair, atr_design_file_d2_zs008: Path, tmp_path: Path) -> None:
