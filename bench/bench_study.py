@@ -54,20 +54,25 @@ from blade_study.store import read_rows
 from blade_study.task import case_results, compute_design, design_request
 
 
-def direct(spec: Spec) -> list[float]:
-    """Seconds of each case's computation called directly (the designs loaded first)."""
+def _loaded(data: bytes) -> Any:
+    """The design file ``data`` (a design task's bytes), loaded."""
     from blade_model.designfile import load_design
 
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "d.npz")
+        with open(path, "wb") as fh:
+            fh.write(data)
+        return load_design(path)
+
+
+def direct(spec: Spec) -> list[float]:
+    """Seconds of each case's computation called directly (the designs loaded first)."""
     designs: dict[str, Any] = {}
     times = []
     for case in spec.cases():
         req = design_request(spec, case)
         if req.digest not in designs:
-            with tempfile.TemporaryDirectory() as tmp:
-                path = os.path.join(tmp, "d.npz")
-                with open(path, "wb") as fh:
-                    fh.write(compute_design(req))
-                designs[req.digest] = load_design(path)
+            designs[req.digest] = _loaded(compute_design(req))
         t0 = time.perf_counter()
         case_results(spec, case, designs[req.digest])
         times.append(time.perf_counter() - t0)
@@ -113,7 +118,6 @@ def paired(spec: Spec, repeat: int) -> None:
     and plant are already loaded (as after a study's first case), timed from submit to
     result. The two of a pair are seconds apart, so the host's drift over minutes cancels
     in their ratio."""
-    from blade_model.designfile import load_design
     from blade_study.runner import _cluster
     from blade_study.task import run_case
 
@@ -124,11 +128,7 @@ def paired(spec: Spec, repeat: int) -> None:
         for case in spec.cases():
             req = design_request(spec, case)
             data = compute_design(req)
-            with tempfile.TemporaryDirectory() as tmp:
-                path = os.path.join(tmp, "d.npz")
-                with open(path, "wb") as fh:
-                    fh.write(data)
-                des = load_design(path)
+            des = _loaded(data)
             _warm(spec, case, data)
             t0 = time.perf_counter()
             case_results(spec, case, des)

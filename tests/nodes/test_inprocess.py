@@ -261,12 +261,7 @@ def test_design_mismatch_never_closes_the_loop(atr_design_file_default: Path,
     ``test_design_mismatch_of_the_rate_never_closes_the_loop``)."""
     cfg = LoopConfig(str(atr_design_file_default), duration=0.05, parameter_services=False)
     cfg.sim = {"design_file": str(atr_design_file_zs008), "step_timeout": 2.0}
-    with pytest.raises(LoopError) as info:
-        _run(cfg)
-    text = str(info.value)
-    print(f"\n{text}")
-    assert "no actuator command for step 0" in text
-    assert "foreign_design" in text
+    _assert_the_loop_never_closes(cfg)
 
 
 # slow since the default run's 6 min budget (a 500 Hz design computed for the plant, 14 s
@@ -278,6 +273,12 @@ def test_design_mismatch_of_the_rate_never_closes_the_loop(atr_design_file_defau
     rejected, the loop never closes, and the run's error says why."""
     cfg = LoopConfig(str(atr_design_file_default), duration=0.05, parameter_services=False)
     cfg.sim = {"design_file": "", "blade": "atr", "rate_hz": 500.0, "step_timeout": 2.0}
+    _assert_the_loop_never_closes(cfg)
+
+
+def _assert_the_loop_never_closes(cfg: LoopConfig) -> None:
+    """The run of a plant on a design its estimator and LQR do not have: it fails, naming
+    the missing first command and the rejection of the foreign design."""
     with pytest.raises(LoopError) as info:
         _run(cfg)
     text = str(info.value)
